@@ -1,0 +1,331 @@
+"""Neighbour search with ``scipy.spatial.cKDTree`` and mirror images across box walls.
+
+Neighbour lists are flat and CSR-like: the neighbours of target ``i`` are entries
+``indptr[i]:indptr[i+1]`` of ``indices`` (the real source index), ``offsets``
+(``x_j − x_i`` of the *image* actually used) and ``flips`` (which walls the image was
+reflected across; 0 for the real point).
+
+Mirror images make symmetric boundary conditions: a source closer than the search radius
+to a wall of the box is reflected across it (and across two or three walls near edges and
+corners). What value an image carries depends on the field and is decided later, when an
+operator is assembled, by a :class:`Parity` per wall.
+"""
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+__all__ = ["Box", "Parity", "Neighborhood", "find_neighbors", "WALLS", "check_points"]
+
+WALLS = ("x-", "x+", "y-", "y+", "z-", "z+")
+
+
+def check_points(points: np.ndarray, what: str = "points") -> np.ndarray:
+    """Validate a point array: 2-D, shape (N, d) with d in 1..3, N ≥ 1, all finite."""
+    pts = np.asarray(points, dtype=float)
+    if pts.ndim == 1:
+        pts = pts[:, None]
+    if pts.ndim != 2 or pts.shape[1] not in (1, 2, 3):
+        raise ValueError(f"{what} must have shape (N, d) with d = 1, 2 or 3, got {pts.shape}")
+    if pts.shape[0] == 0:
+        raise ValueError(f"{what} is empty: at least one point is needed")
+    bad = ~np.isfinite(pts).all(axis=1)
+    if bad.any():
+        first = int(np.flatnonzero(bad)[0])
+        raise ValueError(f"{what} has {int(bad.sum())} non-finite coordinate rows; first is point {first}: {pts[first]}")
+    return pts
+
+
+@dataclass(frozen=True)
+class Box:
+    """An axis-aligned box ``[lo_k, hi_k]`` in each dimension.
+
+    Attributes
+    ----------
+    lo, hi : tuple of float
+    """
+
+    lo: tuple[float, ...]
+    hi: tuple[float, ...]
+
+    @classmethod
+    def unit(cls, dim: int) -> "Box":
+        return cls((0.0,) * dim, (1.0,) * dim)
+
+    @property
+    def dim(self) -> int:
+        return len(self.lo)
+
+    def contains(self, points: np.ndarray, tol: float = 0.0) -> np.ndarray:
+        pts = np.asarray(points)
+        return np.all((pts >= np.asarray(self.lo) - tol) & (pts <= np.asarray(self.hi) + tol), axis=1)
+
+    def distance_to_wall(self, points: np.ndarray) -> np.ndarray:
+        """Distance of each point to the nearest wall (used to tell interior points)."""
+        pts = np.asarray(points)
+        return np.min(np.minimum(pts - np.asarray(self.lo), np.asarray(self.hi) - pts), axis=1)
+
+
+@dataclass(frozen=True)
+class Parity:
+    """Mirror rules of one field, one per wall.
+
+    ``rules[wall]`` is ``"even"`` (image value = f: ∂f/∂n = 0 on the wall) or
+    ``("odd", g)`` (image value = 2g − f: f = g on the wall). The image of a gradient
+    component is the derivative of the image field: across a wall normal to axis k the
+    k-th component changes sign relative to the value rule, the others follow it.
+
+    Images across several walls (edges, corners) apply the rules axis by axis in axis
+    order; that is well defined when Dirichlet walls of different values do not meet.
+    """
+
+    rules: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        for wall, rule in self.rules.items():
+            if wall not in WALLS:
+                raise ValueError(f"unknown wall {wall!r}; walls are {WALLS}")
+            if rule == "even":
+                continue
+            if (isinstance(rule, (tuple, list)) and len(rule) == 2 and rule[0] == "odd"
+                    and np.isfinite(float(rule[1]))):
+                continue
+            raise ValueError(f"wall {wall!r}: rule must be 'even' or ('odd', value), got {rule!r}")
+
+    def rule(self, axis: int, side: int):
+        wall = "xyz"[axis] + ("-" if side == 0 else "+")
+        try:
+            return self.rules[wall]
+        except KeyError:
+            raise ValueError(f"mirror boundary needs a rule for wall {wall!r}; given: {sorted(self.rules)}") from None
+
+    def image_map(self, flips: np.ndarray, dim: int) -> tuple[np.ndarray, np.ndarray]:
+        """Sign σ and constant κ of the image value ``σ f_j + κ`` for each flip mask."""
+        flips = np.asarray(flips)
+        sigma = np.ones(flips.shape)
+        kappa = np.zeros(flips.shape)
+        for k in range(dim):
+            for side in (0, 1):
+                sel = (flips >> (2 * k + side)) & 1 == 1
+                if not sel.any():
+                    continue
+                r = self.rule(k, side)
+                if r != "even":
+                    g = float(r[1])
+                    # f -> 2g - f applied to (sigma f + kappa)
+                    kappa = np.where(sel, 2 * g - kappa, kappa)
+                    sigma = np.where(sel, -sigma, sigma)
+        return sigma, kappa
+
+
+def flip_axes(flips: np.ndarray, dim: int) -> np.ndarray:
+    """Boolean (…, dim): whether the image was reflected across a wall normal to axis k."""
+    flips = np.asarray(flips)
+    return np.stack([((flips >> (2 * k)) & 3) != 0 for k in range(dim)], axis=-1)
+
+
+@dataclass(frozen=True)
+class Neighborhood:
+    """Flat (CSR-style) neighbour lists.
+
+    Attributes
+    ----------
+    indptr : (n_targets + 1,) int64
+    indices : (nnz,) int64, real source index of each neighbour
+    offsets : (nnz, d) float, ``x_j − x_i`` for the image used
+    flips : (nnz,) int8 bit mask of walls reflected across (bit 2k: lower wall of axis k,
+        bit 2k + 1: upper wall); 0 for real points
+    radius : (n_targets,) search radius of each target
+    n_sources : int
+    """
+
+    indptr: np.ndarray
+    indices: np.ndarray
+    offsets: np.ndarray
+    flips: np.ndarray
+    radius: np.ndarray
+    n_sources: int
+
+    @property
+    def n_targets(self) -> int:
+        return len(self.indptr) - 1
+
+    @property
+    def dim(self) -> int:
+        return self.offsets.shape[1]
+
+    def counts(self) -> np.ndarray:
+        return np.diff(self.indptr)
+
+    def rows(self) -> np.ndarray:
+        """Target index of each entry."""
+        return np.repeat(np.arange(self.n_targets), self.counts())
+
+    def subset(self, targets: np.ndarray) -> "Neighborhood":
+        targets = np.asarray(targets)
+        starts, stops = self.indptr[targets], self.indptr[targets + 1]
+        take = np.concatenate([np.arange(a, b) for a, b in zip(starts, stops)]) if len(targets) else np.zeros(0, int)
+        indptr = np.concatenate([[0], np.cumsum(stops - starts)])
+        return Neighborhood(indptr, self.indices[take], self.offsets[take], self.flips[take],
+                            self.radius[targets], self.n_sources)
+
+    def replace(self, targets: np.ndarray, other: "Neighborhood") -> "Neighborhood":
+        """A copy with the lists of ``targets`` replaced by those of ``other`` (same order)."""
+        targets = np.asarray(targets)
+        counts = self.counts().copy()
+        counts[targets] = other.counts()
+        indptr = np.concatenate([[0], np.cumsum(counts)])
+        n = self.n_targets
+        keep = np.ones(n, bool)
+        keep[targets] = False
+        src_of = np.full(n, -1)
+        src_of[targets] = np.arange(len(targets))
+        parts_i, parts_o, parts_f = [], [], []
+        for t in range(n):
+            if keep[t]:
+                a, b = self.indptr[t], self.indptr[t + 1]
+                parts_i.append(self.indices[a:b]); parts_o.append(self.offsets[a:b]); parts_f.append(self.flips[a:b])
+            else:
+                s = src_of[t]
+                a, b = other.indptr[s], other.indptr[s + 1]
+                parts_i.append(other.indices[a:b]); parts_o.append(other.offsets[a:b]); parts_f.append(other.flips[a:b])
+        radius = self.radius.copy()
+        radius[targets] = other.radius
+        return Neighborhood(indptr, np.concatenate(parts_i), np.concatenate(parts_o),
+                            np.concatenate(parts_f), radius, self.n_sources)
+
+
+def _images(sources: np.ndarray, box: Box, reach: float):
+    """Mirror images of sources within ``reach`` of a wall: positions, source index, flip mask."""
+    dim = sources.shape[1]
+    lo, hi = np.asarray(box.lo), np.asarray(box.hi)
+    near_lo = sources - lo < reach
+    near_hi = hi - sources < reach
+    pos, idx, flips = [], [], []
+    for combo in itertools.product((0, 1, 2), repeat=dim):
+        if not any(combo):
+            continue
+        mask = np.ones(len(sources), bool)
+        for k, c in enumerate(combo):
+            if c == 1:
+                mask &= near_lo[:, k]
+            elif c == 2:
+                mask &= near_hi[:, k]
+        if not mask.any():
+            continue
+        p = sources[mask].copy()
+        code = 0
+        for k, c in enumerate(combo):
+            if c == 1:
+                p[:, k] = 2 * lo[k] - p[:, k]
+                code |= 1 << (2 * k)
+            elif c == 2:
+                p[:, k] = 2 * hi[k] - p[:, k]
+                code |= 1 << (2 * k + 1)
+        pos.append(p)
+        idx.append(np.flatnonzero(mask))
+        flips.append(np.full(int(mask.sum()), code, dtype=np.int8))
+    if not pos:
+        return np.zeros((0, dim)), np.zeros(0, np.int64), np.zeros(0, np.int8)
+    return np.concatenate(pos), np.concatenate(idx), np.concatenate(flips)
+
+
+def find_neighbors(sources: np.ndarray, targets: np.ndarray | None = None, radius=None,
+                   k: int | None = None, box: Box | None = None, mirror: bool = False,
+                   exclude_self: bool | None = None, target_ids: np.ndarray | None = None) -> Neighborhood:
+    """Neighbours of each target within ``radius`` (or its ``k`` nearest), as flat lists.
+
+    Parameters
+    ----------
+    sources : (N, d) source points
+    targets : (M, d) target points; default the sources themselves
+    radius : float or (M,) array, search radius ``re`` of each target (``|x_j − x_i| < re``)
+    k : int, instead of a radius: the k nearest sources (the radius of each target is then
+        1.0001 × its k-th distance, so weights ``w(r/re)`` of all k stay positive)
+    box : the domain; with ``mirror=True`` images of sources across its walls are neighbours too
+    exclude_self : drop the target itself from its list (default: True when targets are the sources)
+    target_ids : (M,) source index of each target, when targets are a subset of the sources and
+        ``exclude_self`` is True (used to refit a few points with a larger radius)
+
+    Returns
+    -------
+    Neighborhood
+    """
+    src = check_points(sources, "sources")
+    same = targets is None
+    tgt = src if same else check_points(targets, "targets")
+    if tgt.shape[1] != src.shape[1]:
+        raise ValueError(f"targets are {tgt.shape[1]}-D but sources are {src.shape[1]}-D")
+    if exclude_self is None:
+        exclude_self = same
+    if same:
+        target_ids = np.arange(len(src))
+    elif exclude_self:
+        if target_ids is None or len(target_ids) != len(tgt):
+            raise ValueError("exclude_self with explicit targets needs target_ids (one source index per target)")
+        target_ids = np.asarray(target_ids)
+    n_t = len(tgt)
+    dim = src.shape[1]
+    if mirror and box is None:
+        raise ValueError("mirror=True needs a box")
+    if (radius is None) == (k is None):
+        raise ValueError("give exactly one of radius or k")
+
+    if k is not None:
+        if k < 1:
+            raise ValueError(f"k must be >= 1, got {k}")
+        tree0 = cKDTree(src)
+        kk = min(k + (1 if exclude_self else 0), len(src))
+        if kk < 1:
+            raise ValueError("not enough sources for a k-nearest query")
+        dist, _ = tree0.query(tgt, k=kk)
+        dist = np.atleast_2d(dist.reshape(n_t, -1))
+        radius = dist[:, -1] * 1.0001 + 1e-300
+    radius = np.broadcast_to(np.asarray(radius, dtype=float), (n_t,)).copy()
+    if not np.all(np.isfinite(radius)) or np.any(radius <= 0):
+        raise ValueError("radius must be finite and > 0 for every target")
+
+    if mirror:
+        ipos, iidx, iflip = _images(src, box, float(radius.max()))
+        ext = np.concatenate([src, ipos])
+        ext_idx = np.concatenate([np.arange(len(src)), iidx])
+        ext_flip = np.concatenate([np.zeros(len(src), np.int8), iflip])
+    else:
+        ext, ext_idx, ext_flip = src, np.arange(len(src)), np.zeros(len(src), np.int8)
+    if np.all(radius == radius[0]):
+        # one radius: all pairs of one tree (fast, in C), then oriented from target to neighbour
+        r0 = radius[0] * (1 - 1e-12)
+        if same:
+            pairs = cKDTree(ext).query_pairs(r0, output_type="ndarray")
+            a, b = pairs[:, 0], pairs[:, 1]
+            n_real = len(src)
+            # a < b always; real-real pairs go both ways, real-image pairs from the real point
+            rr = b < n_real
+            ri = (a < n_real) & ~rr
+            rows = np.concatenate([a[rr], b[rr], a[ri]])
+            cols = np.concatenate([b[rr], a[rr], b[ri]])
+        else:
+            both = np.concatenate([tgt, ext])
+            pairs = cKDTree(both).query_pairs(r0, output_type="ndarray")
+            a, b = pairs[:, 0], pairs[:, 1]
+            keep = (a < n_t) & (b >= n_t)
+            rows, cols = a[keep], b[keep] - n_t
+        order = np.argsort(rows, kind="stable")
+        rows, cols = rows[order].astype(np.int64), cols[order].astype(np.int64)
+    else:
+        tree = cKDTree(ext)
+        lists = tree.query_ball_point(tgt, radius * (1 - 1e-12))
+        counts = np.fromiter((len(l) for l in lists), dtype=np.int64, count=n_t)
+        rows = np.repeat(np.arange(n_t), counts)
+        cols = np.fromiter(itertools.chain.from_iterable(lists), dtype=np.int64, count=int(counts.sum()))
+
+    if exclude_self:
+        keep = ~((ext_idx[cols] == target_ids[rows]) & (ext_flip[cols] == 0))
+        rows, cols = rows[keep], cols[keep]
+    offsets = ext[cols] - tgt[rows]
+    counts = np.bincount(rows, minlength=n_t)
+    indptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    return Neighborhood(indptr, ext_idx[cols].astype(np.int64), offsets, ext_flip[cols], radius, len(src))

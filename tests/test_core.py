@@ -1,0 +1,306 @@
+"""Verification of the least-squares (lsq, mado) and classic SPH operators of mmsph_core."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import integrate
+
+from mmsph_core import Box, FitError, Parity, fit, find_neighbors, jitter, lattice, multi_indices
+from mmsph_core.basis import gradient_rows, n_monomials, parse_target, target_names, value_rows
+from mmsph_core.grid import fd_operators
+from mmsph_core.sph import NotAvailable, sph_operators
+from mmsph_core.weights import KERNELS, WEIGHTS
+
+from polys import RandomPolynomial, rel_l2
+
+SAMPLINGS = {"lsq": "value", "mado": "value+gradient"}
+PI = np.pi
+
+
+def cloud(n, dim, noise=0.3, seed=0):
+    dx = 1.0 / n
+    return jitter(lattice(n, dim), noise, dx, np.random.default_rng(seed)), dx
+
+
+# ---------------------------------------------------------------- basis
+def test_multi_index_counts():
+    assert n_monomials(2, 5) == 20  # the LSQ unknowns of eq 13
+    assert n_monomials(2, 5, 2) == 18  # the multi-moment unknowns
+    assert n_monomials(3, 4) == 34
+    a = multi_indices(2, 3)
+    assert [tuple(r) for r in a[:5]] == [(1, 0), (0, 1), (2, 0), (1, 1), (0, 2)]
+
+
+def test_gradient_rows_are_derivatives_of_value_rows():
+    rng = np.random.default_rng(1)
+    s = rng.uniform(-1, 1, size=(7, 3))
+    al = multi_indices(3, 5, 0)
+    eps = 1e-6
+    for k in range(3):
+        e = np.zeros(3)
+        e[k] = eps
+        fd = (value_rows(s + e, al) - value_rows(s - e, al)) / (2 * eps)
+        np.testing.assert_allclose(gradient_rows(s, al, k), fd, atol=1e-8)
+
+
+def test_parse_target():
+    assert parse_target("lap", 3) == {(2, 0, 0): 1.0, (0, 2, 0): 1.0, (0, 0, 2): 1.0}
+    assert parse_target("lap_x", 2) == {(3, 0): 1.0, (1, 2): 1.0}
+    assert parse_target("fxyy", 2) == {(1, 2): 1.0}
+    with pytest.raises(ValueError, match="axis"):
+        parse_target("fz", 2)
+    with pytest.raises(ValueError, match="unknown target"):
+        parse_target("grad", 2)
+
+
+# ---------------------------------------------------------------- exactness
+CASES = [(1, 16, 3.6), (2, 10, 3.6), (3, 6, 3.2)]
+
+
+@pytest.mark.parametrize("method", ["lsq", "mado"])
+@pytest.mark.parametrize("dim,n,support", CASES)
+@pytest.mark.parametrize("order", [2, 3, 4, 5])
+def test_exact_on_polynomials_up_to_order(method, dim, n, support, order):
+    """Order-p lsq and mado reproduce every derivative of degree-p polynomials, and not p+1."""
+    if dim == 3 and order == 5:
+        pytest.skip("3-D order 5 needs a larger cloud; order 2-4 cover 3-D")
+    pts, dx = cloud(n, dim, seed=order)
+    targets = target_names(dim, order) + ["lap"]
+    if order >= 3:
+        targets.append("lap_x")
+    op = fit(pts, targets, order, SAMPLINGS[method], radius=(support + 0.45 * order) * dx)
+    rng = np.random.default_rng(10 + order)
+    exact = RandomPolynomial(dim, order, rng)
+    beyond = RandomPolynomial(dim, order + 1, rng)
+    worst_beyond = 0.0
+    for t in targets:
+        ref = exact.target(pts, t)
+        got = op.apply(t, exact.moments(pts, op.n_moments))
+        assert np.max(np.abs(got - ref)) <= 1e-9 * max(1.0, np.max(np.abs(ref))), t
+        ref = beyond.target(pts, t)
+        got = op.apply(t, beyond.moments(pts, op.n_moments))
+        worst_beyond = max(worst_beyond, np.max(np.abs(got - ref)) / max(1.0, np.max(np.abs(ref))))
+    assert worst_beyond > 1e-6, "not exact for degree p+1 is part of the promise"
+
+
+@pytest.mark.parametrize("method", ["lsq", "mado"])
+def test_exact_with_mirror_images_and_off_cloud_targets(method):
+    pts, dx = cloud(12, 2)
+    rng = np.random.default_rng(3)
+    P = RandomPolynomial(2, 3, rng)
+    # targets that are not sources: unanchored fit, includes the wall itself
+    tp = np.c_[np.linspace(0, 1, 9), np.zeros(9)]
+    op = fit(pts, ["f", "fy", "fxy", "lap"], 3, SAMPLINGS[method], radius=4.5 * dx, target_points=tp)
+    for t in op.targets:
+        np.testing.assert_allclose(op.apply(t, P.moments(pts, op.n_moments)), P.target(tp, t), atol=1e-9)
+
+
+# ---------------------------------------------------------------- convergence
+def sinsin_case(n, method, noise=0.2, seed=0, h=1.3, support=3.0):
+    pts, dx = cloud(n, 2, noise, seed)
+    x, y = pts.T
+    f = np.sin(PI * x) * np.sin(PI * y)
+    mom = np.array([f, PI * np.cos(PI * x) * np.sin(PI * y), PI * np.sin(PI * x) * np.cos(PI * y)])
+    re = support * h * dx
+    op = fit(pts, ["fxx"], 5, SAMPLINGS[method], radius=re)
+    got = op.apply("fxx", mom[: op.n_moments])
+    interior = Box.unit(2).distance_to_wall(pts) > re
+    return rel_l2(got[interior], -PI**2 * f[interior]), op
+
+
+@pytest.mark.parametrize("method", ["lsq", "mado"])
+def test_fourth_order_convergence_of_fxx(method):
+    e40, _ = sinsin_case(40, method)
+    e80, _ = sinsin_case(80, method)
+    order = np.log2(e40 / e80)
+    assert order >= 3.7, (e40, e80, order)
+
+
+def test_fd4_convergence_on_grid():
+    errs = []
+    for n in (40, 80):
+        pts = lattice(n, 2)
+        x, y = pts.T
+        A, c = fd_operators(n, 2, ["fxx"], order=4, closure="one-sided")["fxx"]
+        f = np.sin(PI * x) * np.sin(PI * y)
+        errs.append(rel_l2(A @ f + c, -PI**2 * f))
+    assert np.log2(errs[0] / errs[1]) >= 3.8
+
+
+def test_classic_sph_laplacian_stalls_on_jittered_points():
+    errs = []
+    for n in (20, 40, 80):
+        pts, dx = cloud(n, 2, noise=0.2)
+        x, y = pts.T
+        f = np.sin(PI * x) * np.sin(PI * y)
+        odd = Parity({w: ("odd", 0.0) for w in ("x-", "x+", "y-", "y+")})
+        op = sph_operators(pts, ["lap"], h=1.3 * dx, box=Box.unit(2), parity=odd)
+        errs.append(rel_l2(op.apply("lap", f), -2 * PI**2 * f))
+    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert np.all(orders < 1.0), orders
+    assert errs[-1] > 0.1  # and it is not accurate either
+
+
+def test_mado_needs_fewer_neighbors():
+    """At a radius where plain lsq of order 5 cannot fit, mado still can (paper Fig. 1b)."""
+    pts, dx = cloud(20, 2, noise=0.2)
+    op = fit(pts, ["fxx"], 5, "value+gradient", radius=2.3 * dx, fallback="error")
+    assert op.diagnostics.min_neighbors < 20
+    with pytest.raises(FitError):
+        fit(pts, ["fxx"], 5, "value", radius=2.3 * dx, fallback="error")
+
+
+# ---------------------------------------------------------------- mirror walls
+@pytest.mark.parametrize("method", ["lsq", "mado"])
+def test_mirror_walls_keep_full_order_at_the_walls(method):
+    """T = 1 − y + cos πx sin πy: even x-walls, Dirichlet 1 and 0 on the y-walls."""
+    par = Parity({"x-": "even", "x+": "even", "y-": ("odd", 1.0), "y+": ("odd", 0.0)})
+    errs = []
+    for n in (20, 40):
+        pts, dx = cloud(n, 2, noise=0.2)
+        x, y = pts.T
+        mom = np.array([1 - y + np.cos(PI * x) * np.sin(PI * y), -PI * np.sin(PI * x) * np.sin(PI * y),
+                        -1 + PI * np.cos(PI * x) * np.cos(PI * y)])
+        op = fit(pts, ["lap"], 5, SAMPLINGS[method], radius=3.9 * dx, box=Box.unit(2), parity=par)
+        lap = -2 * PI**2 * np.cos(PI * x) * np.sin(PI * y)
+        errs.append(np.max(np.abs(op.apply("lap", mom[: op.n_moments]) - lap)) / np.max(np.abs(lap)))
+    assert np.log2(errs[0] / errs[1]) > 3.7, errs
+
+
+def test_neighbor_search_matches_brute_force_with_images():
+    pts, dx = cloud(9, 2)
+    r = 2.5 * dx
+    nb = find_neighbors(pts, radius=r, box=Box.unit(2), mirror=True)
+    images = [pts]
+    for sx in (None, 0, 1):
+        for sy in (None, 0, 1):
+            if sx is None and sy is None:
+                continue
+            q = pts.copy()
+            if sx is not None:
+                q[:, 0] = 2 * sx - q[:, 0]
+            if sy is not None:
+                q[:, 1] = 2 * sy - q[:, 1]
+            images.append(q)
+    allp = np.concatenate(images)
+    for i in (0, 4, 40, 80):
+        d = np.linalg.norm(allp - pts[i], axis=1)
+        expect = int(np.count_nonzero((d < r) & (d > 0)))
+        assert nb.counts()[i] == expect
+    # k-nearest
+    nbk = find_neighbors(pts, k=6)
+    assert np.all(nbk.counts() >= 6)
+
+
+# ---------------------------------------------------------------- SPH
+@pytest.mark.parametrize("name", sorted(KERNELS))
+@pytest.mark.parametrize("dim", [1, 2, 3])
+def test_sph_kernel_moments(name, dim):
+    K = KERNELS[name]
+    h = 0.7
+    area = {1: 2.0, 2: 2 * PI, 3: 4 * PI}[dim]  # surface of the unit sphere (1-D: two points)
+    norm, _ = integrate.quad(lambda r: area * r ** (dim - 1) * K(r, h, dim), 0, 2 * h, epsabs=1e-13, epsrel=1e-13)
+    assert abs(norm - 1) < 1e-10
+    # first moment of the gradient: ∫ x_k ∂_k W dV = -1 (integration by parts)
+    first, _ = integrate.quad(lambda r: area / dim * r**dim * K.dr(r, h, dim), 0, 2 * h, epsabs=1e-13, epsrel=1e-13)
+    assert abs(first + 1) < 1e-10
+    # derivative consistent with the kernel
+    r = np.linspace(0.05, 1.95, 13) * h
+    eps = 1e-6
+    np.testing.assert_allclose(K.dr(r, h, dim), (K(r + eps, h, dim) - K(r - eps, h, dim)) / (2 * eps), rtol=1e-6, atol=1e-9)
+
+
+def test_sph_on_lattice_reproduces_quadratic_laplacian():
+    n = 40
+    pts = lattice(n, 2)
+    op = sph_operators(pts, ["lap", "f"], h=1.3 / n)
+    x, y = pts.T
+    interior = Box.unit(2).distance_to_wall(pts) > 2.6 / n
+    lap = op.apply("lap", x**2 + y**2)
+    np.testing.assert_allclose(lap[interior], 4.0, rtol=2e-2)
+    with pytest.raises(NotAvailable, match="fxx"):
+        sph_operators(pts, ["fxx"], h=1.3 / n)
+
+
+# ---------------------------------------------------------------- bad neighbourhoods
+def test_collinear_points_are_detected():
+    pts = np.c_[np.linspace(0, 1, 30), np.zeros(30)]
+    with pytest.raises(FitError, match=r"30 of 30 points .* first: point 0 .* neighbour"):
+        fit(pts, ["fxx"], 2, radius=0.2, fallback="error")
+    with pytest.raises(FitError, match="even after enlarging"):
+        fit(pts, ["fxx"], 2, radius=0.2, fallback="enlarge")
+
+
+def test_too_few_neighbors_enlarge_only_those_points():
+    pts, dx = cloud(16, 2, noise=0.2)
+    with pytest.raises(FitError, match="neighbour"):
+        fit(pts, ["lap"], 5, radius=3.0 * dx, fallback="error")
+    op = fit(pts, ["lap"], 5, radius=3.0 * dx, fallback="enlarge")
+    d = op.diagnostics
+    assert 0 < d.n_fallback < len(pts)
+    assert np.all(d.radius_factor[~d.enlarged] == 1.0)
+    assert np.all(d.cond <= 1e10)
+    P = RandomPolynomial(2, 5, np.random.default_rng(0))
+    np.testing.assert_allclose(op.apply("lap", P(pts)), P.target(pts, "lap"), atol=1e-8 * np.abs(P.target(pts, "lap")).max())
+
+
+def test_duplicate_points_are_survived_or_reported():
+    pts, dx = cloud(12, 2, noise=0.2)
+    dup = np.concatenate([pts, pts[:10]])  # ten exact duplicates
+    op = fit(dup, ["fxx"], 3, radius=3.5 * dx)
+    P = RandomPolynomial(2, 3, np.random.default_rng(1))
+    np.testing.assert_allclose(op.apply("fxx", P(dup)), P.target(dup, "fxx"), atol=1e-8 * 50)
+    # all points at one place: no answer is possible
+    with pytest.raises(FitError, match="degenerate"):
+        fit(np.zeros((10, 2)) + 0.5, ["fxx"], 2, radius=0.1, max_grow=2)
+
+
+def test_nan_input_is_rejected():
+    pts, dx = cloud(8, 2)
+    bad = pts.copy()
+    bad[3, 1] = np.nan
+    with pytest.raises(ValueError, match="non-finite.*point 3"):
+        fit(bad, ["fxx"], 2, radius=3 * dx)
+    op = fit(pts, ["fxx"], 2, radius=3 * dx)
+    f = np.ones(len(pts))
+    f[5] = np.inf
+    with pytest.raises(ValueError, match="non-finite input.*point 5"):
+        op.apply("fxx", f)
+    with pytest.raises(ValueError, match="expects"):
+        op.apply("fxx", np.ones(3))
+
+
+def test_bad_arguments_are_named():
+    pts, dx = cloud(8, 2)
+    with pytest.raises(ValueError, match="order"):
+        fit(pts, ["fxx"], 0, radius=3 * dx)
+    with pytest.raises(ValueError, match="needs derivatives of order 3"):
+        fit(pts, ["fxxx"], 2, radius=3 * dx)
+    with pytest.raises(ValueError, match="weight"):
+        fit(pts, ["fxx"], 2, radius=3 * dx, weight="cosine")
+    with pytest.raises(ValueError, match="fallback"):
+        fit(pts, ["fxx"], 2, radius=3 * dx, fallback="ignore")
+    with pytest.raises(ValueError, match="empty"):
+        fit(np.zeros((0, 2)), ["fxx"], 2, radius=0.1)
+
+
+@pytest.mark.parametrize("name", sorted(WEIGHTS))
+def test_every_weight_gives_an_exact_fit(name):
+    pts, dx = cloud(14, 2)
+    op = fit(pts, ["lap"], 4, radius=4.2 * dx, weight=name)
+    P = RandomPolynomial(2, 4, np.random.default_rng(2))
+    ref = P.target(pts, "lap")
+    assert np.max(np.abs(op.apply("lap", P(pts)) - ref)) < 1e-9 * np.abs(ref).max()
+
+
+def test_qr_is_more_accurate_than_normal_equations_when_ill_conditioned():
+    """Order 6 on a tight stencil: κ(B) ~ 1e5..1e7; Cholesky squares it."""
+    pts, dx = cloud(20, 2, noise=0.3)
+    P = RandomPolynomial(2, 6, np.random.default_rng(4))
+    ref = P.target(pts, "fxx")
+    e = {}
+    for solver in ("qr", "cholesky"):
+        op = fit(pts, ["fxx"], 6, radius=5.0 * dx, solver=solver, cond_max=1e12)
+        e[solver] = np.max(np.abs(op.apply("fxx", P(pts)) - ref)) / np.abs(ref).max()
+    assert e["qr"] < 1e-9
+    assert e["qr"] < e["cholesky"]
