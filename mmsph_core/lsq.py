@@ -220,9 +220,8 @@ def _solve_chunk(offsets, radius, counts, alphas, samplings, wfun, C0, solver):
         with np.errstate(divide="ignore", invalid="ignore"):
             cond = np.where(good & (sv[:, -1] > 0), sv[:, 0] / sv[:, -1], np.inf)
         ok = np.isfinite(cond) & (cond < 1e15)
-        Rt = np.swapaxes(R, 1, 2).copy()
-        Rt[~ok] = np.eye(M)
-        Y = np.linalg.solve(Rt, C)  # R^T Y = C
+        R[~ok] = np.eye(M)  # no stencil is kept for these; avoid a singular solve
+        Y = np.linalg.solve(np.swapaxes(R, 1, 2), C)  # R^T Y = C
         coef = np.matmul(Q, Y)  # (nc, L*kmax, T)
     elif solver == "cholesky":
         A = np.matmul(np.swapaxes(B, 1, 2), B)
@@ -375,81 +374,94 @@ def fit(points: np.ndarray, targets, order: int, sampling: str = "value", radius
 
 
 class _Assembler:
-    """Collects stencil entries chunk by chunk into COO triplets, folding mirror images."""
+    """Collects stencils chunk by chunk as CSR rows, folding mirror images.
+
+    Row ``i`` of every target matrix holds, in order: the neighbour entries of each
+    sampling (value, then gradient components) and, for anchored fits, one entry per known
+    moment of the target itself. All targets share this pattern; only the data differ.
+    """
 
     def __init__(self, n_src, n_t, dim, n_targets, smps, parity, anchored, multi):
         self.n_src, self.n_t, self.dim = n_src, n_t, dim
         self.smps, self.parity, self.anchored, self.multi = smps, parity, anchored, multi
-        self.rows, self.cols = [], []
-        self.data = [[] for _ in range(n_targets)]
+        self.n_known = (1 + (dim if multi else 0)) if anchored else 0
+        self.parts = []  # (tids, lengths, cols, data (nnz, T))
         self.consts = np.zeros((n_targets, n_t))
 
     def add(self, coef, nbh, locs, tids):
         """coef (ng, L, kmax, T) of targets at positions ``locs`` of ``nbh``, global ids ``tids``."""
-        if len(tids) == 0:
+        ng = len(tids)
+        if ng == 0:
             return
-        dim, n_src = self.dim, self.n_src
+        dim, n_src, L = self.dim, self.n_src, len(self.smps)
         cnt = nbh.counts()[locs]
         kmax = coef.shape[2]
-        valid = np.arange(kmax)[None, :] < cnt[:, None]
-        ent = (nbh.indptr[locs][:, None] + np.arange(kmax)[None, :])[valid]
-        trow = np.repeat(tids, cnt)
-        j = nbh.indices[ent]
-        off = nbh.offsets[ent]
-        rad = np.repeat(nbh.radius[locs], cnt)
-        if self.parity is not None:
-            sigma, kappa = self.parity.image_map(nbh.flips[ent], dim)
-            flipped = flip_axes(nbh.flips[ent], dim)
-        else:
-            sigma = np.ones(len(ent))
-            kappa = None
-            flipped = np.zeros((len(ent), dim), bool)
         T = coef.shape[3]
+        valid = np.arange(kmax)[None, :] < cnt[:, None]
+        ent = np.where(valid, nbh.indptr[locs][:, None] + np.arange(kmax)[None, :], 0)
+        j = nbh.indices[ent]
+        rad = nbh.radius[locs][:, None]
+        flips = nbh.flips[ent]
+        if self.parity is not None:
+            sigma, kappa = self.parity.image_map(flips, dim)
+            flipped = flip_axes(flips, dim)
+            kap = np.where(valid, kappa, 0.0)
+            self.consts[:, tids] += np.einsum("rkt,rk->tr", coef[:, 0], kap)
+        else:
+            sigma = np.ones(j.shape)
+            flipped = np.zeros(j.shape + (dim,), bool)
+        nk = self.n_known
+        width = L * kmax + nk
+        cols = np.empty((ng, width), np.int64)
+        data = np.empty((ng, width, T))
+        mask = np.ones((ng, width), bool)
         for li, smp in enumerate(self.smps):
-            a = coef[:, li][valid]  # (nnz, T)
             if smp < 0:
                 mom, factor = 0, sigma
             else:
-                mom, factor = 1 + smp, rad * sigma * np.where(flipped[:, smp], -1.0, 1.0)
-            self.rows.append(trow)
-            self.cols.append(mom * n_src + j)
-            for t in range(T):
-                self.data[t].append(a[:, t] * factor)
-                if smp < 0 and kappa is not None:
-                    self.consts[t] += np.bincount(trow, weights=a[:, t] * kappa, minlength=self.n_t)
-            if self.anchored:
-                # subtract the known part of the Taylor series at the target: f_i (and grad f_i)
-                if smp < 0:
-                    known = [(0, None)]
-                    if self.multi:
-                        known += [(1 + kax, off[:, kax]) for kax in range(dim)]
-                else:
-                    known = [(1 + smp, rad)]
-                for kmom, kf in known:
-                    self.rows.append(trow)
-                    self.cols.append(kmom * n_src + trow)
-                    for t in range(T):
-                        self.data[t].append(-a[:, t] if kf is None else -a[:, t] * kf)
+                mom, factor = 1 + smp, rad * sigma * np.where(flipped[..., smp], -1.0, 1.0)
+            sl = slice(li * kmax, (li + 1) * kmax)
+            cols[:, sl] = mom * n_src + j
+            data[:, sl] = coef[:, li] * factor[..., None]
+            mask[:, sl] = valid
+        if nk:
+            base = L * kmax
+            # the known part of the Taylor series at the target: f_i (and grad f_i)
+            cols[:, base] = tids
+            data[:, base] = -coef[:, 0].sum(axis=1)
+            if self.multi:
+                off = np.where(valid[..., None], nbh.offsets[ent], 0.0)
+                for kax in range(dim):
+                    cols[:, base + 1 + kax] = (1 + kax) * n_src + tids
+                    data[:, base + 1 + kax] = (-np.einsum("rkt,rk->rt", coef[:, 0], off[..., kax])
+                                               - rad * coef[:, 1 + kax].sum(axis=1))
+        self.parts.append((np.asarray(tids), mask.sum(axis=1), cols[mask], data[mask]))
 
     def finish(self, targets, n_mom, direct):
         n_t, n_src = self.n_t, self.n_src
-        rows = list(self.rows)
-        cols = list(self.cols)
-        data = [list(d) for d in self.data]
-        for t, mom, cf in direct:  # targets on known moments (e.g. "f", or "fx" for value+gradient)
-            rows_t = np.arange(n_t)
-            for tt in range(len(targets)):
-                data[tt].append(np.full(n_t, cf if tt == t else 0.0))
-            rows.append(rows_t)
-            cols.append(mom * n_src + rows_t)
-        r = np.concatenate(rows) if rows else np.zeros(0, np.int64)
-        c = np.concatenate(cols) if cols else np.zeros(0, np.int64)
+        lengths = np.zeros(n_t, np.int64)
+        for tids, ln, _, _ in self.parts:
+            lengths[tids] = ln
+        indptr = np.concatenate([[0], np.cumsum(lengths)])
+        nnz = int(indptr[-1])
+        cols = np.empty(nnz, np.int64)
+        data = np.empty((nnz, len(targets)))
+        for tids, ln, c, d in self.parts:
+            within = np.arange(len(c)) - np.repeat(np.cumsum(ln) - ln, ln)
+            dest = np.repeat(indptr[tids], ln) + within
+            cols[dest] = c
+            data[dest] = d
+        if direct:
+            # targets on known moments ("f", or "fx" for value+gradient): the diagonal entries
+            # of the known moments sit at the end of each row, moment 0 first
+            base = indptr[1:] - self.n_known
+            for t, mom, cf in direct:
+                data[base + mom, t] += cf
         matrices, offsets = {}, {}
+        index_dtype = np.int32 if n_mom * n_src < 2**31 and nnz < 2**31 else np.int64
+        ip, ix = indptr.astype(index_dtype), cols.astype(index_dtype)
         for t, name in enumerate(targets):
-            d = np.concatenate(data[t]) if data[t] else np.zeros(0)
-            A = sp.csr_matrix((d, (r, c)), shape=(n_t, n_mom * n_src))
-            A.sum_duplicates()
-            A.eliminate_zeros()
+            A = sp.csr_matrix((np.ascontiguousarray(data[:, t]), ix, ip), shape=(n_t, n_mom * n_src))
             matrices[name] = A
             offsets[name] = self.consts[t]
         return matrices, offsets
