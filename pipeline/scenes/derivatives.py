@@ -1,0 +1,293 @@
+"""Scene ``derivatives``: accuracy of derivative operators on (jittered) points (paper section 5, Fig. 1).
+
+One case = one method on one point set: build the operators for the requested targets,
+apply them to the exact moments of an analytic field, score each target with the error of
+eq 38 over all particles and over the interior.
+
+Conventions (also written to every summary's ``conventions`` attribute):
+
+* Points: ``n`` per side in the unit box ``[0,1]^dim``, cell-centred lattice
+  ``x_i = (i + 1/2)/n`` (spacing ``dx = 1/n``), each coordinate jittered by a uniform
+  value in ``[-noise dx, noise dx]`` (reflected at the walls). ``fd`` and ``ido`` run on
+  the unperturbed lattice: their ``noise_applied`` is 0.
+* ``h`` is the smoothing length in particle spacings. Least squares use the support
+  radius ``re = support · h · dx`` (default support 3: the paper's ``h = 1.3`` is
+  ``re = 3.9 dx``). Classic SPH uses its kernel's own support ``2 h dx``.
+* Boundaries: no mirror images; near the walls least-squares neighbourhoods are
+  one-sided, FD and IDO use one-sided stencils of the same order, SPH kernels are
+  truncated (its known boundary deficiency).
+* ``order`` is the Taylor order p of lsq and mado. ``fd`` uses 4th-order stencils for
+  p >= 4 and 2nd-order ones otherwise; ``ido`` is the quintic Hermite scheme (4th order)
+  whatever p; ``sph`` has no order.
+* Errors (eq 38): ``sqrt(Σ (g_i − g_ex,i)² / Σ g_ex,i²)`` over all particles
+  (``err_<t>``) and over particles farther than ``re`` from every wall
+  (``err_<t>_interior``). A target a method cannot give is NaN.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import xarray as xr
+
+from mmsph_core import Box, FitError, fit, jitter, lattice
+from mmsph_core.basis import parse_target
+from mmsph_core.fields import make_field
+from mmsph_core.grid import fd_operators, ido_operators
+from mmsph_core.lsq import Operator
+from mmsph_core.neighbors import find_neighbors
+from mmsph_core.sph import NotAvailable, SPH_TARGETS, sph_operators
+from mmsph_core.weights import KERNELS, WEIGHTS
+from pipeline.scene import Param, Scene, VarMeta, at_least, between, greater_than, param_table, register_scene
+
+METHODS = ("fd", "ido", "lsq", "mado", "sph")
+GRID_METHODS = ("fd", "ido")
+IDO_TARGETS = {1: ("f", "fx", "fxx", "fxxx", "lap", "lap_x"),
+               2: ("f", "fx", "fy", "fxx", "fyy", "lap", "fxxx", "fyyy", "fxyy", "fxxy", "lap_x", "lap_y")}
+
+
+def _check_function(v):
+    try:
+        make_field(v, 2)
+    except ValueError as e:
+        return str(e)
+    return None
+
+
+_check_function.allowed = "'sinsin' or 'poly:D'"  # type: ignore[attr-defined]
+
+
+def _check_targets(v):
+    if not v:
+        return "must list at least one target"
+    for t in v:
+        try:
+            parse_target(t, 3)
+        except ValueError as e:
+            return str(e)
+    if len(set(v)) != len(v):
+        return "lists a target twice"
+    return None
+
+
+_check_targets.allowed = "names such as 'fx', 'fxx', 'fxy', 'lap', 'lap_x'"  # type: ignore[attr-defined]
+
+
+def unavailable(method: str, target: str, dim: int, order: int) -> str | None:
+    """Why ``method`` cannot give ``target`` (None if it can)."""
+    try:
+        alpha = parse_target(target, dim)
+    except ValueError as e:
+        return str(e)
+    deg = max(sum(a) for a in alpha)
+    if method == "sph" and target not in SPH_TARGETS(dim):
+        return f"classic SPH gives only {', '.join(SPH_TARGETS(dim))}"
+    if method == "ido" and target not in IDO_TARGETS.get(dim, ()):
+        return f"ido in {dim}-D gives only {', '.join(IDO_TARGETS.get(dim, ())) or 'nothing (1-D and 2-D only)'}"
+    if method in ("lsq", "mado") and deg > order:
+        return f"{method} of order {order} gives derivatives up to order {order}, {target} needs {deg}"
+    return None
+
+
+@register_scene
+class Derivatives(Scene):
+    name = "derivatives"
+    version = "1"
+    params = param_table(
+        Param("method", str, default="lsq", choices=METHODS, doc="derivative operator (Table 1)"),
+        Param("n", int, default=40, check=at_least(2), doc="particles per side (N = n**dim)", units="1"),
+        Param("h", float, default=1.3, check=greater_than(0), doc="smoothing length in particle spacings", units="1"),
+        Param("noise", float, default=0.2, check=between(0.0, 0.5), doc="jitter amplitude as a fraction of the spacing", units="1"),
+        Param("order", int, default=5, check=at_least(1), doc="Taylor order p", units="1"),
+        Param("seed", int, default=0, check=at_least(0), doc="random seed of the jitter (and of poly:D)", units="1"),
+        Param("dim", int, default=2, check=between(1, 3), doc="space dimension", units="1"),
+        Param("function", str, default="sinsin", check=_check_function, doc="test field: sinsin (eq 37) or poly:D"),
+        Param("targets", list, default=["fxx", "lap"], check=_check_targets, sweepable=False, item_type=str,
+              doc="derivatives to compute and score"),
+        Param("support", float, default=3.0, check=greater_than(0), doc="least-squares support radius re / (h dx)", units="1"),
+        Param("weight", str, default="quadratic", choices=tuple(WEIGHTS), doc="least-squares weight function"),
+        Param("fallback", str, default="enlarge", choices=("enlarge", "error"), doc="what to do with ill-conditioned neighbourhoods"),
+        Param("kernel", str, default="cubic", choices=tuple(KERNELS), doc="classic SPH kernel"),
+        Param("solver", str, default="qr", choices=("qr", "cholesky"), doc="least-squares solver"),
+    )
+    share_keys = ("dim", "n", "noise", "seed", "h", "support")
+    conventions = __doc__.split("Conventions (also written to every summary's ``conventions`` attribute):")[1].strip()
+    variables = {
+        "n_particles": VarMeta("1", "number of particles N"),
+        "noise_applied": VarMeta("1", "jitter amplitude actually applied (0: grid methods run on the unperturbed lattice)"),
+        "fit_failed": VarMeta("1", "1 if the operator could not be built (fallback='error' or degenerate), errors are then NaN"),
+        "n_fallback": VarMeta("1", "particles whose support radius was enlarged"),
+        "min_neighbors": VarMeta("1", "smallest neighbour count of a particle"),
+        "mean_neighbors": VarMeta("1", "mean neighbour count per particle"),
+        "max_cond": VarMeta("1", "largest condition number of a scaled least-squares system"),
+        "max_radius_factor": VarMeta("1", "largest radius enlargement factor"),
+        "time_neighbors": VarMeta("s", "wall time of the neighbour search (0 if reused from the previous case)", timing=True),
+        "time_weights": VarMeta("s", "wall time of building the stencils (assembly and solve)", timing=True),
+        "time_apply": VarMeta("s", "wall time of applying the operators", timing=True),
+        "time_total": VarMeta("s", "wall time of the case", timing=True),
+    }
+
+    def error_meta(self, target: str, interior: bool) -> VarMeta:
+        where = "particles farther than re from the walls" if interior else "all particles"
+        return VarMeta("1", f"relative L2 error (eq 38) of {target} over {where}")
+
+    def meta(self, var):
+        if var.startswith("err_"):
+            body = var[4:]
+            interior = body.endswith("_interior")
+            return self.error_meta(body[: -len("_interior")] if interior else body, interior)
+        return super().meta(var)
+
+    def check_case(self, case):
+        if case["method"] == "ido" and case["dim"] == 3:
+            return "method 'ido' exists in 1-D and 2-D only"
+        if case["method"] == "mado" and case["order"] < 2:
+            return "method 'mado' needs order >= 2 (orders 0 and 1 are its data)"
+        return None
+
+    def warnings(self, spec):
+        out = []
+        sweep = spec.sweep if hasattr(spec, "sweep") else {}
+        methods = sweep.get("method", [spec.params.get("method", "lsq")] if hasattr(spec, "params") else [])
+        cases = spec.cases() if hasattr(spec, "cases") else []
+        seen = set()
+        for case in cases:
+            p = case.params if hasattr(case, "params") else case
+            for t in p["targets"]:
+                why = unavailable(p["method"], t, p["dim"], p["order"])
+                key = (p["method"], t, why)
+                if why and key not in seen:
+                    seen.add(key)
+                    out.append(f"{p['method']} cannot give {t} ({why}): err_{t} will be NaN for method={p['method']}")
+        if any(m in GRID_METHODS for m in methods):
+            out.append("fd and ido run on the unperturbed lattice: noise is not applied to them (noise_applied = 0)")
+        return out
+
+    def is_fast(self, case):
+        return case["n"] ** case["dim"] <= 80 * 80
+
+    def expected_order(self, case, variable):
+        m, p = case["method"], case["order"]
+        if not variable.startswith("err_"):
+            return None
+        t = variable[4:].removesuffix("_interior")
+        try:
+            deg = max(sum(a) for a in parse_target(t, case["dim"]))
+        except ValueError:
+            return None
+        if m in ("lsq", "mado"):
+            return p + 1 - deg
+        if m == "fd":
+            return 4 if p >= 4 else 2
+        if m == "ido":
+            return 4
+        return None
+
+    # ---------------------------------------------------------------- run
+    def run(self, case, cache):
+        t_start = time.perf_counter()
+        dim, n, method = case["dim"], case["n"], case["method"]
+        dx = 1.0 / n
+        grid = method in GRID_METHODS
+        noise = 0.0 if grid else case["noise"]
+        key = (dim, n, noise, case["seed"])
+        if cache.get("points_key") != key:
+            pts = lattice(n, dim)
+            if noise > 0:
+                pts = jitter(pts, noise, dx, np.random.default_rng(case["seed"]))
+            cache.clear()
+            cache["points_key"], cache["points"] = key, pts
+        pts = cache["points"]
+        field = make_field(case["function"], dim, case["seed"])
+        re = case["support"] * case["h"] * dx
+        targets = list(case["targets"])
+        possible = [t for t in targets if unavailable(method, t, dim, case["order"]) is None]
+        timings = {"neighbors": 0.0, "weights": 0.0}
+        op: Operator | None = None
+        failed = 0
+        if possible:
+            try:
+                op = self._build(method, pts, possible, case, re, dx, cache)
+                timings.update(op.timings)
+            except FitError:
+                failed = 1
+        t0 = time.perf_counter()
+        results = {}
+        if op is not None:
+            moments = field.moments(pts, op.n_moments) if op.n_moments <= 1 + dim else None
+            if method == "ido" and dim == 2:
+                moments = np.concatenate([field.moments(pts, 3), [field.derivative(pts, (1, 1))]])
+            for t in possible:
+                results[t] = op.apply(t, moments)
+        t_apply = time.perf_counter() - t0
+
+        interior = Box.unit(dim).distance_to_wall(pts) > re
+        data = {}
+        for t in targets:
+            if t in results:
+                exact = field.target(pts, t)
+                got = results[t]
+                data[f"err_{t}"] = _rel_l2(got, exact)
+                data[f"err_{t}_interior"] = _rel_l2(got[interior], exact[interior]) if interior.any() else np.nan
+            else:
+                data[f"err_{t}"] = np.nan
+                data[f"err_{t}_interior"] = np.nan
+        d = op.diagnostics if op is not None else None
+        data.update({
+            "n_particles": len(pts),
+            "noise_applied": noise,
+            "fit_failed": failed,
+            "n_fallback": d.n_fallback if d is not None else 0,
+            "min_neighbors": d.min_neighbors if d is not None else 0,
+            "mean_neighbors": float(d.n_neighbors.mean()) if d is not None else 0.0,
+            "max_cond": d.max_cond if d is not None else np.nan,
+            "max_radius_factor": float(d.radius_factor.max()) if d is not None else np.nan,
+            "time_neighbors": timings["neighbors"],
+            "time_weights": timings["weights"],
+            "time_apply": t_apply,
+            "time_total": time.perf_counter() - t_start,
+        })
+        ds = xr.Dataset({k: ((), v) for k, v in data.items()})
+        for t in targets:
+            why = unavailable(method, t, dim, case["order"])
+            if why:
+                ds[f"err_{t}"].attrs["comment"] = f"NaN: {why}"
+                ds[f"err_{t}_interior"].attrs["comment"] = f"NaN: {why}"
+        return ds
+
+    def _build(self, method, pts, targets, case, re, dx, cache) -> Operator:
+        dim, n = case["dim"], case["n"]
+        if method in ("lsq", "mado"):
+            # lsq and mado on the same cloud and radius share one neighbour search
+            nb_key = ("nb", re)
+            t_nb = 0.0
+            if nb_key not in cache:
+                t0 = time.perf_counter()
+                cache[nb_key] = find_neighbors(pts, radius=re)
+                t_nb = time.perf_counter() - t0
+            op = fit(pts, targets, case["order"], "value" if method == "lsq" else "value+gradient",
+                     radius=re, weight=case["weight"], fallback=case["fallback"], solver=case["solver"],
+                     neighborhood=cache[nb_key], method=method)
+            op.timings["neighbors"] += t_nb  # plus any re-queries of enlarged points inside fit
+            return op
+        if method == "sph":
+            return sph_operators(pts, targets, h=case["h"] * dx, kernel=case["kernel"])
+        t0 = time.perf_counter()
+        if method == "fd":
+            ops = fd_operators(n, dim, targets, order=4 if case["order"] >= 4 else 2, closure="one-sided")
+            n_mom = 1
+        else:
+            ops = ido_operators(n, dim, targets, closure="one-sided")
+            n_mom = 2 if dim == 1 else 4
+        return Operator(method=method, dim=dim, n_moments=n_mom,
+                        matrices={t: A for t, (A, c) in ops.items()},
+                        offsets={t: c for t, (A, c) in ops.items()},
+                        timings={"neighbors": 0.0, "weights": time.perf_counter() - t0})
+
+
+def _rel_l2(got, exact) -> float:
+    den = float(np.sum(exact**2))
+    num = float(np.sum((got - exact) ** 2))
+    if den == 0.0:
+        return float(np.sqrt(num))
+    return float(np.sqrt(num / den))
