@@ -164,6 +164,32 @@ class Neighborhood:
         """Target index of each entry."""
         return np.repeat(np.arange(self.n_targets), self.counts())
 
+    def moved(self, points: np.ndarray, box: Box | None = None) -> "Neighborhood":
+        """The same lists with offsets recomputed for new positions of the same points.
+
+        Valid for lists built with targets = sources; images are re-reflected across the
+        walls their flip masks name. Used with a skin: lists built for ``re + skin`` stay
+        complete for radius ``re`` while no point has moved more than ``skin / 2``.
+        """
+        pts = np.asarray(points, dtype=float)
+        img = pts[self.indices].copy()
+        if np.any(self.flips):
+            if box is None:
+                raise ValueError("lists with mirror images need the box to be moved")
+            lo, hi = np.asarray(box.lo), np.asarray(box.hi)
+            for k in range(self.dim):
+                f_lo = (self.flips >> (2 * k)) & 1 == 1
+                f_hi = (self.flips >> (2 * k + 1)) & 1 == 1
+                img[f_lo, k] = 2 * lo[k] - img[f_lo, k]
+                img[f_hi, k] = 2 * hi[k] - img[f_hi, k]
+        offsets = img - pts[self.rows()]
+        return Neighborhood(self.indptr, self.indices, offsets, self.flips, self.radius, self.n_sources)
+
+    def with_radius(self, radius) -> "Neighborhood":
+        """The same lists with another support radius (entries beyond it get zero weight)."""
+        r = np.broadcast_to(np.asarray(radius, dtype=float), (self.n_targets,)).copy()
+        return Neighborhood(self.indptr, self.indices, self.offsets, self.flips, r, self.n_sources)
+
     def subset(self, targets: np.ndarray) -> "Neighborhood":
         targets = np.asarray(targets)
         starts, stops = self.indptr[targets], self.indptr[targets + 1]

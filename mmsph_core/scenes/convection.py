@@ -1,0 +1,426 @@
+"""Kinematic thermal convection (paper section 6): discretisations of every cell of Table 1.
+
+Box ``0 ≤ x, z ≤ 1`` (the core's axis 1, called ``y`` in target names, is the paper's
+vertical ``z``); prescribed velocity (eq 39) ``u = −U sin πx cos πz``,
+``w = U cos πx sin πz``; ``T = 1`` at ``z = 0``, ``T = 0`` at ``z = 1``, ``∂T/∂x = 0`` at
+``x = 0, 1`` (eq 42); ``T = 1 − z`` at ``t = 0`` (eq 43, corrected).
+
+Semi-discrete forms ``dy/dt = M y + c`` (``y`` the stacked moments):
+
+* Lagrangian, moving particles (column C): ``dT/dt = ∇²T`` (eq 40), ``dx/dt = u`` (41);
+  for ``mado`` (IDO-SPH) also (eqs 44-45)
+  ``dT_x/dt = ∂_x∇²T − (u_x T_x + w_x T_z)``, ``dT_z/dt = ∂_z∇²T − (u_z T_x + w_z T_z)``.
+  ``M`` is rebuilt from the current positions whenever it is asked for a new time.
+* Eulerian, fixed cloud or grid (columns A, B): ``∂T/∂t = ∇²T − u T_x − w T_z``; with
+  gradient moments ``∂T_x/∂t = ∂_x∇²T − (u_x T_x + u T_xx + w_x T_z + w T_xz)`` and
+  ``∂T_z/∂t = ∂_z∇²T − (u_z T_x + u T_xz + w_z T_z + w T_zz)``; IDO on the grid also carries
+  ``T_xz`` with ``∂T_xz/∂t = ∂_xz∇²T − ∂_xz(u T_x + w T_z)``. ``M`` is constant.
+
+Walls are mirror images (:class:`mmsph_core.neighbors.Parity`): Dirichlet plates odd about
+the wall value, insulating side walls even; the gradient moments get the parities the
+symmetry implies (handled by the operators). Because the exact solution is itself
+symmetric under these reflections, the mirror closure loses no order.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..grid import fd_operators, ido_operators
+from ..lsq import fit
+from ..neighbors import Box, Parity, find_neighbors
+from ..points import jitter, lattice
+from ..sph import sph_operators
+from .reference import velocity, velocity_gradient
+
+__all__ = ["T_BOTTOM", "T_TOP", "PARITY_T", "BOX", "advect", "ParticleModel", "GridModel", "MODELS", "simulate", "initial_points",
+           "SimulationError"]
+
+T_BOTTOM, T_TOP = 1.0, 0.0
+BOX = Box.unit(2)
+PARITY_T = Parity({"x-": "even", "x+": "even", "y-": ("odd", T_BOTTOM), "y+": ("odd", T_TOP)})
+GRID_PARITY = {"x-": "even", "x+": "even", "y-": ("odd", T_BOTTOM), "y+": ("odd", T_TOP)}
+
+
+class SimulationError(RuntimeError):
+    """The run went non-finite or otherwise broke; carries a diagnostic dict."""
+
+    def __init__(self, message: str, info: dict):
+        super().__init__(message)
+        self.info = info
+
+
+def _vel(points, U):
+    return np.stack(velocity(points, U, allow_outside=True), axis=1)
+
+
+def advect(points: np.ndarray, t0: float, t1: float, peclet: float, max_cfl: float = 0.02) -> tuple[np.ndarray, int]:
+    """Move particles with ``dx/dt = u`` (eq 41) from t0 to t1 by classic RK4 substeps.
+
+    The substep satisfies ``π U Δt_sub ≤ max_cfl`` (π U is the largest velocity gradient),
+    so the position error per substep is ~``max_cfl⁵/120``. The exact trajectories never
+    cross a wall (the normal velocity vanishes there); a point that the integration
+    puts outside is reflected back, and the number of such points is returned.
+    """
+    dt = t1 - t0
+    if dt == 0 or peclet == 0:
+        return points.copy(), 0
+    nsub = max(1, int(np.ceil(np.pi * peclet * abs(dt) / max_cfl)))
+    h = dt / nsub
+    x = points.copy()
+    for _ in range(nsub):
+        k1 = _vel(x, peclet)
+        k2 = _vel(x + 0.5 * h * k1, peclet)
+        k3 = _vel(x + 0.5 * h * k2, peclet)
+        k4 = _vel(x + h * k3, peclet)
+        x += h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    out = (x < 0) | (x > 1)
+    n_out = int(np.count_nonzero(out.any(axis=1)))
+    if n_out:
+        x = np.where(x < 0, -x, x)
+        x = np.where(x > 1, 2 - x, x)
+    return x, n_out
+
+
+class _Model:
+    """Common bookkeeping: timings, operator cache, wall-flux evaluation."""
+
+    n_moments = 1
+    moving = False
+
+    def __init__(self, peclet: float, radius: float, order: int, weight: str):
+        self.U = float(peclet)
+        self.radius = radius
+        self.order = order
+        self.weight = weight
+        self.timings = {"neighbors": 0.0, "weights": 0.0, "advect": 0.0}
+        self.n_refits = 0
+        self.n_clipped = 0
+        self.n_fallback_max = 0
+        self.min_neighbors = np.iinfo(np.int64).max
+        self.max_cond = 0.0
+
+    def _record(self, op):
+        d = op.diagnostics
+        if d is not None and len(d.n_neighbors):
+            self.n_fallback_max = max(self.n_fallback_max, d.n_fallback)
+            self.min_neighbors = min(self.min_neighbors, d.min_neighbors)
+            self.max_cond = max(self.max_cond, d.max_cond)
+        for k, v in op.timings.items():
+            self.timings[k] = self.timings.get(k, 0.0) + v
+        self.n_refits += 1
+
+    def nusselt(self, t: float, y: np.ndarray, n_wall: int) -> tuple[float, float]:
+        """``(nu_top, nu_bot)``: −mean over x of ∂T/∂z on each plate.
+
+        ∂T/∂z at ``n_wall`` points ``x_k = (k + ½)/n_wall`` of each plate from an
+        unanchored least-squares fit of order ``order`` through the particle data (values;
+        values and gradients for the multi-moment methods) with the mirror images; the
+        mean is the midpoint rule (exact for the wall profile's cosine series up to
+        ``2 n_wall − 1`` modes).
+        """
+        pts = self.positions(t)
+        xs = (np.arange(n_wall) + 0.5) / n_wall
+        wall = np.concatenate([np.c_[xs, np.ones(n_wall)], np.c_[xs, np.zeros(n_wall)]])
+        multi = self.n_moments >= 3
+        op = fit(pts, ["fy"], max(self.order, 2), "value+gradient" if multi else "value",
+                 radius=self.radius, weight=self.weight, target_points=wall, box=BOX, parity=PARITY_T)
+        g = op.apply("fy", y[: (3 if multi else 1) * len(pts)])
+        return float(-g[:n_wall].mean()), float(-g[n_wall:].mean())
+
+    def check_finite(self, t, y):
+        if np.all(np.isfinite(y)):
+            return
+        N = len(self.positions(t))
+        bad = int(np.flatnonzero(~np.isfinite(y))[0])
+        info = {"time": t, "particle": bad % N, "moment": bad // N}
+        info.update(self.point_diagnostics(bad % N))
+        raise SimulationError(
+            f"non-finite state at t = {t:.6g}: first particle {info['particle']} (moment {info['moment']})"
+            f" with {info.get('neighbors', '?')} neighbours, cond = {info.get('cond', float('nan')):.3g}", info)
+
+    def point_diagnostics(self, i):
+        return {}
+
+
+class ParticleModel(_Model):
+    """``lsq`` (LSQ-SPH / LSQ-FD), ``mado`` (IDO-SPH / MADO) or ``sph`` on a particle cloud.
+
+    Parameters
+    ----------
+    method : ``"lsq"``, ``"mado"`` or ``"sph"``
+    points : (N, 2) initial positions
+    peclet : U of eq 39
+    radius : least-squares support radius ``re`` (absolute)
+    h : SPH smoothing length (absolute; the kernel support is 2h)
+    order : Taylor order p of the least-squares fits
+    moving : True for the Lagrangian form (column C), False for the fixed cloud (column B)
+    skin : extra search radius; neighbour lists are reused until some particle has moved
+        farther than ``skin / 2`` since they were built (0: rebuild at every refit)
+    """
+
+    def __init__(self, method, points, peclet, radius, h, order=4, weight="quadratic", kernel="cubic",
+                 moving=True, skin=0.0, max_cfl=0.02):
+        super().__init__(peclet, radius, order, weight)
+        if method not in ("lsq", "mado", "sph"):
+            raise ValueError(f"unknown particle method {method!r}; allowed: lsq, mado, sph")
+        self.method = method
+        self.h = h
+        self.kernel = kernel
+        self.moving = bool(moving)
+        self.skin = float(skin)
+        self.max_cfl = max_cfl
+        self.n_moments = 3 if method == "mado" else 1
+        self._t = 0.0
+        self._x = np.array(points, dtype=float)
+        self._cache = {}  # t -> (points, M, c, ops)
+        self._nb = None
+        self._nb_ref = None
+        self.n_neighbor_builds = 0
+
+    # positions -------------------------------------------------------------
+    def positions(self, t: float) -> np.ndarray:
+        if t in self._cache:
+            return self._cache[t][0]
+        if not self.moving or t == self._t:
+            return self._x
+        t0 = time.perf_counter()
+        x, n_out = advect(self._x, self._t, t, self.U, self.max_cfl)
+        self.timings["advect"] += time.perf_counter() - t0
+        self.n_clipped += n_out
+        self._x, self._t = x, t
+        return x
+
+    def initial_state(self) -> np.ndarray:
+        z = self._x[:, 1]
+        T = T_BOTTOM + (T_TOP - T_BOTTOM) * z
+        if self.n_moments == 1:
+            return T
+        return np.concatenate([T, np.zeros_like(z), np.full_like(z, T_TOP - T_BOTTOM)])
+
+    # operators -------------------------------------------------------------
+    def _neighborhood(self, pts):
+        """Neighbour lists within ``radius + skin``, reused while displacements stay below skin/2."""
+        if self.skin <= 0:
+            return None
+        if self._nb is not None:
+            disp = np.max(np.linalg.norm(pts - self._nb_ref, axis=1))
+            if disp < 0.5 * self.skin:
+                return self._nb.moved(pts, BOX).with_radius(self.radius)
+        t0 = time.perf_counter()
+        self._nb = find_neighbors(pts, radius=self.radius + self.skin, box=BOX, mirror=True)
+        self._nb_ref = pts.copy()
+        self.n_neighbor_builds += 1
+        self.timings["neighbors"] += time.perf_counter() - t0
+        return self._nb.with_radius(self.radius)
+
+    def _fit(self, pts, targets):
+        if self.method == "sph":
+            return sph_operators(pts, [t for t in targets if t in ("lap", "fx", "fy")], h=self.h,
+                                 kernel=self.kernel, box=BOX, parity=PARITY_T)
+        sampling = "value+gradient" if self.method == "mado" else "value"
+        nb = self._neighborhood(pts)
+        return fit(pts, targets, self.order, sampling, radius=self.radius, weight=self.weight, box=BOX,
+                   parity=PARITY_T, neighborhood=nb, method=self.method)
+
+    def _targets(self):
+        if self.method == "mado":
+            return ["lap", "lap_x", "lap_y"] if self.moving else ["lap", "lap_x", "lap_y", "fxx", "fxy", "fyy"]
+        return ["lap"] if self.moving else ["lap", "fx", "fy"]
+
+    def operator(self, t: float):
+        """``(M, c)`` of the semi-discrete system at time t (positions advected to t)."""
+        if t in self._cache:
+            return self._cache[t][1], self._cache[t][2]
+        if not self.moving and self._cache:
+            (entry,) = self._cache.values()
+            return entry[1], entry[2]
+        pts = self.positions(t)
+        op = self._fit(pts, self._targets())
+        self._record(op)
+        M, c = self._assemble(pts, op)
+        if self.moving and self._cache:
+            # keep only the latest earlier time (explicit steppers ask for t and t + dt)
+            last = max(self._cache)
+            self._cache = {last: self._cache[last]}
+        self._cache[t] = (pts, M, c, op)
+        self._last_op = op
+        return M, c
+
+    def _assemble(self, pts, op):
+        N = len(pts)
+        U = self.U
+        if self.method != "mado":
+            M = op.matrices["lap"]
+            c = op.offsets["lap"].copy()
+            if not self.moving:
+                u, w = velocity(pts, U, allow_outside=True)
+                M = M - sp.diags(u) @ op.matrices["fx"] - sp.diags(w) @ op.matrices["fy"]
+                c = c - u * op.offsets["fx"] - w * op.offsets["fy"]
+            return M.tocsr(), c
+        ux, uz, wx, wz = velocity_gradient(pts, U, allow_outside=True)
+        Z = sp.csr_matrix((N, N))
+        L, Lx, Lz = (op.matrices[k] for k in ("lap", "lap_x", "lap_y"))
+        cL, cLx, cLz = (op.offsets[k] for k in ("lap", "lap_x", "lap_y"))
+        # rows: d/dt (T, Tx, Tz); the velocity-gradient terms act on the moments (eqs 44-45)
+        G = sp.bmat([[Z, Z, Z], [Z, -sp.diags(ux), -sp.diags(wx)], [Z, -sp.diags(uz), -sp.diags(wz)]])
+        M = sp.vstack([L, Lx, Lz]) + G
+        c = np.concatenate([cL, cLx, cLz])
+        if not self.moving:
+            u, w = velocity(pts, U, allow_outside=True)
+            Du, Dw = sp.diags(u), sp.diags(w)
+            Fxx, Fxy, Fyy = (op.matrices[k] for k in ("fxx", "fxy", "fyy"))
+            cxx, cxy, cyy = (op.offsets[k] for k in ("fxx", "fxy", "fyy"))
+            top = sp.hstack([Z, Du, Dw])
+            mid = Du @ Fxx + Dw @ Fxy
+            bot = Du @ Fxy + Dw @ Fyy
+            M = M - sp.vstack([top, mid, bot])
+            c = c - np.concatenate([np.zeros(N), u * cxx + w * cxy, u * cxy + w * cyy])
+        return M.tocsr(), c
+
+    def laplacian(self, t: float, y: np.ndarray) -> np.ndarray:
+        """∇²T at the particles at time t (uses the operator of that time)."""
+        self.operator(t)
+        op = self._cache[t][3] if t in self._cache else next(iter(self._cache.values()))[3]
+        return op.apply("lap", y[: self.n_moments * len(self.positions(t))])
+
+    def point_diagnostics(self, i):
+        op = getattr(self, "_last_op", None)
+        if op is None or op.diagnostics is None:
+            return {}
+        return {"neighbors": int(op.diagnostics.n_neighbors[i]), "cond": float(op.diagnostics.cond[i])}
+
+
+class GridModel(_Model):
+    """``fd`` (4th-order central differences) or ``ido`` (moments T, T_x, T_z, T_xz) on the lattice,
+    Eulerian, mirror closure (column A of Table 1)."""
+
+    moving = False
+
+    def __init__(self, method, n, peclet, radius, order=4, fd_order=4):
+        super().__init__(peclet, radius, order, "quadratic")
+        if method not in ("fd", "ido"):
+            raise ValueError(f"unknown grid method {method!r}; allowed: fd, ido")
+        self.method = method
+        self.n = n
+        self.fd_order = fd_order
+        self._x = lattice(n, 2)
+        self.n_moments = 1 if method == "fd" else 4
+        self._M = None
+
+    def positions(self, t):
+        return self._x
+
+    def initial_state(self):
+        z = self._x[:, 1]
+        T = T_BOTTOM + (T_TOP - T_BOTTOM) * z
+        if self.method == "fd":
+            return T
+        N = len(z)
+        return np.concatenate([T, np.zeros(N), np.full(N, T_TOP - T_BOTTOM), np.zeros(N)])
+
+    def operator(self, t):
+        if self._M is not None:
+            return self._M
+        t0 = time.perf_counter()
+        pts = self._x
+        N = len(pts)
+        U = self.U
+        u, w = velocity(pts, U)
+        Du, Dw = sp.diags(u), sp.diags(w)
+        if self.method == "fd":
+            ops = fd_operators(self.n, 2, ["lap", "fx", "fy"], order=self.fd_order, closure="mirror", parity=GRID_PARITY)
+            (L, cL), (Fx, cx), (Fy, cy) = ops["lap"], ops["fx"], ops["fy"]
+            M = L - Du @ Fx - Dw @ Fy
+            c = cL - u * cx - w * cy
+            self._ops = ops
+        else:
+            names = ["lap", "lap_x", "lap_y", "lap_xy", "fxx", "fyy", "fxxy", "fxyy"]
+            ops = ido_operators(self.n, 2, names, closure="mirror", parity=GRID_PARITY)
+            A = {k: ops[k][0] for k in names}
+            C = {k: ops[k][1] for k in names}
+            ux, uz, wx, wz = velocity_gradient(pts, U)
+            x, z = np.pi * pts[:, 0], np.pi * pts[:, 1]
+            uxz = np.pi**2 * U * np.cos(x) * np.sin(z)   # ∂²u/∂x∂z
+            wxz = -np.pi**2 * U * np.sin(x) * np.cos(z)  # ∂²w/∂x∂z
+            d = sp.diags
+            Z = sp.csr_matrix((N, N))
+            # moment selectors (N x 4N)
+            sel = [sp.hstack([Z] * k + [sp.identity(N)] + [Z] * (3 - k)).tocsr() for k in range(4)]
+            Tx, Tz, Txz = sel[1], sel[2], sel[3]
+            rows = [
+                A["lap"] - d(u) @ Tx - d(w) @ Tz,
+                A["lap_x"] - (d(ux) @ Tx + d(u) @ A["fxx"] + d(wx) @ Tz + d(w) @ Txz),
+                A["lap_y"] - (d(uz) @ Tx + d(u) @ Txz + d(wz) @ Tz + d(w) @ A["fyy"]),
+                A["lap_xy"] - (d(uxz) @ Tx + d(ux) @ Txz + d(uz) @ A["fxx"] + d(u) @ A["fxxy"]
+                               + d(wxz) @ Tz + d(wx) @ A["fyy"] + d(wz) @ Txz + d(w) @ A["fxyy"]),
+            ]
+            consts = [
+                C["lap"],
+                C["lap_x"] - u * C["fxx"],
+                C["lap_y"] - w * C["fyy"],
+                C["lap_xy"] - (uz * C["fxx"] + u * C["fxxy"] + wx * C["fyy"] + w * C["fxyy"]),
+            ]
+            M = sp.vstack(rows)
+            c = np.concatenate(consts)
+            self._ops = ops
+        self.timings["weights"] += time.perf_counter() - t0
+        self.n_refits += 1
+        self._M = (M.tocsr(), c)
+        return self._M
+
+    def laplacian(self, t, y):
+        self.operator(t)
+        A, c = self._ops["lap"]
+        return A @ y + c
+
+
+MODELS = ("fd", "ido", "lsq", "mado", "sph")
+
+
+def initial_points(n: int, noise: float, seed: int) -> np.ndarray:
+    """Cell-centred lattice of n² particles, optionally jittered (fraction ``noise`` of dx)."""
+    pts = lattice(n, 2)
+    if noise > 0:
+        pts = jitter(pts, noise, 1.0 / n, np.random.default_rng(seed))
+    return pts
+
+
+def simulate(model, stepper, dt: float, output_times, on_output, max_steps: int = 10_000_000):
+    """March ``model`` with ``stepper`` to each output time, calling ``on_output(t, y)`` there.
+
+    Between outputs the step is ``Δt_out / ceil(Δt_out / dt)`` (never above ``dt``), so
+    every output time is hit exactly. A non-finite state raises :class:`SimulationError`
+    with the time, the first bad particle and its neighbourhood diagnostics; outputs
+    already delivered stay delivered.
+
+    Returns
+    -------
+    int : number of steps taken
+    """
+    if not np.isfinite(dt) or dt <= 0:
+        raise ValueError(f"dt must be finite and > 0, got {dt}")
+    times = [float(t) for t in output_times]
+    if any(b < a for a, b in zip(times, times[1:])) or (times and times[0] < 0):
+        raise ValueError(f"output_times must be >= 0 and increasing, got {times}")
+    y = model.initial_state()
+    t = 0.0
+    steps = 0
+    stepper.reset()
+    for t_out in times:
+        span = t_out - t
+        if span > 0:
+            k = int(np.ceil(span / dt - 1e-9))
+            h = span / k
+            for i in range(k):
+                t_next = t_out if i == k - 1 else t + h
+                y = stepper.step(model, t, t_next - t, y)
+                t = t_next
+                steps += 1
+                model.check_finite(t, y)
+                if steps > max_steps:
+                    raise SimulationError(f"more than {max_steps} steps", {"time": t})
+        on_output(t, y)
+    return steps

@@ -1,0 +1,601 @@
+"""Accurate reference solution of the kinematic thermal-convection problem (paper section 6).
+
+Problem (nondimensional, diffusivity 1, box ``0 <= x <= 1``, ``0 <= z <= 1``):
+
+* prescribed steady, divergence-free, clockwise velocity (eq. 39)
+  ``u = -U sin(pi x) cos(pi z)``, ``w = U cos(pi x) sin(pi z)``, with ``U`` the Peclet number;
+* advection-diffusion, Lagrangian form ``DT/Dt = lap T`` (eq. 40), Eulerian form (eq. 1)
+  ``dT/dt + u dT/dx + w dT/dz = lap T``;
+* boundary conditions (eq. 42) ``T = 1`` at ``z = 0``, ``T = 0`` at ``z = 1``,
+  ``dT/dx = 0`` at ``x = 0, 1``;
+* initial condition (eq. 43, corrected to be linear) ``T = 1 - z``.
+
+Method
+------
+Galerkin expansion ``T = 1 - z + theta``,
+``theta = sum_{m=0}^{M-1} sum_{n=1}^{N} a_mn(t) cos(m pi x) sin(n pi z)``,
+which satisfies every boundary condition exactly. With ``C_k = cos(k pi x)`` and
+``S_k = sin(k pi z)`` (``C_{-1} = C_1``, ``S_0 = 0``) the advection of one basis function is
+exactly a combination of its four diagonal neighbours (the triads)::
+
+    u . grad(C_m S_n) = (pi U / 4) [ (m + n) C_{m-1} S_{n+1} + (m - n) C_{m-1} S_{n-1}
+                                   + (n - m) C_{m+1} S_{n+1} - (m + n) C_{m+1} S_{n-1} ]
+
+and the advection of the base state gives the forcing ``-u . grad(1 - z) = w = U C_1 S_1``.
+Dropping the modes outside the truncation (the Galerkin projection, the basis being
+orthogonal) gives ``da/dt = L a + b`` with the constant sparse matrix
+``L = -pi^2 diag(m^2 + n^2) - A`` and ``b = U e_(1,1)``. Hence, with ``a(0) = 0``,
+
+    a_s = -L^{-1} b,        a(t) = a_s + expm(t L) (0 - a_s).
+
+The steady state is one sparse LU solve (plus one step of iterative refinement); the
+transient is the action of the matrix exponential (Al-Mohy & Higham's truncated Taylor
+method, ``scipy.sparse.linalg.expm_multiply``) marched from checkpoint to checkpoint, so
+several output times cost about as much as the latest one (cost ~ ``||L||_1 t`` sparse
+products, ``||L||_1 ~ 2 pi^2 K^2``). Contour-integral / rational approximations of
+``exp`` were considered and rejected: the numerical range of ``L`` only lies inside the
+parabola ``|Im z| <= U sqrt(-Re z)`` and the spectrum really is strongly oscillatory
+(measured ``max |Im lambda| = 7.6e4`` against ``max |Re lambda| = 8.9e4`` at U = 400),
+so a contour enclosing it needs ``O(t U^2)`` complex solves; dense diagonalisation is
+ill-conditioned (``L`` is far from normal) and costs ``O((MN)^3)``.
+
+Exact properties used
+---------------------
+* Symmetry: the flow is invariant under the half-turn ``(x, z) -> (1 - x, 1 - z)`` and so
+  is the problem under ``T -> 1 - T`` of the rotated field. Hence ``a_mn = 0`` whenever
+  ``m + n`` is odd, for all t (the triads conserve the parity of ``m + n``; the forcing
+  is at ``(1, 1)``). The solver works in the even subspace by default (half the unknowns);
+  consequently the mean temperature is exactly ``1/2`` and the two Nusselt numbers are
+  equal at every time, not only at steady state.
+* Energy: the Galerkin advection matrix is skew in the ``L2`` inner product (``u.n = 0``
+  on the walls, ``div u = 0``), so ``||a(t) - a_s||_2`` (weighted) never grows and
+  decays at least like ``exp(-pi^2 t)``. Once it is below ``1e-18`` the transient is
+  dropped and every later time returns the steady state.
+
+Mode rule (``modes=None``)
+--------------------------
+``M = ceil(3.7 sqrt(U)) + 6`` cosine modes, ``N = ceil(4.0 sqrt(U)) + 6`` sine modes
+(e.g. U = 0 -> (6, 6), 10 -> (18, 19), 100 -> (43, 46), 400 -> (80, 86),
+1000 -> (124, 133)). Measured on the steady state for 1 <= U <= 2000: the last retained
+coefficients fall below ``1e-14 max|a|`` once ``M >= 3.7 sqrt(U) + 4`` and
+``N >= 4.0 sqrt(U) + 4`` (thermal layers are ``O(U^-1/2)`` thick; the z direction, with
+the plate boundary layers, needs slightly more modes; the decay is faster than
+exponential). The transient (measured at U = 100, 400, 1000 for 5e-4 <= t <= 0.06)
+never needs more than the steady state plus one mode. The
+rule is checked a posteriori: if the steady tail (:meth:`ConvectionReference.truncation_tail`)
+exceeds ``1e-13``, both counts grow by 20 % until it does not. Nusselt numbers are then
+converged to ~1e-14 relative (far better than the 1e-10 aimed at), ``T`` pointwise to
+~1e-13 and ``lapT`` to ~1e-11 relative (tested against ``1.5 M, 1.5 N``).
+"""
+from __future__ import annotations
+
+from numbers import Integral, Real
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+__all__ = ["ConvectionReference", "velocity", "velocity_gradient", "galerkin_system",
+           "auto_modes", "FIELDS"]
+
+#: Field names accepted by :meth:`ConvectionReference.evaluate`.
+FIELDS = ("T", "Tx", "Tz", "lapT", "lapT_x", "lapT_z")
+
+_TAIL_OK = 1e-13      # a-posteriori acceptance of the automatic truncation
+_SETTLED = 1e-18      # weighted L2 norm of a(t) - a_s below which the transient is dropped
+_CHUNK = 0.05         # marching interval when looking for the settling time
+_MAX_CHECKPOINTS = 64
+_EVAL_BLOCK = 8192    # points per block in evaluate (bounds memory to block * max(M, N))
+
+
+# ----------------------------------------------------------------------------- validation
+def _check_peclet(peclet) -> float:
+    if isinstance(peclet, bool) or not isinstance(peclet, Real):
+        raise ValueError(f"peclet must be a finite real number >= 0, got {peclet!r}")
+    u = float(peclet)
+    if not np.isfinite(u) or u < 0:
+        raise ValueError(f"peclet must be a finite real number >= 0, got {peclet!r}")
+    return u
+
+
+def _check_points(points, allow_outside: bool = False) -> np.ndarray:
+    pts = np.asarray(points, dtype=float)
+    if pts.ndim != 2 or pts.shape[1] != 2:
+        raise ValueError(f"points must have shape (N, 2) with columns (x, z), got shape {pts.shape}")
+    if not np.all(np.isfinite(pts)):
+        bad = pts[~np.all(np.isfinite(pts), axis=1)][0]
+        raise ValueError(f"points must be finite, got the point {tuple(bad)}")
+    if not allow_outside:
+        out = np.any((pts < 0.0) | (pts > 1.0), axis=1)
+        if np.any(out):
+            i = int(np.flatnonzero(out)[0])
+            raise ValueError(
+                f"points must lie in the box 0 <= x <= 1, 0 <= z <= 1; point {i} is "
+                f"(x, z) = ({pts[i, 0]!r}, {pts[i, 1]!r}) ({int(out.sum())} points outside)")
+    return pts
+
+
+def _check_times(t) -> tuple[np.ndarray, bool]:
+    arr = np.asarray(t, dtype=float)
+    if arr.ndim > 1:
+        raise ValueError(f"t must be a scalar or a 1-D array of times, got shape {arr.shape}")
+    flat = np.atleast_1d(arr)
+    bad = np.isnan(flat) | (flat < 0)
+    if np.any(bad):
+        raise ValueError(f"times must be >= 0 (np.inf = steady state), got t = {flat[bad][0]!r}")
+    return flat, arr.ndim == 0
+
+
+def _check_fields(fields) -> tuple[str, ...]:
+    if isinstance(fields, str):
+        fields = (fields,)
+    fields = tuple(fields)
+    for f in fields:
+        if f not in FIELDS:
+            raise ValueError(f"unknown field {f!r}; allowed fields are {FIELDS}")
+    return fields
+
+
+def auto_modes(peclet: float) -> tuple[int, int]:
+    """Truncation ``(M, N)`` chosen for a Peclet number when ``modes=None``.
+
+    ``M = ceil(3.7 sqrt(U)) + 6``, ``N = ceil(4.0 sqrt(U)) + 6``: the measured counts at
+    which the steady coefficients' tail drops below ``1e-14`` of their maximum, plus two
+    (see the module docstring).
+
+    Parameters
+    ----------
+    peclet : float
+        Velocity amplitude ``U >= 0`` of eq. 39.
+
+    Returns
+    -------
+    (int, int)
+        ``M`` cosine modes (``m = 0..M-1``) in x, ``N`` sine modes (``n = 1..N``) in z.
+    """
+    r = np.sqrt(_check_peclet(peclet))
+    return int(np.ceil(3.7 * r)) + 6, int(np.ceil(4.0 * r)) + 6
+
+
+# ----------------------------------------------------------------------------- velocity
+def velocity(points: np.ndarray, peclet: float, allow_outside: bool = False
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """Prescribed cellular velocity of eq. 39.
+
+    ``u = -U sin(pi x) cos(pi z)``, ``w = U cos(pi x) sin(pi z)`` with ``U = peclet``:
+    divergence-free, clockwise (rising at ``x < 1/2``), ``u = 0`` on ``x = 0, 1`` and
+    ``w = 0`` on ``z = 0, 1``, ``max |(u, w)| = U``.
+
+    Parameters
+    ----------
+    points : ndarray, shape (N, 2)
+        Columns ``(x, z)`` in the box ``[0, 1]^2``.
+    peclet : float
+        ``U >= 0``, finite.
+    allow_outside : bool, optional
+        Accept points outside the box (e.g. mirror images for wall boundary conditions).
+        The formula's extension is odd in ``u`` / even in ``w`` across ``x = 0, 1`` and even
+        in ``u`` / odd in ``w`` across ``z = 0, 1``, i.e. exactly the mirrored velocity.
+
+    Returns
+    -------
+    u, w : ndarray, shape (N,)
+
+    Raises
+    ------
+    ValueError
+        Negative or non-finite ``peclet``; points of wrong shape, non-finite or outside the box.
+    """
+    U = _check_peclet(peclet)
+    p = _check_points(points, allow_outside)
+    x, z = np.pi * p[:, 0], np.pi * p[:, 1]
+    return -U * np.sin(x) * np.cos(z), U * np.cos(x) * np.sin(z)
+
+
+def velocity_gradient(points: np.ndarray, peclet: float, allow_outside: bool = False
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Gradient of the velocity of eq. 39 (used by the multi-moment eqs. 44-45).
+
+    ``u_x = -pi U cos(pi x) cos(pi z)``, ``u_z = pi U sin(pi x) sin(pi z)``,
+    ``w_x = -pi U sin(pi x) sin(pi z)``, ``w_z = pi U cos(pi x) cos(pi z)``
+    (so ``u_x + w_z = 0``).
+
+    Parameters
+    ----------
+    points : ndarray, shape (N, 2)
+        Columns ``(x, z)`` in the box ``[0, 1]^2``.
+    peclet : float
+        ``U >= 0``, finite.
+    allow_outside : bool, optional
+        Accept points outside the box (see :func:`velocity`).
+
+    Returns
+    -------
+    ux, uz, wx, wz : ndarray, shape (N,)
+
+    Raises
+    ------
+    ValueError
+        Negative or non-finite ``peclet``; points of wrong shape, non-finite or outside the box.
+    """
+    U = _check_peclet(peclet)
+    p = _check_points(points, allow_outside)
+    x, z = np.pi * p[:, 0], np.pi * p[:, 1]
+    cc = np.pi * U * np.cos(x) * np.cos(z)
+    ss = np.pi * U * np.sin(x) * np.sin(z)
+    return -cc, ss, -ss, cc
+
+
+# ----------------------------------------------------------------------------- operator
+def _triads(m: np.ndarray, n: np.ndarray):
+    """Targets and coefficients (per unit ``pi U / 4``) of ``u . grad(C_m S_n)``.
+
+    Returns a list of ``(m_target, n_target, coefficient)`` arrays, one entry per
+    neighbour; ``C_{-1} = C_1`` is folded in, ``S_0 = 0`` targets are kept (callers drop
+    them with the other out-of-range targets).
+    """
+    return [(np.abs(m - 1), n + 1, (m + n).astype(float)),
+            (np.abs(m - 1), n - 1, (m - n).astype(float)),
+            (m + 1, n + 1, (n - m).astype(float)),
+            (m + 1, n - 1, -(m + n).astype(float))]
+
+
+def galerkin_system(peclet: float, M: int, N: int, reduce_symmetry: bool = True):
+    """Sparse Galerkin system ``da/dt = L a + b`` of eq. 40 in the basis ``cos(m pi x) sin(n pi z)``.
+
+    ``L = -pi^2 diag(m^2 + n^2) - A`` with ``A`` the projection of ``u . grad`` (triad
+    formula in the module docstring, velocity eq. 39) and ``b = U e_(1,1)`` the advection
+    of the base state ``1 - z`` (eq. 43); the basis satisfies the BCs of eq. 42. Modes ``0 <= m < M``, ``1 <= n <= N``; with
+    ``reduce_symmetry`` only those with ``m + n`` even (an exactly invariant subspace that
+    contains ``b`` and ``a(0) = 0``).
+
+    Parameters
+    ----------
+    peclet : float
+        ``U >= 0``.
+    M, N : int
+        Truncation, ``M >= 2``, ``N >= 1``.
+    reduce_symmetry : bool, optional
+        Keep only the ``m + n`` even modes (default) or all ``M N`` modes.
+
+    Returns
+    -------
+    L : scipy.sparse.csc_matrix, shape (K, K)
+    b : ndarray, shape (K,)
+    m, n : ndarray of int, shape (K,)
+        Wavenumbers of the unknowns, ordered by ``m`` then ``n``.
+
+    Raises
+    ------
+    ValueError
+        Negative or non-finite ``peclet``; ``M < 2`` or ``N < 1``.
+    """
+    U = _check_peclet(peclet)
+    if M < 2 or N < 1:
+        raise ValueError(f"modes need M >= 2 cosine modes and N >= 1 sine modes, got (M, N) = ({M}, {N})")
+    mm, nn = np.meshgrid(np.arange(M), np.arange(1, N + 1), indexing="ij")
+    keep = ((mm + nn) % 2 == 0) if reduce_symmetry else np.ones(mm.shape, dtype=bool)
+    m, n = mm[keep], nn[keep]
+    k = m.size
+    index = np.full((M + 1, N + 2), -1, dtype=np.int64)   # padded: out-of-range -> -1
+    index[m, n] = np.arange(k)
+    rows, cols, vals = [np.arange(k)], [np.arange(k)], [-np.pi ** 2 * (m ** 2 + n ** 2)]
+    scale = np.pi * U / 4.0
+    if U > 0:
+        for mt, nt, c in _triads(m, n):
+            tgt = index[np.minimum(mt, M), nt]          # n - 1 >= 0 and n + 1 <= N + 1 always
+            ok = (tgt >= 0) & (c != 0)
+            rows.append(tgt[ok])
+            cols.append(np.flatnonzero(ok))
+            vals.append(-scale * c[ok])
+    L = sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                      shape=(k, k))
+    L.sum_duplicates()
+    b = np.zeros(k)
+    b[index[1, 1]] = U
+    return L, b, m, n
+
+
+def _expm_march(L, traceL, e0: np.ndarray, dt: float) -> np.ndarray:
+    """``expm(dt L) e0`` (``dt`` finite, ``>= 0``)."""
+    if dt == 0.0 or not np.any(e0):
+        return e0.copy()
+    return spla.expm_multiply(L * dt, e0, traceA=traceL * dt)
+
+
+# ----------------------------------------------------------------------------- the class
+class ConvectionReference:
+    """Spectral-Galerkin reference solution of kinematic thermal convection (eqs. 39-43).
+
+    ``T(x, z, t) = 1 - z + sum_{m<M, 1<=n<=N} a_mn(t) cos(m pi x) sin(n pi z)`` solves
+    ``dT/dt + u . grad T = lap T`` (eq. 1/40) with the velocity of eq. 39, ``T = 1`` at
+    ``z = 0``, ``T = 0`` at ``z = 1``, ``dT/dx = 0`` at ``x = 0, 1`` (eq. 42) and
+    ``T(t=0) = 1 - z`` (eq. 43). The coefficients are ``a(t) = a_s + expm(t L)(-a_s)``,
+    ``a_s = -L^{-1} b`` (see the module docstring for ``L``, ``b``, the method, the
+    symmetry and the mode rule).
+
+    Parameters
+    ----------
+    peclet : float
+        Velocity amplitude ``U >= 0`` (finite).
+    modes : int or (int, int) or None, optional
+        Truncation ``K`` (``M = N = K``) or ``(M, N)`` (cosine modes ``m = 0..M-1`` in x,
+        sine modes ``n = 1..N`` in z), ``M >= 2``, ``N >= 1``. ``None`` (default):
+        :func:`auto_modes`, ``M = ceil(3.7 sqrt(U)) + 6``, ``N = ceil(4.0 sqrt(U)) + 6``,
+        enlarged by 20 % steps while the steady tail exceeds ``1e-13`` (Nusselt numbers
+        then converged to ~1e-14, see the module docstring).
+    reduce_symmetry : bool, optional
+        Solve in the exactly invariant subspace ``m + n`` even (default, half the cost).
+        ``False`` solves the full system (for checking the symmetry).
+
+    Attributes
+    ----------
+    peclet : float
+    modes : (int, int)
+        ``(M, N)``.
+    operator : scipy.sparse.csc_matrix
+        ``L``. Unknown ``i`` is the mode ``(mode_m[i], mode_n[i])``.
+    forcing : ndarray
+        ``b``.
+    mode_m, mode_n : ndarray of int
+    steady : ndarray
+        ``a_s`` on the unknowns.
+
+    Raises
+    ------
+    ValueError
+        Negative or non-finite ``peclet``; invalid ``modes``.
+    """
+
+    def __init__(self, peclet: float, modes: int | tuple[int, int] | None = None,
+                 reduce_symmetry: bool = True):
+        self.peclet = _check_peclet(peclet)
+        auto = modes is None
+        if auto:
+            M, N = auto_modes(self.peclet)
+        elif isinstance(modes, Integral) and not isinstance(modes, bool):
+            M = N = int(modes)
+        elif (isinstance(modes, (tuple, list)) and len(modes) == 2
+              and all(isinstance(v, Integral) and not isinstance(v, bool) for v in modes)):
+            M, N = int(modes[0]), int(modes[1])
+        else:
+            raise ValueError(f"modes must be None, an int K or a pair (M, N) of ints, got {modes!r}")
+        self.reduce_symmetry = bool(reduce_symmetry)
+        while True:
+            self._build(M, N)
+            if not auto or self.truncation_tail(np.inf) <= _TAIL_OK:
+                break
+            M, N = int(np.ceil(1.2 * M)), int(np.ceil(1.2 * N))   # safety net of the rule
+
+    def _build(self, M: int, N: int) -> None:
+        self.modes = (M, N)
+        L, b, m, n = galerkin_system(self.peclet, M, N, self.reduce_symmetry)
+        self.operator, self.forcing, self.mode_m, self.mode_n = L, b, m, n
+        self._trace = float(L.diagonal().sum())
+        # L2 weights <phi, phi> of the basis functions: 1/2 for m = 0, 1/4 otherwise
+        self._w = np.where(m == 0, 0.5, 0.25)
+        if self.peclet == 0.0:
+            a_s = np.zeros_like(b)
+        else:
+            lu = spla.splu(L)
+            a_s = lu.solve(-b)
+            a_s += lu.solve(-b - L @ a_s)          # one step of iterative refinement
+        self.steady = a_s
+        e0 = -a_s                                   # a(0) = 0
+        self._checkpoints: list[tuple[float, np.ndarray]] = [(0.0, e0)]
+        self._t_settled = 0.0 if self._norm(e0) <= _SETTLED else np.inf
+
+    # -- helpers ---------------------------------------------------------------------
+    def _norm(self, e: np.ndarray) -> float:
+        """L2 norm over the box of the field with coefficients ``e``."""
+        return float(np.sqrt(np.sum(self._w * e * e)))
+
+    def _store(self, t: float, e: np.ndarray) -> None:
+        ts = [c[0] for c in self._checkpoints]
+        i = int(np.searchsorted(ts, t))
+        if i < len(ts) and ts[i] == t:
+            return
+        self._checkpoints.insert(i, (t, e))
+        if len(self._checkpoints) > _MAX_CHECKPOINTS:       # thin, keep t = 0 and the latest
+            keep = self._checkpoints[1:-1][1::2]
+            self._checkpoints = [self._checkpoints[0], *keep, self._checkpoints[-1]]
+        if self._norm(e) <= _SETTLED:
+            self._t_settled = min(self._t_settled, t)
+
+    def _transient(self, t: float) -> np.ndarray | None:
+        """``a(t) - a_s`` on the unknowns, or None once the transient has decayed."""
+        if t >= self._t_settled or t == np.inf:
+            return None
+        ts = [c[0] for c in self._checkpoints]
+        i = int(np.searchsorted(ts, t, side="right")) - 1
+        t0, e = self._checkpoints[i]
+        if t == t0:
+            return e
+        beyond = i == len(ts) - 1           # past the last checkpoint
+        while True:
+            if beyond and t - t0 > _CHUNK:
+                # march in chunks so that the settling time is detected on the way
+                step, t1 = _CHUNK, t0 + _CHUNK
+            else:
+                step, t1 = t - t0, t
+            e = _expm_march(self.operator, self._trace, e, step)
+            t0 = t1
+            self._store(t0, e)
+            if t0 >= self._t_settled:
+                return None
+            if t0 >= t:
+                return e
+
+    def _vectors(self, t) -> tuple[np.ndarray, bool]:
+        """Coefficient vectors on the unknowns, shape (len(t), K), and scalar flag."""
+        times, scalar = _check_times(t)
+        out = np.empty((times.size, self.steady.size))
+        order = np.argsort(times, kind="stable")
+        for j in order:
+            e = self._transient(float(times[j]))
+            out[j] = self.steady if e is None else self.steady + e
+        return out, scalar
+
+    # -- public API ------------------------------------------------------------------
+    def coefficients(self, t: float | np.ndarray) -> np.ndarray:
+        """Galerkin coefficients ``a_mn(t) = [a_s + expm(t L)(-a_s)]_mn`` of eqs. 40-43.
+
+        Parameters
+        ----------
+        t : float or 1-D ndarray
+            Time(s) ``>= 0``; ``np.inf`` gives the steady state ``a_s = -L^{-1} b``.
+            Several times are computed incrementally (sorted, each marched from the
+            previous one), and results are cached as checkpoints for later calls.
+
+        Returns
+        -------
+        ndarray, shape (M, N) or (len(t), M, N)
+            ``a[..., m, n - 1]`` multiplies ``cos(m pi x) sin(n pi z)``; entries with
+            ``m + n`` odd are zero (symmetry).
+
+        Raises
+        ------
+        ValueError
+            Negative or NaN times, or ``t`` with more than one dimension.
+        """
+        vecs, scalar = self._vectors(t)
+        out = np.zeros((vecs.shape[0], *self.modes))
+        out[:, self.mode_m, self.mode_n - 1] = vecs
+        return out[0] if scalar else out
+
+    def evaluate(self, points: np.ndarray, t: float, fields=("T",)) -> dict[str, np.ndarray]:
+        """Temperature and derivatives at points, from the truncated series.
+
+        With ``phi_mn = cos(m pi x) sin(n pi z)`` and ``k2 = pi^2 (m^2 + n^2)``:
+        ``T = 1 - z + sum a phi``, ``Tx = sum a d(phi)/dx``, ``Tz = -1 + sum a d(phi)/dz``,
+        ``lapT = -sum k2 a phi``, ``lapT_x = -sum k2 a d(phi)/dx``,
+        ``lapT_z = -sum k2 a d(phi)/dz`` (the Eulerian PDE eq. 1 / eq. 40 then reads
+        ``dT/dt = lapT - u Tx - w Tz``).
+
+        Parameters
+        ----------
+        points : ndarray, shape (N, 2)
+            Columns ``(x, z)`` inside the closed box ``[0, 1]^2``.
+        t : float
+            Time ``>= 0``; ``np.inf`` for the steady state.
+        fields : str or sequence of str
+            Any of ``"T", "Tx", "Tz", "lapT", "lapT_x", "lapT_z"``.
+
+        Returns
+        -------
+        dict
+            Field name -> ndarray of shape (N,).
+
+        Raises
+        ------
+        ValueError
+            Unknown field, bad points (shape, non-finite, outside the box), bad or
+            non-scalar ``t``.
+        """
+        fields = _check_fields(fields)
+        pts = _check_points(points)
+        if np.ndim(t) != 0:
+            raise ValueError(f"t must be a scalar time for evaluate, got shape {np.shape(t)}")
+        a = self.coefficients(t)                                  # (M, N)
+        M, N = self.modes
+        km = np.pi * np.arange(M)
+        kn = np.pi * np.arange(1, N + 1)
+        lap = -(km[:, None] ** 2 + kn[None, :] ** 2) * a
+        # field -> (x-function, z-function, coefficient matrix)
+        spec = {
+            "T": ("c", "s", a),
+            "Tx": ("s", "s", -km[:, None] * a),
+            "Tz": ("c", "c", kn[None, :] * a),
+            "lapT": ("c", "s", lap),
+            "lapT_x": ("s", "s", -km[:, None] * lap),
+            "lapT_z": ("c", "c", kn[None, :] * lap),
+        }
+        offset = {"T": lambda z: 1.0 - z, "Tz": lambda z: -np.ones_like(z)}
+        out = {f: np.empty(pts.shape[0]) for f in fields}
+        for lo in range(0, pts.shape[0], _EVAL_BLOCK):
+            x = pts[lo:lo + _EVAL_BLOCK, 0]
+            z = pts[lo:lo + _EVAL_BLOCK, 1]
+            fx = {"c": np.cos(np.outer(x, km)), "s": np.sin(np.outer(x, km))}
+            fz = {"s": np.sin(np.outer(z, kn)), "c": np.cos(np.outer(z, kn))}
+            for f in fields:
+                bx, bz, coef = spec[f]
+                val = np.einsum("pn,pn->p", fx[bx] @ coef, fz[bz])
+                if f in offset:
+                    val = offset[f](z) + val
+                out[f][lo:lo + _EVAL_BLOCK] = val
+        return out
+
+    def nusselt(self, t):
+        """Nusselt numbers at the plates (eq. 42), ``nu = -mean_x dT/dz`` (closed form, m = 0 modes).
+
+        ``nu_bot = 1 - pi sum_n n a_0n``, ``nu_top = 1 - pi sum_n (-1)^n n a_0n``
+        (only ``cos(0 pi x)`` survives the x-average). ``nu = 1`` for pure conduction
+        (the initial state, eq. 43); by the half-turn symmetry ``nu_top = nu_bot`` at
+        every time. At steady state also ``nu = 1 + int w T dx dz = 1 + U a_11 / 4``.
+
+        Parameters
+        ----------
+        t : float or 1-D ndarray
+            Time(s) ``>= 0``; ``np.inf`` for the steady state.
+
+        Returns
+        -------
+        nu_top, nu_bot : float or ndarray
+            At ``z = 1`` and ``z = 0``.
+        """
+        vecs, scalar = self._vectors(t)
+        s = self.mode_m == 0
+        n = self.mode_n[s].astype(float)
+        a0 = vecs[:, s]
+        nu_bot = 1.0 - np.pi * (a0 @ n)
+        nu_top = 1.0 - np.pi * (a0 @ (n * (-1.0) ** n))
+        if scalar:
+            return float(nu_top[0]), float(nu_bot[0])
+        return nu_top, nu_bot
+
+    def mean_T(self, t):
+        """Mean temperature over the box, ``1/2 + sum_{n odd} 2 a_0n / (n pi)`` (solution of eqs. 40-43).
+
+        Exactly ``1/2`` by the half-turn symmetry (odd ``n`` with ``m = 0`` has ``m + n``
+        odd, hence ``a_0n = 0``); with ``reduce_symmetry=False`` it is computed from the
+        full system.
+
+        Parameters
+        ----------
+        t : float or 1-D ndarray
+            Time(s) ``>= 0``; ``np.inf`` for the steady state.
+
+        Returns
+        -------
+        float or ndarray
+        """
+        vecs, scalar = self._vectors(t)
+        s = self.mode_m == 0
+        n = self.mode_n[s].astype(float)
+        wgt = np.where(n % 2 == 1, 2.0 / (n * np.pi), 0.0)
+        val = 0.5 + vecs[:, s] @ wgt
+        return float(val[0]) if scalar else val
+
+    def truncation_tail(self, t) -> float | np.ndarray:
+        """Size of the last retained coefficients, a measure of the truncation error.
+
+        ``max(max_n |a_{M-1,n}|, max_m |a_{m,N}|) / max_mn |a_mn|`` (0 when ``a = 0``).
+        The coefficients decay faster than exponentially, so the first dropped ones are
+        smaller still; pointwise errors of ``T`` are of this order, those of ``lapT``
+        larger by about ``pi^2 (M^2 + N^2)``.
+
+        Parameters
+        ----------
+        t : float or 1-D ndarray
+            Time(s) ``>= 0``; ``np.inf`` for the steady state.
+
+        Returns
+        -------
+        float or ndarray
+        """
+        a = self.coefficients(t)
+        a = np.abs(a[None] if a.ndim == 2 else a)
+        edge = np.maximum(a[:, -1, :].max(axis=1), a[:, :, -1].max(axis=1))
+        top = a.max(axis=(1, 2))
+        val = np.where(top > 0, edge / np.where(top > 0, top, 1.0), 0.0)
+        return float(val[0]) if np.ndim(t) == 0 else val

@@ -1,0 +1,228 @@
+"""``mmx``: the command line. Each command parses its arguments and calls one pipeline
+function that returns data; errors in user input exit with code 2 and one paragraph.
+
+Extra scenes (e.g. for tests) can be made visible with ``MMX_EXTRA_SCENES`` (see
+:mod:`pipeline.scenes`).
+"""
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+from pipeline.spec import Spec, SpecError, load_spec
+from pipeline.store import OutputError, StoreError
+
+app = typer.Typer(
+    name="mmx",
+    help="Experiment pipeline of mmx: run parameter sweeps from TOML specs into NetCDF, "
+         "draw figures and keep regression tables.\n\n"
+         "Typical use: `mmx validate SPEC`, `mmx sweep SPEC --table`, `mmx plot "
+         "results/runs/NAME`, `mmx check`. Extra scene modules can be loaded with the "
+         "environment variable MMX_EXTRA_SCENES (module names or .py paths, separated "
+         "by ':').",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_show_locals=False,
+    rich_markup_mode=None,
+)
+
+USER_ERRORS = (SpecError, OutputError, StoreError)
+
+
+def _err_console() -> Console:
+    return Console(stderr=True, highlight=False, soft_wrap=True)
+
+
+def _fail(e: Exception, code: int = 2) -> None:
+    typer.echo(f"mmx: error: {e}", err=True)
+    raise typer.Exit(code)
+
+
+@dataclass
+class Validation:
+    """Result of :func:`validate`: the spec, its case count and the scene's warnings."""
+
+    spec: Spec
+    n_cases: int
+    warnings: list[str]
+
+
+def validate(path: str | Path) -> Validation:
+    """Load and check a spec without running it (raises :class:`SpecError`)."""
+    spec = load_spec(path)
+    warnings = list(spec.scene_obj.warnings(spec))
+    return Validation(spec, spec.n_cases, warnings)
+
+
+@app.command("validate")
+def validate_cmd(spec: Path = typer.Argument(..., help="Spec file (TOML).", show_default=False,
+                                         metavar="SPEC")
+                 ) -> None:
+    """Check SPEC without running it: print the scene's warnings and the number of cases.
+
+    A bad spec exits with code 2 and one paragraph naming the file, the key and what is
+    allowed; nothing is written.
+    """
+    try:
+        v = validate(spec)
+    except USER_ERRORS as e:
+        _fail(e)
+    for w in v.warnings:
+        typer.echo(f"warning: {w}")
+    dims = " x ".join(f"{k}[{len(vals)}]" for k, vals in v.spec.sweep.items()) or "no swept keys"
+    typer.echo(f"{spec}: OK: name {v.spec.name!r}, scene {v.spec.scene!r}, "
+               f"{v.n_cases} cases ({dims})")
+
+
+@app.command("sweep")
+def sweep_cmd(
+    spec: Path = typer.Argument(..., help="Spec file (TOML).", show_default=False,
+                                         metavar="SPEC"),
+    out: Optional[Path] = typer.Option(None, "--out", "-o",
+                                       help="Run folder [default: results/runs/<name>/]."),
+    table: bool = typer.Option(False, "--table",
+                               help="Also write the regression table <tables>/<name>.csv."),
+    tables: Optional[Path] = typer.Option(None, "--tables",
+                                          help="Tables folder [default: results/tables]."),
+) -> None:
+    """Run the cartesian product of SPEC's [sweep] lists and write DIR/summary.nc.
+
+    Each case is stored as DIR/cases/<case_id>.nc as soon as it finishes; running again
+    skips stored cases (recomputing any whose parameters changed or whose file is
+    corrupted), so an interrupted sweep resumes. With --table the stored table
+    <tables>/<name>.csv used by `mmx check` is (re)written from the summary.
+    """
+    from pipeline.runner import run_sweep
+    from pipeline.tables import write_table
+
+    try:
+        s = load_spec(spec)
+    except USER_ERRORS as e:
+        _fail(e)
+    progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(),
+                        MofNCompleteColumn(), TimeElapsedColumn(),
+                        TextColumn("{task.fields[case]}"), console=_err_console())
+    task = progress.add_task(s.name, total=s.n_cases, case="", start=False)
+
+    def on_case(done: int, total: int, case, reused: bool) -> None:
+        if done == 0:  # the output folder is ready: show the bar
+            progress.start()
+            progress.start_task(task)
+            return
+        progress.update(task, completed=done, case=("reused " if reused else "") + case.label())
+
+    def log(msg: str) -> None:
+        progress.console.print(msg, markup=False, highlight=False, soft_wrap=True)
+
+    try:
+        try:
+            result = run_sweep(s, out, progress=on_case, log=log)
+        finally:
+            progress.stop()
+        table_path = write_table(result.summary, tables) if table else None
+    except USER_ERRORS as e:
+        _fail(e)
+    typer.echo(f"wrote {result.summary_path} ({len(result.computed)} computed, "
+               f"{len(result.reused)} reused)")
+    if table_path is not None:
+        typer.echo(f"wrote {table_path}")
+
+
+@app.command("table")
+def table_cmd(
+    run: Path = typer.Argument(..., help="Run folder or summary .nc file.", show_default=False,
+                              metavar="DIR_OR_FILE"),
+    tables: Optional[Path] = typer.Option(None, "--tables",
+                                          help="Tables folder [default: results/tables]."),
+) -> None:
+    """Write the regression table <tables>/<name>.csv from a stored summary.
+
+    Tables are written only by mmx: comment lines record the spec path, its sha256 and
+    the mmx version; columns are the swept keys and the scalar data variables.
+    """
+    from pipeline.tables import write_table
+
+    try:
+        path = write_table(run, tables)
+    except USER_ERRORS as e:
+        _fail(e)
+    typer.echo(f"wrote {path}")
+
+
+@app.command("plot")
+def plot_cmd(
+    run: Path = typer.Argument(..., help="Run folder or summary .nc file.", show_default=False,
+                              metavar="DIR_OR_FILE"),
+    out: Optional[Path] = typer.Option(None, "--out", "-o",
+                                       help="Figure folder [default: results/figures]."),
+) -> None:
+    """Regenerate the figures of a run from its NetCDF summary alone (PNG and PDF)."""
+    from pipeline.plots import make_figures
+
+    try:
+        paths = make_figures(run, out)
+    except USER_ERRORS as e:
+        _fail(e)
+    for p in paths:
+        typer.echo(f"wrote {p}")
+
+
+@app.command("check")
+def check_cmd(
+    tables: Optional[Path] = typer.Option(None, "--tables",
+                                          help="Tables folder [default: results/tables]."),
+    all_cases: bool = typer.Option(False, "--all",
+                                   help="Recompute every row, not only the fast subset."),
+) -> None:
+    """Recompute the stored tables' cases and compare with the stored values.
+
+    By default only the fast subset is recomputed: the cases the scene declares cheap
+    (Scene.is_fast, e.g. n <= 80 for the derivatives scene); --all recomputes every row.
+    Numbers are compared with the scene's relative tolerance (printed; default
+    rtol = 1e-6), integers and text exactly; timing columns are never compared. Exit
+    code 1 and a diff on any mismatch.
+    """
+    from pipeline.check import check_tables, format_report
+
+    try:
+        report = check_tables(tables, all_cases=all_cases,
+                              progress=lambda p: typer.echo(f"checking {p} ...", err=True))
+    except USER_ERRORS as e:
+        _fail(e)
+    typer.echo(format_report(report))
+    if not report.ok:
+        raise typer.Exit(1)
+
+
+@app.command("scenes")
+def scenes_cmd(name: Optional[str] = typer.Argument(None, help="Show one scene's parameters.")
+               ) -> None:
+    """List the registered scenes, or the parameters of one scene."""
+    from pipeline.scenes import SCENES
+
+    if name is None:
+        for key, scene in sorted(SCENES.items()):
+            doc = (type(scene).__doc__ or sys.modules[type(scene).__module__].__doc__
+                   or "").strip().splitlines()
+            typer.echo(f"{key}: {doc[0] if doc else ''}")
+        return
+    if name not in SCENES:
+        _fail(SpecError(f"unknown scene {name!r}; registered: {', '.join(sorted(SCENES))}"))
+    for p in SCENES[name].params.values():
+        default = "required" if p.required else f"default {p.default!r}"
+        sweep = "" if p.sweepable else ", not sweepable"
+        typer.echo(f"{p.name}: {p.allowed()} ({default}{sweep}) {p.doc}")
+
+
+def main() -> None:  # pragma: no cover
+    app()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(app())

@@ -1,0 +1,316 @@
+"""The scene interface and the scene registry.
+
+A *scene* is one family of numerical experiments (e.g. ``derivatives``, ``convection``).
+It declares its parameters (:class:`Param`), its output variables (:class:`VarMeta`) and
+how to compute one case (:meth:`Scene.run`). Everything else -- spec validation, the
+cartesian sweep, case files, the summary, tables and checks -- is generic and lives in the
+rest of :mod:`pipeline`.
+
+Scenes register themselves with the :func:`register_scene` class decorator into
+:data:`SCENES` (re-exported as ``pipeline.scenes.SCENES``); the same keys drive spec
+validation and the CLI.
+
+Example::
+
+    from pipeline.scene import Param, Scene, VarMeta, at_least, param_table, register_scene
+
+    @register_scene
+    class Toy(Scene):
+        name = "toy"
+        params = param_table(
+            Param("a", int, check=at_least(1), doc="resolution"),
+            Param("method", str, default="plus", choices=("plus", "times")),
+        )
+        variables = {"err_u": VarMeta("1", "relative error of u")}
+
+        def run(self, case, cache):
+            return xr.Dataset({"err_u": 1.0 / case["a"] ** 2})
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Callable, ClassVar
+
+if TYPE_CHECKING:  # pragma: no cover
+    import xarray as xr
+
+    from pipeline.spec import Spec
+
+__all__ = [
+    "REQUIRED", "Param", "VarMeta", "Scene", "SCENES", "register_scene", "param_table",
+    "at_least", "greater_than", "at_most", "between",
+]
+
+
+class _Required:
+    """Sentinel: the parameter has no default and must be given in the spec."""
+
+    def __repr__(self) -> str:
+        return "REQUIRED"
+
+
+REQUIRED: Any = _Required()
+
+
+@dataclass(frozen=True)
+class Param:
+    """One declared parameter of a scene.
+
+    Attributes:
+        name: key in the spec (``[sweep]`` or ``[params]``) and in the case dict; a swept
+            parameter becomes a dimension of this name.
+        type: accepted Python type(s) after TOML parsing: ``int``, ``float`` (ints are
+            accepted and converted), ``str``, ``bool`` or ``list`` (see ``item_type``).
+            ``bool`` is never accepted for ``int``/``float``.
+        default: value used when the spec omits the key; :data:`REQUIRED` if it must be given.
+        check: ``check(value) -> str | None``, an error text (e.g. ``"must be >= 1"``) or
+            None; for list params it gets the whole list. Helpers: :func:`at_least` etc.
+            carry an ``allowed`` text used in error messages.
+        choices: allowed values (for list params: allowed items), e.g. the method names.
+        sweepable: whether the key may appear under ``[sweep]`` (list params may not).
+        doc: one-line description, shown in errors, ``mmx scenes`` and as the
+            ``long_name`` of the coordinate.
+        item_type: element type of a ``list`` param.
+        units: CF ``units`` of the coordinate when swept ("1" for dimensionless).
+    """
+
+    name: str
+    type: type | tuple[type, ...]
+    default: Any = REQUIRED
+    check: Callable[[Any], str | None] | None = None
+    choices: tuple | None = None
+    sweepable: bool = True
+    doc: str = ""
+    item_type: type | tuple[type, ...] | None = None
+    units: str = ""
+
+    @property
+    def required(self) -> bool:
+        return self.default is REQUIRED
+
+    @property
+    def types(self) -> tuple[type, ...]:
+        return self.type if isinstance(self.type, tuple) else (self.type,)
+
+    def allowed(self) -> str:
+        """Human description of what the parameter accepts, for error messages."""
+        if list in self.types:
+            items = _type_words(self.item_type) if self.item_type else "values"
+            text = f"a list of {items}"
+            if self.choices:
+                text += " from " + ", ".join(repr(c) for c in self.choices)
+        else:
+            text = _type_word(self.types)
+            if self.choices:
+                text = "one of " + ", ".join(repr(c) for c in self.choices)
+        extra = getattr(self.check, "allowed", "") if self.check else ""
+        if extra:
+            text += f" {extra}"
+        return text
+
+
+def _type_word(types: tuple[type, ...]) -> str:
+    words = {int: "an integer", float: "a number", str: "a string", bool: "true or false",
+             list: "a list"}
+    return " or ".join(words.get(t, t.__name__) for t in types)
+
+
+def _type_words(t: type | tuple[type, ...]) -> str:
+    words = {int: "integers", float: "numbers", str: "strings", bool: "booleans"}
+    ts = t if isinstance(t, tuple) else (t,)
+    return " or ".join(words.get(x, x.__name__) for x in ts)
+
+
+def param_table(*params: Param) -> dict[str, Param]:
+    """``{p.name: p}`` in the given order (the order shown in help and errors)."""
+    out: dict[str, Param] = {}
+    for p in params:
+        if p.name in out:
+            raise ValueError(f"parameter {p.name!r} declared twice")
+        out[p.name] = p
+    return out
+
+
+# ----------------------------------------------------------------------------- checks
+def _make_check(test: Callable[[float], bool], allowed: str) -> Callable[[Any], str | None]:
+    def check(value: Any) -> str | None:
+        return None if test(value) else f"must be {allowed}"
+
+    check.allowed = allowed  # type: ignore[attr-defined]
+    return check
+
+
+def at_least(lo: float) -> Callable[[Any], str | None]:
+    """Check ``value >= lo``."""
+    return _make_check(lambda v: v >= lo, f">= {lo}")
+
+
+def greater_than(lo: float) -> Callable[[Any], str | None]:
+    """Check ``value > lo``."""
+    return _make_check(lambda v: v > lo, f"> {lo}")
+
+
+def at_most(hi: float) -> Callable[[Any], str | None]:
+    """Check ``value <= hi``."""
+    return _make_check(lambda v: v <= hi, f"<= {hi}")
+
+
+def between(lo: float, hi: float, *, open_lo: bool = False,
+            open_hi: bool = False) -> Callable[[Any], str | None]:
+    """Check ``lo <= value <= hi`` (each end optionally open)."""
+    def test(v: float) -> bool:
+        ok_lo = v > lo if open_lo else v >= lo
+        ok_hi = v < hi if open_hi else v <= hi
+        return ok_lo and ok_hi
+
+    text = f"in {'(' if open_lo else '['}{lo}, {hi}{')' if open_hi else ']'}"
+    return _make_check(test, text)
+
+
+# ----------------------------------------------------------------------------- variables
+@dataclass(frozen=True)
+class VarMeta:
+    """CF-style metadata of one output variable.
+
+    Attributes:
+        units: CF ``units`` string ("1" for dimensionless, "s" for seconds).
+        long_name: CF ``long_name``.
+        timing: wall-clock measurements; never compared by ``mmx check``.
+    """
+
+    units: str
+    long_name: str
+    timing: bool = False
+
+
+# ----------------------------------------------------------------------------- scene
+class Scene:
+    """Base class of a scene; subclass, set the class attributes, decorate with
+    :func:`register_scene`.
+
+    Attributes:
+        name: registry key, the ``scene = "..."`` of a spec.
+        version: bump when the numerics change, so stored case files are recomputed
+            (it is stored in each case file and compared on reuse).
+        params: declared parameters, ``{name: Param}`` (see :func:`param_table`).
+        variables: metadata of the scene's output variables and coordinates; names not
+            found here are looked up in :data:`pipeline.variables.VARIABLES`.
+        summary_dims: extra (non-swept) dims allowed in ``summary.nc``; a variable goes
+            into the summary iff its dims are a subset of these (scalars always do).
+        share_keys: params whose equal values let cases share ``cache`` content; cases
+            are ordered so that equal share-key values run consecutively.
+        conventions: text stored as the ``conventions`` attribute of the summary.
+        rtol, atol: tolerance of ``mmx check`` for non-integer variables.
+    """
+
+    name: ClassVar[str] = ""
+    version: ClassVar[str] = "1"
+    params: ClassVar[dict[str, Param]] = {}
+    variables: ClassVar[dict[str, VarMeta]] = {}
+    summary_dims: ClassVar[tuple[str, ...]] = ()
+    share_keys: ClassVar[tuple[str, ...]] = ()
+    conventions: ClassVar[str] = ""
+    rtol: ClassVar[float] = 1e-6
+    atol: ClassVar[float] = 0.0
+
+    def check_case(self, case: dict[str, Any]) -> str | None:
+        """Error text if this combination of (individually valid) values is impossible."""
+        return None
+
+    def warnings(self, spec: Spec) -> list[str]:
+        """Non-fatal remarks on a valid spec, e.g. ``"sph cannot give fxx: err_fxx will be NaN"``."""
+        return []
+
+    def run(self, case: dict[str, Any], cache: dict) -> xr.Dataset:
+        """Compute one case.
+
+        Parameters
+        ----------
+        case
+            The full resolved parameter set ``{param: value}`` (defaults filled).
+        cache
+            Per-process dict the scene may use to reuse point clouds or neighbourhoods
+            between consecutive cases (see ``share_keys``); the scene bounds its size.
+
+        Returns
+        -------
+        xarray.Dataset
+            Scalar variables, optionally variables along extra dims (``summary_dims``,
+            e.g. ``time``) and per-particle arrays (e.g. dim ``particle``). Dims must
+            not be named like a parameter. Every data variable must have metadata in
+            ``variables`` or the central table.
+        """
+        raise NotImplementedError
+
+    def is_fast(self, case: dict[str, Any]) -> bool:
+        """Whether ``mmx check`` recomputes this case by default (the CI subset)."""
+        return True
+
+    def expected_order(self, case: dict[str, Any], variable: str) -> float | None:
+        """Theoretical convergence order of ``variable`` in the spacing (for reference
+        slopes in plots), or None if unknown."""
+        return None
+
+    def meta(self, var: str) -> VarMeta | None:
+        """Metadata of ``var``: the scene table first, then the central table."""
+        from pipeline.variables import VARIABLES
+
+        return self.variables.get(var) or VARIABLES.get(var)
+
+    def __repr__(self) -> str:
+        return f"<scene {self.name!r}>"
+
+
+SCENES: dict[str, Scene] = {}
+"""Registry ``{name: scene instance}``; import ``pipeline.scenes`` to have it filled."""
+
+
+def register_scene(cls: type[Scene]) -> type[Scene]:
+    """Class decorator: check the declaration, instantiate and store it in :data:`SCENES`.
+
+    Registering the same name again replaces the entry only if it is the same class
+    (same qualified name), e.g. on module re-import; otherwise ``ValueError``.
+    """
+    if not (isinstance(cls, type) and issubclass(cls, Scene)):
+        raise TypeError("register_scene decorates subclasses of pipeline.scene.Scene")
+    name = cls.name
+    if not name or not isinstance(name, str):
+        raise ValueError(f"{cls.__qualname__}: a scene needs a non-empty str `name`")
+    old = SCENES.get(name)
+    if old is not None and type(old).__qualname__ != cls.__qualname__:
+        raise ValueError(f"scene {name!r} already registered by {type(old).__qualname__}")
+    problems = _declaration_problems(cls)
+    if problems:
+        raise ValueError(f"scene {name!r}: " + "; ".join(problems))
+    SCENES[name] = cls()
+    return cls
+
+
+_TOP_LEVEL = {"name", "scene", "description", "sweep", "params"}
+
+
+def _declaration_problems(cls: type[Scene]) -> list[str]:
+    out = []
+    for key, p in cls.params.items():
+        if not isinstance(p, Param) or p.name != key:
+            out.append(f"params[{key!r}] must be a Param named {key!r}")
+            continue
+        if key in _TOP_LEVEL:
+            out.append(f"param name {key!r} is reserved")
+        if list in p.types and p.sweepable:
+            out.append(f"list param {key!r} must have sweepable=False")
+        if key in cls.variables:
+            out.append(f"{key!r} is both a param and a variable")
+    for k in cls.share_keys:
+        if k not in cls.params:
+            out.append(f"share key {k!r} is not a param")
+    for d in cls.summary_dims:
+        if d in cls.params:
+            out.append(f"summary dim {d!r} clashes with a param")
+    return out
+
+
+def is_finite_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+

@@ -1,0 +1,420 @@
+"""Experiment specs: TOML file -> validated, frozen :class:`Spec` -> list of :class:`Case`.
+
+A spec file (read with :mod:`tomllib`; nothing in it is ever evaluated)::
+
+    name = "fig1a"                  # names the output folder
+    scene = "derivatives"
+    description = "Paper Fig. 1a: error vs particle count at fixed h"
+    [sweep]                         # every list is one dimension, named as its key
+    method = ["lsq", "mado"]
+    n = [5, 10, 20, 40, 80, 160, 320]
+    [params]                        # fixed parameters; any may be listed under [sweep]
+    function = "sinsin"
+    targets = ["fxx", "lap"]
+
+The fixed parameters are a ``[params]`` table: TOML does not allow ``scene`` to be both
+the scene name and a table, so ``[scene]`` cannot hold them.
+
+Every key of ``[sweep]`` and ``[params]`` must be a parameter the scene declares; the
+loader checks types, choices and values, fills defaults, and any problem is a
+:class:`SpecError` naming the file, the key and what is allowed.
+"""
+from __future__ import annotations
+
+import difflib
+import hashlib
+import itertools
+import json
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterator, Mapping
+
+from pipeline.scene import Param, Scene
+
+__all__ = ["SpecError", "Spec", "Case", "load_spec", "parse_spec", "spec_from_dict",
+           "case_id", "case_hash", "canonical_json", "MAX_CASES"]
+
+MAX_CASES = 1_000_000
+TOP_LEVEL = {
+    "name": "the run name (letters, digits, '_', '-', '.'; names the output folder)",
+    "scene": "the scene name",
+    "description": "free text",
+    "sweep": "a table of lists, one dimension per key",
+    "params": "a table of fixed scene parameters",
+}
+_NAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.\-]{0,99}$")
+_INT64 = (-(2**63), 2**63 - 1)
+
+
+class SpecError(Exception):
+    """A bad spec: one paragraph naming the file, the key and what is allowed."""
+
+    def __init__(self, message: str, *, path: str | Path | None = None, key: str | None = None):
+        self.path = str(path) if path is not None else None
+        self.key = key
+        self.reason = message
+        where = f"spec {self.path}" if self.path else "spec"
+        what = f"key '{key}': " if key else ""
+        super().__init__(f"invalid {where}: {what}{message}")
+
+
+def canonical_json(obj: Any) -> str:
+    """Canonical JSON (sorted keys, no spaces) used for hashing."""
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), ensure_ascii=True,
+                      allow_nan=False)
+
+
+def case_hash(scene: str, params: Mapping[str, Any]) -> str:
+    """Full sha256 of the canonical JSON of ``{"scene": scene, "params": params}``."""
+    payload = canonical_json({"scene": scene, "params": dict(params)})
+    return hashlib.sha256(payload.encode()).hexdigest()
+
+
+def case_id(scene: str, params: Mapping[str, Any]) -> str:
+    """Stable short id of a case: the first 16 hex digits of :func:`case_hash`."""
+    return case_hash(scene, params)[:16]
+
+
+@dataclass(frozen=True)
+class Case:
+    """One point of the sweep.
+
+    Attributes:
+        id: stable short hash of scene name + resolved params (the case file name).
+        index: position along each swept dimension, in spec order.
+        coords: ``{swept key: value}`` in spec order.
+        params: the full resolved parameter set (what ``Scene.run`` gets).
+        scene: scene name.
+    """
+
+    id: str
+    index: tuple[int, ...]
+    coords: dict[str, Any]
+    params: dict[str, Any]
+    scene: str
+
+    @property
+    def hash(self) -> str:
+        return case_hash(self.scene, self.params)
+
+    def label(self) -> str:
+        return " ".join(f"{k}={v}" for k, v in self.coords.items()) or "(single case)"
+
+
+@dataclass(frozen=True)
+class Spec:
+    """A validated experiment spec.
+
+    Attributes:
+        name: run name; default output folder ``results/runs/<name>/``.
+        scene: registered scene name.
+        description: free text.
+        sweep: ``{key: tuple of values}`` in spec order; each key is one dimension.
+        fixed: every non-swept parameter, resolved (given in ``[params]`` or default).
+        path: the spec file, or None for specs parsed from text.
+        text: the TOML text (stored in outputs).
+        sha256: sha256 of the text (UTF-8).
+    """
+
+    name: str
+    scene: str
+    description: str
+    sweep: dict[str, tuple]
+    fixed: dict[str, Any]
+    path: str | None = None
+    text: str = ""
+    sha256: str = ""
+    _scene: Scene | None = field(default=None, repr=False, compare=False)
+
+    @property
+    def scene_obj(self) -> Scene:
+        from pipeline.scenes import SCENES
+
+        return self._scene or SCENES[self.scene]
+
+    @property
+    def params(self) -> dict[str, Any]:
+        """Alias of :attr:`fixed`: the ``[params]`` table with defaults filled."""
+        return self.fixed
+
+    @property
+    def dims(self) -> tuple[str, ...]:
+        return tuple(self.sweep)
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return tuple(len(v) for v in self.sweep.values())
+
+    @property
+    def n_cases(self) -> int:
+        return math.prod(self.shape)
+
+    def values(self, key: str) -> tuple:
+        """All values ``key`` takes in this spec: the swept list or ``(fixed value,)``."""
+        if key in self.sweep:
+            return self.sweep[key]
+        return (self.fixed[key],)
+
+    def iter_cases(self) -> Iterator[Case]:
+        """Cases in cartesian-product order (last swept key fastest)."""
+        keys = self.dims
+        for index in itertools.product(*(range(n) for n in self.shape)):
+            coords = {k: self.sweep[k][i] for k, i in zip(keys, index)}
+            params = {**self.fixed, **coords}
+            params = {k: params[k] for k in self.scene_obj.params}  # declaration order
+            yield Case(case_id(self.scene, params), index, coords, params, self.scene)
+
+    def cases(self) -> list[Case]:
+        return list(self.iter_cases())
+
+
+# ----------------------------------------------------------------------------- loading
+def load_spec(path: str | Path) -> Spec:
+    """Read and validate a spec file. Raises :class:`SpecError` only."""
+    p = Path(path)
+    try:
+        raw = p.read_bytes()
+    except FileNotFoundError:
+        raise SpecError("file not found", path=path) from None
+    except IsADirectoryError:
+        raise SpecError("is a directory, not a spec file", path=path) from None
+    except OSError as e:
+        raise SpecError(f"cannot read the file ({e.strerror or e})", path=path) from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise SpecError(f"not UTF-8 text ({e.reason} at byte {e.start})", path=path) from None
+    return parse_spec(text, path=str(path))
+
+
+def parse_spec(text: str, path: str | None = None) -> Spec:
+    """Parse and validate TOML text. Raises :class:`SpecError` only."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        hint = ""
+        if re.search(r"^\s*\[\s*scene\s*\]", text, re.M):
+            hint = (" Fixed parameters go under [params]: TOML does not allow `scene` to "
+                    "be both the scene name and a [scene] table.")
+        raise SpecError(f"TOML syntax error: {e}.{hint}", path=path) from None
+    except (ValueError, RecursionError) as e:
+        raise SpecError(f"TOML syntax error: {e}", path=path) from None
+    return spec_from_dict(data, path=path, text=text)
+
+
+def _suggest(key: str, allowed: list[str]) -> str:
+    close = difflib.get_close_matches(key, allowed, n=1)
+    return f" Did you mean {close[0]!r}?" if close else ""
+
+
+def _short(v: Any, limit: int = 60) -> str:
+    r = repr(v)
+    return r if len(r) <= limit else r[: limit - 3] + "..."
+
+
+def spec_from_dict(data: Any, path: str | None = None, text: str = "") -> Spec:
+    """Validate a parsed TOML document. Raises :class:`SpecError` only."""
+    from pipeline.scenes import SCENES
+
+    def err(msg: str, key: str | None = None) -> SpecError:
+        return SpecError(msg, path=path, key=key)
+
+    if not isinstance(data, dict):
+        raise err("the document must be a TOML table")
+    for k in data:
+        if k not in TOP_LEVEL:
+            hint = ""
+            if isinstance(k, str) and any(k in s.params for s in SCENES.values()):
+                hint = f" Scene parameters go under [sweep] or [params]."
+            raise err(f"unknown top-level key. Allowed: {', '.join(TOP_LEVEL)}."
+                      f"{_suggest(str(k), list(TOP_LEVEL))}{hint}", key=str(k))
+
+    name = data.get("name")
+    if not isinstance(name, str) or not _NAME_RE.match(name):
+        raise err(f"{'missing' if name is None else 'bad value ' + _short(name)}; "
+                  f"allowed: {TOP_LEVEL['name']}, at most 100 characters", key="name")
+    scene_name = data.get("scene")
+    choices = ", ".join(repr(s) for s in sorted(SCENES)) or "(none registered)"
+    if not isinstance(scene_name, str) or scene_name not in SCENES:
+        what = "missing" if scene_name is None else f"unknown scene {_short(scene_name)}"
+        raise err(f"{what}; allowed: {choices}", key="scene")
+    scene = SCENES[scene_name]
+    description = data.get("description", "")
+    if not isinstance(description, str):
+        raise err(f"must be a string, got {_short(description)}", key="description")
+
+    sweep_in = data.get("sweep", {})
+    if not isinstance(sweep_in, dict):
+        raise err("must be a table ([sweep]) of lists", key="sweep")
+    fixed_in = data.get("params", {})
+    if not isinstance(fixed_in, dict):
+        raise err("must be a table ([params]) of fixed parameter values", key="params")
+
+    declared = list(scene.params)
+    sweep: dict[str, tuple] = {}
+    for k, values in sweep_in.items():
+        key = f"sweep.{k}"
+        p = scene.params.get(k)
+        if p is None:
+            raise err(f"not a parameter of scene {scene_name!r}. Allowed: "
+                      f"{', '.join(declared)}.{_suggest(str(k), declared)}", key=key)
+        if not p.sweepable:
+            raise err(f"{k!r} cannot be swept ({p.doc or 'list-valued'}); give it under "
+                      f"[params] as {p.allowed()}", key=key)
+        if not isinstance(values, list):
+            raise err(f"must be a list of values, e.g. {k} = [{_short(values)}]; "
+                      f"each value {p.allowed()}", key=key)
+        if not values:
+            raise err(f"empty list; give at least one value, {p.allowed()}", key=key)
+        out = []
+        for i, v in enumerate(values):
+            out.append(_coerce(p, v, f"{key}[{i}]", path))
+        dup = _first_duplicate(out)
+        if dup is not None:
+            raise err(f"value {_short(dup)} is listed twice; each value of a sweep list "
+                      f"must be distinct", key=key)
+        sweep[k] = tuple(out)
+
+    fixed: dict[str, Any] = {}
+    for k, v in fixed_in.items():
+        key = f"params.{k}"
+        p = scene.params.get(k)
+        if p is None:
+            raise err(f"not a parameter of scene {scene_name!r}. Allowed: "
+                      f"{', '.join(declared)}.{_suggest(str(k), declared)}", key=key)
+        if k in sweep:
+            raise err(f"{k!r} is given both under [sweep] and [params]; keep one", key=key)
+        fixed[k] = _coerce(p, v, key, path)
+    for k, p in scene.params.items():
+        if k in sweep or k in fixed:
+            continue
+        if p.required:
+            raise err(f"required parameter of scene {scene_name!r} is missing; give it "
+                      f"under [params] or [sweep]: {p.allowed()}"
+                      f"{' (' + p.doc + ')' if p.doc else ''}", key=f"params.{k}")
+        fixed[k] = _copy(p.default)
+    fixed = {k: fixed[k] for k in declared if k in fixed}
+
+    n_cases = math.prod(len(v) for v in sweep.values())
+    if n_cases > MAX_CASES:
+        raise err(f"the sweep has {n_cases} cases; at most {MAX_CASES} are allowed",
+                  key="sweep")
+    spec = Spec(name=name, scene=scene_name, description=description, sweep=sweep,
+                fixed=fixed, path=None if path is None else str(path), text=text,
+                sha256=hashlib.sha256(text.encode()).hexdigest(), _scene=scene)
+    for case in spec.iter_cases():
+        try:
+            problem = scene.check_case(dict(case.params))
+        except Exception as e:  # a scene check must not crash the loader
+            problem = f"the scene's consistency check failed ({type(e).__name__}: {e})"
+        if problem:
+            keys = ", ".join(f"{k}={v!r}" for k, v in case.coords.items())
+            raise err(f"impossible combination{' at ' + keys if keys else ''}: {problem}",
+                      key="sweep" if case.coords else "params")
+    return spec
+
+
+def _copy(v: Any) -> Any:
+    return list(v) if isinstance(v, (list, tuple)) else v
+
+
+def _first_duplicate(values: list) -> Any:
+    seen = []
+    for v in values:
+        # 1 and 1.0 are the same coordinate; True and 1 never reach here (types checked)
+        if any(type(v) is type(s) and v == s for s in seen):
+            return v
+        seen.append(v)
+    return None
+
+
+def _type_ok(value: Any, types: tuple[type, ...]) -> Any:
+    """Return the value converted to one of ``types``, or raise ``TypeError``."""
+    if isinstance(value, bool):
+        if bool in types:
+            return value
+        raise TypeError
+    if isinstance(value, int):
+        if int in types:
+            if not _INT64[0] <= value <= _INT64[1]:
+                raise OverflowError("is outside the 64-bit integer range")
+            return value
+        if float in types:
+            return float(value)
+        raise TypeError
+    if isinstance(value, float):
+        if float in types:
+            if not math.isfinite(value):
+                raise OverflowError("is not a finite number")
+            return value
+        raise TypeError
+    if isinstance(value, str):
+        if str in types:
+            return value
+        raise TypeError
+    raise TypeError
+
+
+def _coerce(p: Param, value: Any, key: str, path: str | None) -> Any:
+    """Type-check, convert and check one value of parameter ``p``."""
+    allowed = p.allowed()
+    doc = f" ({p.doc})" if p.doc else ""
+
+    def err(msg: str) -> SpecError:
+        return SpecError(f"{msg}; allowed: {allowed}{doc}", path=path, key=key)
+
+    if list in p.types and isinstance(value, list):
+        item_types = p.item_type if isinstance(p.item_type, tuple) else (
+            (p.item_type,) if p.item_type else (int, float, str, bool))
+        out = []
+        for i, item in enumerate(value):
+            try:
+                item = _type_ok(item, item_types)
+            except OverflowError as e:
+                raise err(f"item {i} ({_short(item)}) {e}") from None
+            except TypeError:
+                raise err(f"item {i} ({_short(item)}) has the wrong type") from None
+            if p.choices is not None and item not in p.choices:
+                raise err(f"item {_short(item)} is not a known choice")
+            out.append(item)
+        if _first_duplicate(out) is not None:
+            raise err(f"item {_short(_first_duplicate(out))} is listed twice")
+        value = out
+    else:
+        if list in p.types and len(p.types) == 1:
+            raise err(f"got {_short(value)}, which is not a list")
+        try:
+            value = _type_ok(value, tuple(t for t in p.types if t is not list))
+        except OverflowError as e:
+            raise err(f"value {_short(value)} {e}") from None
+        except TypeError:
+            raise err(f"got {_short(value)} ({_toml_type(value)})") from None
+        if p.choices is not None and value not in p.choices:
+            raise err(f"unknown choice {_short(value)}")
+    if p.check is not None:
+        try:
+            problem = p.check(value)
+        except Exception as e:  # a scene check must not crash the loader
+            problem = f"the check failed ({type(e).__name__}: {e})"
+        if problem:
+            raise err(f"value {_short(value)} is not allowed: {problem}")
+    return value
+
+
+def _toml_type(v: Any) -> str:
+    if isinstance(v, bool):
+        return "a boolean"
+    if isinstance(v, int):
+        return "an integer"
+    if isinstance(v, float):
+        return "a float"
+    if isinstance(v, str):
+        return "a string"
+    if isinstance(v, list):
+        return "a list"
+    if isinstance(v, dict):
+        return "a table"
+    return f"a TOML {type(v).__name__}"

@@ -1,0 +1,144 @@
+"""Shared fixtures and the toy scene used to test the pipeline.
+
+The toy scene is registered on import of this file. The CLI tests see it directly;
+subprocesses get it through ``MMX_EXTRA_SCENES=<this file>`` (see :func:`mmx_env`).
+
+Environment knobs read by the toy scene at run time:
+
+* ``MMX_TOY_LOG``: file to which each computed case appends one JSON line (proves which
+  cases ran);
+* ``MMX_TOY_SLEEP``: seconds to sleep per case (lets a test kill a sweep midway).
+"""
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from pipeline.plots import convergence_figure, register_plot, save_figure
+from pipeline.scene import (Param, Scene, VarMeta, at_least, param_table,
+                            register_scene)
+
+HERE = Path(__file__).resolve()
+
+
+@register_scene
+class ToyScene(Scene):
+    """Toy scene: err_u = b * a**-2 ('plus') or b * a**-3 ('times'), deterministic."""
+
+    name = "toy"
+    version = "1"
+    params = param_table(
+        Param("method", str, default="plus", choices=("plus", "times"), doc="toy method"),
+        Param("a", int, check=at_least(1), doc="resolution a (>= 1)"),
+        Param("b", float, default=1.0, doc="amplitude b"),
+        Param("tags", list, default=["u"], item_type=str, choices=("u", "v"),
+              sweepable=False, doc="outputs to compute"),
+    )
+    variables = {
+        "err_u": VarMeta("1", "toy error of u"),
+        "err_v": VarMeta("1", "toy error of v"),
+        "series": VarMeta("1", "toy series along time"),
+        "field": VarMeta("1", "toy per-particle field"),
+    }
+    summary_dims = ("time",)
+    share_keys = ("a",)
+    conventions = "toy conventions: err = b * a^-p"
+
+    def check_case(self, case):
+        if case["method"] == "times" and case["b"] < 0:
+            return "method 'times' needs b >= 0"
+        return None
+
+    def warnings(self, spec):
+        if "times" in spec.values("method") and "v" in spec.fixed["tags"]:
+            return ["times cannot give v: err_v will be NaN"]
+        return []
+
+    def run(self, case, cache):
+        log = os.environ.get("MMX_TOY_LOG")
+        if log:
+            with open(log, "a") as f:
+                f.write(json.dumps(case, sort_keys=True) + "\n")
+        delay = float(os.environ.get("MMX_TOY_SLEEP", "0") or 0)
+        if delay:
+            time.sleep(delay)
+        cache["points"] = cache.get("points", 0) + 1
+        p = 2 if case["method"] == "plus" else 3
+        a, b = case["a"], case["b"]
+        t = np.array([0.0, 0.5, 1.0])
+        data = {
+            "err_u": b * float(a) ** -p,
+            "n_fallback": np.int64(a % 2),
+            "time_total": 1e-3 * a,  # deterministic stand-in for a timing
+            "series": ("time", b * (1 + t) / a),
+            "field": ("particle", np.arange(a, dtype=float) * b),
+        }
+        if "v" in case["tags"]:
+            data["err_v"] = np.nan if case["method"] == "times" else 0.5 * b / a**p
+        return xr.Dataset(data, coords={"time": t})
+
+    def is_fast(self, case):
+        return case["a"] <= 4
+
+    def expected_order(self, case, variable):
+        return 2.0 if case["method"] == "plus" else 3.0
+
+
+@register_plot("toy")
+def toy_figures(ds, out_dir, stem):
+    variables = [v for v in ds.data_vars if str(v).startswith("err_") and "time" not in ds[v].dims]
+    fig = convergence_figure(ds, variables, "a", order_of=lambda v, c: None)
+    return save_figure(fig, out_dir, f"{stem}_err_vs_a")
+
+
+TOY_SPEC = """\
+name = "toyrun"
+scene = "toy"
+description = "toy sweep"
+[sweep]
+method = ["plus", "times"]
+a = [1, 2, 4, 8]
+[params]
+b = 0.5
+"""
+
+
+@pytest.fixture
+def toy_spec(tmp_path: Path) -> Path:
+    p = tmp_path / "toy.toml"
+    p.write_text(TOY_SPEC)
+    return p
+
+
+@pytest.fixture
+def toy_log(tmp_path: Path, monkeypatch) -> Path:
+    """Log file of computed toy cases (one JSON line per computed case)."""
+    log = tmp_path / "toy_cases.log"
+    monkeypatch.setenv("MMX_TOY_LOG", str(log))
+    return log
+
+
+def logged_cases(log: Path) -> list[dict]:
+    if not log.exists():
+        return []
+    return [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
+
+
+def mmx_env(**extra: str) -> dict[str, str]:
+    """Environment for an ``mmx`` subprocess that sees the toy scene."""
+    env = dict(os.environ)
+    env["MMX_EXTRA_SCENES"] = str(HERE)
+    root = str(HERE.parent.parent)
+    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    env.update(extra)
+    return env
+
+
+MMX_CMD = [sys.executable, "-m", "pipeline.cli"]

@@ -1,0 +1,357 @@
+"""The `mmx` commands through typer's CliRunner, on the toy scene of conftest.py."""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from typer.testing import CliRunner
+
+from conftest import TOY_SPEC, logged_cases
+from pipeline.cli import app
+from pipeline.plots import observed_order
+from pipeline.spec import load_spec
+from test_spec import BAD_SPECS
+
+runner = CliRunner()
+
+
+def mmx(*args: str | Path):
+    return runner.invoke(app, [str(a) for a in args])
+
+
+def sweep(spec: Path, out: Path, *extra):
+    res = mmx("sweep", spec, "--out", out, *extra)
+    assert res.exit_code == 0, res.output
+    return res
+
+
+# ------------------------------------------------------------------ help and validate
+@pytest.mark.parametrize("cmd", ["sweep", "validate", "plot", "check", "table", "scenes"])
+def test_each_command_has_help(cmd):
+    res = mmx(cmd, "--help")
+    assert res.exit_code == 0 and "Usage" in res.output
+
+
+def test_validate_prints_case_count_and_warnings(tmp_path):
+    spec = tmp_path / "w.toml"
+    spec.write_text(TOY_SPEC + 'tags = ["u", "v"]\n')
+    res = mmx("validate", spec)
+    assert res.exit_code == 0, res.output
+    assert "8 cases" in res.output
+    assert "warning: times cannot give v: err_v will be NaN" in res.output
+    assert list(tmp_path.iterdir()) == [spec]  # nothing written
+
+
+@pytest.mark.parametrize("case", sorted(BAD_SPECS), ids=sorted(BAD_SPECS))
+@pytest.mark.parametrize("cmd", ["validate", "sweep"])
+def test_bad_spec_exits_2_names_key_writes_nothing(cmd, case, tmp_path):
+    text, key, _ = BAD_SPECS[case]
+    spec = tmp_path / "bad.toml"
+    spec.write_text(text)
+    out = tmp_path / "out"
+    res = mmx(cmd, spec, *(["--out", out] if cmd == "sweep" else []))
+    assert res.exit_code == 2, res.output
+    assert "Traceback" not in res.output
+    assert str(spec) in res.output
+    if key is not None:
+        assert f"'{key}'" in res.output
+    assert not out.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml"]
+
+
+def test_missing_spec_file_exits_2(tmp_path):
+    res = mmx("validate", tmp_path / "nope.toml")
+    assert res.exit_code == 2 and "file not found" in res.output and "Traceback" not in res.output
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf") if math.isinf(v) else repr(v)
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    return json.dumps(v)
+
+
+CELL = st.one_of(st.integers(-2**63, 2**63 - 1), st.floats(), st.booleans(), st.text(max_size=5),
+                 st.sampled_from(["plus", "times", "u", "toy"]))
+TABLE = st.dictionaries(st.sampled_from(["method", "a", "b", "tags", "q"]),
+                        st.one_of(CELL, st.lists(CELL, max_size=3)), max_size=4)
+
+
+@settings(max_examples=40, deadline=None)
+@given(name=st.one_of(st.just("ok"), CELL), scene=st.one_of(st.just("toy"), CELL),
+       sweep_t=TABLE, params_t=TABLE)
+def test_random_specs_via_cli_exit_0_or_2_without_traceback(name, scene, sweep_t, params_t):
+    import tempfile
+
+    lines = [f"name = {_toml_value(name)}", f"scene = {_toml_value(scene)}", "[sweep]"]
+    lines += [f"{k} = {_toml_value(v)}" for k, v in sweep_t.items()]
+    lines += ["[params]"] + [f"{k} = {_toml_value(v)}" for k, v in params_t.items()]
+    with tempfile.TemporaryDirectory() as d:
+        spec = Path(d) / "r.toml"
+        spec.write_text("\n".join(lines) + "\n")
+        res = mmx("validate", spec)
+    assert res.exit_code in (0, 2), res.output
+    assert "Traceback" not in res.output
+    if res.exit_code == 2:
+        assert "invalid spec" in res.output
+
+
+# ------------------------------------------------------------------ sweep
+def test_sweep_writes_summary_with_swept_dims_metadata_and_provenance(toy_spec, toy_log, tmp_path):
+    out = tmp_path / "run"
+    sweep(toy_spec, out)
+    ds = xr.load_dataset(out / "summary.nc")
+    assert dict(ds.sizes) == {"method": 2, "a": 4, "time": 3}
+    assert list(ds["method"].values) == ["plus", "times"] and list(ds["a"].values) == [1, 2, 4, 8]
+    assert ds["err_u"].dims == ("method", "a") and ds["series"].dims == ("method", "a", "time")
+    assert "field" not in ds  # per-particle arrays stay in the case files
+    assert ds.sel({"method": "times", "a": 4})["err_u"].item() == pytest.approx(0.5 * 4.0**-3)
+    assert ds.mmx.sel(method="plus", a=2)["err_u"].item() == pytest.approx(0.5 / 4)
+    for v in ds.data_vars:
+        assert ds[v].attrs["units"] and ds[v].attrs["long_name"]
+    assert ds["a"].attrs["long_name"] == "resolution a (>= 1)"
+    assert ds.attrs["spec"] == TOY_SPEC and ds.attrs["scene"] == "toy"
+    assert ds.attrs["conventions"] == "toy conventions: err = b * a^-p"
+    for k in ("mmx_version", "git_commit", "date"):
+        assert isinstance(ds.attrs[k], str) and ds.attrs[k]
+    assert len(list((out / "cases").glob("*.nc"))) == 8
+    assert len(logged_cases(toy_log)) == 8
+    case = xr.load_dataset(next((out / "cases").glob("*.nc")))
+    assert "field" in case and "mmx_case_params" in case.attrs
+
+
+def test_summary_keeps_spec_order_of_coordinates(tmp_path, toy_log):
+    spec = tmp_path / "o.toml"
+    spec.write_text(TOY_SPEC.replace('["plus", "times"]', '["times", "plus"]')
+                    .replace("[1, 2, 4, 8]", "[8, 2, 4]"))
+    sweep(spec, tmp_path / "run")
+    ds = xr.load_dataset(tmp_path / "run" / "summary.nc")
+    assert list(ds["method"].values) == ["times", "plus"] and list(ds["a"].values) == [8, 2, 4]
+    assert ds["err_u"].sel({"method": "plus", "a": 8}).item() == pytest.approx(0.5 / 64)
+
+
+def test_default_out_dir_is_results_runs_name(toy_spec, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    res = mmx("sweep", toy_spec)
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "results" / "runs" / "toyrun" / "summary.nc").is_file()
+
+
+def test_rerun_reuses_every_case(toy_spec, toy_log, tmp_path):
+    out = tmp_path / "run"
+    sweep(toy_spec, out)
+    first = xr.load_dataset(out / "summary.nc")
+    toy_log.unlink()
+    res = sweep(toy_spec, out)
+    assert "0 computed, 8 reused" in res.output
+    assert logged_cases(toy_log) == []
+    second = xr.load_dataset(out / "summary.nc")
+    first.attrs.pop("date"), second.attrs.pop("date")
+    xr.testing.assert_identical(first, second)
+
+
+def test_changed_spec_recomputes_only_changed_cases(toy_spec, toy_log, tmp_path):
+    out = tmp_path / "run"
+    sweep(toy_spec, out)
+    toy_log.unlink()
+    toy_spec.write_text(TOY_SPEC.replace("[1, 2, 4, 8]", "[1, 2, 4, 8, 16]"))
+    sweep(toy_spec, out)
+    assert [(c["method"], c["a"]) for c in logged_cases(toy_log)] == [("plus", 16), ("times", 16)]
+    toy_log.unlink()
+    toy_spec.write_text(TOY_SPEC.replace("b = 0.5", "b = 0.25"))
+    res = sweep(toy_spec, out)
+    assert len(logged_cases(toy_log)) == 8 and "8 computed" in res.output
+    ds = xr.load_dataset(out / "summary.nc")
+    assert ds.sel({"method": "plus", "a": 1})["err_u"].item() == 0.25
+
+
+def test_case_file_with_other_parameters_is_recomputed(toy_spec, toy_log, tmp_path):
+    """Same file name, different recorded parameters (e.g. a stale file): not reused."""
+    import netCDF4
+
+    out = tmp_path / "run"
+    sweep(toy_spec, out)
+    case = load_spec(toy_spec).cases()[2]
+    path = out / "cases" / f"{case.id}.nc"
+    with netCDF4.Dataset(path, "a") as nc:
+        params = json.loads(nc.getncattr("mmx_case_params"))
+        params["b"] = 99.0
+        nc.setncattr("mmx_case_params", json.dumps(params))
+        nc.variables["err_u"][...] = 12345.0
+    toy_log.unlink()
+    res = sweep(toy_spec, out)
+    assert "computed for other parameters" in res.output and str(path) in res.output
+    assert [c["a"] for c in logged_cases(toy_log)] == [case.params["a"]]
+    ds = xr.load_dataset(out / "summary.nc")
+    assert ds.sel({"method": case.params["method"], "a": case.params["a"]})["err_u"].item() != 12345.0
+
+
+def test_scene_version_change_recomputes(toy_spec, toy_log, tmp_path, monkeypatch):
+    from conftest import ToyScene
+
+    out = tmp_path / "run"
+    sweep(toy_spec, out)
+    toy_log.unlink()
+    monkeypatch.setattr(ToyScene, "version", "2")
+    res = sweep(toy_spec, out)
+    assert len(logged_cases(toy_log)) == 8 and "scene version" in res.output
+
+
+def test_truncated_case_file_is_detected_and_recomputed(toy_spec, toy_log, tmp_path):
+    out = tmp_path / "run"
+    sweep(toy_spec, out)
+    ref = xr.load_dataset(out / "summary.nc")
+    case = load_spec(toy_spec).cases()[5]
+    path = out / "cases" / f"{case.id}.nc"
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+    toy_log.unlink()
+    res = sweep(toy_spec, out)
+    assert "corrupted" in res.output and str(path) in res.output and "recomputing" in res.output
+    assert [c["a"] for c in logged_cases(toy_log)] == [case.params["a"]]
+    new = xr.load_dataset(out / "summary.nc")
+    ref.attrs.pop("date"), new.attrs.pop("date")
+    xr.testing.assert_identical(ref, new)
+
+
+def test_unwritable_out_dir_exits_2_with_clear_message(toy_spec, tmp_path):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("I am a regular file")
+    res = mmx("sweep", toy_spec, "--out", blocker / "run")
+    assert res.exit_code == 2, res.output
+    assert "cannot write to output folder" in res.output and "Traceback" not in res.output
+
+
+# ------------------------------------------------------------------ plot
+def test_plot_toy_writes_png_and_pdf(toy_spec, tmp_path):
+    sweep(toy_spec, tmp_path / "run")
+    res = mmx("plot", tmp_path / "run", "--out", tmp_path / "figs")
+    assert res.exit_code == 0, res.output
+    names = sorted(p.name for p in (tmp_path / "figs").iterdir())
+    assert names == ["toyrun_err_vs_a.pdf", "toyrun_err_vs_a.png"]
+    assert (tmp_path / "figs" / "toyrun_err_vs_a.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def _fake_derivatives_summary(path: Path) -> Path:
+    n = np.array([10, 20, 40, 80])
+    h = np.array([1.1, 1.3, 1.6])
+    methods = ["lsq", "mado"]
+    p = np.array([4.0, 5.0])
+    err = 0.3 * h[None, None, :] * n[None, :, None] ** -p[:, None, None]
+    ds = xr.Dataset({"err_fxx": (("method", "n", "h"), err, {"units": "1", "long_name": "err"}),
+                     "err_lap": (("method", "n", "h"), 2 * err, {"units": "1", "long_name": "err"})},
+                    coords={"method": methods, "n": n, "h": h})
+    ds.attrs = {"scene": "derivatives", "title": "fake", "spec": "", "description": "fake",
+                "swept_keys": json.dumps(["method", "n", "h"]), "fixed_params": json.dumps({"dim": 2})}
+    ds.to_netcdf(path)
+    return path
+
+
+def test_plot_derivatives_figures_from_netcdf_alone(tmp_path):
+    nc = _fake_derivatives_summary(tmp_path / "fake.nc")
+    res = mmx("plot", nc, "--out", tmp_path / "figs")
+    assert res.exit_code == 0, res.output
+    names = sorted(p.name for p in (tmp_path / "figs").iterdir())
+    assert names == ["fake_err_vs_N.pdf", "fake_err_vs_N.png", "fake_err_vs_h.pdf",
+                     "fake_err_vs_h.png"]
+
+
+def test_observed_order_is_least_squares_slope_of_last_points():
+    n = np.array([5, 10, 20, 40, 80])
+    err = n ** -3.0
+    err[0] = 1.0  # pre-asymptotic point outside the last 3
+    assert observed_order(n, err, last=3) == pytest.approx(3.0)
+    assert math.isnan(observed_order([1, 2], [np.nan, 1.0]))
+
+
+def test_plot_missing_summary_exits_2(tmp_path):
+    res = mmx("plot", tmp_path)
+    assert res.exit_code == 2 and "no summary" in res.output
+
+
+# ------------------------------------------------------------------ tables and check
+def _table_setup(toy_spec, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    tables = tmp_path / "tables"
+    res = sweep(toy_spec, tmp_path / "run", "--table", "--tables", tables)
+    assert "toyrun.csv" in res.output
+    return tables / "toyrun.csv"
+
+
+def test_table_header_and_columns(toy_spec, tmp_path, monkeypatch):
+    table = _table_setup(toy_spec, tmp_path, monkeypatch)
+    lines = table.read_text().splitlines()
+    header = [line for line in lines if line.startswith("#")]
+    assert any(line == "# spec: toy.toml" for line in header)
+    assert any(line.startswith("# spec_sha256: " + load_spec(toy_spec).sha256) for line in header)
+    assert any(line.startswith("# mmx_version: ") for line in header)
+    body = [line for line in lines if not line.startswith("#")]
+    assert body[0] == "method,a,err_u,n_fallback,time_total"
+    assert body[1] == "plus,1,0.5,1,0.001" and len(body) == 9
+    # `mmx table DIR` writes the same rows
+    res = mmx("table", tmp_path / "run", "--tables", tmp_path / "t2")
+    assert res.exit_code == 0, res.output
+    again = (tmp_path / "t2" / "toyrun.csv").read_text().splitlines()
+    assert [x for x in again if not x.startswith("# date")] == [
+        x for x in lines if not x.startswith("# date")]
+
+
+def test_check_passes_on_fresh_table_fast_subset_only(toy_spec, tmp_path, monkeypatch, toy_log):
+    table = _table_setup(toy_spec, tmp_path, monkeypatch)
+    toy_log.unlink()
+    res = mmx("check", "--tables", table.parent)
+    assert res.exit_code == 0, res.output
+    assert "rtol = 1e-06" in res.output and "recomputed 6 of 8 rows" in res.output
+    assert sorted({c["a"] for c in logged_cases(toy_log)}) == [1, 2, 4]  # is_fast: a <= 4
+    toy_log.unlink()
+    res = mmx("check", "--tables", table.parent, "--all")
+    assert res.exit_code == 0 and "recomputed 8 of 8" in res.output
+    assert len(logged_cases(toy_log)) == 8
+
+
+def test_check_fails_with_diff_when_a_stored_value_changes(toy_spec, tmp_path, monkeypatch):
+    table = _table_setup(toy_spec, tmp_path, monkeypatch)
+    text = table.read_text()
+    table.write_text(text.replace("plus,2,0.125,", "plus,2,0.1250002,"))
+    res = mmx("check", "--tables", table.parent)
+    assert res.exit_code == 1, res.output
+    assert "method=plus, a=2: err_u: stored 0.1250002, recomputed 0.125" in res.output
+    assert "rtol" in res.output and "Traceback" not in res.output
+    # within tolerance passes
+    table.write_text(text.replace("plus,2,0.125,", "plus,2,0.12500000001,"))
+    assert mmx("check", "--tables", table.parent).exit_code == 0
+    # an integer column is compared exactly
+    table.write_text(text.replace("plus,1,0.5,1,", "plus,1,0.5,2,"))
+    res = mmx("check", "--tables", table.parent)
+    assert res.exit_code == 1 and "n_fallback" in res.output
+
+
+def test_check_never_compares_timing_columns(toy_spec, tmp_path, monkeypatch):
+    table = _table_setup(toy_spec, tmp_path, monkeypatch)
+    table.write_text(table.read_text().replace("plus,1,0.5,1,0.001", "plus,1,0.5,1,7.5"))
+    res = mmx("check", "--tables", table.parent)
+    assert res.exit_code == 0, res.output
+    assert "timing columns not compared: time_total" in res.output
+
+
+def test_check_fails_when_spec_changed_since_table(toy_spec, tmp_path, monkeypatch):
+    table = _table_setup(toy_spec, tmp_path, monkeypatch)
+    toy_spec.write_text(TOY_SPEC.replace("b = 0.5", "b = 0.75"))
+    res = mmx("check", "--tables", table.parent)
+    assert res.exit_code == 1 and "changed since the table was written" in res.output
+
+
+def test_check_missing_tables_dir_exits_2(tmp_path):
+    res = mmx("check", "--tables", tmp_path / "none")
+    assert res.exit_code == 2 and "does not exist" in res.output
