@@ -22,7 +22,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-__all__ = ["System", "Integrator", "BDF2", "BackwardEuler", "Heun", "INTEGRATORS", "integrator", "IMPLICIT"]
+__all__ = ["LinearSolveError", "System", "Integrator", "BDF2", "BackwardEuler", "Heun", "INTEGRATORS", "integrator", "IMPLICIT"]
 
 
 class System(Protocol):
@@ -30,21 +30,63 @@ class System(Protocol):
         """``(M, c)`` of ``dy/dt = M y + c`` at time t."""
 
 
-class _Solver:
-    """Solves ``(I − γ M) y = b``: one sparse LU per distinct matrix (reused while M is the same object)."""
+class LinearSolveError(RuntimeError):
+    """The implicit system could not be solved to the requested tolerance."""
 
-    def __init__(self):
+
+class _Solver:
+    """Solves ``(I − γ M) y = b``.
+
+    ``method="direct"``: one sparse LU per distinct matrix, reused while ``M`` is the
+    same object (constant operators: fixed clouds and grids). ``method="iterative"``:
+    GMRES with a Jacobi preconditioner, warm-started from ``x0`` (operators rebuilt at
+    every step: moving particles); the system is ``I`` plus a step-sized operator, so
+    it is well conditioned and needs ~10-20 iterations. If GMRES does not converge the
+    step falls back to a direct solve (counted in ``n_fallback``).
+    """
+
+    def __init__(self, method: str = "direct", rtol: float = 1e-11):
+        if method not in ("direct", "iterative"):
+            raise ValueError(f"unknown linear solver {method!r}; allowed: direct, iterative")
+        self.method = method
+        self.rtol = rtol
         self._key = None
         self._lu = None
+        self.iterations = 0
+        self.n_solves = 0
+        self.n_fallback = 0
 
-    def solve(self, M, gamma, b):
+    def _direct(self, M, gamma, b):
         key = (id(M), gamma)
         if key != self._key:
             A = (sp.identity(M.shape[0], format="csc") - gamma * M.tocsc()).tocsc()
-            self._lu = spla.splu(A, permc_spec="COLAMD")
+            self._lu = spla.splu(A, permc_spec="MMD_AT_PLUS_A")
             self._key = key
             self._M = M  # keep M alive so id() stays unique
         return self._lu.solve(b)
+
+    def solve(self, M, gamma, b, x0=None):
+        self.n_solves += 1
+        if self.method == "direct":
+            return self._direct(M, gamma, b)
+        A = (sp.identity(M.shape[0], format="csr") - gamma * M).tocsr()
+        d = A.diagonal()
+        if np.any(d == 0) or not np.all(np.isfinite(d)):
+            self.n_fallback += 1
+            return self._direct(M, gamma, b)
+        P = spla.LinearOperator(A.shape, matvec=lambda v: v / d, dtype=float)
+        count = [0]
+
+        def cb(_):
+            count[0] += 1
+
+        x, info = spla.gmres(A, b, x0=x0, M=P, rtol=self.rtol, atol=0.0, restart=60, maxiter=20,
+                             callback=cb, callback_type="pr_norm")
+        self.iterations += count[0]
+        if info != 0:
+            self.n_fallback += 1
+            return self._direct(M, gamma, b)
+        return x
 
 
 class Integrator:
@@ -54,11 +96,13 @@ class Integrator:
     implicit = True
     order = 1
 
-    def __init__(self):
+    def __init__(self, linear_solver: str = "direct"):
+        self.linear_solver = linear_solver
+        self._solver = _Solver(linear_solver)
         self.reset()
 
     def reset(self):
-        self._solver = _Solver()
+        """Forget the step history (e.g. after particles were remeshed); keeps solver statistics."""
         self._prev = None  # (y_{n-1}, dt_{n-1})
 
     def step(self, system: System, t: float, dt: float, y: np.ndarray) -> np.ndarray:  # pragma: no cover
@@ -70,7 +114,7 @@ class BackwardEuler(Integrator):
 
     def step(self, system, t, dt, y):
         M, c = system.operator(t + dt)
-        return self._solver.solve(M, dt, y + dt * c)
+        return self._solver.solve(M, dt, y + dt * c, x0=y)
 
 
 class BDF2(Integrator):
@@ -79,13 +123,13 @@ class BDF2(Integrator):
     def step(self, system, t, dt, y):
         M, c = system.operator(t + dt)
         if self._prev is None:
-            y_new = self._solver.solve(M, dt, y + dt * c)
+            y_new = self._solver.solve(M, dt, y + dt * c, x0=y)
         else:
             y_old, dt_old = self._prev
             w = dt / dt_old
             a0 = (1 + 2 * w) / (1 + w)
             rhs = ((1 + w) * y - w * w / (1 + w) * y_old + dt * c) / a0
-            y_new = self._solver.solve(M, dt / a0, rhs)
+            y_new = self._solver.solve(M, dt / a0, rhs, x0=2 * y - y_old)
         self._prev = (y, dt)
         return y_new
 
@@ -105,9 +149,9 @@ INTEGRATORS: dict[str, type[Integrator]] = {c.name: c for c in (BDF2, BackwardEu
 IMPLICIT = tuple(k for k, c in INTEGRATORS.items() if c.implicit)
 
 
-def integrator(name: str) -> Integrator:
-    """A fresh integrator registered as ``name``."""
+def integrator(name: str, linear_solver: str = "direct") -> Integrator:
+    """A fresh integrator registered as ``name`` (``linear_solver``: ``direct`` or ``iterative``)."""
     try:
-        return INTEGRATORS[name]()
+        return INTEGRATORS[name](linear_solver)
     except KeyError:
         raise ValueError(f"unknown time integrator {name!r}; allowed: {sorted(INTEGRATORS)}") from None

@@ -320,7 +320,9 @@ def find_neighbors(sources: np.ndarray, targets: np.ndarray | None = None, radiu
         ext_idx = np.concatenate([np.arange(len(src)), iidx])
         ext_flip = np.concatenate([np.zeros(len(src), np.int8), iflip])
     else:
-        ext, ext_idx, ext_flip = src, np.arange(len(src)), np.zeros(len(src), np.int8)
+        ext, ext_idx, ext_flip = src, None, None
+    n_ext = len(ext)
+    self_free = False  # True when the lists cannot contain a target itself
     if np.all(radius == radius[0]):
         # one radius: all pairs of one tree (fast, in C), then oriented from target to neighbour
         r0 = radius[0] * (1 - 1e-12)
@@ -329,18 +331,26 @@ def find_neighbors(sources: np.ndarray, targets: np.ndarray | None = None, radiu
             a, b = pairs[:, 0], pairs[:, 1]
             n_real = len(src)
             # a < b always; real-real pairs go both ways, real-image pairs from the real point
-            rr = b < n_real
-            ri = (a < n_real) & ~rr
-            rows = np.concatenate([a[rr], b[rr], a[ri]])
-            cols = np.concatenate([b[rr], a[rr], b[ri]])
+            if n_ext == n_real:
+                key = np.concatenate([a * n_ext + b, b * n_ext + a])
+            else:
+                rr = b < n_real
+                ri = (a < n_real) & ~rr
+                key = np.concatenate([a[rr] * n_ext + b[rr], b[rr] * n_ext + a[rr], a[ri] * n_ext + b[ri]])
+            self_free = True  # query_pairs never pairs a point with itself; an image is not the point
         else:
             both = np.concatenate([tgt, ext])
             pairs = cKDTree(both).query_pairs(r0, output_type="ndarray")
             a, b = pairs[:, 0], pairs[:, 1]
             keep = (a < n_t) & (b >= n_t)
-            rows, cols = a[keep], b[keep] - n_t
-        order = np.argsort(rows, kind="stable")
-        rows, cols = rows[order].astype(np.int64), cols[order].astype(np.int64)
+            key = a[keep] * n_ext + (b[keep] - n_t)
+        del pairs, a, b
+        # one sort of (target, source) keys groups the lists by target, each in source order
+        # (deterministic whatever order the tree reports the pairs in)
+        key.sort()
+        rows = key // n_ext
+        cols = key - rows * n_ext
+        del key
     else:
         tree = cKDTree(ext)
         lists = tree.query_ball_point(tgt, radius * (1 - 1e-12))
@@ -348,10 +358,24 @@ def find_neighbors(sources: np.ndarray, targets: np.ndarray | None = None, radiu
         rows = np.repeat(np.arange(n_t), counts)
         cols = np.fromiter(itertools.chain.from_iterable(lists), dtype=np.int64, count=int(counts.sum()))
 
-    if exclude_self:
-        keep = ~((ext_idx[cols] == target_ids[rows]) & (ext_flip[cols] == 0))
+    if exclude_self and not self_free:
+        src_of = cols if ext_idx is None else ext_idx[cols]
+        is_self = src_of == target_ids[rows]
+        if ext_flip is not None:
+            is_self &= ext_flip[cols] == 0
+        keep = ~is_self
         rows, cols = rows[keep], cols[keep]
-    offsets = ext[cols] - tgt[rows]
     counts = np.bincount(rows, minlength=n_t)
-    indptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-    return Neighborhood(indptr, ext_idx[cols].astype(np.int64), offsets, ext_flip[cols], radius, len(src))
+    del rows
+    # rows are sorted: the target of every entry is a repeat of the targets
+    offsets = np.take(ext, cols, axis=0)
+    offsets -= np.repeat(tgt, counts, axis=0)
+    indptr = np.zeros(n_t + 1, np.int64)
+    np.cumsum(counts, out=indptr[1:])
+    if ext_idx is None:
+        indices = cols.astype(np.int64, copy=False)
+        flips = np.zeros(len(cols), np.int8)
+    else:
+        indices = ext_idx[cols].astype(np.int64, copy=False)
+        flips = ext_flip[cols]
+    return Neighborhood(indptr, indices, offsets, flips, radius, len(src))

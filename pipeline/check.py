@@ -21,7 +21,7 @@ import numpy as np
 from pipeline.runner import run_case
 from pipeline.scenes import SCENES
 from pipeline.spec import SpecError, load_spec
-from pipeline.tables import DEFAULT_TABLES, TableError, fmt_value, read_table
+from pipeline.tables import DEFAULT_TABLES, TableError, flat_values, fmt_value, read_table
 
 __all__ = ["Mismatch", "TableCheck", "CheckReport", "check_table", "check_tables",
            "find_spec", "format_report"]
@@ -158,7 +158,7 @@ def check_table(path: str | Path, all_cases: bool = False) -> TableCheck:
         return res
     value_cols = table.columns[len(keys):]
     res.ignored = [c for c in value_cols
-                   if c in table.timing or ((m := scene.meta(c)) is not None and m.timing)]
+                   if c in table.timing or ((m := scene.meta(c.partition("@")[0])) is not None and m.timing)]
     rows = {tuple(r[: len(keys)]): r for r in table.rows}
     seen = set()
     for case in spec.iter_cases():
@@ -173,19 +173,20 @@ def check_table(path: str | Path, all_cases: bool = False) -> TableCheck:
             continue
         ds = run_case(spec.scene, case.params)
         res.n_checked += 1
-        scalars = {str(v) for v in ds.data_vars if ds[v].ndim == 0}
+        values = flat_values(ds)
+        scalars = set(values)
         for col, stored in zip(value_cols, row[len(keys):]):
             if col in res.ignored:
                 continue
             if col not in scalars:
                 res.mismatches.append(Mismatch(label, col, stored, "(not produced)"))
                 continue
-            why = _compare(stored, ds[col].values, res.rtol, res.atol)
+            why = _compare(stored, values[col], res.rtol, res.atol)
             if why:
-                res.mismatches.append(Mismatch(label, col, stored, fmt_value(ds[col].values),
+                res.mismatches.append(Mismatch(label, col, stored, fmt_value(values[col]),
                                                why))
         for col in sorted(scalars - set(value_cols)):
-            res.mismatches.append(Mismatch(label, col, "(no column)", fmt_value(ds[col].values),
+            res.mismatches.append(Mismatch(label, col, "(no column)", fmt_value(values[col]),
                                            "variable not in the table"))
     for key in rows:
         if key not in seen:

@@ -144,7 +144,8 @@ def convergence_figure(ds: xr.Dataset, variables: Sequence[str], xdim: str, *,
             p_obs = observed_order(xs, ys, last)
             label = _label(coords, varying) + (f" (order {p_obs:.2f})" if show_order else "")
             style = ("-", "--", ":", "-.")[(k // 10) % 4]
-            ax.plot(px, ys, marker="o", ls=style, ms=4, label=label)
+            # earlier lines wider, so a line hidden under an identical later one still shows
+            ax.plot(px, ys, marker="o", ls=style, ms=4, lw=max(1.2, 4.0 - 1.0 * k), label=label)
             if reference and not ref_drawn:
                 p_ref = order_of(var, coords) if order_of else None
                 how = "expected"

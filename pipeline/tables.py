@@ -26,7 +26,7 @@ from pipeline.provenance import mmx_version, utc_now
 from pipeline.store import OutputError, StoreError, ensure_writable, open_summary
 
 __all__ = ["DEFAULT_TABLES", "write_table", "read_table", "Table", "fmt_value",
-           "table_columns", "TableError"]
+           "table_columns", "flat_values", "TABLE_DIMS", "TableError"]
 
 DEFAULT_TABLES = Path("results") / "tables"
 MAGIC = "# mmx table"
@@ -55,11 +55,48 @@ def fmt_value(v: Any) -> str:
     return str(v)
 
 
+#: non-swept dims whose values become separate columns (``err_T@time=0.1``)
+TABLE_DIMS = ("time",)
+
+
+def flat_values(ds: xr.Dataset, keys: list[str] | tuple[str, ...] = ()) -> dict[str, Any]:
+    """Every table cell of one case: scalars by name, and variables along one of
+    :data:`TABLE_DIMS` as ``<var>@<dim>=<value>`` (``ds`` must not carry the swept dims)."""
+    out: dict[str, Any] = {}
+    for v in ds.data_vars:
+        da = ds[v]
+        dims = [d for d in da.dims if d not in keys]
+        if not dims:
+            out[str(v)] = da.values
+        elif len(dims) == 1 and dims[0] in TABLE_DIMS and dims[0] in ds.coords:
+            for i, c in enumerate(ds[dims[0]].values):
+                out[f"{v}@{dims[0]}={fmt_value(c)}"] = da.isel({dims[0]: i}).values
+    return out
+
+
 def table_columns(ds: xr.Dataset) -> tuple[list[str], list[str]]:
-    """(swept keys, scalar data variables) of a summary."""
+    """(swept keys, value columns) of a summary: scalar variables along the swept keys,
+    and variables with one extra dim of :data:`TABLE_DIMS` flattened to one column per value."""
     keys = json.loads(ds.attrs.get("swept_keys", "[]"))
-    scalars = [str(v) for v in ds.data_vars if set(ds[v].dims) <= set(keys)]
-    return keys, scalars
+    cols = []
+    for v in ds.data_vars:
+        dims = [d for d in ds[v].dims if d not in keys]
+        if not dims:
+            cols.append(str(v))
+        elif len(dims) == 1 and dims[0] in TABLE_DIMS and dims[0] in ds.coords:
+            cols.extend(f"{v}@{dims[0]}={fmt_value(c)}" for c in ds[dims[0]].values)
+    return keys, cols
+
+
+def _cell(ds: xr.Dataset, col: str, keys: list[str], index: tuple[int, ...]) -> Any:
+    var, _, extra = col.partition("@")
+    da = ds[var]
+    sel = {k: index[keys.index(k)] for k in keys if k in da.dims}
+    if extra:
+        dim, _, value = extra.partition("=")
+        pos = [fmt_value(c) for c in ds[dim].values].index(value)
+        sel[dim] = pos
+    return da.isel(sel).values
 
 
 def _display_path(p: str) -> str:
@@ -89,7 +126,7 @@ def write_table(summary: str | Path | xr.Dataset, tables_dir: str | Path | None 
         scene = SCENES.get(ds.attrs["scene"])
         def meta(v: str):
             return scene.meta(v) if scene else VARIABLES.get(v)
-        timing = [v for v in scalars if (m := meta(v)) is not None and m.timing]
+        timing = [v for v in scalars if (m := meta(v.partition("@")[0])) is not None and m.timing]
     folder = ensure_writable(Path(tables_dir) if tables_dir is not None else DEFAULT_TABLES)
     path = folder / f"{ds.attrs.get('title', 'table')}.csv"
 
@@ -112,13 +149,10 @@ def write_table(summary: str | Path | xr.Dataset, tables_dir: str | Path | None 
     writer.writerow(keys + scalars)
     shape = tuple(ds.sizes[k] for k in keys)
     coord_vals = {k: ds[k].values for k in keys}
-    arrays = {v: ds[v].transpose(*[k for k in keys if k in ds[v].dims]).values for v in scalars}
     for index in np.ndindex(*shape):
         row = [fmt_value(coord_vals[k][i]) for k, i in zip(keys, index)]
         for v in scalars:
-            dims = [k for k in keys if k in ds[v].dims]
-            sub = tuple(index[keys.index(k)] for k in dims)
-            row.append(fmt_value(arrays[v][sub]))
+            row.append(fmt_value(_cell(ds, v, keys, index)))
         writer.writerow(row)
 
     tmp = path.with_name("." + path.name + ".tmp")

@@ -297,8 +297,9 @@ def test_table_header_and_columns(toy_spec, tmp_path, monkeypatch):
     assert any(line.startswith("# spec_sha256: " + load_spec(toy_spec).sha256) for line in header)
     assert any(line.startswith("# mmx_version: ") for line in header)
     body = [line for line in lines if not line.startswith("#")]
-    assert body[0] == "method,a,err_u,n_fallback,time_total"
-    assert body[1] == "plus,1,0.5,1,0.001" and len(body) == 9
+    # variables along `time` are flattened into one column per output time
+    assert body[0] == "method,a,err_u,n_fallback,time_total,series@time=0.0,series@time=0.5,series@time=1.0"
+    assert body[1].startswith("plus,1,0.5,1,0.001,") and len(body) == 9
     # `mmx table DIR` writes the same rows
     res = mmx("table", tmp_path / "run", "--tables", tmp_path / "t2")
     assert res.exit_code == 0, res.output

@@ -130,15 +130,23 @@ class _Model:
         g = op.apply("fy", y[: (3 if multi else 1) * len(pts)])
         return float(-g[:n_wall].mean()), float(-g[n_wall:].mean())
 
+    #: |T − ½| beyond this is a blow-up: the exact T stays in [0, 1] (maximum principle)
+    bound = 10.0
+
     def check_finite(self, t, y):
-        if np.all(np.isfinite(y)):
-            return
+        """Raise :class:`SimulationError` if the state is non-finite or T leaves ``[½ − bound, ½ + bound]``."""
         N = len(self.positions(t))
-        bad = int(np.flatnonzero(~np.isfinite(y))[0])
+        finite = np.isfinite(y)
+        if finite.all() and np.max(np.abs(y[:N] - 0.5)) <= self.bound:
+            return
+        if not finite.all():
+            bad, what = int(np.flatnonzero(~finite)[0]), "non-finite state"
+        else:
+            bad, what = int(np.argmax(np.abs(y[:N] - 0.5))), f"unbounded temperature (|T - 1/2| > {self.bound:g})"
         info = {"time": t, "particle": bad % N, "moment": bad // N}
         info.update(self.point_diagnostics(bad % N))
         raise SimulationError(
-            f"non-finite state at t = {t:.6g}: first particle {info['particle']} (moment {info['moment']})"
+            f"{what} at t = {t:.6g}: first particle {info['particle']} (moment {info['moment']})"
             f" with {info.get('neighbors', '?')} neighbours, cond = {info.get('cond', float('nan')):.3g}", info)
 
     def point_diagnostics(self, i):
@@ -162,7 +170,7 @@ class ParticleModel(_Model):
     """
 
     def __init__(self, method, points, peclet, radius, h, order=4, weight="quadratic", kernel="cubic",
-                 moving=True, skin=0.0, max_cfl=0.02):
+                 moving=True, skin=0.0, max_cfl=0.02, remesh_every=0.0, cond_max=1e10):
         super().__init__(peclet, radius, order, weight)
         if method not in ("lsq", "mado", "sph"):
             raise ValueError(f"unknown particle method {method!r}; allowed: lsq, mado, sph")
@@ -173,12 +181,44 @@ class ParticleModel(_Model):
         self.skin = float(skin)
         self.max_cfl = max_cfl
         self.n_moments = 3 if method == "mado" else 1
+        self.cond_max = cond_max
         self._t = 0.0
         self._x = np.array(points, dtype=float)
         self._cache = {}  # t -> (points, M, c, ops)
         self._nb = None
         self._nb_ref = None
         self.n_neighbor_builds = 0
+        self._x0 = self._x.copy()
+        self.remesh_every = float(remesh_every) if moving else 0.0
+        self._last_remesh = 0.0
+        self.n_remesh = 0
+
+    # remeshing -------------------------------------------------------------
+    def needs_remesh(self, t: float) -> bool:
+        return self.remesh_every > 0 and t - self._last_remesh >= self.remesh_every * (1 - 1e-9)
+
+    def remesh(self, t: float, y: np.ndarray) -> np.ndarray:
+        """Put the particles back on their initial cloud, interpolating the moments there.
+
+        The interpolation is an unanchored least-squares fit of order p through the
+        current particles (values, plus gradients for mado) with the mirror images, so it
+        is exact on polynomials of degree p and conserves the boundary conditions.
+        """
+        t0 = time.perf_counter()
+        pts = self.positions(t)
+        multi = self.n_moments == 3
+        targets = ["f", "fx", "fy"] if multi else ["f"]
+        op = fit(pts, targets, max(self.order, 2), "value+gradient" if multi else "value", radius=self.radius,
+                 weight=self.weight, target_points=self._x0, box=BOX, parity=PARITY_T, cond_max=self.cond_max)
+        y_new = np.concatenate([op.apply(k, y) for k in targets])
+        self._x = self._x0.copy()
+        self._t = t
+        self._cache = {}
+        self._nb = None
+        self._last_remesh = t
+        self.n_remesh += 1
+        self.timings["remesh"] = self.timings.get("remesh", 0.0) + time.perf_counter() - t0
+        return y_new
 
     # positions -------------------------------------------------------------
     def positions(self, t: float) -> np.ndarray:
@@ -223,7 +263,7 @@ class ParticleModel(_Model):
         sampling = "value+gradient" if self.method == "mado" else "value"
         nb = self._neighborhood(pts)
         return fit(pts, targets, self.order, sampling, radius=self.radius, weight=self.weight, box=BOX,
-                   parity=PARITY_T, neighborhood=nb, method=self.method)
+                   parity=PARITY_T, neighborhood=nb, method=self.method, cond_max=self.cond_max)
 
     def _targets(self):
         if self.method == "mado":
@@ -420,6 +460,9 @@ def simulate(model, stepper, dt: float, output_times, on_output, max_steps: int 
                 t = t_next
                 steps += 1
                 model.check_finite(t, y)
+                if getattr(model, "needs_remesh", None) and model.needs_remesh(t):
+                    y = model.remesh(t, y)
+                    stepper.reset()
                 if steps > max_steps:
                     raise SimulationError(f"more than {max_steps} steps", {"time": t})
         on_output(t, y)

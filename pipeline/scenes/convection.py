@@ -1,0 +1,261 @@
+"""Scene ``convection``: kinematic thermal convection (paper section 6, Figs. 2-3), measured.
+
+One case = one method of Table 1 run from ``T = 1 − z`` to the last output time, scored
+at every output time against the Galerkin reference solution
+(:class:`mmsph_core.scenes.reference.ConvectionReference`, Nusselt numbers converged to
+~1e-14).
+
+Conventions (also written to every summary's ``conventions`` attribute):
+
+* Box [0,1]², velocity (eq 39) with amplitude U = ``peclet``, κ = 1, T = 1 at z = 0,
+  T = 0 at z = 1, ∂T/∂x = 0 at x = 0, 1. Walls by mirror images (Dirichlet plates odd
+  about the wall value, side walls even); grid methods use the same mirror closure.
+* Particles start on the cell-centred lattice of n² points (spacing dx = 1/n), jittered
+  by ``noise`` (fraction of dx). ``moving = true``: Lagrangian (dT/dt = ∇²T, particles
+  advected exactly by RK4 substeps; mado also evolves T_x, T_z by eqs 44-45);
+  ``moving = false``: the same operators on the fixed cloud in Eulerian form. ``fd`` and
+  ``ido`` are Eulerian on the lattice.
+* ``h`` is the smoothing length in spacings; least squares use re = support · h · dx,
+  classic SPH its kernel support 2 h dx.
+* ``remesh``: moving particles are put back on their initial cloud every
+  ``remesh / (π U)`` time units (π U is the largest strain rate; 0 = never), the moments
+  interpolated by an order-p least-squares fit. Without it the Lagrangian stencils
+  degrade as the flow strains the cloud and the runs blow up (measured; see README).
+* Time stepping: ``integrator`` (bdf2, be: implicit; rk2: explicit) with step ≤ ``dt``,
+  hitting every output time exactly; implicit systems are solved directly (LU, reused)
+  for constant operators and by Jacobi-preconditioned GMRES for moving particles.
+* Outputs at each output time: ``nu_top``, ``nu_bot`` = −mean_x ∂T/∂z on each plate,
+  from an unanchored order-p least-squares fit at 4n wall points (values; values and
+  gradients for mado and ido); ``mean_T`` = particle mean of T (equal particle
+  volumes); ``err_T``, ``err_lapT`` = relative L2 (eq 38) against the reference at the
+  particle positions; ``lapT_scatter`` = RMS over particles of (e_i − q_i(x_i)) / RMS(∇²T_ref) with
+  e = ∇²T − ∇²T_ref and q_i the least-squares quadratic through e at the 12 nearest
+  other particles: the particle-to-particle noise of ∇²T (a smooth error does not count).
+* A run that goes non-finite or leaves |T − ½| ≤ 10 stops: ``blew_up = 1``,
+  ``t_blowup`` and the diagnostic (time, particle, neighbours, cond) in the
+  ``diagnostic`` attribute; outputs before it are kept, later ones are NaN.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import xarray as xr
+
+from mmsph_core.diagnostics import roughness
+from mmsph_core.integrators import INTEGRATORS, integrator
+from mmsph_core.scenes.convection import GridModel, ParticleModel, SimulationError, initial_points, simulate
+from mmsph_core.scenes.reference import ConvectionReference
+from mmsph_core.weights import KERNELS, WEIGHTS
+from pipeline.scene import Param, Scene, VarMeta, at_least, between, greater_than, param_table, register_scene
+
+METHODS = ("fd", "ido", "lsq", "mado", "sph")
+
+
+def _check_times(v):
+    if not v:
+        return "must list at least one output time"
+    if any(not isinstance(t, (int, float)) or isinstance(t, bool) or not np.isfinite(t) or t < 0 for t in v):
+        return "must be finite numbers >= 0"
+    if any(b <= a for a, b in zip(v, v[1:])):
+        return "must be strictly increasing"
+    return None
+
+
+_check_times.allowed = "an increasing list of times >= 0"  # type: ignore[attr-defined]
+
+
+def lap_scatter(points: np.ndarray, lap: np.ndarray, lap_ref: np.ndarray) -> float:
+    """Particle-to-particle noise of ∇²T: the roughness of its error, relative to RMS(∇²T_ref).
+
+    ``RMS_i(e_i − q_i(x_i)) / RMS_i(∇²T_ref)`` with ``e = ∇²T − ∇²T_ref`` and ``q_i`` the
+    least-squares quadratic through e at the 12 nearest other particles
+    (:func:`mmsph_core.diagnostics.roughness`): a smooth error does not count, noise does.
+    """
+    rms = float(np.sqrt(np.mean(lap_ref**2)))
+    return roughness(points, lap - lap_ref, k=12, degree=2, relative=False) / rms if rms > 0 else float("nan")
+
+
+def _rel(a, b):
+    den = np.sqrt(np.mean(b**2))
+    return float(np.sqrt(np.mean((a - b) ** 2)) / den) if den > 0 else float(np.sqrt(np.mean((a - b) ** 2)))
+
+
+@register_scene
+class Convection(Scene):
+    name = "convection"
+    version = "1"
+    params = param_table(
+        Param("method", str, default="mado", choices=METHODS, doc="discretisation (Table 1)"),
+        Param("n", int, default=32, check=at_least(4), doc="particles (grid nodes) per side", units="1"),
+        Param("peclet", float, default=100.0, check=at_least(0), doc="velocity amplitude U (Peclet number)", units="1"),
+        Param("moving", bool, default=True, doc="Lagrangian moving particles (true) or fixed cloud (false)"),
+        Param("noise", float, default=0.0, check=between(0.0, 0.5), doc="initial jitter as a fraction of the spacing", units="1"),
+        Param("seed", int, default=0, check=at_least(0), doc="random seed of the jitter", units="1"),
+        Param("h", float, default=1.3, check=greater_than(0), doc="smoothing length in particle spacings", units="1"),
+        Param("support", float, default=3.0, check=greater_than(0), doc="least-squares support radius re / (h dx)", units="1"),
+        Param("order", int, default=5, check=between(2, 8), doc="Taylor order p of the least-squares fits", units="1"),
+        Param("weight", str, default="quadratic", choices=tuple(WEIGHTS), doc="least-squares weight function"),
+        Param("kernel", str, default="cubic", choices=tuple(KERNELS), doc="classic SPH kernel"),
+        Param("fd_order", int, default=4, choices=(2, 4), doc="order of the fd stencils", units="1"),
+        Param("dt", float, default=2.5e-4, check=greater_than(0), doc="largest time step", units="1"),
+        Param("integrator", str, default="bdf2", choices=tuple(INTEGRATORS), doc="time integrator"),
+        Param("remesh", float, default=0.5, check=at_least(0), doc="remesh interval in strain times 1/(pi U); 0 = never", units="1"),
+        Param("cond_max", float, default=1e6, check=greater_than(1), doc="largest accepted condition number of a least-squares system", units="1"),
+        Param("output_times", list, default=[0.01, 0.05, 0.1], check=_check_times, sweepable=False, item_type=(int, float),
+              doc="times at which to measure and store the particles"),
+    )
+    summary_dims = ("time", "particle")  # particle fields too: the profile figures need them
+    share_keys = ("peclet",)
+    rtol = 1e-5
+    conventions = __doc__.split("Conventions (also written to every summary's ``conventions`` attribute):")[1].strip()
+    variables = {
+        "nu_top": VarMeta("1", "Nusselt number at the top plate, -mean dT/dz at z = 1"),
+        "nu_bot": VarMeta("1", "Nusselt number at the bottom plate, -mean dT/dz at z = 0"),
+        "nu_ref": VarMeta("1", "reference (Galerkin) Nusselt number (equal on both plates by symmetry)"),
+        "err_nu": VarMeta("1", "relative error of the mean of nu_top and nu_bot against nu_ref"),
+        "mean_T": VarMeta("1", "mean temperature over the particles"),
+        "err_T": VarMeta("1", "relative L2 error of T against the reference at the particles"),
+        "err_lapT": VarMeta("1", "relative L2 error of the Laplacian of T against the reference at the particles"),
+        "lapT_scatter": VarMeta("1", "particle-to-particle noise of the Laplacian of T (see conventions)"),
+        "n_particles": VarMeta("1", "number of particles (grid nodes)"),
+        "n_steps": VarMeta("1", "time steps taken"),
+        "n_refits": VarMeta("1", "operator builds"),
+        "n_remesh": VarMeta("1", "remeshing operations"),
+        "n_clipped": VarMeta("1", "particle positions the integrator put outside the box (reflected back)"),
+        "n_fallback": VarMeta("1", "largest number of particles whose radius was enlarged in one build"),
+        "min_neighbors": VarMeta("1", "smallest neighbour count seen"),
+        "max_cond": VarMeta("1", "largest condition number of a least-squares system seen"),
+        "blew_up": VarMeta("1", "1 if the run stopped on a non-finite or unbounded state"),
+        "t_blowup": VarMeta("1", "time at which the run stopped (NaN if it did not)"),
+        "gmres_iterations": VarMeta("1", "mean GMRES iterations per implicit solve (0 for direct solves)"),
+        "time_neighbors": VarMeta("s", "wall time of neighbour searches", timing=True),
+        "time_weights": VarMeta("s", "wall time of building stencils and operators", timing=True),
+        "time_advect": VarMeta("s", "wall time of moving particles", timing=True),
+        "time_remesh": VarMeta("s", "wall time of remeshing", timing=True),
+        "time_solve": VarMeta("s", "wall time of time stepping less operator builds and advection", timing=True),
+        "time_output": VarMeta("s", "wall time of measuring outputs (reference, Nusselt, errors)", timing=True),
+        "time_total": VarMeta("s", "wall time of the case", timing=True),
+        "px": VarMeta("1", "particle x coordinate"),
+        "pz": VarMeta("1", "particle z coordinate (vertical)"),
+        "T": VarMeta("1", "temperature at the particles"),
+        "lapT": VarMeta("1", "Laplacian of T at the particles"),
+        "Tx": VarMeta("1", "dT/dx carried by the particles (mado, ido)"),
+        "Tz": VarMeta("1", "dT/dz carried by the particles (mado, ido)"),
+        "T_ref": VarMeta("1", "reference temperature at the particles"),
+        "lapT_ref": VarMeta("1", "reference Laplacian of T at the particles"),
+    }
+
+    def check_case(self, case):
+        if case["method"] in ("fd", "ido") and case["moving"]:
+            return None  # grid methods are Eulerian; 'moving' does not apply (recorded as such)
+        return None
+
+    def warnings(self, spec):
+        out = []
+        for case in spec.cases():
+            p = case.params if hasattr(case, "params") else case
+            if p["method"] in ("fd", "ido") and p["noise"] > 0:
+                out.append("fd and ido run on the regular lattice: noise is ignored for them")
+                break
+        for case in spec.cases():
+            p = case.params if hasattr(case, "params") else case
+            if p["moving"] and p["remesh"] == 0 and p["method"] in ("lsq", "mado", "sph") and p["peclet"] > 0:
+                out.append("moving particles without remeshing: the stencils degrade as the flow strains the cloud;"
+                           " expect a blow-up after a few strain times")
+                break
+        return out
+
+    def is_fast(self, case):
+        return case["n"] <= 16 and max(case["output_times"]) <= 0.05
+
+    def expected_order(self, case, variable):
+        return None
+
+    # ---------------------------------------------------------------- run
+    def run(self, case, cache):
+        t_start = time.perf_counter()
+        n, U, method = case["n"], float(case["peclet"]), case["method"]
+        dx = 1.0 / n
+        re = case["support"] * case["h"] * dx
+        ref = cache.get(("ref", U))
+        if ref is None:
+            cache.clear()
+            ref = cache[("ref", U)] = ConvectionReference(U)
+        grid = method in ("fd", "ido")
+        if grid:
+            model = GridModel(method, n, U, radius=re, order=case["order"], fd_order=case["fd_order"])
+            moving = False
+        else:
+            moving = bool(case["moving"])
+            interval = case["remesh"] / (np.pi * U) if (U > 0 and case["remesh"] > 0) else 0.0
+            model = ParticleModel(method, initial_points(n, case["noise"], case["seed"]), U, radius=re,
+                                  h=case["h"] * dx, order=case["order"], weight=case["weight"],
+                                  kernel=case["kernel"], moving=moving, remesh_every=interval,
+                                  cond_max=case["cond_max"])
+        stepper = integrator(case["integrator"], "iterative" if moving else "direct")
+        times = [float(t) for t in case["output_times"]]
+        N = n * n
+        nt = len(times)
+        series = {k: np.full(nt, np.nan) for k in
+                  ("nu_top", "nu_bot", "mean_T", "err_T", "err_lapT", "lapT_scatter")}
+        fields = {k: np.full((nt, N), np.nan) for k in ("px", "pz", "T", "lapT", "T_ref", "lapT_ref")}
+        if model.n_moments >= 3:
+            fields["Tx"] = np.full((nt, N), np.nan)
+            fields["Tz"] = np.full((nt, N), np.nan)
+        t_out = [0.0]
+        done = [0]
+
+        def on_output(t, y):
+            t0 = time.perf_counter()
+            k = done[0]
+            pts = model.positions(t)
+            r = ref.evaluate(pts, t, ("T", "lapT"))
+            T = y[:N]
+            lap = model.laplacian(t, y)
+            nt_, nb_ = model.nusselt(t, y, 4 * n)
+            series["nu_top"][k], series["nu_bot"][k] = nt_, nb_
+            series["mean_T"][k] = float(T.mean())
+            series["err_T"][k] = _rel(T, r["T"])
+            series["err_lapT"][k] = _rel(lap, r["lapT"])
+            series["lapT_scatter"][k] = lap_scatter(pts, lap, r["lapT"])
+            fields["px"][k], fields["pz"][k] = pts[:, 0], pts[:, 1]
+            fields["T"][k], fields["lapT"][k] = T, lap
+            fields["T_ref"][k], fields["lapT_ref"][k] = r["T"], r["lapT"]
+            if "Tx" in fields:
+                fields["Tx"][k], fields["Tz"][k] = y[N:2 * N], y[2 * N:3 * N]
+            done[0] += 1
+            t_out[0] += time.perf_counter() - t0
+
+        blew, t_blow, diagnostic, steps = 0, np.nan, "", 0
+        try:
+            steps = simulate(model, stepper, case["dt"], times, on_output)
+        except SimulationError as e:
+            blew, t_blow, diagnostic = 1, float(e.info.get("time", np.nan)), str(e)
+        nu_ref = np.array([ref.nusselt(t)[0] for t in times])
+        total = time.perf_counter() - t_start
+        tm = model.timings
+        solver = stepper._solver
+        data = {k: (("time",), v) for k, v in series.items()}
+        data["nu_ref"] = (("time",), nu_ref)
+        data["err_nu"] = (("time",), np.abs(0.5 * (series["nu_top"] + series["nu_bot"]) - nu_ref) / nu_ref)
+        scalars = {
+            "n_particles": N, "n_steps": steps if not blew else -1, "n_refits": model.n_refits,
+            "n_remesh": getattr(model, "n_remesh", 0), "n_clipped": model.n_clipped,
+            "n_fallback": model.n_fallback_max,
+            "min_neighbors": int(model.min_neighbors) if model.min_neighbors < np.iinfo(np.int64).max else 0,
+            "max_cond": float(model.max_cond), "blew_up": blew, "t_blowup": t_blow,
+            "gmres_iterations": solver.iterations / solver.n_solves if solver.method == "iterative" and solver.n_solves else 0.0,
+            "time_neighbors": tm.get("neighbors", 0.0), "time_weights": tm.get("weights", 0.0),
+            "time_advect": tm.get("advect", 0.0), "time_remesh": tm.get("remesh", 0.0),
+            "time_output": t_out[0], "time_total": total,
+        }
+        scalars["time_solve"] = max(0.0, total - t_out[0] - sum(tm.get(k, 0.0) for k in ("neighbors", "weights", "advect", "remesh")))
+        for k, v in scalars.items():
+            data[k] = ((), v)
+        for k, v in fields.items():
+            data[k] = (("time", "particle"), v)
+        ds = xr.Dataset(data, coords={"time": ("time", np.array(times)), "particle": ("particle", np.arange(N))})
+        ds.attrs["diagnostic"] = diagnostic or "none"
+        ds.attrs["moving"] = int(moving)
+        return ds
