@@ -105,6 +105,14 @@ class Integrator:
         """Forget the step history (e.g. after particles were remeshed); keeps solver statistics."""
         self._prev = None  # (y_{n-1}, dt_{n-1})
 
+    def history(self):
+        """``(y_{n−1}, Δt_{n−1})`` of a multistep method, or None."""
+        return self._prev
+
+    def set_history(self, history):
+        """Replace the history (e.g. with remeshed values); None restarts with a one-step method."""
+        self._prev = history
+
     def step(self, system: System, t: float, dt: float, y: np.ndarray) -> np.ndarray:  # pragma: no cover
         raise NotImplementedError
 

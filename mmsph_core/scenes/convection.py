@@ -133,6 +133,19 @@ class _Model:
     #: |T − ½| beyond this is a blow-up: the exact T stays in [0, 1] (maximum principle)
     bound = 10.0
 
+    def steady_state(self) -> np.ndarray:
+        """Steady state of the semi-discrete Eulerian system, ``M y = −c`` (fixed clouds and grids).
+
+        Separates the spatial error from the time-stepping error: compared with the
+        reference's steady state it measures the discretisation alone.
+        """
+        if self.moving:
+            raise ValueError("a steady state of the semi-discrete system exists for fixed clouds and grids only")
+        import scipy.sparse.linalg as spla
+
+        M, c = self.operator(0.0)
+        return spla.spsolve(M.tocsc(), -c)
+
     def check_finite(self, t, y):
         """Raise :class:`SimulationError` if the state is non-finite or T leaves ``[½ − bound, ½ + bound]``."""
         N = len(self.positions(t))
@@ -189,6 +202,7 @@ class ParticleModel(_Model):
         self._nb_ref = None
         self.n_neighbor_builds = 0
         self._x0 = self._x.copy()
+        self._prev = None  # (time, positions) of the step before the current one
         self.remesh_every = float(remesh_every) if moving else 0.0
         self._last_remesh = 0.0
         self.n_remesh = 0
@@ -197,20 +211,36 @@ class ParticleModel(_Model):
     def needs_remesh(self, t: float) -> bool:
         return self.remesh_every > 0 and t - self._last_remesh >= self.remesh_every * (1 - 1e-9)
 
-    def remesh(self, t: float, y: np.ndarray) -> np.ndarray:
+    def _interpolate(self, src, y, dst):
+        multi = self.n_moments == 3
+        targets = ["f", "fx", "fy"] if multi else ["f"]
+        op = fit(src, targets, max(self.order, 2), "value+gradient" if multi else "value", radius=self.radius,
+                 weight=self.weight, target_points=dst, box=BOX, parity=PARITY_T, cond_max=self.cond_max)
+        return np.concatenate([op.apply(k, y) for k in targets])
+
+    def remesh(self, t: float, y: np.ndarray, history=None):
         """Put the particles back on their initial cloud, interpolating the moments there.
 
         The interpolation is an unanchored least-squares fit of order p through the
         current particles (values, plus gradients for mado) with the mirror images, so it
-        is exact on polynomials of degree p and conserves the boundary conditions.
+        is exact on polynomials of degree p and keeps the boundary conditions. A stepper
+        history ``(y_old, dt_old)`` (BDF2) is carried over too: the new particles' values
+        at ``t − dt_old`` are interpolated from the old state at the back-advected
+        positions, so the multistep method continues at second order.
+
+        Returns ``y_new`` or, with a history, ``(y_new, history_new)``.
         """
         t0 = time.perf_counter()
         pts = self.positions(t)
-        multi = self.n_moments == 3
-        targets = ["f", "fx", "fy"] if multi else ["f"]
-        op = fit(pts, targets, max(self.order, 2), "value+gradient" if multi else "value", radius=self.radius,
-                 weight=self.weight, target_points=self._x0, box=BOX, parity=PARITY_T, cond_max=self.cond_max)
-        y_new = np.concatenate([op.apply(k, y) for k in targets])
+        y_new = self._interpolate(pts, y, self._x0)
+        new_history = None
+        if history is not None and self._prev is not None:
+            y_old, dt_old = history
+            t_prev, x_prev = self._prev
+            if abs((t - dt_old) - t_prev) <= 1e-12 * max(1.0, abs(t)):
+                back, _ = advect(self._x0, t, t_prev, self.U, self.max_cfl)
+                new_history = (self._interpolate(x_prev, y_old, back), dt_old)
+        self._prev = None
         self._x = self._x0.copy()
         self._t = t
         self._cache = {}
@@ -218,7 +248,9 @@ class ParticleModel(_Model):
         self._last_remesh = t
         self.n_remesh += 1
         self.timings["remesh"] = self.timings.get("remesh", 0.0) + time.perf_counter() - t0
-        return y_new
+        if history is None:
+            return y_new
+        return y_new, new_history
 
     # positions -------------------------------------------------------------
     def positions(self, t: float) -> np.ndarray:
@@ -230,6 +262,7 @@ class ParticleModel(_Model):
         x, n_out = advect(self._x, self._t, t, self.U, self.max_cfl)
         self.timings["advect"] += time.perf_counter() - t0
         self.n_clipped += n_out
+        self._prev = (self._t, self._x)
         self._x, self._t = x, t
         return x
 
@@ -461,8 +494,8 @@ def simulate(model, stepper, dt: float, output_times, on_output, max_steps: int 
                 steps += 1
                 model.check_finite(t, y)
                 if getattr(model, "needs_remesh", None) and model.needs_remesh(t):
-                    y = model.remesh(t, y)
-                    stepper.reset()
+                    y, history = model.remesh(t, y, stepper.history())
+                    stepper.set_history(history)
                 if steps > max_steps:
                     raise SimulationError(f"more than {max_steps} steps", {"time": t})
         on_output(t, y)

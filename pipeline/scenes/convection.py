@@ -259,3 +259,6 @@ class Convection(Scene):
         ds.attrs["diagnostic"] = diagnostic or "none"
         ds.attrs["moving"] = int(moving)
         return ds
+
+
+from pipeline import plots_convection  # noqa: E402,F401  (registers the figures of this scene)

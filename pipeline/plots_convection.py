@@ -1,0 +1,144 @@
+"""Figures of the ``convection`` scene, drawn from the stored summary alone.
+
+* ``<name>_profiles``: the paper's Figs. 2-3 — for each case at one time, ∇²T of every
+  particle against its depth z over the reference values at the same particles, T against
+  z likewise, and the T field (particles coloured by T).
+* ``<name>_nusselt``: Nu(t) on both plates for every case against the reference.
+* ``<name>_err_vs_N``: err_T, err_lapT, err_nu and lapT_scatter at the last output time
+  against N, one line per method (and other swept keys), with observed orders.
+* ``<name>_time_vs_err``: wall time against err_T at the last output time (the
+  time-against-error front: which method reaches an accuracy soonest).
+"""
+from __future__ import annotations
+
+import itertools
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+import xarray as xr
+
+from pipeline.plots import _swept, convergence_figure, register_plot, save_figure
+
+MAX_PROFILE_ROWS = 8
+
+
+def _cases(ds: xr.Dataset, skip=("time", "particle")):
+    keys = [k for k in _swept(ds) if k in ds.dims]
+    for combo in itertools.product(*(range(ds.sizes[k]) for k in keys)):
+        sel = dict(zip(keys, combo))
+        coords = {k: ds[k].values[i].item() for k, i in sel.items()}
+        yield coords, ds.isel(sel)
+
+
+def _label(coords, varying):
+    return ", ".join(f"{k}={v}" for k, v in coords.items() if k in varying) or "case"
+
+
+def _varying(ds):
+    return {k for k in _swept(ds) if k in ds.dims and ds.sizes[k] > 1}
+
+
+def profiles_figure(ds: xr.Dataset, time_index: int = -1):
+    cases = [(c, d) for c, d in _cases(ds) if np.isfinite(d["T"].isel(time=time_index).values).any()]
+    if len(cases) > MAX_PROFILE_ROWS:  # keep the finest resolution of each other combination
+        if "n" in ds.dims:
+            nmax = ds["n"].values.max()
+            cases = [(c, d) for c, d in cases if c.get("n") == nmax][:MAX_PROFILE_ROWS]
+        else:
+            cases = cases[:MAX_PROFILE_ROWS]
+    varying = _varying(ds)
+    t = float(ds["time"].values[time_index])
+    fig, axes = plt.subplots(len(cases), 3, figsize=(13, 3.4 * len(cases)), squeeze=False)
+    for row, (coords, d) in enumerate(cases):
+        d = d.isel(time=time_index)
+        ok = np.isfinite(d["T"].values)
+        z, x = d["pz"].values[ok], d["px"].values[ok]
+        ax = axes[row, 0]
+        ax.plot(d["lapT_ref"].values[ok], z, ".", ms=2, color="0.6", label="reference")
+        ax.plot(d["lapT"].values[ok], z, ".", ms=2, color="C3", label="particles")
+        ax.set_xlabel("∇²T")
+        ax.set_ylabel("z")
+        ax.set_title(f"{_label(coords, varying)}: ∇²T, scatter {float(d['lapT_scatter']):.2e}", fontsize=9)
+        ax.legend(fontsize=7, markerscale=4)
+        lo, hi = np.percentile(d["lapT_ref"].values[ok], [0.5, 99.5])
+        pad = 0.5 * (hi - lo)
+        ax.set_xlim(lo - pad, hi + pad)
+        ax = axes[row, 1]
+        ax.plot(d["T_ref"].values[ok], z, ".", ms=2, color="0.6", label="reference")
+        ax.plot(d["T"].values[ok], z, ".", ms=2, color="C0", label="particles")
+        ax.set_xlabel("T")
+        ax.set_title(f"T, err_T {float(d['err_T']):.2e}", fontsize=9)
+        ax.legend(fontsize=7, markerscale=4)
+        ax = axes[row, 2]
+        sc = ax.scatter(x, z, c=d["T"].values[ok], s=4, cmap="coolwarm", vmin=0, vmax=1)
+        ax.set_aspect("equal")
+        ax.set_xlim(0, 1)
+        ax.set_ylim(0, 1)
+        ax.set_title(f"T field, Nu {float(d['nu_top']):.4f} (ref {float(d['nu_ref']):.4f})", fontsize=9)
+        fig.colorbar(sc, ax=ax, fraction=0.046)
+    fig.suptitle(f"{ds.attrs.get('title', '')}: profiles at t = {t:g} (paper Figs. 2-3)")
+    fig.tight_layout()
+    return fig
+
+
+def nusselt_figure(ds: xr.Dataset):
+    varying = _varying(ds)
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    ref_drawn = set()
+    for k, (coords, d) in enumerate(_cases(ds)):
+        t = d["time"].values
+        ax.plot(t, d["nu_top"].values, marker="o", ms=3, ls="-", color=f"C{k % 10}", label=_label(coords, varying) + " top")
+        ax.plot(t, d["nu_bot"].values, marker="x", ms=4, ls=":", color=f"C{k % 10}")
+        key = coords.get("peclet", None)
+        if key not in ref_drawn:
+            ax.plot(t, d["nu_ref"].values, "k--", lw=1.5, label="reference" + (f" U={key}" if key is not None else ""))
+            ref_drawn.add(key)
+    ax.set_xlabel("t")
+    ax.set_ylabel("Nu (o top, x bottom)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=6, ncol=2)
+    ax.set_title(f"{ds.attrs.get('title', '')}: Nusselt numbers", fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def time_vs_error_figure(ds: xr.Dataset, var: str = "err_T", time_index: int = -1):
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    keys = [k for k in _swept(ds) if k in ds.dims and k != "n"]
+    for combo in itertools.product(*(range(ds.sizes[k]) for k in keys)):
+        d = ds.isel(dict(zip(keys, combo)))
+        label = ", ".join(f"{k}={ds[k].values[i].item()}" for k, i in zip(keys, combo)) or "all"
+        err = np.atleast_1d(d[var].isel(time=time_index).values)
+        sec = np.atleast_1d(d["time_total"].values)
+        ok = np.isfinite(err) & np.isfinite(sec)
+        if ok.any():
+            ax.plot(sec[ok], err[ok], marker="o", label=label)
+            if "n" in d.dims:
+                for s, e, n in zip(sec[ok], err[ok], d["n"].values[ok]):
+                    ax.annotate(str(n), (s, e), fontsize=6, xytext=(2, 2), textcoords="offset points")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("wall time of the case [s]")
+    ax.set_ylabel(f"{var} at t = {float(ds['time'].values[time_index]):g}")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    ax.set_title(f"{ds.attrs.get('title', '')}: time against error (labels: n)", fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+@register_plot("convection")
+def convection_figures(ds: xr.Dataset, out_dir: Path, stem: str) -> list[Path]:
+    out = []
+    if "particle" in ds.dims and "T" in ds:
+        out += save_figure(profiles_figure(ds), out_dir, f"{stem}_profiles")
+    out += save_figure(nusselt_figure(ds), out_dir, f"{stem}_nusselt")
+    last = ds.isel(time=-1)
+    if "n" in ds.dims and ds.sizes["n"] > 1:
+        variables = [v for v in ("err_T", "err_lapT", "err_nu", "lapT_scatter") if v in last]
+        fig = convergence_figure(last, variables, "n", xlabel="particles per side n", reference=False,
+                                 title=f"{ds.attrs.get('title', '')}: errors at t = {float(ds['time'].values[-1]):g}")
+        out += save_figure(fig, out_dir, f"{stem}_err_vs_N")
+        out += save_figure(time_vs_error_figure(ds), out_dir, f"{stem}_time_vs_err")
+    return out

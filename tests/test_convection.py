@@ -1,0 +1,160 @@
+"""Convection scene: integrators, particle advection, spatial convergence, symmetry, blow-up handling."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from mmsph_core.integrators import INTEGRATORS, integrator
+from mmsph_core.scenes.convection import (GridModel, ParticleModel, SimulationError, advect, initial_points,
+                                          simulate)
+from mmsph_core.scenes.reference import ConvectionReference
+from pipeline.runner import run_case
+from pipeline.scenes import SCENES
+
+
+class _Scalar:
+    """dy/dt = λ y + c(t) with y(0) = 1, c = cos t: exact solution known."""
+
+    lam = -3.0
+
+    def operator(self, t):
+        return sp.csr_matrix([[self.lam]]), np.array([np.cos(t)])
+
+    def exact(self, t):
+        lam = self.lam
+        part = (-lam * np.cos(t) + np.sin(t)) / (lam**2 + 1)
+        return (1 - (-lam) / (lam**2 + 1)) * np.exp(lam * t) + part
+
+
+@pytest.mark.parametrize("name,order", [("bdf2", 2), ("be", 1), ("rk2", 2)])
+def test_integrator_orders(name, order):
+    sysm = _Scalar()
+    errs = []
+    for k in (40, 80):
+        st = integrator(name)
+        y, t, dt = np.array([1.0]), 0.0, 1.0 / k
+        for _ in range(k):
+            y = st.step(sysm, t, dt, y)
+            t += dt
+        errs.append(abs(y[0] - sysm.exact(1.0)))
+    assert abs(np.log2(errs[0] / errs[1]) - order) < 0.2, errs
+
+
+def test_iterative_solver_matches_direct():
+    rng = np.random.default_rng(0)
+    A = sp.random(200, 200, density=0.05, random_state=1) - sp.identity(200) * 20
+    b = rng.normal(size=200)
+    ys = []
+    for how in ("direct", "iterative"):
+        st = integrator("bdf2", how)
+
+        class S:
+            def operator(self, t):
+                return A.tocsr(), b
+
+        y = np.zeros(200)
+        for i in range(3):
+            y = st.step(S(), 0.01 * i, 0.01, y)
+        ys.append(y)
+    np.testing.assert_allclose(ys[0], ys[1], rtol=1e-9, atol=1e-12)
+
+
+def test_advection_keeps_particles_on_streamlines_and_in_the_box():
+    U = 400.0
+    x0 = initial_points(16, 0.3, 1)
+    psi = lambda p: np.sin(np.pi * p[:, 0]) * np.sin(np.pi * p[:, 1])  # stream function / (U/π)
+    x1, n_out = advect(x0, 0.0, 0.05, U)
+    assert n_out == 0
+    assert np.all((x1 >= 0) & (x1 <= 1))
+    np.testing.assert_allclose(psi(x1), psi(x0), atol=1e-9)
+    back, _ = advect(x1, 0.05, 0.0, U)
+    np.testing.assert_allclose(back, x0, atol=1e-8)
+
+
+# ------------------------------------------------------------ spatial convergence (steady state)
+def _steady_errors(method, n, U=10.0):
+    dx = 1.0 / n
+    if method in ("fd", "ido"):
+        m = GridModel(method, n, U, radius=3.9 * dx, order=5)
+    else:
+        m = ParticleModel(method, initial_points(n, 0.0, 0), U, radius=3.9 * dx, h=1.3 * dx, order=5, moving=False)
+    ref = ConvectionReference(U)
+    y = m.steady_state()
+    pts = m.positions(0.0)
+    T_ref = ref.evaluate(pts, np.inf, ("T",))["T"]
+    err_T = np.sqrt(np.mean((y[: n * n] - T_ref) ** 2) / np.mean(T_ref**2))
+    nu_top, nu_bot = m.nusselt(np.inf, y, 4 * n)
+    nu_ref = ref.nusselt(np.inf)[0]
+    return err_T, abs(nu_top - nu_ref) / nu_ref, nu_top - nu_bot
+
+
+@pytest.mark.parametrize("method,min_order", [("fd", 3.8), ("ido", 3.8), ("lsq", 3.7), ("mado", 3.7), ("sph", 1.8)])
+def test_semi_discrete_steady_state_converges_to_reference(method, min_order):
+    """Every cell of Table 1 (Eulerian form) converges to the Galerkin steady state in T and Nu."""
+    e16, nu16, sym16 = _steady_errors(method, 16)
+    e32, nu32, sym32 = _steady_errors(method, 32)
+    assert np.log2(e16 / e32) >= min_order, (e16, e32)
+    assert nu32 < nu16 and nu32 < 5e-3
+    assert abs(sym32) < 1e-10  # the lattice keeps the half-turn symmetry: Nu_top = Nu_bot
+
+
+# ------------------------------------------------------------ the scene through the pipeline
+def _case(**kw):
+    scene = SCENES["convection"]
+    case = {k: p.default for k, p in scene.params.items()}
+    case.update(kw)
+    return case
+
+
+@pytest.mark.parametrize("method", ["sph", "lsq", "mado"])
+def test_moving_particles_run_is_sound(method):
+    ds = run_case("convection", _case(method=method, n=12, peclet=100.0, output_times=[0.004, 0.008], dt=5e-4,
+                                      noise=0.1))
+    assert int(ds.blew_up) == 0 and int(ds.n_clipped) == 0
+    for v in ("T", "lapT", "nu_top", "nu_bot", "err_T"):
+        assert np.all(np.isfinite(ds[v].values)), v
+    # jittered start breaks the exact symmetry; it must still hold to discretisation error
+    assert np.all(np.abs(ds.nu_top - ds.nu_bot) < 0.05 * ds.nu_ref)
+    assert np.all(np.abs(ds.mean_T - 0.5) < 0.02)
+    assert np.all(ds.err_T < 0.05)
+    assert np.all((ds.px >= 0) & (ds.px <= 1) & (ds.pz >= 0) & (ds.pz <= 1))
+
+
+def test_mado_moving_converges():
+    """IDO-SPH on moving (remeshed) particles: ∇²T and Nu converge at ~3rd order in n.
+
+    At t = 0.004 and dt = 2.5e-4 the T error is already at the time-step floor (~1e-4),
+    so for T only a decrease is asserted; the stored convection tables show T's order.
+    """
+    errs = {}
+    for n in (12, 24):
+        ds = run_case("convection", _case(method="mado", n=n, peclet=100.0, output_times=[0.004], dt=2.5e-4))
+        errs[n] = (float(ds.err_T[0]), float(ds.err_lapT[0]), float(ds.err_nu[0]))
+    assert errs[24][0] < errs[12][0], errs
+    assert np.log2(errs[12][1] / errs[24][1]) > 2.5, errs
+    assert np.log2(errs[12][2] / errs[24][2]) > 2.5, errs
+
+
+def test_blow_up_is_stopped_with_a_diagnostic_and_earlier_outputs_kept():
+    # explicit Heun far above its stability limit (dt ~ 1e3 x dx^2)
+    ds = run_case("convection", _case(method="lsq", n=12, peclet=10.0, moving=False, integrator="rk2", dt=2e-2,
+                                      output_times=[0.0, 0.5]))
+    assert int(ds.blew_up) == 1
+    assert np.isfinite(float(ds.t_blowup)) and 0 < float(ds.t_blowup) <= 0.5
+    assert "particle" in ds.attrs["diagnostic"] and "neighbours" in ds.attrs["diagnostic"]
+    assert np.isfinite(ds.err_T.values[0]) and np.isnan(ds.err_T.values[1])
+
+
+def test_simulate_rejects_bad_input():
+    m = GridModel("fd", 8, 10.0, radius=0.5)
+    with pytest.raises(ValueError, match="dt"):
+        simulate(m, integrator("bdf2"), 0.0, [0.1], lambda t, y: None)
+    with pytest.raises(ValueError, match="increasing"):
+        simulate(m, integrator("bdf2"), 1e-3, [0.1, 0.05], lambda t, y: None)
+    assert set(INTEGRATORS) == {"bdf2", "be", "rk2"}
+    with pytest.raises(SimulationError):
+        m2 = ParticleModel("lsq", initial_points(8, 0, 0), 10.0, radius=0.5, h=0.2, moving=False)
+        y = m2.initial_state()
+        y[3] = np.nan
+        m2.check_finite(0.0, y)
