@@ -1,0 +1,26 @@
+"""CI regression: recompute the fast subset of every stored error table and compare.
+
+The tables in ``results/tables`` are written by ``mmx sweep --table`` (never by hand);
+this is ``mmx check`` run as a test: every fast case is recomputed in-process and each
+non-timing column compared with the scene's stated tolerance (derivatives: rtol 1e-6;
+convection: rtol 1e-5).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from pipeline.check import check_table, format_report, CheckReport
+
+ROOT = Path(__file__).resolve().parents[1]
+TABLES = sorted((ROOT / "results" / "tables").glob("*.csv"))
+
+
+@pytest.mark.skipif(not TABLES, reason="no stored tables")
+@pytest.mark.parametrize("table", TABLES, ids=[t.stem for t in TABLES])
+def test_stored_table_has_not_drifted(table, monkeypatch):
+    monkeypatch.chdir(ROOT)  # spec paths in the table headers are relative to the checkout
+    res = check_table(table)
+    assert res.n_checked > 0 or res.mismatches == [], format_report(CheckReport([res]))
+    assert res.ok, format_report(CheckReport([res]))
