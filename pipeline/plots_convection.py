@@ -110,7 +110,7 @@ def time_vs_error_figure(ds: xr.Dataset, var: str = "err_T", time_index: int = -
         d = ds.isel(dict(zip(keys, combo)))
         label = ", ".join(f"{k}={ds[k].values[i].item()}" for k, i in zip(keys, combo)) or "all"
         err = np.atleast_1d(d[var].isel(time=time_index).values)
-        sec = np.atleast_1d(d["time_total"].values)
+        sec = np.atleast_1d(d["time_run"].values if "time_run" in d else d["time_total"].values)
         ok = np.isfinite(err) & np.isfinite(sec)
         if ok.any():
             ax.plot(sec[ok], err[ok], marker="o", label=label)
@@ -119,7 +119,7 @@ def time_vs_error_figure(ds: xr.Dataset, var: str = "err_T", time_index: int = -
                     ax.annotate(str(n), (s, e), fontsize=6, xytext=(2, 2), textcoords="offset points")
     ax.set_xscale("log")
     ax.set_yscale("log")
-    ax.set_xlabel("wall time of the case [s]")
+    ax.set_xlabel("wall time of the simulation [s] (time_run: scoring and reference excluded)")
     ax.set_ylabel(f"{var} at t = {float(ds['time'].values[time_index]):g}")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7)

@@ -135,7 +135,8 @@ class Convection(Scene):
         "time_remesh": VarMeta("s", "wall time of remeshing", timing=True),
         "time_solve": VarMeta("s", "wall time of time stepping less operator builds and advection", timing=True),
         "time_output": VarMeta("s", "wall time of measuring outputs (reference, Nusselt, errors)", timing=True),
-        "time_total": VarMeta("s", "wall time of the case", timing=True),
+        "time_total": VarMeta("s", "wall time of the case (reference solution excluded)", timing=True),
+        "time_run": VarMeta("s", "wall time of the simulation alone: time_total less time_output", timing=True),
         "px": VarMeta("1", "particle x coordinate"),
         "pz": VarMeta("1", "particle z coordinate (vertical)"),
         "T": VarMeta("1", "temperature at the particles"),
@@ -174,7 +175,6 @@ class Convection(Scene):
 
     # ---------------------------------------------------------------- run
     def run(self, case, cache):
-        t_start = time.perf_counter()
         n, U, method = case["n"], float(case["peclet"]), case["method"]
         dx = 1.0 / n
         re = case["support"] * case["h"] * dx
@@ -182,6 +182,7 @@ class Convection(Scene):
         if ref is None:
             cache.clear()
             ref = cache[("ref", U)] = ConvectionReference(U)
+        t_start = time.perf_counter()  # the reference is not part of a method's cost
         grid = method in ("fd", "ido")
         if grid:
             model = GridModel(method, n, U, radius=re, order=case["order"], fd_order=case["fd_order"])
@@ -248,7 +249,7 @@ class Convection(Scene):
             "gmres_iterations": solver.iterations / solver.n_solves if solver.method == "iterative" and solver.n_solves else 0.0,
             "time_neighbors": tm.get("neighbors", 0.0), "time_weights": tm.get("weights", 0.0),
             "time_advect": tm.get("advect", 0.0), "time_remesh": tm.get("remesh", 0.0),
-            "time_output": t_out[0], "time_total": total,
+            "time_output": t_out[0], "time_total": total, "time_run": total - t_out[0],
         }
         scalars["time_solve"] = max(0.0, total - t_out[0] - sum(tm.get(k, 0.0) for k in ("neighbors", "weights", "advect", "remesh")))
         for k, v in scalars.items():
