@@ -48,3 +48,49 @@ def jitter(points: np.ndarray, noise: float, dx: float, rng: np.random.Generator
     out = np.where(out < lo, 2 * lo - out, out)
     out = np.where(out > hi, 2 * hi - out, out)
     return out
+
+
+POINT_SETS = ("jitter", "clustered", "anisotropic", "hole", "lines", "duplicates")
+
+
+def point_set(kind: str, n: int, noise: float, rng: np.random.Generator) -> np.ndarray:
+    """Stress point sets in the unit square (2-D), about n² points, each jittered by ``noise``.
+
+    ``jitter``       the cell-centred lattice (:func:`lattice`), jittered;
+    ``clustered``    the lattice mapped by ``x -> x - 0.45 sin(2πx)/(2π)`` per axis: the
+                     density varies by a factor (1 + 0.45)/(1 − 0.45) ≈ 2.6 per axis;
+    ``anisotropic``  ``2n × n/2`` points: spacing 4:1 between the axes;
+    ``hole``         the lattice without the points inside the disc ``|x − c| < 0.2``;
+    ``lines``        points on horizontal lines 3 spacings apart, spaced dx along them:
+                     near-collinear neighbourhoods for radii below 3 dx;
+    ``duplicates``   the lattice plus an exact copy of every 10th point.
+    """
+    if kind not in POINT_SETS:
+        raise ValueError(f"unknown point set {kind!r}; allowed: {POINT_SETS}")
+    if n < 2:
+        raise ValueError(f"n must be >= 2 points per side, got {n}")
+    dx = 1.0 / n
+    if kind == "anisotropic":
+        nx, ny = 2 * n, max(n // 2, 1)
+        gx = (np.arange(nx) + 0.5) / nx
+        gy = (np.arange(ny) + 0.5) / ny
+        X, Y = np.meshgrid(gx, gy, indexing="ij")
+        pts = np.c_[X.ravel(), Y.ravel()]
+        spacing_xy = np.array([1.0 / nx, 1.0 / ny])
+        out = pts + rng.uniform(-noise, noise, size=pts.shape) * spacing_xy
+        return np.clip(out, 1e-12, 1 - 1e-12)
+    if kind == "lines":
+        ny = max(n // 3, 1)
+        gx = (np.arange(n) + 0.5) / n
+        gy = (np.arange(ny) + 0.5) / ny
+        X, Y = np.meshgrid(gx, gy, indexing="ij")
+        pts = np.c_[X.ravel(), Y.ravel()]
+        return jitter(pts, noise, dx, rng)
+    pts = jitter(lattice(n, 2), noise, dx, rng)
+    if kind == "clustered":
+        pts = pts - 0.45 * np.sin(2 * np.pi * pts) / (2 * np.pi)
+    elif kind == "hole":
+        pts = pts[np.linalg.norm(pts - 0.5, axis=1) >= 0.2]
+    elif kind == "duplicates":
+        pts = np.concatenate([pts, pts[::10]])
+    return pts

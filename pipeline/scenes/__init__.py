@@ -20,7 +20,7 @@ from pipeline.scene import SCENES, Scene, register_scene
 
 __all__ = ["SCENES", "Scene", "register_scene", "load_extra_scenes", "BUILTIN"]
 
-BUILTIN = ("derivatives", "convection")
+BUILTIN = ("derivatives", "convection", "stability")
 ENV_VAR = "MMX_EXTRA_SCENES"
 
 

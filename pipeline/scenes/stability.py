@@ -1,0 +1,193 @@
+"""Scene ``stability``: numerical stability of the assembled diffusion operators on stress point sets.
+
+One case = one method on one point set: build the Laplacian with the convection scene's
+mirror walls (Dirichlet plates odd, side walls even; the homogeneous version, wall values
+0, for the spectrum), then measure
+
+* ``err_lap``: relative L2 error of ∇²f for ``f = 1 − y + cos πx sin πy`` (a field with the
+  walls' symmetry, so the mirror closure is exact) over all points;
+* conditioning: ``max_cond``, ``n_fallback``, ``min_neighbors``; ``fit_failed = 1`` when
+  the fit raised (``fallback = "error"`` or a neighbourhood beyond rescue) — a
+  well-defined error instead of an answer;
+* ``max_real_eig``: the largest real part of the spectrum of the semi-discrete diffusion
+  operator (``lsq``/``sph``: the Laplacian; ``mado``: the block operator of
+  ``d(T, T_x, T_y)/dt = (∇²T, ∂_x∇²T, ∂_y∇²T)``), from ARPACK (``eigs``, which='LR').
+  Positive means the semi-discrete diffusion grows;
+* ``dt_pred``: the largest explicit (Heun, ``rk2``) step allowed by the whole spectrum
+  (dense eigenvalues; 0 if an eigenvalue has positive real part), and ``dt_meas``: the
+  largest step found by bisection (12 halvings) for which 400 Heun steps from random
+  data do not grow the state by more than 10×.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+import xarray as xr
+
+from mmsph_core import FitError, fit
+from mmsph_core.neighbors import Box, Parity
+from mmsph_core.points import POINT_SETS, point_set
+from mmsph_core.sph import sph_operators
+from mmsph_core.weights import KERNELS, WEIGHTS
+from pipeline.scene import Param, Scene, VarMeta, at_least, between, greater_than, param_table, register_scene
+
+BOX = Box.unit(2)
+PARITY = Parity({"x-": "even", "x+": "even", "y-": ("odd", 1.0), "y+": ("odd", 0.0)})
+HOMOGENEOUS = Parity({"x-": "even", "x+": "even", "y-": ("odd", 0.0), "y+": ("odd", 0.0)})
+DENSE_LIMIT = 3000  # dense eigenvalues (dt_pred) up to this many unknowns
+
+
+def _field(p):
+    x, y = p[:, 0], p[:, 1]
+    pi = np.pi
+    f = 1 - y + np.cos(pi * x) * np.sin(pi * y)
+    fx = -pi * np.sin(pi * x) * np.sin(pi * y)
+    fy = -1 + pi * np.cos(pi * x) * np.cos(pi * y)
+    lap = -2 * pi**2 * np.cos(pi * x) * np.sin(pi * y)
+    return np.array([f, fx, fy]), lap
+
+
+def heun_factor(z: np.ndarray) -> np.ndarray:
+    """Amplification |1 + z + z²/2| of Heun's method."""
+    return np.abs(1 + z + 0.5 * z * z)
+
+
+def predicted_dt(eigs: np.ndarray) -> float:
+    """Largest dt with |R(dt λ)| ≤ 1 for every eigenvalue λ (Heun); 0 if some Re λ > 0."""
+    lam = eigs[np.abs(eigs) > 0]
+    if np.any(lam.real > 1e-9 * np.abs(lam).max()):
+        return 0.0
+    lo, hi = 0.0, 1.0
+    while np.all(heun_factor(hi * lam) <= 1 + 1e-12):
+        hi *= 2
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if np.all(heun_factor(mid * lam) <= 1 + 1e-12):
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+def measured_dt(M, rng, steps: int = 400, growth: float = 10.0, hi: float = 1.0) -> float:
+    y0 = rng.normal(size=M.shape[0])
+
+    def stable(dt):
+        y = y0.copy()
+        n0 = np.linalg.norm(y0)
+        for _ in range(steps):
+            k1 = M @ y
+            y = y + 0.5 * dt * (k1 + M @ (y + dt * k1))
+            if not np.isfinite(y).all() or np.linalg.norm(y) > growth * n0:
+                return False
+        return True
+
+    lo = 0.0
+    while stable(hi):
+        lo, hi = hi, 2 * hi
+        if hi > 1e3:
+            return hi
+    for _ in range(12):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if stable(mid) else (lo, mid)
+    return lo
+
+
+@register_scene
+class Stability(Scene):
+    name = "stability"
+    version = "1"
+    params = param_table(
+        Param("method", str, default="lsq", choices=("lsq", "mado", "sph"), doc="operator"),
+        Param("points", str, default="jitter", choices=POINT_SETS, doc="stress point set"),
+        Param("n", int, default=20, check=at_least(3), doc="points per side", units="1"),
+        Param("h", float, default=1.3, check=greater_than(0), doc="smoothing length in spacings", units="1"),
+        Param("noise", float, default=0.2, check=between(0.0, 0.5), doc="jitter as a fraction of the spacing", units="1"),
+        Param("order", int, default=5, check=between(1, 8), doc="Taylor order p", units="1"),
+        Param("support", float, default=3.0, check=greater_than(0), doc="re / (h dx)", units="1"),
+        Param("weight", str, default="quadratic", choices=tuple(WEIGHTS), doc="least-squares weight"),
+        Param("kernel", str, default="cubic", choices=tuple(KERNELS), doc="classic SPH kernel"),
+        Param("fallback", str, default="enlarge", choices=("enlarge", "error"), doc="ill-conditioned neighbourhoods"),
+        Param("cond_max", float, default=1e10, check=greater_than(1), doc="accepted condition number", units="1"),
+        Param("spectrum", bool, default=True, doc="compute eigenvalues and explicit step limits"),
+        Param("seed", int, default=0, check=at_least(0), doc="random seed", units="1"),
+    )
+    share_keys = ("points", "n", "noise", "seed")
+    rtol = 1e-5
+    conventions = __doc__.split("then measure")[0].strip()
+    variables = {
+        "n_particles": VarMeta("1", "number of points"),
+        "err_lap": VarMeta("1", "relative L2 error of the Laplacian over all points"),
+        "fit_failed": VarMeta("1", "1 if building the operator raised a well-defined error"),
+        "n_fallback": VarMeta("1", "points whose radius was enlarged"),
+        "min_neighbors": VarMeta("1", "smallest neighbour count"),
+        "max_cond": VarMeta("1", "largest condition number of a scaled least-squares system"),
+        "max_real_eig": VarMeta("1", "largest real part of the semi-discrete diffusion spectrum"),
+        "dt_pred": VarMeta("1", "largest stable Heun step predicted from the spectrum (0: unstable)"),
+        "dt_meas": VarMeta("1", "largest Heun step found stable by bisection (400 steps, growth <= 10x)"),
+        "dt_pred_dx2": VarMeta("1", "dt_pred / dx^2"),
+        "dt_meas_dx2": VarMeta("1", "dt_meas / dx^2"),
+        "time_total": VarMeta("s", "wall time of the case", timing=True),
+    }
+
+    def is_fast(self, case):
+        return case["n"] <= 20
+
+    def _build(self, case, pts, parity):
+        dx = 1.0 / case["n"]
+        if case["method"] == "sph":
+            op = sph_operators(pts, ["lap"], h=case["h"] * dx, kernel=case["kernel"], box=BOX, parity=parity)
+            return op, op.matrices["lap"], op.offsets["lap"]
+        multi = case["method"] == "mado"
+        targets = ["lap", "lap_x", "lap_y"] if multi else ["lap"]
+        op = fit(pts, targets, case["order"], "value+gradient" if multi else "value",
+                 radius=case["support"] * case["h"] * dx, weight=case["weight"], box=BOX, parity=parity,
+                 fallback=case["fallback"], cond_max=case["cond_max"], method=case["method"])
+        if multi:
+            M = sp.vstack([op.matrices[t] for t in targets]).tocsr()
+            c = np.concatenate([op.offsets[t] for t in targets])
+        else:
+            M, c = op.matrices["lap"], op.offsets["lap"]
+        return op, M, c
+
+    def run(self, case, cache):
+        t0 = time.perf_counter()
+        rng = np.random.default_rng(case["seed"])
+        pts = point_set(case["points"], case["n"], case["noise"], rng)
+        dx = 1.0 / case["n"]
+        nan = float("nan")
+        out = {"n_particles": len(pts), "err_lap": nan, "fit_failed": 0, "n_fallback": 0, "min_neighbors": 0,
+               "max_cond": nan, "max_real_eig": nan, "dt_pred": nan, "dt_meas": nan}
+        message = "none"
+        try:
+            op, M, c = self._build(case, pts, PARITY)
+        except FitError as e:
+            out["fit_failed"] = 1
+            message = str(e)
+        else:
+            mom, lap = _field(pts)
+            got = op.apply("lap", mom[: op.n_moments])
+            out["err_lap"] = float(np.sqrt(np.sum((got - lap) ** 2) / np.sum(lap**2)))
+            d = op.diagnostics
+            out.update(n_fallback=d.n_fallback, min_neighbors=d.min_neighbors, max_cond=d.max_cond)
+            if case["spectrum"]:
+                _, M0, _ = self._build(case, pts, HOMOGENEOUS)
+                if M0.shape[0] <= DENSE_LIMIT:
+                    ev = sla.eigvals(M0.toarray())
+                    out["max_real_eig"] = float(ev.real.max())
+                    out["dt_pred"] = predicted_dt(ev)
+                else:
+                    ev = spla.eigs(M0, k=6, which="LR", return_eigenvectors=False, maxiter=20000, tol=1e-8)
+                    out["max_real_eig"] = float(ev.real.max())
+                scale = float(np.abs(M0.diagonal()).max()) or 1.0
+                out["dt_meas"] = measured_dt(M0, np.random.default_rng(case["seed"] + 1), hi=4.0 / scale)
+        out["dt_pred_dx2"] = out["dt_pred"] / dx**2
+        out["dt_meas_dx2"] = out["dt_meas"] / dx**2
+        out["time_total"] = time.perf_counter() - t0
+        ds = xr.Dataset({k: ((), v) for k, v in out.items()})
+        ds.attrs["fit_error"] = message
+        return ds
