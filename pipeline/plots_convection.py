@@ -142,3 +142,33 @@ def convection_figures(ds: xr.Dataset, out_dir: Path, stem: str) -> list[Path]:
         out += save_figure(fig, out_dir, f"{stem}_err_vs_N")
         out += save_figure(time_vs_error_figure(ds), out_dir, f"{stem}_time_vs_err")
     return out
+
+
+@register_plot("stability")
+def stability_figures(ds: xr.Dataset, out_dir: Path, stem: str) -> list[Path]:
+    """One panel per measure (err_lap, max_real_eig, dt_pred/dx², max_cond), one line per
+    method over the other swept keys (categorical x axis)."""
+    measures = [v for v in ("err_lap", "max_real_eig", "dt_pred_dx2", "max_cond") if v in ds]
+    keys = [k for k in _swept(ds) if k in ds.dims and k != "method"]
+    combos = list(itertools.product(*(range(ds.sizes[k]) for k in keys)))
+    labels = [", ".join(f"{k}={ds[k].values[i].item()}" for k, i in zip(keys, c)) for c in combos]
+    fig, axes = plt.subplots(len(measures), 1, figsize=(max(7, 0.45 * len(combos) + 3), 2.8 * len(measures)),
+                             squeeze=False)
+    for ax, var in zip(axes[:, 0], measures):
+        for m in (ds["method"].values if "method" in ds.dims else [None]):
+            d = ds[var] if m is None else ds[var].sel({"method": m})
+            vals = [float(d.isel(dict(zip(keys, c)))) if keys else float(d) for c in combos]
+            ax.plot(range(len(combos)), vals, marker="o", ls="", label=str(m))
+        if var == "max_real_eig":
+            ax.axhline(0, color="k", lw=0.8)
+            ax.set_yscale("symlog", linthresh=10)
+        elif var != "dt_pred_dx2":
+            ax.set_yscale("log")
+        ax.set_ylabel(var)
+        ax.set_xticks(range(len(combos)))
+        ax.set_xticklabels(labels, rotation=60, ha="right", fontsize=7)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle(f"{ds.attrs.get('title', '')}: stability measures", fontsize=10)
+    fig.tight_layout()
+    return save_figure(fig, out_dir, f"{stem}_measures")

@@ -191,3 +191,4 @@ class Stability(Scene):
         ds = xr.Dataset({k: ((), v) for k, v in out.items()})
         ds.attrs["fit_error"] = message
         return ds
+from pipeline import plots_convection  # noqa: E402,F401  (registers the figures of this scene)
