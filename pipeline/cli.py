@@ -16,7 +16,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from pipeline.spec import Spec, SpecError, load_spec
-from pipeline.store import OutputError, StoreError
+from pipeline.store import OutputError, StoreError, ensure_writable
 
 app = typer.Typer(
     name="mmx",
@@ -90,6 +90,17 @@ def sweep_cmd(
                                help="Also write the regression table <tables>/<name>.csv."),
     tables: Optional[Path] = typer.Option(None, "--tables",
                                           help="Tables folder [default: results/tables]."),
+    workers: Optional[int] = typer.Option(
+        None, "--workers", "-w", metavar="K", show_default=False,
+        help="Run the cases in K local worker processes (a Dask LocalCluster, one thread "
+             "each; they inherit the environment, e.g. MMX_EXTRA_SCENES) [default: run "
+             "every case in this process]."),
+    scheduler: Optional[str] = typer.Option(
+        None, "--scheduler", metavar="ADDRESS", show_default=False,
+        help="Submit the cases to a running Dask scheduler, e.g. tcp://HOST:8786 (from "
+             "`dask scheduler` + `dask worker`, dask-jobqueue, ...). The workers need mmx "
+             "installed (pip install) and the same MMX_EXTRA_SCENES; they need no access "
+             "to the run folder. Not together with --workers."),
 ) -> None:
     """Run the cartesian product of SPEC's [sweep] lists and write DIR/summary.nc.
 
@@ -97,10 +108,25 @@ def sweep_cmd(
     skips stored cases (recomputing any whose parameters changed or whose file is
     corrupted), so an interrupted sweep resumes. With --table the stored table
     <tables>/<name>.csv used by `mmx check` is (re)written from the summary.
+
+    With --workers or --scheduler each case runs as a Dask task; the workers return
+    the results and this process writes the case files (atomically, as results arrive),
+    so the summary is the same as that of a serial run. A case that raises is reported
+    with its id and parameters while the other cases complete and are stored; the
+    command then exits with code 1 without writing summary.nc (never a summary with
+    holes), and running it again recomputes only the failed cases. A worker dying
+    mid-case makes Dask run the case on another worker.
     """
-    from pipeline.runner import run_sweep
+    from pipeline.runner import ClusterError, SweepFailed, dask_client, default_out, run_sweep
     from pipeline.tables import write_table
 
+    if workers is not None and scheduler is not None:
+        _fail(ValueError("give either --workers or --scheduler, not both"))
+    if workers is not None and workers < 1:
+        _fail(ValueError(f"--workers must be a whole number >= 1, not {workers} "
+                         "(leave it out to run every case in this process)"))
+    if scheduler is not None and not scheduler.strip():
+        _fail(ValueError("--scheduler needs an address such as tcp://HOST:8786"))
     try:
         s = load_spec(spec)
     except USER_ERRORS as e:
@@ -121,13 +147,27 @@ def sweep_cmd(
         progress.console.print(msg, markup=False, highlight=False, soft_wrap=True)
 
     try:
-        try:
-            result = run_sweep(s, out, progress=on_case, log=log)
-        finally:
-            progress.stop()
+        if workers is None and scheduler is None:
+            try:
+                result = run_sweep(s, out, progress=on_case, log=log)
+            finally:
+                progress.stop()
+        else:
+            # check the run folder before starting or reaching a cluster
+            ensure_writable(Path(out) if out is not None else default_out(s))
+            address = scheduler.strip() if scheduler else None
+            with dask_client(workers=workers, scheduler=address, log=log) as client:
+                try:
+                    result = run_sweep(s, out, progress=on_case, log=log, client=client)
+                finally:
+                    progress.stop()
         table_path = write_table(result.summary, tables) if table else None
-    except USER_ERRORS as e:
+    except (*USER_ERRORS, ClusterError) as e:
         _fail(e)
+    except SweepFailed as e:
+        typer.echo(f"mmx: error: {e}\nFor a full traceback, run the sweep without --workers "
+                   "and --scheduler (it stops at the first failing case).", err=True)
+        raise typer.Exit(1)
     typer.echo(f"wrote {result.summary_path} ({len(result.computed)} computed, "
                f"{len(result.reused)} reused)")
     if table_path is not None:

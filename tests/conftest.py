@@ -8,6 +8,8 @@ Environment knobs read by the toy scene at run time:
 * ``MMX_TOY_LOG``: file to which each computed case appends one JSON line (proves which
   cases ran);
 * ``MMX_TOY_SLEEP``: seconds to sleep per case (lets a test kill a sweep midway).
+
+The toy scene raises ``ValueError`` for ``a = 13`` (a deterministic failing case).
 """
 from __future__ import annotations
 
@@ -26,6 +28,8 @@ from pipeline.scene import (Param, Scene, VarMeta, at_least, param_table,
                             register_scene)
 
 HERE = Path(__file__).resolve()
+FAILING_A = 13
+"""The toy scene raises for this value of ``a``."""
 
 
 @register_scene
@@ -69,6 +73,8 @@ class ToyScene(Scene):
         delay = float(os.environ.get("MMX_TOY_SLEEP", "0") or 0)
         if delay:
             time.sleep(delay)
+        if case["a"] == FAILING_A:
+            raise ValueError(f"toy scene fails for a = {FAILING_A} (on purpose)")
         cache["points"] = cache.get("points", 0) + 1
         p = 2 if case["method"] == "plus" else 3
         a, b = case["a"], case["b"]
