@@ -1,6 +1,7 @@
 """mmsph_core: meshfree and grid derivative operators of the multi-moment particle method.
 
-numpy/scipy only; no I/O. See the paper restatement (PAPER.md) for the equation numbers
+numpy/scipy only (numba, when installed, compiles the least-squares kernels; set
+MMX_NUMBA=0 to use the numpy path); no I/O. See the paper restatement (PAPER.md) for the equation numbers
 quoted in the docstrings.
 """
 from .basis import multi_indices, parse_target, target_names

@@ -27,6 +27,8 @@ __all__ = [
     "power_table",
     "value_rows",
     "gradient_rows",
+    "monomial_recurrence",
+    "monomial_table",
 ]
 
 AXES = "xyz"
@@ -165,6 +167,72 @@ def gradient_rows(s: np.ndarray, alphas: np.ndarray, axis: int,
         else:
             term = powers[..., k, a]
         out = term if out is None else out * term
+    return out
+
+
+@lru_cache(maxsize=None)
+def _recurrence(dim: int, order: int):
+    full = _multi_indices(dim, order, 0)
+    index = {a: r for r, a in enumerate(full)}
+    parent = np.zeros(len(full), dtype=np.intp)
+    axis = np.zeros(len(full), dtype=np.intp)
+    power = np.zeros(len(full), dtype=np.intp)
+    for r, a in enumerate(full):
+        if r == 0:
+            continue
+        k = next(i for i, ai in enumerate(a) if ai > 0)  # lowest axis with a positive power
+        b = list(a)
+        b[k] -= 1
+        parent[r], axis[r], power[r] = index[tuple(b)], k, a[k]
+    for arr in (parent, axis, power):
+        arr.setflags(write=False)
+    return parent, axis, power
+
+
+def monomial_recurrence(dim: int, order: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """How each scaled monomial ``s^α/α!`` of degree ≥ 1 follows from one of lower degree.
+
+    For the full list ``multi_indices(dim, order, 0)`` returns ``(parent, axis, power)``:
+    ``s^α/α! = s^β/β! · s_k / α_k`` with ``β = α − e_k`` at index ``parent[r]``,
+    ``k = axis[r]`` and ``α_k = power[r]`` (entry 0, the constant, has no parent).
+    """
+    return _recurrence(int(dim), int(order))
+
+
+def monomial_table(coords, order: int, lead=None, out: np.ndarray | None = None) -> np.ndarray:
+    """All scaled monomials ``lead · s^α/α!`` with ``0 ≤ |α| ≤ order``, by incremental products.
+
+    Parameters
+    ----------
+    coords : sequence of d arrays of one shape X (the components ``s_k``)
+    order : highest total degree
+    lead : optional array of shape X multiplying every monomial (default 1)
+    out : optional array of shape ``X[:-1] + (M, X[-1])`` to write into
+
+    Returns
+    -------
+    ndarray of shape ``X[:-1] + (M, X[-1])`` with ``M = n_monomials(d, order, 0)``: the
+    monomial axis is second to last (the layout the least-squares design matrices use),
+    ordered as :func:`multi_indices`.
+    """
+    coords = [np.asarray(c, dtype=float) for c in coords]
+    d = len(coords)
+    shape = coords[0].shape
+    parent, axis, power = monomial_recurrence(d, order)
+    M = len(parent)
+    if out is None:
+        out = np.empty(shape[:-1] + (M, shape[-1]))
+    if lead is None:
+        out[..., 0, :] = 1.0
+    else:
+        out[..., 0, :] = lead
+    # s_k / j for every axis and power, computed once
+    scaled = {}
+    for r in range(1, M):
+        key = (int(axis[r]), int(power[r]))
+        if key not in scaled:
+            scaled[key] = coords[key[0]] if key[1] == 1 else coords[key[0]] * (1.0 / key[1])
+        np.multiply(out[..., parent[r], :], scaled[key], out=out[..., r, :])
     return out
 
 

@@ -30,12 +30,27 @@ are not sources (``target_points=...``), nothing is known there and all derivati
 order 0..p are unknowns (moving least squares evaluated off the cloud).
 
 Solve. Each target's weighted design matrix ``B = W^{1/2} P`` (rows: scaled monomials of
-every sample, eq 13 and its gradient) is factorised by a batched Householder QR,
-``B = Q R``; the stencil of a target operator ``c`` (a combination of derivatives) is
-``a = W^{1/2} Q R^{−T} c``, so a derivative is the sparse product ``A @ moments``. The
-condition number reported is ``κ₂(B)`` (from the singular values of R); QR loses
-``κ₂(B)·ε`` digits where the normal equations (``solver="cholesky"``, a Jacobi-scaled
-Cholesky factorisation of ``BᵀB``) lose ``κ₂(B)²·ε``.
+every sample, eq 13 and its gradient) is factorised by a batched Householder QR (LAPACK
+``geqrf`` through numpy, in place), ``B = Q R``; the stencil of a target operator ``c`` (a
+combination of derivatives) is ``a = W^{1/2} Q R^{−T} c``: ``Rᵀ y = c`` by substitution, then
+``Q [y; 0]`` by the Householder reflectors, so a derivative is the sparse product
+``A @ moments``. Only the requested targets are solved for (the cost after the QR scales
+with their number). Without numba the stencils come from the corrected semi-normal
+equations (``a = B R⁻¹R⁻ᵀ c`` plus one refinement step) where ``κ₂ ≤ CSNE_COND`` (1e5: as
+accurate as applying Q there) and from the reflectors elsewhere. The condition number
+reported is ``κ₂(B) = ‖R‖₂ ‖R⁻¹‖₂``, estimated by three power iterations on R and on R⁻¹
+(from their rows of largest norm; a lower bound, within a few per cent); where an estimate
+has not settled, or lies within a factor 4 below the limit, the singular values of R are
+computed, so accepting or rejecting a target is decided exactly. QR loses ``κ₂(B)·ε``
+digits where the normal equations (``solver="cholesky"``, a Jacobi-scaled Cholesky
+factorisation of ``BᵀB``) lose ``κ₂(B)²·ε``.
+
+Speed. Targets are solved in chunks (``chunk``, 512: they stay in cache) in order of their
+neighbour count (little zero padding), on :data:`WORKERS` threads (numpy's LAPACK, matmul
+and the compiled kernels release the GIL; the result does not depend on the thread count).
+With numba installed (optional; ``MMX_NUMBA=0`` or :data:`ACCEL` turns it off), compiled
+kernels build the design matrices and do all the work after the QR; numba and numpy paths
+agree to rounding (tests).
 
 Bad neighbourhoods. A target whose system is rank deficient or has ``κ₂(B) > cond_max``
 (too few neighbours, points on a line, duplicates) never yields a stencil silently:
@@ -45,13 +60,16 @@ of just those targets by ``grow`` until their system is well conditioned, at mos
 """
 from __future__ import annotations
 
+import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 import scipy.sparse as sp
 
-from .basis import gradient_rows, multi_indices, parse_target, power_table, value_rows
+from .basis import monomial_recurrence, monomial_table, multi_indices, n_monomials, parse_target
 from .neighbors import Box, Neighborhood, Parity, check_points, find_neighbors, flip_axes
 from .weights import weight as get_weight
 
@@ -60,6 +78,15 @@ __all__ = ["FitError", "FitDiagnostics", "Operator", "fit", "SAMPLINGS", "FALLBA
 SAMPLINGS = ("value", "value+gradient")
 FALLBACKS = ("enlarge", "error")
 SOLVERS = ("qr", "cholesky")
+
+# Threads over chunks (numpy's batched LAPACK, matmul and elementwise loops release the GIL).
+# None: the environment variable MMX_WORKERS, else the CPUs this process may use (at most 4).
+# Results do not depend on it (every chunk is solved alone, in the same order).
+WORKERS: int | None = None
+# Solve targets in order of their neighbour count, so a chunk pads few slots (results agree
+# with the unsorted order to rounding).
+SORT_BY_COUNT = True
+SORT_WINDOW = 0  # sort within windows of this many chunks (0: all targets at once, fastest here)
 
 
 class FitError(ValueError):
@@ -177,54 +204,279 @@ def _target_table(targets, dim, order, alphas_unknown, known):
     return C0, direct
 
 
-def _solve_chunk(offsets, radius, counts, alphas, samplings, wfun, C0, solver):
-    """Batched weighted least squares for one chunk of targets.
+# ----------------------------------------------------------------------------- batched kernels
+# The private LAPACK gufunc behind np.linalg.qr(mode="raw") factors in place, saving a copy of
+# every design matrix; the public call is the fallback (same numbers, see tests).
+_QR_INPLACE = getattr(getattr(np.linalg, "_umath_linalg", None), "qr_r_raw", None)
 
-    Returns the stencil coefficients (nc, L, kmax, T) over the samples, the condition
-    numbers (nc,), and the neighbour counts with positive weight (nc,).
+# Condition estimate: power-iteration steps on R and on R^-1, and the relative change of
+# ‖·‖² in the last step up to which an estimate counts as settled (else: exact SVD).
+COND_STEPS = 3
+COND_RTOL = 0.02
+# numpy path: stencils by the corrected semi-normal equations where κ₂ ≤ CSNE_COND (as
+# accurate as applying Q there), by the Householder reflectors elsewhere.
+CSNE_COND = 1e5
+# Compiled kernels: None = numba when it is installed and MMX_NUMBA is not "0"; True/False force.
+ACCEL: bool | None = None
+
+
+def _householder(Bt, inplace=True):
+    """Householder QR of every ``B = Btᵀ``; ``Bt`` (nc, M, m) holds the transposed matrices.
+
+    Returns ``h`` (nc, M, m), LAPACK's compact form transposed (``h[:, j, :j+1]`` is column j
+    of R, ``h[:, j, j+1:]`` the Householder vector ``v_j`` below its unit entry), and ``tau``
+    (nc, M). With ``inplace`` the factorisation overwrites ``Bt``.
+    """
+    with np.errstate(all="ignore"):
+        if inplace and _QR_INPLACE is not None:
+            try:
+                tau = _QR_INPLACE(np.swapaxes(Bt, 1, 2), signature="d->d")
+                return Bt, tau
+            except (TypeError, ValueError):  # pragma: no cover - a numpy without the in-place gufunc
+                pass
+        h, tau = np.linalg.qr(np.swapaxes(Bt, 1, 2), mode="raw")
+    return h, tau
+
+
+def _lower(h):
+    """``L = Rᵀ`` (nc, M, M) from the compact QR."""
+    M = h.shape[1]
+    L = h[:, :, :M].copy()
+    L[:, np.triu_indices(M, 1)[0], np.triu_indices(M, 1)[1]] = 0.0
+    return L
+
+
+def _forward(h, rhs):
+    """Solve ``Rᵀ X = rhs`` by substitution for every target, rhs (nc, M, r)."""
+    M = h.shape[1]
+    X = np.empty(rhs.shape)
+    with np.errstate(all="ignore"):
+        for i in range(M):
+            xi = rhs[:, i, :]
+            if i:
+                xi = xi - np.matmul(h[:, i:i + 1, :i], X[:, :i, :])[:, 0, :]
+            X[:, i, :] = xi / h[:, i, i, None]
+    return X
+
+
+def _tri_inverse(L):
+    """``L⁻¹`` of lower triangular matrices (nc, M, M), by substitution over the batch axis."""
+    nc, M, _ = L.shape
+    Ls = np.ascontiguousarray(np.moveaxis(L, 0, -1))  # (M, M, nc): one vector op per entry row
+    X = np.zeros((M, M, nc))
+    with np.errstate(all="ignore"):
+        dinv = 1.0 / np.einsum("iic->ic", Ls)
+        for i in range(M):
+            if i:
+                X[i, :i] = np.einsum("jc,jkc->kc", Ls[i, :i], X[:i, :i]) * -dinv[i]
+            X[i, i] = dinv[i]
+    return np.ascontiguousarray(np.moveaxis(X, -1, 0))
+
+
+def _norm2(A, steps):
+    """Power-iteration estimate of ``‖A‖₂`` for every matrix of A (nc, M, M), and the relative
+    change of its square in the last step.
+
+    The start vector is A's row of largest norm (so the first estimate is ≥ ‖A‖₂/√M); every
+    estimate is a lower bound of ‖A‖₂ that increases monotonically to it.
+    """
+    nc = A.shape[0]
+    with np.errstate(all="ignore"):
+        rn = np.einsum("cij,cij->ci", A, A)
+        x = A[np.arange(nc), np.argmax(np.nan_to_num(rn, nan=np.inf), axis=1)][..., None]
+        At = np.swapaxes(A, 1, 2)
+        lam = prev = np.zeros(nc)
+        for _ in range(steps):
+            x = x / np.sqrt(np.einsum("cij,cij->c", x, x))[:, None, None]
+            y = np.matmul(A, x)
+            prev, lam = lam, np.einsum("cij,cij->c", y, y)  # ‖A x‖², the Rayleigh quotient of AᵀA
+            x = np.matmul(At, y)
+        change = np.abs(lam - prev) / lam
+    return np.sqrt(lam), change
+
+
+def _settle(lower, est, change, good, limit, rtol=COND_RTOL):
+    """Final 2-norm condition numbers ``κ₂(B) = ‖R‖₂ ‖R⁻¹‖₂`` from the power estimates.
+
+    The estimates are lower bounds; from the start vectors used (the rows of largest norm)
+    they are within a few per cent of κ₂ on these graded monomial systems; a start vector
+    nearly orthogonal to the top singular vector can stall them lower (worst seen in the
+    tests: 22 % low; the promise is a factor 2). Where one has not settled (relative change above
+    ``rtol`` in its last step) or lies in ``(limit/4, limit]`` (so that accepting or
+    rejecting is decided exactly), the singular values of R are computed instead. Too few
+    samples, or zero or non-finite pivots (rank deficiency), give ``inf``.
+    """
+    finite = good & np.isfinite(est) & (est > 0) & np.isfinite(change)
+    cond = np.where(finite, est, np.inf)
+    unsure = finite & ((change > rtol) | ((cond > limit / 4) & (cond <= limit)))
+    if unsure.any():
+        sv = np.linalg.svd(lower(unsure), compute_uv=False)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            cond[unsure] = np.where(sv[:, -1] > 0, sv[:, 0] / sv[:, -1], np.inf)
+    return cond
+
+
+def _apply_q(h, tau, Y, m):
+    """``Q [Y; 0]`` from the Householder reflectors: Y (nc, M, T) -> (nc, T, m)."""
+    nc, M, T = Y.shape
+    x = np.zeros((nc, T, m))
+    x[:, :, :M] = np.swapaxes(Y, 1, 2)
+    for j in range(M - 1, -1, -1):
+        v = h[:, j, j + 1:]
+        d = x[:, :, j] + np.matmul(x[:, :, j + 1:], v[:, :, None])[..., 0]
+        d *= tau[:, j, None]
+        x[:, :, j] -= d
+        x[:, :, j + 1:] -= d[:, :, None] * v[:, None, :]
+    return x
+
+
+def _csne(Bt, Linv, C):
+    """Minimum-norm ``a`` with ``Bᵀ a = C`` by the semi-normal equations ``a = B R⁻¹ R⁻ᵀ C``
+    plus one correction step (Björck's CSNE); (nc, T, m)."""
+    LinvT = np.swapaxes(Linv, 1, 2)
+    z = np.matmul(LinvT, np.matmul(Linv, C))
+    a = np.matmul(np.swapaxes(z, 1, 2), Bt)
+    r = C - np.matmul(Bt, np.swapaxes(a, 1, 2))
+    z = np.matmul(LinvT, np.matmul(Linv, r))
+    a += np.matmul(np.swapaxes(z, 1, 2), Bt)
+    return a
+
+
+@lru_cache(maxsize=None)
+def _gradient_map(dim, order, lo):
+    """For each axis k: rows of the unknowns α (|α| ≥ lo) with α_k > 0 and the table index of α − e_k.
+
+    ``∂/∂s_k (s^α/α!) = s^{α−e_k}/(α−e_k)!`` (eqs 22-23): gradient rows are value monomials
+    of one degree less.
+    """
+    full = [tuple(a) for a in multi_indices(dim, order, 0)]
+    index = {a: r for r, a in enumerate(full)}
+    unknown = [a for a in full if sum(a) >= lo]
+    out = []
+    for k in range(dim):
+        dst, src = [], []
+        for r, a in enumerate(unknown):
+            if a[k] > 0:
+                b = list(a)
+                b[k] -= 1
+                dst.append(r)
+                src.append(index[tuple(b)])
+        out.append((np.array(dst, np.intp), np.array(src, np.intp)))
+    return tuple(out)
+
+
+def _design(offsets, radius, counts, dim, order, lo, samplings, wfun, accel):
+    """Weighted design matrices of one chunk, transposed: ``Bt`` (nc, M, m), rows = unknowns.
+
+    Columns of target c: value samples of its kmax neighbour slots, then each gradient
+    component; padded slots are zero; ``m = max(L·kmax, M)``. Also returns ``√w`` (nc, kmax)
+    and the number of neighbours with positive weight.
     """
     nc = len(counts)
-    dim = offsets.shape[1]
     kmax = int(counts.max()) if nc else 0
+    L = len(samplings)
+    full = (int(counts.min()) == kmax) if nc else True
+    inv_r = 1.0 / radius
+    n_full = n_monomials(dim, order, 0)
+    M = n_full - (n_monomials(dim, lo - 1, 0) if lo > 0 else 0)
+    m = max(L * kmax, M)
+    starts = np.cumsum(counts) - counts
+    if full:
+        flat = None
+        s = [offsets[:, k].reshape(nc, kmax) * inv_r[:, None] for k in range(dim)]
+        swf = np.sqrt(wfun(np.sqrt(sum(c * c for c in s)))).ravel()
+        sw = swf.reshape(nc, kmax)
+    else:
+        rows = np.repeat(np.arange(nc), counts)
+        flat = rows * kmax + (np.arange(len(rows)) - np.repeat(starts, counts))
+        sf = [offsets[:, k] * inv_r[rows] for k in range(dim)]
+        swf = np.sqrt(wfun(np.sqrt(sum(c * c for c in sf))))
+        sw = np.zeros(nc * kmax)
+        sw[flat] = swf
+        sw = sw.reshape(nc, kmax)
+    npos = np.count_nonzero(sw > 0, axis=1)
+    if accel:
+        parent, axis, power = monomial_recurrence(dim, order)
+        Bt = np.zeros((nc, M, m))
+        _kernels().design(np.ascontiguousarray(offsets), starts, np.ascontiguousarray(counts), inv_r, swf,
+                          parent, axis, 1.0 / np.maximum(power, 1), n_full - M,
+                          _gmap_arrays(dim, order, lo, L), kmax, Bt)
+        return Bt, sw, npos, kmax
+    if not full:
+        s = []
+        for c in sf:
+            z = np.zeros(nc * kmax)
+            z[flat] = c
+            s.append(z.reshape(nc, kmax))
+    V = monomial_table(s, order, lead=sw)
+    if L == 1 and m == kmax:
+        # value samples only: the design matrix is the tail of the monomial table itself
+        return V[:, n_full - M:, :], sw, npos, kmax  # a view
+    Bt = np.zeros((nc, M, m))
+    Bt[:, :, :kmax] = V[:, n_full - M:, :]
+    for li, (dst, src) in enumerate(_gradient_map(dim, order, lo)[: L - 1], start=1):
+        Bt[:, dst, li * kmax:(li + 1) * kmax] = V[:, src, :]
+    return Bt, sw, npos, kmax
+
+
+@lru_cache(maxsize=None)
+def _gmap_arrays(dim, order, lo, L):
+    """Gradient maps as one padded (L - 1, 2, width) int array for the compiled kernel."""
+    gm = _gradient_map(dim, order, lo)
+    n = L - 1
+    width = max([len(d) for d, _ in gm[:n]] + [0])
+    out = np.full((n, 2, width), -1, np.intp)
+    for k in range(n):
+        d, s_ = gm[k]
+        out[k, 0, :len(d)] = d
+        out[k, 1, :len(s_)] = s_
+    return out
+
+
+def _solve_chunk(offsets, radius, counts, alphas, samplings, wfun, C0, solver, limit=1e15, accel=None):
+    """Batched weighted least squares for one chunk of targets.
+
+    Returns the stencil coefficients (nc, T, L, kmax) over the samples, the condition
+    numbers (nc,), and the neighbour counts with positive weight (nc,).
+    """
+    if accel is None:
+        accel = _accel()
+    nc = len(counts)
+    dim = offsets.shape[1]
+    deg = alphas.sum(axis=1)
+    order, lo = int(deg.max()), int(deg.min())
     M = len(alphas)
     L = len(samplings)
     T = C0.shape[1]
-    rows = np.repeat(np.arange(nc), counts)
-    slot = np.arange(len(rows)) - np.repeat(np.cumsum(counts) - counts, counts)
-    S = np.zeros((nc, kmax, dim))
-    S[rows, slot] = offsets / radius[rows, None]
-    q = np.sqrt(np.einsum("ckd,ckd->ck", S, S))
-    valid = np.zeros((nc, kmax), bool)
-    valid[rows, slot] = True
-    w = np.where(valid, wfun(q), 0.0)
-    npos = np.count_nonzero(w > 0, axis=1)
-    sw = np.sqrt(w)
-    pw = power_table(S, int(alphas.max(initial=1)))
-    blocks = []
-    for smp in samplings:
-        base = value_rows(S, alphas, pw) if smp < 0 else gradient_rows(S, alphas, smp, pw)
-        blocks.append(base * sw[..., None])
-    B = np.concatenate(blocks, axis=1)  # (nc, L*kmax, M)
-    pad = M - B.shape[1]
-    if pad > 0:  # fewer samples than unknowns: rank deficient; pad so the factorisation has full shape
-        B = np.concatenate([B, np.zeros((nc, pad, M))], axis=1)
-
-    deg = alphas.sum(axis=1)
     # per-target scaling back from u_alpha = re^|alpha| D^alpha f
-    C = C0[None, :, :] / radius[:, None, None] ** deg[None, :, None]
+    C = C0[None, :, :] * radius[:, None, None] ** -deg[None, :, None].astype(float)
+    Bt, sw, npos, kmax = _design(offsets, radius, counts, dim, order, lo, samplings, wfun, accel)
+    m = Bt.shape[2]
     good = npos * L >= M
-    cond = np.full(nc, np.inf)
     if solver == "qr":
-        Q, R = np.linalg.qr(B, mode="reduced")
-        sv = np.linalg.svd(R, compute_uv=False)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            cond = np.where(good & (sv[:, -1] > 0), sv[:, 0] / sv[:, -1], np.inf)
-        ok = np.isfinite(cond) & (cond < 1e15)
-        R[~ok] = np.eye(M)  # no stencil is kept for these; avoid a singular solve
-        Y = np.linalg.solve(np.swapaxes(R, 1, 2), C)  # R^T Y = C
-        coef = np.matmul(Q, Y)  # (nc, L*kmax, T)
+        if accel:
+            h, tau = _householder(Bt, inplace=True)
+            x = np.empty((nc, T, m))
+            est, change = np.empty(nc), np.empty(nc)
+            _kernels().post_qr(h, tau, np.ascontiguousarray(C), COND_STEPS, x, est, change)
+            cond = _settle(lambda u: _lower(h[u]), est, change, good, min(limit, 1e15))
+            x[~np.isfinite(cond)] = 0.0
+        else:
+            h, tau = _householder(Bt, inplace=False)
+            Linv = _tri_inverse(_lower(h))
+            n1, c1 = _norm2(_lower(h), COND_STEPS)
+            n2, c2 = _norm2(Linv, COND_STEPS)
+            with np.errstate(all="ignore"):
+                cond = _settle(lambda u: _lower(h[u]), n1 * n2, np.maximum(c1, c2), good, min(limit, 1e15))
+            x = np.zeros((nc, T, m))
+            easy = cond <= CSNE_COND
+            hard = np.isfinite(cond) & ~easy
+            if easy.any():
+                x[easy] = _csne(Bt[easy], Linv[easy], C[easy])
+            if hard.any():
+                x[hard] = _apply_q(h[hard], tau[hard], _forward(h[hard], C[hard]), m)
     elif solver == "cholesky":
-        A = np.matmul(np.swapaxes(B, 1, 2), B)
+        A = np.matmul(Bt, np.swapaxes(Bt, 1, 2))
         dg = np.sqrt(np.einsum("cii->ci", A))
         dg = np.where(dg > 0, dg, 1.0)
         As = A / dg[:, :, None] / dg[:, None, :]
@@ -236,17 +488,162 @@ def _solve_chunk(offsets, radius, counts, alphas, samplings, wfun, C0, solver):
         Lc = np.linalg.cholesky(As)
         Z = np.linalg.solve(Lc, C / dg[:, :, None])
         Z = np.linalg.solve(np.swapaxes(Lc, 1, 2), Z) / dg[:, :, None]
-        coef = np.matmul(B, Z)
+        x = np.matmul(np.swapaxes(Z, 1, 2), Bt)  # (nc, T, m)
     else:
         raise ValueError(f"unknown solver {solver!r}; allowed: {SOLVERS}")
-    coef = coef[:, : L * kmax].reshape(nc, L, kmax, T) * sw[:, None, :, None]
+    coef = x[:, :, : L * kmax].reshape(nc, T, L, kmax) * sw[:, None, None, :]
     return coef, cond, npos
+
+
+# ----------------------------------------------------------------------------- compiled kernels
+def _accel() -> bool:
+    """Whether to use the compiled (numba) kernels; see :data:`ACCEL`."""
+    if ACCEL is not None:
+        return bool(ACCEL) and _kernels() is not None
+    if os.environ.get("MMX_NUMBA", "").strip() == "0":
+        return False
+    return _kernels() is not None
+
+
+@lru_cache(maxsize=None)
+def _kernels():
+    """The numba kernels (compiled on first use, cached on disk), or None without numba."""
+    try:
+        import numba
+    except ImportError:
+        return None
+    from types import SimpleNamespace
+
+    # reassociation lets LLVM vectorise the dot products; no "nnan"/"ninf": the
+    # kernels test for non-finite pivots
+    jit = numba.njit(nogil=True, cache=True, fastmath={"reassoc", "contract", "nsz", "arcp"})
+
+    @jit
+    def design(offs, starts, counts, inv_r, sw, parent, axis, inv_power, first, gmap, kmax, Bt):
+        nc = counts.shape[0]
+        d = offs.shape[1]
+        n_full = parent.shape[0]
+        M = Bt.shape[1]
+        mono = np.empty(n_full)
+        s = np.empty(d)
+        for c in range(nc):
+            for q in range(counts[c]):
+                e = starts[c] + q
+                for k in range(d):
+                    s[k] = offs[e, k] * inv_r[c]
+                mono[0] = sw[e]
+                for r in range(1, n_full):
+                    mono[r] = mono[parent[r]] * (s[axis[r]] * inv_power[r])
+                for i in range(M):
+                    Bt[c, i, q] = mono[first + i]
+                for g in range(gmap.shape[0]):
+                    col = (g + 1) * kmax + q
+                    for t in range(gmap.shape[2]):
+                        dst = gmap[g, 0, t]
+                        if dst < 0:
+                            break
+                        Bt[c, dst, col] = mono[gmap[g, 1, t]]
+
+    @jit
+    def _power(A, n, steps, x, y):
+        # ‖A‖₂ of a lower triangular A by power iteration on AᵀA, from A's row of largest norm
+        best, bi = -1.0, 0
+        for i in range(n):
+            acc = 0.0
+            for j in range(i + 1):
+                acc += A[i, j] * A[i, j]
+            if acc > best:
+                best, bi = acc, i
+        for j in range(n):
+            x[j] = A[bi, j] if j <= bi else 0.0
+        lam, prev = 0.0, 0.0
+        for _ in range(steps):
+            nrm = 0.0
+            for j in range(n):
+                nrm += x[j] * x[j]
+            inv = 1.0 / np.sqrt(nrm)
+            prev = lam
+            lam = 0.0
+            for i in range(n):
+                acc = 0.0
+                for j in range(i + 1):
+                    acc += A[i, j] * x[j]
+                y[i] = acc * inv
+                lam += y[i] * y[i]
+            for j in range(n):
+                x[j] = 0.0
+            for i in range(n):
+                yi = y[i]
+                for j in range(i + 1):
+                    x[j] += A[i, j] * yi
+        return np.sqrt(lam), abs(lam - prev) / lam
+
+    @jit
+    def post_qr(h, tau, C, steps, x, est, change):
+        nc, M, m = h.shape
+        T = C.shape[2]
+        Lc = np.zeros((M, M))
+        Li = np.zeros((M, M))
+        v1 = np.empty(M)
+        v2 = np.empty(M)
+        for c in range(nc):
+            ok = True
+            for i in range(M):
+                dgi = h[c, i, i]
+                if dgi == 0.0 or not np.isfinite(dgi):
+                    ok = False
+                for j in range(i + 1):
+                    Lc[i, j] = h[c, i, j]
+            if not ok:
+                est[c] = np.inf
+                change[c] = 0.0
+                for t in range(T):
+                    for i in range(m):
+                        x[c, t, i] = 0.0
+                continue
+            # L⁻¹ row by row: Li[i, :] = (e_i − Σ_{j<i} L[i, j] Li[j, :]) / L[i, i]
+            for i in range(M):
+                for k in range(M):
+                    Li[i, k] = 0.0
+                for j in range(i):
+                    a = Lc[i, j]
+                    for k in range(j + 1):
+                        Li[i, k] -= a * Li[j, k]
+                inv = 1.0 / Lc[i, i]
+                for k in range(i):
+                    Li[i, k] *= inv
+                Li[i, i] = inv
+            n1, c1 = _power(Lc, M, steps, v1, v2)
+            n2, c2 = _power(Li, M, steps, v1, v2)
+            est[c] = n1 * n2
+            change[c] = max(c1, c2)
+            for t in range(T):
+                xt = x[c, t]
+                # Rᵀ y = C by substitution, then Q [y; 0] by the reflectors (last first)
+                for i in range(M):
+                    acc = C[c, i, t]
+                    for j in range(i):
+                        acc -= Lc[i, j] * xt[j]
+                    xt[i] = acc / Lc[i, i]
+                for i in range(M, m):
+                    xt[i] = 0.0
+                for j in range(M - 1, -1, -1):
+                    hj = h[c, j]
+                    acc = xt[j]
+                    for i in range(j + 1, m):
+                        acc += hj[i] * xt[i]
+                    acc *= tau[c, j]
+                    xt[j] -= acc
+                    for i in range(j + 1, m):
+                        xt[i] -= acc * hj[i]
+
+    return SimpleNamespace(design=design, post_qr=post_qr)
 
 
 def fit(points: np.ndarray, targets, order: int, sampling: str = "value", radius=None, k: int | None = None,
         weight: str = "quadratic", target_points: np.ndarray | None = None, box: Box | None = None,
         parity: Parity | None = None, fallback: str = "enlarge", solver: str = "qr",
-        cond_max: float = 1e10, grow: float = 1.25, max_grow: int = 10, chunk: int = 2048,
+        cond_max: float = 1e10, grow: float = 1.25, max_grow: int = 10, chunk: int = 512,
         neighborhood: Neighborhood | None = None, method: str | None = None) -> Operator:
     """Fit least-squares derivative operators of order ``p`` on a point cloud.
 
@@ -273,7 +670,7 @@ def fit(points: np.ndarray, targets, order: int, sampling: str = "value", radius
     cond_max : largest accepted condition number κ₂ of the scaled weighted design matrix
         (for ``"cholesky"`` the limit is ``min(cond_max, 1e7)``, since it squares κ₂)
     grow, max_grow : radius growth factor per enlargement step and the number of steps
-    chunk : targets per batched solve (bounds memory)
+    chunk : targets per batched solve (bounds memory; small chunks stay in cache: 512 is fastest here)
     neighborhood : a precomputed :class:`Neighborhood` to reuse (must match the other arguments)
 
     Returns
@@ -329,48 +726,96 @@ def fit(points: np.ndarray, targets, order: int, sampling: str = "value", radius
     base_radius = nb.radius.copy()
 
     t0 = time.perf_counter()
+    t_retry = 0.0
     conds, npos = np.full(n_t, np.inf), np.zeros(n_t, int)
     radius_used = base_radius.copy()
     asm = _Assembler(n_src, n_t, dim, len(targets), smps, parity, anchored, multi)
+    workers = _workers()
+    pool = ThreadPoolExecutor(workers) if workers > 1 and n_t > chunk else None
     # solve all targets in chunks, then retry the failures with a larger radius
     pending = np.arange(n_t)
     cur = nb
     step = 0
-    while True:
-        cnt = cur.counts()
-        for a in range(0, len(pending), chunk):
-            sel = np.arange(a, min(a + chunk, len(pending)))
-            lo, hi = cur.indptr[sel[0]], cur.indptr[sel[-1] + 1]
-            coef, cnd, npz = _solve_chunk(cur.offsets[lo:hi], cur.radius[sel], cnt[sel], alphas, smps,
-                                          wfun, C0, solver)
-            tids = pending[sel]
-            conds[tids], npos[tids], radius_used[tids] = cnd, npz, cur.radius[sel]
-            good = cnd <= limit
-            asm.add(coef[good], cur, sel[good], tids[good])
-        failed = pending[~(conds[pending] <= limit)]
-        if len(failed) == 0:
-            break
-        if fallback == "error" or step >= max_grow:
-            first = int(failed[0])
-            what = ("fallback='error'" if fallback == "error"
-                    else f"fallback='enlarge', even after enlarging the radius {max_grow} times by {grow}")
-            raise FitError(
-                f"{len(failed)} of {n_t} points have a degenerate or ill-conditioned neighbourhood for "
-                f"{sampling} least squares of order {order} in {dim}-D ({M} unknowns, {len(smps)} sample(s) per "
-                f"neighbour, cond limit {limit:.1e}) with {what}; first: point {first} at {tgt[first].tolist()} "
-                f"with {int(npos[first])} neighbour(s), cond = {conds[first]:.3g}, radius = {radius_used[first]:.4g}")
-        step += 1
-        t1 = time.perf_counter()
-        cur = find_neighbors(pts, tgt[failed], radius=radius_used[failed] * grow, box=box, mirror=mirror,
-                             exclude_self=anchored, target_ids=failed if anchored else None)
-        timings["neighbors"] += time.perf_counter() - t1
-        pending = failed
+    rounds = []  # (neighbourhood, targets) of every pass
+    try:
+        while True:
+            cnt = cur.counts()
+
+            def job(sel, cur=cur, cnt=cnt, pending=pending):
+                ent = _entries(cur.indptr, sel, cnt)
+                coef, cnd, npz = _solve_chunk(cur.offsets[ent], cur.radius[sel], cnt[sel], alphas, smps,
+                                              wfun, C0, solver, limit)
+                good = cnd <= limit
+                part = asm.part(coef[good], cur, sel[good], pending[sel][good]) if good.any() else None
+                return sel, cnd, npz, part
+
+            rounds.append((cur, pending))
+            blocks = _chunks(cnt, chunk)
+            for sel, cnd, npz, part in (pool.map(job, blocks) if pool is not None and len(blocks) > 1
+                                        else map(job, blocks)):
+                tids = pending[sel]
+                conds[tids], npos[tids], radius_used[tids] = cnd, npz, cur.radius[sel]
+                asm.append(part)
+            failed = pending[~(conds[pending] <= limit)]
+            if len(failed) == 0:
+                break
+            if fallback == "error" or step >= max_grow:
+                first = int(failed[0])
+                what = ("fallback='error'" if fallback == "error"
+                        else f"fallback='enlarge', even after enlarging the radius {max_grow} times by {grow}")
+                raise FitError(
+                    f"{len(failed)} of {n_t} points have a degenerate or ill-conditioned neighbourhood for "
+                    f"{sampling} least squares of order {order} in {dim}-D ({M} unknowns, {len(smps)} sample(s) "
+                    f"per neighbour, cond limit {limit:.1e}) with {what}; first: point {first} at "
+                    f"{tgt[first].tolist()} with {int(npos[first])} neighbour(s), cond = {conds[first]:.3g}, "
+                    f"radius = {radius_used[first]:.4g}")
+            step += 1
+            t1 = time.perf_counter()
+            cur = find_neighbors(pts, tgt[failed], radius=radius_used[failed] * grow, box=box, mirror=mirror,
+                                 exclude_self=anchored, target_ids=failed if anchored else None)
+            t_retry += time.perf_counter() - t1
+            pending = failed
+    finally:
+        if pool is not None:
+            pool.shutdown()
+    timings["neighbors"] += t_retry
+    _exact_top(conds, rounds, alphas, smps, wfun)
     matrices, offsets = asm.finish(targets, n_mom, direct)
-    timings["weights"] += time.perf_counter() - t0
+    timings["weights"] += time.perf_counter() - t0 - t_retry
     diag = FitDiagnostics(n_neighbors=npos, cond=conds, radius=radius_used,
                           radius_factor=radius_used / base_radius, n_unknowns=M)
     return Operator(method=method or ("mado" if multi else "lsq"), dim=dim, n_moments=n_mom,
                     matrices=matrices, offsets=offsets, diagnostics=diag, timings=timings)
+
+
+def _exact_top(conds, rounds, alphas, smps, wfun):
+    """Replace the estimates near the largest condition number by exact ones (in place).
+
+    Estimates are lower bounds within a factor 0.7 of κ₂ (seen: 0.78), so every target that
+    could hold the true maximum has an estimate of at least half the largest: recomputing
+    those from their singular values makes ``max_cond`` exact, and it costs a few targets.
+    """
+    fin = np.isfinite(conds)
+    if not fin.any():
+        return
+    top = fin & (conds >= 0.5 * conds[fin].max())
+    deg = alphas.sum(axis=1)
+    order, lo, M = int(deg.max()), int(deg.min()), len(alphas)
+    done = np.zeros(len(conds), bool)
+    for cur, pending in reversed(rounds):  # the last pass a target was solved in is its final one
+        want = top[pending] & ~done[pending]
+        if not want.any():
+            continue
+        locs = np.flatnonzero(want)
+        sub = cur.subset(locs)
+        Bt, _, _, _ = _design(sub.offsets, sub.radius, sub.counts(), cur.dim, order, lo, smps, wfun, False)
+        h, _ = _householder(np.ascontiguousarray(Bt), inplace=True)
+        sv = np.linalg.svd(_lower(h), compute_uv=False)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            exact = np.where(sv[:, -1] > 0, sv[:, 0] / sv[:, -1], np.inf)
+        tids = pending[locs]
+        conds[tids] = exact
+        done[tids] = True
 
 
 class _Assembler:
@@ -379,89 +824,156 @@ class _Assembler:
     Row ``i`` of every target matrix holds, in order: the neighbour entries of each
     sampling (value, then gradient components) and, for anchored fits, one entry per known
     moment of the target itself. All targets share this pattern; only the data differ.
+    :meth:`part` is thread-safe (it only reads); :meth:`append` collects its results.
     """
 
     def __init__(self, n_src, n_t, dim, n_targets, smps, parity, anchored, multi):
         self.n_src, self.n_t, self.dim = n_src, n_t, dim
         self.smps, self.parity, self.anchored, self.multi = smps, parity, anchored, multi
         self.n_known = (1 + (dim if multi else 0)) if anchored else 0
-        self.parts = []  # (tids, lengths, cols, data (nnz, T))
+        self.parts = []  # (tids, lengths, cols, data (T, nnz))
         self.consts = np.zeros((n_targets, n_t))
 
-    def add(self, coef, nbh, locs, tids):
-        """coef (ng, L, kmax, T) of targets at positions ``locs`` of ``nbh``, global ids ``tids``."""
-        ng = len(tids)
-        if ng == 0:
-            return
-        dim, n_src, L = self.dim, self.n_src, len(self.smps)
+    def part(self, coef, nbh, locs, tids):
+        """CSR pieces of targets at positions ``locs`` of ``nbh`` (global ids ``tids``), coef (ng, T, L, kmax)."""
+        ng, T, L, kmax = coef.shape
+        dim, n_src = self.dim, self.n_src
         cnt = nbh.counts()[locs]
-        kmax = coef.shape[2]
-        T = coef.shape[3]
-        valid = np.arange(kmax)[None, :] < cnt[:, None]
-        ent = np.where(valid, nbh.indptr[locs][:, None] + np.arange(kmax)[None, :], 0)
+        full = int(cnt.min()) == kmax
+        valid = None if full else np.arange(kmax)[None, :] < cnt[:, None]
+        ent = nbh.indptr[locs][:, None] + np.arange(kmax)[None, :]
+        if not full:
+            ent = np.where(valid, ent, 0)
         j = nbh.indices[ent]
         rad = nbh.radius[locs][:, None]
-        flips = nbh.flips[ent]
+        const = None
         if self.parity is not None:
+            flips = nbh.flips[ent]
             sigma, kappa = self.parity.image_map(flips, dim)
             flipped = flip_axes(flips, dim)
-            kap = np.where(valid, kappa, 0.0)
-            self.consts[:, tids] += np.einsum("rkt,rk->tr", coef[:, 0], kap)
+            kap = kappa if full else np.where(valid, kappa, 0.0)
+            const = np.einsum("rtk,rk->tr", coef[:, :, 0], kap)
         else:
-            sigma = np.ones(j.shape)
-            flipped = np.zeros(j.shape + (dim,), bool)
+            sigma, flipped = None, None
         nk = self.n_known
         width = L * kmax + nk
         cols = np.empty((ng, width), np.int64)
-        data = np.empty((ng, width, T))
-        mask = np.ones((ng, width), bool)
+        data = np.empty((T, ng, width))
         for li, smp in enumerate(self.smps):
             if smp < 0:
                 mom, factor = 0, sigma
             else:
-                mom, factor = 1 + smp, rad * sigma * np.where(flipped[..., smp], -1.0, 1.0)
+                mom = 1 + smp
+                factor = rad if sigma is None else rad * sigma * np.where(flipped[..., smp], -1.0, 1.0)
             sl = slice(li * kmax, (li + 1) * kmax)
-            cols[:, sl] = mom * n_src + j
-            data[:, sl] = coef[:, li] * factor[..., None]
-            mask[:, sl] = valid
+            if mom:
+                np.add(j, mom * n_src, out=cols[:, sl])
+            else:
+                cols[:, sl] = j
+            blk = np.swapaxes(coef[:, :, li], 0, 1)  # (T, ng, kmax)
+            if factor is None:
+                data[:, :, sl] = blk
+            else:
+                np.multiply(blk, factor[None], out=data[:, :, sl])
         if nk:
             base = L * kmax
             # the known part of the Taylor series at the target: f_i (and grad f_i)
             cols[:, base] = tids
-            data[:, base] = -coef[:, 0].sum(axis=1)
+            data[:, :, base] = -coef[:, :, 0].sum(axis=2).T
             if self.multi:
-                off = np.where(valid[..., None], nbh.offsets[ent], 0.0)
+                off = nbh.offsets[ent]
+                if not full:
+                    off = np.where(valid[..., None], off, 0.0)
                 for kax in range(dim):
                     cols[:, base + 1 + kax] = (1 + kax) * n_src + tids
-                    data[:, base + 1 + kax] = (-np.einsum("rkt,rk->rt", coef[:, 0], off[..., kax])
-                                               - rad * coef[:, 1 + kax].sum(axis=1))
-        self.parts.append((np.asarray(tids), mask.sum(axis=1), cols[mask], data[mask]))
+                    data[:, :, base + 1 + kax] = (-np.einsum("rtk,rk->tr", coef[:, :, 0], off[..., kax])
+                                                  - (rad * coef[:, :, 1 + kax].sum(axis=2)).T)
+        if full:
+            return np.asarray(tids), np.full(ng, width), cols.ravel(), data.reshape(T, -1), const
+        mask = np.ones((ng, width), bool)
+        for li in range(L):
+            mask[:, li * kmax:(li + 1) * kmax] = valid
+        return np.asarray(tids), mask.sum(axis=1), cols[mask], data[:, mask], const
+
+    def append(self, part):
+        if part is None:
+            return
+        tids, ln, cols, data, const = part
+        if const is not None:
+            self.consts[:, tids] += const
+        self.parts.append((tids, ln, cols, data))
 
     def finish(self, targets, n_mom, direct):
         n_t, n_src = self.n_t, self.n_src
         lengths = np.zeros(n_t, np.int64)
         for tids, ln, _, _ in self.parts:
             lengths[tids] = ln
-        indptr = np.concatenate([[0], np.cumsum(lengths)])
+        indptr = np.zeros(n_t + 1, np.int64)
+        np.cumsum(lengths, out=indptr[1:])
         nnz = int(indptr[-1])
-        cols = np.empty(nnz, np.int64)
-        data = np.empty((nnz, len(targets)))
+        index_dtype = np.int32 if n_mom * n_src < 2**31 and nnz < 2**31 else np.int64
+        cols = np.empty(nnz, index_dtype)
+        data = np.empty((len(targets), nnz))
         for tids, ln, c, d in self.parts:
-            within = np.arange(len(c)) - np.repeat(np.cumsum(ln) - ln, ln)
-            dest = np.repeat(indptr[tids], ln) + within
+            if len(tids) == 0:
+                continue
+            lo = indptr[tids[0]]
+            if np.all(np.diff(tids) == 1):  # consecutive targets: one block
+                cols[lo:lo + len(c)] = c
+                data[:, lo:lo + len(c)] = d
+                continue
+            dest = np.repeat(indptr[tids] - (np.cumsum(ln) - ln), ln) + np.arange(len(c))
             cols[dest] = c
-            data[dest] = d
+            data[:, dest] = d
+        self.parts = []
         if direct:
             # targets on known moments ("f", or "fx" for value+gradient): the diagonal entries
             # of the known moments sit at the end of each row, moment 0 first
             base = indptr[1:] - self.n_known
             for t, mom, cf in direct:
-                data[base + mom, t] += cf
+                data[t, base + mom] += cf
         matrices, offsets = {}, {}
-        index_dtype = np.int32 if n_mom * n_src < 2**31 and nnz < 2**31 else np.int64
-        ip, ix = indptr.astype(index_dtype), cols.astype(index_dtype)
+        ip = indptr.astype(index_dtype)
         for t, name in enumerate(targets):
-            A = sp.csr_matrix((np.ascontiguousarray(data[:, t]), ix, ip), shape=(n_t, n_mom * n_src))
+            # own index arrays per matrix: scipy may sort a matrix's indices in place
+            ix, ipt = (cols, ip) if t == 0 else (cols.copy(), ip.copy())
+            A = sp.csr_matrix((data[t], ix, ipt), shape=(n_t, n_mom * n_src), copy=False)
             matrices[name] = A
             offsets[name] = self.consts[t]
         return matrices, offsets
+
+
+def _entries(indptr, sel, cnt):
+    """Flat neighbour-list entries of the targets ``sel`` (a slice when they are consecutive)."""
+    if len(sel) and sel[-1] - sel[0] + 1 == len(sel) and np.all(np.diff(sel) == 1):
+        return slice(int(indptr[sel[0]]), int(indptr[sel[-1] + 1]))
+    c = cnt[sel]
+    return np.repeat(indptr[sel] - (np.cumsum(c) - c), c) + np.arange(int(c.sum()))
+
+
+def _chunks(counts, chunk):
+    """Target blocks of at most ``chunk``; with :data:`SORT_BY_COUNT` the targets are ordered by
+    neighbour count first, so each block pads few slots."""
+    n = len(counts)
+    if chunk < 1:
+        raise ValueError(f"chunk must be >= 1, got {chunk}")
+    if SORT_BY_COUNT and n > chunk:
+        # sorted (within windows of SORT_WINDOW chunks): little padding
+        win = chunk * SORT_WINDOW if SORT_WINDOW > 0 else n
+        order = np.concatenate([a + np.argsort(counts[a:a + win], kind="stable") for a in range(0, n, win)])
+    else:
+        order = np.arange(n)
+    return [order[a:a + chunk] for a in range(0, n, chunk)]
+
+
+def _workers() -> int:
+    if WORKERS is not None:
+        return max(1, int(WORKERS))
+    env = os.environ.get("MMX_WORKERS", "").strip()
+    if env:
+        return max(1, int(env))
+    try:
+        n = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not on Linux
+        n = os.cpu_count() or 1
+    return max(1, min(n, 4))

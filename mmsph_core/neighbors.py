@@ -323,8 +323,9 @@ def find_neighbors(sources: np.ndarray, targets: np.ndarray | None = None, radiu
         ext, ext_idx, ext_flip = src, None, None
     n_ext = len(ext)
     self_free = False  # True when the lists cannot contain a target itself
-    if np.all(radius == radius[0]):
-        # one radius: all pairs of one tree (fast, in C), then oriented from target to neighbour
+    if np.all(radius == radius[0]) and (same or 4 * n_t >= n_ext):
+        # one radius and many targets: all pairs of one tree (fast, in C), then oriented from
+        # target to neighbour (a few targets, e.g. refits of enlarged points, query a tree instead)
         r0 = radius[0] * (1 - 1e-12)
         if same:
             pairs = cKDTree(ext).query_pairs(r0, output_type="ndarray")

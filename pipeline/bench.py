@@ -1,0 +1,504 @@
+"""Benchmarks of the least-squares operators: against a peer (pycompadre) and of the core build.
+
+Usage::
+
+    python -m pipeline.bench derivatives [--n 320] [--repeats 5] [--out results/bench/bench_peer.csv]
+    python -m pipeline.bench core [--n 320] [--repeats 3] [--out results/bench/bench_core.csv]
+    python -m pipeline.bench reach [--target 1e-8] [--out results/bench/bench_reach.csv]
+
+``derivatives``: on ``jitter(lattice(n, 2), 0.2, 1/n, default_rng(0))`` build, at Taylor order
+p = 5 with the quadratic weight ``(1 − r/re)²`` and ``re = 3.9/n`` (h = 1.3 spacings, support 3),
+the f_xx and Laplacian operators of mmx ``lsq`` and ``mado`` and of pycompadre's GMLS (scalar
+Taylor polynomial, point samples; pycompadre's weighting ``Power`` with parameters (2, 1) is the
+same weight). pycompadre has no f_xx target: its f_xx is the x² coefficient of the reconstructed
+polynomial (``keep_coefficients=True``), ``f_xx = c_x²/re²`` (its basis is ``(x/h)^a (y/h)^b/(a! b!)``;
+checked on a quadratic before use). Two pycompadre neighbourhoods: ``pycompadre`` gets mmx's
+radius lists (the same neighbours, plus the target itself, which GMLS fits as an unknown) and
+window ``re``, so the errors are comparable by construction and its time excludes a search;
+``pycompadre_knn`` runs its own k-d tree search (32 neighbours × ε = 1.22, about the same
+radius on average) and its time includes it. mmx times are reported as total (neighbours +
+weights) and weights only.
+
+Each measurement runs in a fresh subprocess (``python -m pipeline.bench _one``): the peak memory
+is that process's ``ru_maxrss`` (peak resident set, includes the interpreter and the libraries;
+``rss_base_mb`` is the resident set just before the build). Every process warms up first (a small
+fit: numba kernels load from their cache; pycompadre/Kokkos initialise) so that the time is the
+build alone. Methods alternate within each repeat (mmx, pycompadre, mmx, ...); medians are over
+the repeats and the ratio mmx/pycompadre is of the medians of the same run.
+
+Errors: relative L2 (eq 38) of f_xx (and of the Laplacian) on ``f = sin πx sin πy`` over all
+points (``err_fxx``) and over the points farther than ``re`` from every wall (``err_fxx_interior``).
+
+If pycompadre is not installed the peer rows are skipped with a message (exit status 0).
+
+The CSVs go to ``results/bench/`` (not ``results/tables/``: every CSV there must be an mmx
+sweep table that ``mmx check`` can recompute, and timings are not reproducible).
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+PI = np.pi
+ORDER = 5
+NOISE = 0.2
+SUPPORT = 3.9  # re in spacings (h = 1.3, support 3)
+KNN_EPS = 1.22
+
+
+# ----------------------------------------------------------------------------- helpers
+def points(n: int, noise: float = NOISE, seed: int = 0) -> np.ndarray:
+    from mmsph_core import jitter, lattice
+    return jitter(lattice(n, 2), noise, 1.0 / n, np.random.default_rng(seed))
+
+
+def sinsin(pts):
+    x, y = pts.T
+    f = np.sin(PI * x) * np.sin(PI * y)
+    fx = PI * np.cos(PI * x) * np.sin(PI * y)
+    fy = PI * np.sin(PI * x) * np.cos(PI * y)
+    return np.array([f, fx, fy]), -PI**2 * f, -2 * PI**2 * f
+
+
+def rel_l2(got, exact) -> float:
+    return float(np.sqrt(np.sum((got - exact) ** 2) / np.sum(exact**2)))
+
+
+def _rss_mb() -> float:
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmRSS:"):
+                    return float(line.split()[1]) / 1024.0
+    except OSError:  # pragma: no cover - not Linux
+        pass
+    return float("nan")
+
+
+def _peak_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def have_pycompadre() -> bool:
+    try:
+        import pycompadre  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _errors(pts, re, fxx, lap):
+    from mmsph_core import Box
+    _, fxx_ex, lap_ex = sinsin(pts)
+    inner = Box.unit(2).distance_to_wall(pts) > re
+    return {"err_fxx": rel_l2(fxx, fxx_ex), "err_fxx_interior": rel_l2(fxx[inner], fxx_ex[inner]),
+            "err_lap": rel_l2(lap, lap_ex), "err_lap_interior": rel_l2(lap[inner], lap_ex[inner])}
+
+
+# ----------------------------------------------------------------------------- one measurement
+def _mmx(spec):
+    from mmsph_core import fit, find_neighbors
+    from mmsph_core import lsq
+    if spec.get("workers"):
+        lsq.WORKERS = int(spec["workers"])
+    if "numba" in spec:
+        lsq.ACCEL = bool(spec["numba"])
+    n = spec["n"]
+    pts = points(n, spec.get("noise", NOISE))
+    re = spec.get("support", SUPPORT) / n
+    sampling = "value" if spec["method"] == "lsq" else "value+gradient"
+    targets = spec.get("targets", ["fxx", "lap"])
+    order = spec.get("order", ORDER)
+    t0 = time.perf_counter()
+    fit(points(12), targets, order, sampling, radius=spec.get("support", SUPPORT) / 12, solver=spec.get("solver", "qr"))
+    warm = time.perf_counter() - t0
+    base = _rss_mb()
+    t0 = time.perf_counter()
+    nb = find_neighbors(pts, radius=re)
+    t1 = time.perf_counter()
+    op = fit(pts, targets, order, sampling, radius=re, neighborhood=nb, solver=spec.get("solver", "qr"),
+             **({"chunk": spec["chunk"]} if spec.get("chunk") else {}))
+    t2 = time.perf_counter()
+    out = {"time": t2 - t0, "time_neighbors": (t1 - t0) + op.timings["neighbors"], "time_weights": op.timings["weights"],
+           "time_warmup": warm, "rss_base_mb": base, "peak_rss_mb": _peak_mb(),
+           "n_points": len(pts), "radius": re, "mean_neighbors": float(op.diagnostics.n_neighbors.mean()),
+           "max_cond": op.diagnostics.max_cond, "n_fallback": op.diagnostics.n_fallback,
+           "workers": lsq._workers(), "numba": bool(lsq._accel())}
+    if "fxx" in op.matrices and "lap" in op.matrices:
+        mom, _, _ = sinsin(pts)
+        out.update(_errors(pts, re, op.apply("fxx", mom[: op.n_moments]), op.apply("lap", mom[: op.n_moments])))
+    return out
+
+
+def _pycompadre(spec):
+    import pycompadre as pc
+    from mmsph_core import find_neighbors
+    kp = pc.KokkosParser()
+    try:
+        return _pycompadre_run(pc, spec, find_neighbors)
+    finally:
+        del kp
+
+
+def _gmls(pc, order):
+    g = pc.GMLS(pc.ReconstructionSpace.ScalarTaylorPolynomial, pc.SamplingFunctionals["PointSample"], order, 2,
+                "QR", "STANDARD")
+    g.setWeightingType(pc.WeightingFunctionType.Power)
+    g.setWeightingParameter(2, 0)  # (1 - (r/h)^1)^2: mmx's quadratic weight
+    g.setWeightingParameter(1, 1)
+    g.addTargets([pc.TargetOperation.LaplacianOfScalarPointEvaluation])
+    return g
+
+
+def _pc_build(pc, pts, re, order, lists, knn):
+    """Set up and generate pycompadre's stencils; returns (gmls, helper, seconds)."""
+    t0 = time.perf_counter()
+    g = _gmls(pc, order)
+    h = pc.ParticleHelper(g)
+    h.generateKDTree(pts)
+    if knn:
+        h.generateNeighborListsFromKNNSearchAndSet(pts, order, 2, KNN_EPS)
+    else:
+        h.setTargetSites(pts)
+        h.setNeighbors(lists)
+        h.setWindowSizes(np.full(len(pts), re))
+    g.generateAlphas(1, True)  # keep the polynomial coefficients: f_xx comes from them
+    return g, h, time.perf_counter() - t0
+
+
+def _pc_lists(nb):
+    """mmx neighbour lists in pycompadre's layout: count, then the target itself, then its neighbours."""
+    cnt = nb.counts()
+    out = np.full((nb.n_targets, int(cnt.max()) + 2), -1, np.int32)
+    out[:, 0] = cnt + 1
+    out[:, 1] = np.arange(nb.n_targets)
+    rows = nb.rows()
+    slot = np.arange(len(rows)) - np.repeat(nb.indptr[:-1], cnt)
+    out[rows, 2 + slot] = nb.indices
+    return out
+
+
+def _pycompadre_run(pc, spec, find_neighbors):
+    n = spec["n"]
+    order = spec.get("order", ORDER)
+    knn = spec["method"] == "pycompadre_knn"
+    pts = points(n, spec.get("noise", NOISE))
+    re = spec.get("support", SUPPORT) / n
+    # warm-up and a check of the coefficient layout on a quadratic
+    from mmsph_core import Box
+    wp = points(16)
+    wre = SUPPORT / 16
+    g, h, warm = _pc_build(pc, wp, wre, order, _pc_lists(find_neighbors(wp, radius=wre)), False)
+    c = h.getPolynomialCoefficients(1.5 * wp[:, 0] ** 2 + wp[:, 0] * wp[:, 1])  # f_xx = 3
+    inner = Box.unit(2).distance_to_wall(wp) > wre
+    ok = np.allclose((c[:, 3] / h.getWindowSizes() ** 2)[inner], 3.0, rtol=1e-6)
+    del g, h, c
+    if not ok:
+        raise RuntimeError("unexpected pycompadre coefficient layout (f_xx is not c[:, 3] / h^2)")
+    lists = None
+    t_lists = 0.0
+    if not knn:
+        t0 = time.perf_counter()
+        lists = _pc_lists(find_neighbors(pts, radius=re))
+        t_lists = time.perf_counter() - t0
+    base = _rss_mb()
+    g, h, t_build = _pc_build(pc, pts, re, order, lists, knn)
+    mom, _, _ = sinsin(pts)
+    lap = h.applyStencil(mom[0], pc.TargetOperation.LaplacianOfScalarPointEvaluation)
+    wsz = h.getWindowSizes()
+    fxx = h.getPolynomialCoefficients(mom[0])[:, 3] / wsz**2
+    nl = h.getNeighborLists()
+    mean_nb = nl.getTotalNeighborsOverAllLists() / len(pts) - 1  # without the target itself
+    out = {"time": t_build, "time_neighbors": (0.0 if not knn else float("nan")), "time_weights": t_build,
+           "time_lists_outside": t_lists, "time_warmup": warm, "rss_base_mb": base, "peak_rss_mb": _peak_mb(),
+           "n_points": len(pts), "radius": float(np.median(wsz)), "mean_neighbors": float(mean_nb),
+           "workers": int(os.environ.get("OMP_NUM_THREADS", os.cpu_count() or 1))}
+    out.update(_errors(pts, re, fxx, lap))
+    del g, h, nl
+    return out
+
+
+def _one(spec):
+    if spec["method"].startswith("pycompadre"):
+        return _pycompadre(spec)
+    return _mmx(spec)
+
+
+def measure(spec: dict) -> dict:
+    """Run one measurement in a fresh interpreter; returns its JSON record."""
+    env = dict(os.environ)
+    env.setdefault("OMP_PROC_BIND", "false")
+    proc = subprocess.run([sys.executable, "-m", "pipeline.bench", "_one", json.dumps(spec)],
+                          capture_output=True, text=True, env=env)
+    for line in reversed(proc.stdout.splitlines()):
+        if line.startswith("{"):
+            return json.loads(line)
+    raise RuntimeError(f"measurement {spec} failed (exit {proc.returncode}):\n{proc.stderr[-3000:]}")
+
+
+# ----------------------------------------------------------------------------- reports
+def _median(records, key):
+    vals = [r[key] for r in records if key in r and r[key] == r[key]]
+    return float(np.median(vals)) if vals else float("nan")
+
+
+def _write(rows, out):
+    if not out:
+        return
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    keys = list(dict.fromkeys(k for r in rows for k in r))
+    with open(out, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=keys)
+        w.writeheader()
+        for r in rows:
+            w.writerow(r)
+    print(f"wrote {out}")
+
+
+def _spec_of(label, n):
+    """'lsq', 'mado' (support 3.9), 'lsq_s3.0' (another support), 'pycompadre', 'pycompadre_knn'."""
+    method, _, sup = label.partition("_s")
+    spec = {"method": label if label.startswith("pycompadre") else method, "n": n}
+    if sup and not label.startswith("pycompadre"):
+        spec["support"] = float(sup)
+    return spec
+
+
+def cmd_derivatives(args):
+    mmx = ["lsq", "mado"] + [f"{m}_s{s}" for s in args.extra_supports.split(",") if s for m in ("lsq", "mado")]
+    peer = have_pycompadre()
+    if not peer:
+        print("pycompadre is not installed (pip install pycompadre, or the 'peers' extra): "
+              "the peer is skipped, only mmx is measured.")
+    peers = ["pycompadre", "pycompadre_knn"] if peer else []
+    methods = mmx + peers
+    # alternate mmx and pycompadre runs, the order rotated every repeat
+    order = []
+    for i, m in enumerate(mmx):
+        order.append(m)
+        if peers:
+            order.append(peers[i % len(peers)])
+    order += [p for p in peers if p not in order]
+    recs = {m: [] for m in methods}
+    for r in range(args.repeats):
+        seq = order[r % len(order):] + order[: r % len(order)]
+        for m in seq:
+            rec = measure(_spec_of(m, args.n))
+            recs[m].append(rec)
+            print(f"  repeat {r + 1}/{args.repeats} {m:15s} {rec['time']:7.3f} s  err_fxx {rec['err_fxx']:.3e}  "
+                  f"peak {rec['peak_rss_mb']:.0f} MB", flush=True)
+    rows = []
+    for m in methods:
+        rs = recs[m]
+        row = {"method": m, "n": args.n, "n_points": rs[0]["n_points"], "order": ORDER, "noise": NOISE,
+               "radius": rs[0]["radius"], "mean_neighbors": rs[0]["mean_neighbors"], "repeats": len(rs),
+               "time_median": _median(rs, "time"), "time_neighbors_median": _median(rs, "time_neighbors"),
+               "time_weights_median": _median(rs, "time_weights"), "time_min": min(x["time"] for x in rs),
+               "time_max": max(x["time"] for x in rs), "peak_rss_mb_median": _median(rs, "peak_rss_mb"),
+               "rss_base_mb": _median(rs, "rss_base_mb"), "workers": rs[0].get("workers"),
+               "numba": rs[0].get("numba", ""),
+               **{k: rs[0][k] for k in ("err_fxx", "err_fxx_interior", "err_lap", "err_lap_interior")},
+               "memory": "peak RSS (ru_maxrss) of one subprocess per measurement"}
+        rows.append(row)
+    if peer:
+        ref = {r["method"]: r for r in rows}
+        for r in rows:
+            if not r["method"].startswith("pycompadre"):
+                r["ratio_total_to_pycompadre"] = r["time_median"] / ref["pycompadre"]["time_median"]
+                r["ratio_weights_to_pycompadre"] = r["time_weights_median"] / ref["pycompadre"]["time_median"]
+                r["ratio_total_to_pycompadre_knn"] = r["time_median"] / ref["pycompadre_knn"]["time_median"]
+    print(f"\n{'method':15s} {'nbrs':>5s} {'total s':>8s} {'weights s':>9s} {'peak MB':>8s} {'err_fxx':>10s} "
+          f"{'err_fxx_int':>11s} {'/pc':>6s} {'/pc_knn':>7s}")
+    for r in rows:
+        ratio = r.get("ratio_total_to_pycompadre", float("nan"))
+        ratio2 = r.get("ratio_total_to_pycompadre_knn", float("nan"))
+        print(f"{r['method']:15s} {r['mean_neighbors']:5.1f} {r['time_median']:8.3f} {r['time_weights_median']:9.3f} "
+              f"{r['peak_rss_mb_median']:8.0f} {r['err_fxx']:10.3e} {r['err_fxx_interior']:11.3e} {ratio:6.3f} "
+              f"{ratio2:7.3f}")
+    _write(rows, args.out)
+    return rows
+
+
+def _qr_vs_cholesky(repeats):
+    """Order 6 on a tight stencil (κ₂ ~ 1e6-1e8): fxx of a degree-6 random polynomial."""
+    from mmsph_core import fit, jitter, lattice
+    from mmsph_core.fields import Polynomial
+    n = 20
+    pts = jitter(lattice(n, 2), 0.3, 1.0 / n, np.random.default_rng(0))
+    P = Polynomial(2, 6, np.random.default_rng(4))
+    ref = P.target(pts, "fxx")
+    rows = []
+    for solver in ("qr", "cholesky"):
+        times, op = [], None
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            op = fit(pts, ["fxx"], 6, radius=5.0 / n, solver=solver, cond_max=1e12)
+            times.append(time.perf_counter() - t0)
+        err = float(np.max(np.abs(op.apply("fxx", P(pts)) - ref)) / np.abs(ref).max())
+        rows.append({"what": f"solver_{solver}", "n_points": len(pts), "order": 6, "radius_spacings": 5.0,
+                     "max_rel_err_fxx": err, "time_median": float(np.median(times)),
+                     "cond_median": float(np.median(op.diagnostics.cond)), "cond_max": op.diagnostics.max_cond,
+                     "n_fallback": op.diagnostics.n_fallback})
+    # the same comparison at the benchmark size: time (and accuracy on sin sin) at p = 5
+    return rows
+
+
+def cmd_core(args):
+    rows = []
+    # first call in a fresh process: numba compile (no cache) / cache load
+    from mmsph_core import lsq
+    if lsq._kernels() is not None:
+        cache_dir = Path(lsq.__file__).parent / "__pycache__"
+        stale = list(cache_dir.glob("lsq._kernels*")) if cache_dir.exists() else []
+        for f in stale if args.recompile else []:
+            f.unlink()
+        rec = measure({"method": "lsq", "n": 12})
+        rows.append({"what": "numba_first_call" + ("_compile" if args.recompile else "_cache_load"),
+                     "time_median": rec["time_warmup"]})
+        print(f"numba first call ({'compile' if args.recompile else 'from cache'}): {rec['time_warmup']:.2f} s")
+    for method in ("lsq", "mado"):
+        for numba_ in ([True, False] if lsq._kernels() is not None else [False]):
+            recs = [measure({"method": method, "n": args.n, "numba": numba_}) for _ in range(args.repeats)]
+            row = {"what": f"build_{method}" + ("" if numba_ else "_numpy"), "n_points": recs[0]["n_points"],
+                   "time_median": _median(recs, "time"), "time_neighbors_median": _median(recs, "time_neighbors"),
+                   "time_weights_median": _median(recs, "time_weights"),
+                   "peak_rss_mb_median": _median(recs, "peak_rss_mb"), "workers": recs[0]["workers"],
+                   "numba": recs[0]["numba"], "err_fxx": recs[0].get("err_fxx")}
+            rows.append(row)
+            print(f"{row['what']:18s} neighbours {row['time_neighbors_median']:.3f} s  weights "
+                  f"{row['time_weights_median']:.3f} s  total {row['time_median']:.3f} s  "
+                  f"peak {row['peak_rss_mb_median']:.0f} MB  (workers {row['workers']}, numba {row['numba']})")
+    # targets: f_xx alone against every derivative of order <= p (alternating, same run)
+    from mmsph_core.basis import target_names
+    alln = target_names(2, ORDER)
+    for method in ("lsq", "mado"):
+        a, b = [], []
+        for _ in range(args.repeats):
+            a.append(measure({"method": method, "n": args.n, "targets": ["fxx"]})["time_weights"])
+            b.append(measure({"method": method, "n": args.n, "targets": alln})["time_weights"])
+        row = {"what": f"targets_{method}", "time_fxx_only": float(np.median(a)),
+               "time_all_orders_le_p": float(np.median(b)), "n_targets_all": len(alln),
+               "ratio_all_to_fxx": float(np.median(b) / np.median(a))}
+        rows.append(row)
+        print(f"{method}: weights for fxx alone {row['time_fxx_only']:.3f} s, for all {len(alln)} derivatives "
+              f"{row['time_all_orders_le_p']:.3f} s (x{row['ratio_all_to_fxx']:.2f})")
+    for row in _qr_vs_cholesky(args.repeats):
+        rows.append(row)
+        print(f"{row['what']:16s} max rel err fxx {row['max_rel_err_fxx']:.2e}  time {row['time_median']:.4f} s  "
+              f"cond median {row['cond_median']:.1e} max {row['cond_max']:.1e}")
+    # QR against Cholesky at the benchmark size (time, accuracy on sin sin)
+    for solver in ("qr", "cholesky"):
+        recs = [measure({"method": "lsq", "n": args.n, "solver": solver}) for _ in range(args.repeats)]
+        rows.append({"what": f"build_lsq_{solver}", "time_weights_median": _median(recs, "time_weights"),
+                     "err_fxx": recs[0]["err_fxx"], "err_fxx_interior": recs[0]["err_fxx_interior"]})
+        print(f"lsq {solver:8s} at n={args.n}: weights {rows[-1]['time_weights_median']:.3f} s  "
+              f"err_fxx {recs[0]['err_fxx']:.3e}")
+    _write(rows, args.out)
+    return rows
+
+
+def cmd_reach(args):
+    """Smallest n at which each method reaches err_fxx <= target, and the build time there.
+
+    mado at its smallest well-conditioned support (the smallest of ``--mado-supports`` that fits
+    every point with ``fallback="error"``); lsq at each of ``--lsq-supports`` (with the default
+    ``fallback="enlarge"``), the fastest that reaches the target. The winners are then re-timed
+    alternately in fresh subprocesses (``--repeats``; total = neighbours + weights).
+    """
+    from mmsph_core import FitError, fit
+    rows, first = [], {}
+    ns = [int(v) for v in args.ns.split(",")]
+    sup_of = {"mado": [float(v) for v in args.mado_supports.split(",")],
+              "lsq": [float(v) for v in args.lsq_supports.split(",")]}
+    for method in ("mado", "lsq"):
+        sampling = "value" if method == "lsq" else "value+gradient"
+        for n in ns:
+            pts = points(n)
+            mom, fxx_ex, _ = sinsin(pts)
+            hits = []
+            for sup in sup_of[method]:
+                t0 = time.perf_counter()
+                try:
+                    op = fit(pts, ["fxx"], ORDER, sampling, radius=sup / n,
+                             fallback="error" if method == "mado" else "enlarge")
+                except FitError:
+                    rows.append({"method": method, "n": n, "support": sup, "well_conditioned": False})
+                    continue
+                dt = time.perf_counter() - t0
+                err = rel_l2(op.apply("fxx", mom[: op.n_moments]), fxx_ex)
+                d = op.diagnostics
+                rows.append({"method": method, "n": n, "support": sup, "well_conditioned": d.n_fallback == 0,
+                             "n_fallback": d.n_fallback, "err_fxx": err, "time_inprocess": dt,
+                             "max_cond": d.max_cond, "mean_neighbors": float(d.n_neighbors.mean())})
+                print(f"{method} n={n:4d} support {sup:.2f}: err_fxx {err:.3e}  {dt:6.3f} s  "
+                      f"fallback {d.n_fallback}", flush=True)
+                if err <= args.target:
+                    hits.append(rows[-1])
+                if method == "mado":
+                    break  # its smallest well-conditioned support only
+            if hits:
+                first[method] = min(hits, key=lambda r: r["time_inprocess"])
+                break
+        print(f"{method}: first reaches {args.target:g} at {first.get(method)}")
+    if len(first) == 2:
+        times = {m: [] for m in first}
+        for _ in range(args.repeats):
+            for m in ("mado", "lsq"):
+                r = first[m]
+                times[m].append(measure({"method": m, "n": r["n"], "support": r["support"],
+                                         "targets": ["fxx"]})["time"])
+        for m in first:
+            rows.append({"method": m, "n": first[m]["n"], "support": first[m]["support"], "what": "winner",
+                         "err_fxx": first[m]["err_fxx"], "time_median": float(np.median(times[m])),
+                         "repeats": args.repeats})
+        ratio = np.median(times["mado"]) / np.median(times["lsq"])
+        print(f"mado (n={first['mado']['n']}, support {first['mado']['support']}) "
+              f"{np.median(times['mado']):.3f} s vs lsq (n={first['lsq']['n']}, support {first['lsq']['support']}) "
+              f"{np.median(times['lsq']):.3f} s: ratio mado/lsq {ratio:.2f}")
+    _write(rows, args.out)
+    return rows
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="python -m pipeline.bench", description=__doc__.split("\n\n")[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    p = sub.add_parser("derivatives", help="mmx lsq/mado against pycompadre on the same points")
+    p.add_argument("--n", type=int, default=320)
+    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--extra-supports", default="3.0",
+                   help="more mmx supports (in spacings, comma separated) besides 3.9, e.g. for equal error")
+    p.add_argument("--out", default="results/bench/bench_peer.csv")
+    p = sub.add_parser("core", help="build times of the lsq/mado operators, targets, QR vs Cholesky")
+    p.add_argument("--n", type=int, default=320)
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--recompile", action="store_true", help="drop numba's cache first (to time the compile)")
+    p.add_argument("--out", default="results/bench/bench_core.csv")
+    p = sub.add_parser("reach", help="n and support at which lsq / mado first reach an error")
+    p.add_argument("--target", type=float, default=1e-8)
+    p.add_argument("--ns", default="40,56,80,112,160,224,320,448")
+    p.add_argument("--mado-supports", default="2.0,2.2,2.4,2.6,2.8,3.0,3.3,3.6,3.9")
+    p.add_argument("--lsq-supports", default="3.0,3.3,3.6,3.9,4.2,4.6")
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--out", default="results/bench/bench_reach.csv")
+    p = sub.add_parser("_one")
+    p.add_argument("spec")
+    args = ap.parse_args(argv)
+    if args.cmd == "_one":
+        print(json.dumps(_one(json.loads(args.spec))), flush=True)
+        return 0
+    {"derivatives": cmd_derivatives, "core": cmd_core, "reach": cmd_reach}[args.cmd](args)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

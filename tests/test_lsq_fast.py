@@ -1,0 +1,108 @@
+"""The fast paths of the least-squares build agree with the plain ones (mmsph_core.lsq, neighbors)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import mmsph_core.lsq as lsq
+from mmsph_core import Box, Parity, find_neighbors, fit, jitter, lattice, multi_indices
+from mmsph_core.basis import monomial_table, value_rows
+from mmsph_core.weights import weight
+
+HAVE_NUMBA = lsq._kernels() is not None
+SAMPLINGS = {"lsq": "value", "mado": "value+gradient"}
+ODD = Parity({w: ("odd", 0.5) for w in ("x-", "x+", "y-", "y+")})
+
+
+def cloud(n, noise=0.3, seed=0):
+    return jitter(lattice(n, 2), noise, 1.0 / n, np.random.default_rng(seed))
+
+
+def build(monkeypatch, method, pts, n, **settings):
+    for name, value in settings.items():
+        monkeypatch.setattr(lsq, name, value)
+    return fit(pts, ["fxx", "lap", "fy"], 5, SAMPLINGS[method], radius=3.6 / n, chunk=37,
+               box=Box.unit(2), parity=ODD)
+
+
+def same_ops(a, b, rtol):
+    for t in a.matrices:
+        A, B = a.matrices[t], b.matrices[t]
+        assert np.array_equal(A.indptr, B.indptr) and np.array_equal(A.indices, B.indices)
+        if rtol == 0:
+            assert np.array_equal(A.data, B.data), t
+            assert np.array_equal(a.offsets[t], b.offsets[t])
+        else:
+            np.testing.assert_allclose(A.data, B.data, rtol=0, atol=rtol * np.abs(A.data).max())
+            np.testing.assert_allclose(a.offsets[t], b.offsets[t], rtol=0, atol=rtol * max(1.0, np.abs(a.offsets[t]).max()))
+    np.testing.assert_allclose(a.diagnostics.cond, b.diagnostics.cond, rtol=1e-6)
+
+
+@pytest.mark.parametrize("method", ["lsq", "mado"])
+def test_threads_give_bit_identical_operators(monkeypatch, method):
+    pts = cloud(18)
+    one = build(monkeypatch, method, pts, 18, WORKERS=1)
+    two = build(monkeypatch, method, pts, 18, WORKERS=2)
+    same_ops(one, two, 0)
+
+
+@pytest.mark.parametrize("method", ["lsq", "mado"])
+def test_sorting_targets_by_neighbour_count_changes_rounding_only(monkeypatch, method):
+    pts = cloud(18)
+    a = build(monkeypatch, method, pts, 18, SORT_BY_COUNT=True)
+    b = build(monkeypatch, method, pts, 18, SORT_BY_COUNT=False)
+    same_ops(a, b, 1e-12)
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="numba is not installed")
+@pytest.mark.parametrize("method", ["lsq", "mado"])
+def test_compiled_and_numpy_kernels_agree(monkeypatch, method):
+    pts = cloud(18)
+    a = build(monkeypatch, method, pts, 18, ACCEL=True)
+    b = build(monkeypatch, method, pts, 18, ACCEL=False)
+    same_ops(a, b, 1e-11)
+
+
+def test_in_place_qr_equals_the_public_call():
+    rng = np.random.default_rng(0)
+    Bt = rng.standard_normal((5, 6, 11))
+    h1, t1 = lsq._householder(Bt.copy(), inplace=False)
+    h2, t2 = lsq._householder(Bt.copy(), inplace=True)
+    np.testing.assert_array_equal(h1, h2)
+    np.testing.assert_array_equal(t1, t2)
+
+
+@pytest.mark.parametrize("accel", [False, True])
+@pytest.mark.parametrize("support", [2.6, 3.0, 3.6, 5.0])
+def test_condition_estimate_is_a_faithful_two_norm(monkeypatch, accel, support):
+    """The reported κ₂ is a lower bound within a factor 1.4 (asked: 2) of the singular-value ratio."""
+    if accel and not HAVE_NUMBA:
+        pytest.skip("numba is not installed")
+    monkeypatch.setattr(lsq, "ACCEL", accel)
+    n = 24
+    pts = cloud(n)
+    op = fit(pts, ["fxx"], 5, "value", radius=support / n, fallback="enlarge")
+    nb = find_neighbors(pts, radius=op.diagnostics.radius)
+    alphas = multi_indices(2, 5, 1)
+    Bt, sw, npos, kmax = lsq._design(nb.offsets, nb.radius, nb.counts(), 2, 5, 1, [-1], weight("quadratic"), False)
+    sv = np.linalg.svd(np.swapaxes(np.asarray(Bt), 1, 2), compute_uv=False)
+    exact = sv[:, 0] / sv[:, len(alphas) - 1]
+    ratio = op.diagnostics.cond / exact
+    assert np.all((ratio > 0.7) & (ratio < 1 + 1e-6)), (ratio.min(), ratio.max())
+    assert np.median(ratio) > 0.99
+
+
+def test_monomial_table_matches_value_rows():
+    rng = np.random.default_rng(3)
+    s = rng.uniform(-1, 1, size=(4, 9, 3))
+    for d in (1, 2, 3):
+        T = monomial_table([s[..., k] for k in range(d)], 6)
+        np.testing.assert_allclose(np.moveaxis(T, -2, -1), value_rows(s[..., :d], multi_indices(d, 6, 0)), atol=1e-15)
+
+
+def test_only_requested_targets_are_assembled():
+    pts = cloud(12)
+    op = fit(pts, ["fxx"], 4, radius=4.2 / 12)
+    assert op.targets == ("fxx",)
+    both = fit(pts, ["fxx", "lap"], 4, radius=4.2 / 12)
+    np.testing.assert_allclose(both.matrices["fxx"].toarray(), op.matrices["fxx"].toarray(), rtol=0, atol=1e-12 * abs(op.matrices["fxx"]).max())
