@@ -147,11 +147,6 @@ class Convection(Scene):
         "lapT_ref": VarMeta("1", "reference Laplacian of T at the particles"),
     }
 
-    def check_case(self, case):
-        if case["method"] in ("fd", "ido") and case["moving"]:
-            return None  # grid methods are Eulerian; 'moving' does not apply (recorded as such)
-        return None
-
     def warnings(self, spec):
         out = []
         for case in spec.cases():
