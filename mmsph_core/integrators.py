@@ -54,6 +54,7 @@ class _Solver:
         self._lu = None
         self.iterations = 0
         self.n_solves = 0
+        self._systems = {}  # (id(M), γ) -> (M, I − γM, its diagonal), for repeated operators
         self.n_fallback = 0
 
     def _direct(self, M, gamma, b):
@@ -69,8 +70,16 @@ class _Solver:
         self.n_solves += 1
         if self.method == "direct":
             return self._direct(M, gamma, b)
-        A = (sp.identity(M.shape[0], format="csr") - gamma * M).tocsr()
-        d = A.diagonal()
+        key = (id(M), gamma)
+        cached = self._systems.get(key)
+        if cached is not None and cached[0] is M:
+            A, d = cached[1], cached[2]
+        else:
+            A = (sp.identity(M.shape[0], format="csr") - gamma * M).tocsr()
+            d = A.diagonal()
+            if len(self._systems) >= 16:  # operators reused by phase come back; keep a few
+                self._systems.pop(next(iter(self._systems)))
+            self._systems[key] = (M, A, d)
         if np.any(d == 0) or not np.all(np.isfinite(d)):
             self.n_fallback += 1
             return self._direct(M, gamma, b)

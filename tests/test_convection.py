@@ -158,3 +158,12 @@ def test_simulate_rejects_bad_input():
         y = m2.initial_state()
         y[3] = np.nan
         m2.check_finite(0.0, y)
+
+
+def test_phase_reuse_is_bit_identical_and_saves_builds():
+    base = _case(method="mado", n=10, peclet=100.0, output_times=[0.005, 0.012], dt=2.5e-4)
+    a = run_case("convection", {**base, "reuse": False})
+    b = run_case("convection", {**base, "reuse": True})
+    for v in ("T", "lapT", "Tx", "Tz", "nu_top", "err_T"):
+        np.testing.assert_array_equal(a[v].values, b[v].values)
+    assert int(b.n_reused) > 0 and int(b.n_refits) < int(a.n_refits)

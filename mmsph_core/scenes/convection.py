@@ -180,10 +180,15 @@ class ParticleModel(_Model):
     moving : True for the Lagrangian form (column C), False for the fixed cloud (column B)
     skin : extra search radius; neighbour lists are reused until some particle has moved
         farther than ``skin / 2`` since they were built (0: rebuild at every refit)
+    remesh_every : time between remeshings (0: never)
+    reuse_phases : with remeshing, keep the operators of each phase of the remesh cycle
+        and reuse them when the cloud is back in exactly the same configuration (checked
+        with ``array_equal``: the velocity is steady, so it is, unless the step sequence
+        differs, e.g. next to an output time); results are bit-identical to rebuilding
     """
 
     def __init__(self, method, points, peclet, radius, h, order=4, weight="quadratic", kernel="cubic",
-                 moving=True, skin=0.0, max_cfl=0.02, remesh_every=0.0, cond_max=1e10):
+                 moving=True, skin=0.0, max_cfl=0.02, remesh_every=0.0, cond_max=1e10, reuse_phases=True):
         super().__init__(peclet, radius, order, weight)
         if method not in ("lsq", "mado", "sph"):
             raise ValueError(f"unknown particle method {method!r}; allowed: lsq, mado, sph")
@@ -203,6 +208,11 @@ class ParticleModel(_Model):
         self.n_neighbor_builds = 0
         self._x0 = self._x.copy()
         self._prev = None  # (time, positions) of the step before the current one
+        # operators by phase within a remesh cycle (the cloud repeats: steady velocity)
+        self.reuse_phases = bool(reuse_phases)
+        self._phase_cache = {}
+        self.phase_cache_size = 64
+        self.n_reused = 0
         self.remesh_every = float(remesh_every) if moving else 0.0
         self._last_remesh = 0.0
         self.n_remesh = 0
@@ -211,12 +221,28 @@ class ParticleModel(_Model):
     def needs_remesh(self, t: float) -> bool:
         return self.remesh_every > 0 and t - self._last_remesh >= self.remesh_every * (1 - 1e-9)
 
-    def _interpolate(self, src, y, dst):
+    def _interpolate(self, src, y, dst, tag=None):
         multi = self.n_moments == 3
         targets = ["f", "fx", "fy"] if multi else ["f"]
-        op = fit(src, targets, max(self.order, 2), "value+gradient" if multi else "value", radius=self.radius,
-                 weight=self.weight, target_points=dst, box=BOX, parity=PARITY_T, cond_max=self.cond_max)
+        tag = tag if self.reuse_phases else None
+        hit = self._phase_cache.get(("interp", tag)) if tag is not None else None
+        if hit is not None and np.array_equal(hit[0], src) and np.array_equal(hit[1], dst):
+            op = hit[2]
+            self.n_reused += 1
+        else:
+            op = fit(src, targets, max(self.order, 2), "value+gradient" if multi else "value", radius=self.radius,
+                     weight=self.weight, target_points=dst, box=BOX, parity=PARITY_T, cond_max=self.cond_max)
+            if tag is not None:
+                self._phase_store(("interp", tag), (src.copy(), dst.copy(), op))
         return np.concatenate([op.apply(k, y) for k in targets])
+
+    def _phase_key(self, t):
+        return round(t - self._last_remesh, 12)
+
+    def _phase_store(self, key, value):
+        if len(self._phase_cache) >= self.phase_cache_size:
+            self._phase_cache.pop(next(iter(self._phase_cache)))
+        self._phase_cache[key] = value
 
     def remesh(self, t: float, y: np.ndarray, history=None):
         """Put the particles back on their initial cloud, interpolating the moments there.
@@ -232,14 +258,15 @@ class ParticleModel(_Model):
         """
         t0 = time.perf_counter()
         pts = self.positions(t)
-        y_new = self._interpolate(pts, y, self._x0)
+        phase = self._phase_key(t)
+        y_new = self._interpolate(pts, y, self._x0, tag=("now", phase))
         new_history = None
         if history is not None and self._prev is not None:
             y_old, dt_old = history
             t_prev, x_prev = self._prev
             if abs((t - dt_old) - t_prev) <= 1e-12 * max(1.0, abs(t)):
                 back, _ = advect(self._x0, t, t_prev, self.U, self.max_cfl)
-                new_history = (self._interpolate(x_prev, y_old, back), dt_old)
+                new_history = (self._interpolate(x_prev, y_old, back, tag=("old", phase, round(dt_old, 15))), dt_old)
         self._prev = None
         self._x = self._x0.copy()
         self._t = t
@@ -311,9 +338,19 @@ class ParticleModel(_Model):
             (entry,) = self._cache.values()
             return entry[1], entry[2]
         pts = self.positions(t)
-        op = self._fit(pts, self._targets())
-        self._record(op)
-        M, c = self._assemble(pts, op)
+        key = ("op", self._phase_key(t)) if self.remesh_every > 0 else None
+        hit = self._phase_cache.get(key) if key is not None else None
+        if hit is not None and np.array_equal(hit[0], pts):
+            # steady flow + periodic remeshing: the cloud repeats every remesh cycle, so
+            # the operators of this phase are the ones already built (bit for bit)
+            _, M, c, op = hit
+            self.n_reused += 1
+        else:
+            op = self._fit(pts, self._targets())
+            self._record(op)
+            M, c = self._assemble(pts, op)
+            if key is not None and self.reuse_phases:
+                self._phase_store(key, (pts.copy(), M, c, op))
         if self.moving and self._cache:
             # keep only the latest earlier time (explicit steppers ask for t and t + dt)
             last = max(self._cache)

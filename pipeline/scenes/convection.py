@@ -21,6 +21,10 @@ Conventions (also written to every summary's ``conventions`` attribute):
   ``remesh / (π U)`` time units (π U is the largest strain rate; 0 = never), the moments
   interpolated by an order-p least-squares fit. Without it the Lagrangian stencils
   degrade as the flow strains the cloud and the runs blow up (measured; see README).
+* ``reuse``: the velocity is steady, so after each remeshing the cloud passes through the
+  same configurations again; the operators of each phase are kept and reused when the
+  positions are bit-for-bit the same (results identical to rebuilding, ``n_reused``
+  counts the builds saved).
 * Time stepping: ``integrator`` (bdf2, be: implicit; rk2: explicit) with step ≤ ``dt``,
   hitting every output time exactly; implicit systems are solved directly (LU, reused)
   for constant operators and by Jacobi-preconditioned GMRES for moving particles.
@@ -101,6 +105,7 @@ class Convection(Scene):
         Param("dt", float, default=2.5e-4, check=greater_than(0), doc="largest time step", units="1"),
         Param("integrator", str, default="bdf2", choices=tuple(INTEGRATORS), doc="time integrator"),
         Param("remesh", float, default=0.5, check=at_least(0), doc="remesh interval in strain times 1/(pi U); 0 = never", units="1"),
+        Param("reuse", bool, default=True, doc="reuse the operators of each phase of the remesh cycle (bit-identical; steady flow)"),
         Param("cond_max", float, default=1e6, check=greater_than(1), doc="largest accepted condition number of a least-squares system", units="1"),
         Param("output_times", list, default=[0.01, 0.05, 0.1], check=_check_times, sweepable=False, item_type=(int, float),
               doc="times at which to measure and store the particles"),
@@ -121,6 +126,7 @@ class Convection(Scene):
         "n_particles": VarMeta("1", "number of particles (grid nodes)"),
         "n_steps": VarMeta("1", "time steps taken"),
         "n_refits": VarMeta("1", "operator builds"),
+        "n_reused": VarMeta("1", "operator builds avoided by reusing a phase of the remesh cycle"),
         "n_remesh": VarMeta("1", "remeshing operations"),
         "n_clipped": VarMeta("1", "particle positions the integrator put outside the box (reflected back)"),
         "n_fallback": VarMeta("1", "largest number of particles whose radius was enlarged in one build"),
@@ -188,7 +194,7 @@ class Convection(Scene):
             model = ParticleModel(method, initial_points(n, case["noise"], case["seed"]), U, radius=re,
                                   h=case["h"] * dx, order=case["order"], weight=case["weight"],
                                   kernel=case["kernel"], moving=moving, remesh_every=interval,
-                                  cond_max=case["cond_max"])
+                                  cond_max=case["cond_max"], reuse_phases=case["reuse"])
         stepper = integrator(case["integrator"], "iterative" if moving else "direct")
         times = [float(t) for t in case["output_times"]]
         N = n * n
@@ -237,6 +243,7 @@ class Convection(Scene):
         data["err_nu"] = (("time",), np.abs(0.5 * (series["nu_top"] + series["nu_bot"]) - nu_ref) / nu_ref)
         scalars = {
             "n_particles": N, "n_steps": steps if not blew else -1, "n_refits": model.n_refits,
+            "n_reused": getattr(model, "n_reused", 0),
             "n_remesh": getattr(model, "n_remesh", 0), "n_clipped": model.n_clipped,
             "n_fallback": model.n_fallback_max,
             "min_neighbors": int(model.min_neighbors) if model.min_neighbors < np.iinfo(np.int64).max else 0,
