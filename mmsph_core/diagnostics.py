@@ -6,7 +6,14 @@ from scipy.spatial import cKDTree
 
 from .basis import multi_indices, value_rows
 
-__all__ = ["roughness"]
+__all__ = ["rel_l2", "roughness"]
+
+
+def rel_l2(got: np.ndarray, exact: np.ndarray) -> float:
+    """Relative L2 error, paper eq 38: ``sqrt(Σ (g − g_ex)² / Σ g_ex²)`` (absolute if ``Σ g_ex² = 0``)."""
+    den = float(np.sum(np.asarray(exact) ** 2))
+    num = float(np.sum((np.asarray(got) - exact) ** 2))
+    return float(np.sqrt(num / den)) if den != 0.0 else float(np.sqrt(num))
 
 
 def roughness(points: np.ndarray, values: np.ndarray, k: int = 12, degree: int = 2,

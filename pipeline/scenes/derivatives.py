@@ -32,6 +32,7 @@ import xarray as xr
 
 from mmsph_core import Box, FitError, fit, jitter, lattice
 from mmsph_core.basis import parse_target
+from mmsph_core.diagnostics import rel_l2
 from mmsph_core.fields import make_field
 from mmsph_core.grid import fd_operators, ido_operators
 from mmsph_core.lsq import Operator
@@ -147,9 +148,8 @@ class Derivatives(Scene):
 
     def warnings(self, spec):
         out = []
-        sweep = spec.sweep if hasattr(spec, "sweep") else {}
-        methods = sweep.get("method", [spec.params.get("method", "lsq")] if hasattr(spec, "params") else [])
-        cases = spec.cases() if hasattr(spec, "cases") else []
+        methods = spec.sweep.get("method", [spec.params.get("method", "lsq")])
+        cases = spec.cases()
         seen = set()
         for case in cases:
             p = case.params if hasattr(case, "params") else case
@@ -227,8 +227,8 @@ class Derivatives(Scene):
             if t in results:
                 exact = field.target(pts, t)
                 got = results[t]
-                data[f"err_{t}"] = _rel_l2(got, exact)
-                data[f"err_{t}_interior"] = _rel_l2(got[interior], exact[interior]) if interior.any() else np.nan
+                data[f"err_{t}"] = rel_l2(got, exact)
+                data[f"err_{t}_interior"] = rel_l2(got[interior], exact[interior]) if interior.any() else np.nan
             else:
                 data[f"err_{t}"] = np.nan
                 data[f"err_{t}_interior"] = np.nan
@@ -284,10 +284,3 @@ class Derivatives(Scene):
                         offsets={t: c for t, (A, c) in ops.items()},
                         timings={"neighbors": 0.0, "weights": time.perf_counter() - t0})
 
-
-def _rel_l2(got, exact) -> float:
-    den = float(np.sum(exact**2))
-    num = float(np.sum((got - exact) ** 2))
-    if den == 0.0:
-        return float(np.sqrt(num))
-    return float(np.sqrt(num / den))

@@ -29,6 +29,7 @@ import scipy.sparse.linalg as spla
 import xarray as xr
 
 from mmsph_core import FitError, fit
+from mmsph_core.diagnostics import rel_l2
 from mmsph_core.neighbors import Box, Parity
 from mmsph_core.points import POINT_SETS, point_set
 from mmsph_core.sph import sph_operators
@@ -171,7 +172,7 @@ class Stability(Scene):
         else:
             mom, lap = _field(pts)
             got = op.apply("lap", mom[: op.n_moments])
-            out["err_lap"] = float(np.sqrt(np.sum((got - lap) ** 2) / np.sum(lap**2)))
+            out["err_lap"] = rel_l2(got, lap)
             d = op.diagnostics
             out.update(n_fallback=d.n_fallback, min_neighbors=d.min_neighbors, max_cond=d.max_cond)
             if case["spectrum"]:
