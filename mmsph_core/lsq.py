@@ -644,7 +644,7 @@ def fit(points: np.ndarray, targets, order: int, sampling: str = "value", radius
         weight: str = "quadratic", target_points: np.ndarray | None = None, box: Box | None = None,
         parity: Parity | None = None, fallback: str = "enlarge", solver: str = "qr",
         cond_max: float = 1e10, grow: float = 1.25, max_grow: int = 10, chunk: int = 512,
-        neighborhood: Neighborhood | None = None, method: str | None = None) -> Operator:
+        neighborhood: Neighborhood | None = None, method: str | None = None, exact_cond: bool = True) -> Operator:
     """Fit least-squares derivative operators of order ``p`` on a point cloud.
 
     Minimises eq 8 (``sampling="value"``, LSQ-FD/LSQ-SPH, eqs 7-14) or eq 24
@@ -672,6 +672,11 @@ def fit(points: np.ndarray, targets, order: int, sampling: str = "value", radius
     grow, max_grow : radius growth factor per enlargement step and the number of steps
     chunk : targets per batched solve (bounds memory; small chunks stay in cache: 512 is fastest here)
     neighborhood : a precomputed :class:`Neighborhood` to reuse (must match the other arguments)
+    exact_cond : recompute, from singular values, the condition numbers of the targets
+        whose estimate is within a factor 2 of the largest, so that ``max_cond`` is exact
+        (default). False keeps the power-iteration estimates (lower bounds, within a
+        factor 0.7 of κ₂ as measured); on a regular lattice every interior target ties
+        for the maximum and the exact pass can cost half the build.
 
     Returns
     -------
@@ -779,7 +784,8 @@ def fit(points: np.ndarray, targets, order: int, sampling: str = "value", radius
         if pool is not None:
             pool.shutdown()
     timings["neighbors"] += t_retry
-    _exact_top(conds, rounds, alphas, smps, wfun)
+    if exact_cond:
+        _exact_top(conds, rounds, alphas, smps, wfun)
     matrices, offsets = asm.finish(targets, n_mom, direct)
     timings["weights"] += time.perf_counter() - t0 - t_retry
     diag = FitDiagnostics(n_neighbors=npos, cond=conds, radius=radius_used,
@@ -932,6 +938,13 @@ class _Assembler:
             base = indptr[1:] - self.n_known
             for t, mom, cf in direct:
                 data[t, base + mom] += cf
+        keep = (data != 0).any(axis=0)
+        if not keep.all():
+            # entries with zero weight in every target (lists longer than the radius, e.g.
+            # with a skin) are not stored: they would only cost time in every product
+            rows = np.repeat(np.arange(n_t), np.diff(indptr))
+            np.cumsum(np.bincount(rows[keep], minlength=n_t), out=indptr[1:])
+            cols, data = cols[keep], data[:, keep]
         matrices, offsets = {}, {}
         ip = indptr.astype(index_dtype)
         for t, name in enumerate(targets):

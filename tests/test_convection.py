@@ -47,7 +47,7 @@ def test_iterative_solver_matches_direct():
     b = rng.normal(size=200)
     ys = []
     for how in ("direct", "iterative"):
-        st = integrator("bdf2", how)
+        st = integrator("bdf2", how, rtol=1e-12)
 
         class S:
             def operator(self, t):
@@ -167,3 +167,31 @@ def test_phase_reuse_is_bit_identical_and_saves_builds():
     for v in ("T", "lapT", "Tx", "Tz", "nu_top", "err_T"):
         np.testing.assert_array_equal(a[v].values, b[v].values)
     assert int(b.n_reused) > 0 and int(b.n_refits) < int(a.n_refits)
+
+
+def test_every_phase_is_built_once_over_many_remesh_cycles():
+    # remesh every 0.5/(pi U) = 1.59e-3 with dt = 2.5e-4: 7 steps per cycle, 8.6 cycles up to 0.015;
+    # positions advance by rounded phase times, so every cycle repeats the first bit for bit
+    c = run_case("convection", _case(method="lsq", n=10, peclet=100.0, output_times=[0.015], dt=2.5e-4))
+    assert int(c.n_remesh) == 8
+    assert int(c.n_refits) == 7, int(c.n_refits)
+    assert int(c.n_reused) >= 7 * 7
+
+
+def test_skin_reuses_neighbour_lists_without_changing_the_result():
+    base = _case(method="lsq", n=10, peclet=100.0, output_times=[0.01], dt=2.5e-4, reuse=False)
+    a = run_case("convection", base)
+    b = run_case("convection", {**base, "skin": 2.0})
+    assert int(b.n_searches) < int(b.n_refits) == int(a.n_refits) == int(a.n_searches)
+    np.testing.assert_allclose(b.T.values, a.T.values, rtol=0, atol=1e-12)
+
+
+def test_bdf2_initial_guess_is_the_quadratic_through_the_last_three_states():
+    st = integrator("bdf2", "iterative")
+    f = lambda t: np.array([1 + 2 * t - 3 * t * t, -t * t])  # noqa: E731
+    t2, t1, t0, dt = 0.0, 0.3, 0.45, 0.2  # variable steps
+    st._prev2, st._prev = (f(t2), t1 - t2), (f(t1), t0 - t1)
+    np.testing.assert_allclose(st._guess(f(t0), dt), f(t0 + dt), rtol=1e-13)
+    st._prev2 = None  # after a remeshing: linear through two states
+    lin = f(t0) + dt / (t0 - t1) * (f(t0) - f(t1))
+    np.testing.assert_allclose(st._guess(f(t0), dt), lin, rtol=1e-13)

@@ -304,3 +304,17 @@ def test_qr_is_more_accurate_than_normal_equations_when_ill_conditioned():
         e[solver] = np.max(np.abs(op.apply("fxx", P(pts)) - ref)) / np.abs(ref).max()
     assert e["qr"] < 1e-9
     assert e["qr"] < e["cholesky"]
+
+
+@pytest.mark.parametrize("sampling", ["value", "value+gradient"])
+def test_lists_longer_than_the_radius_give_the_same_matrices_without_stored_zeros(sampling):
+    from mmsph_core.neighbors import find_neighbors
+    pts = jitter(lattice(12, 2), 0.2, 1 / 12, np.random.default_rng(3))
+    re = 3.9 / 12
+    plain = fit(pts, ["lap", "fx"], 4, sampling, radius=re)
+    wide = fit(pts, ["lap", "fx"], 4, sampling, radius=re,
+               neighborhood=find_neighbors(pts, radius=1.5 * re).with_radius(re))
+    for t in ("lap", "fx"):
+        A, B = plain.matrices[t], wide.matrices[t]
+        assert A.nnz == B.nnz
+        np.testing.assert_allclose(B.toarray(), A.toarray(), rtol=0, atol=1e-9 * abs(A).max())

@@ -217,6 +217,11 @@ class ParticleModel(_Model):
         self._last_remesh = 0.0
         self.n_remesh = 0
 
+    @property
+    def n_searches(self) -> int:
+        """Neighbour searches done: one per operator build, fewer with a skin."""
+        return self.n_neighbor_builds if self.skin > 0 else self.n_refits
+
     # remeshing -------------------------------------------------------------
     def needs_remesh(self, t: float) -> bool:
         return self.remesh_every > 0 and t - self._last_remesh >= self.remesh_every * (1 - 1e-9)
@@ -231,7 +236,8 @@ class ParticleModel(_Model):
             self.n_reused += 1
         else:
             op = fit(src, targets, max(self.order, 2), "value+gradient" if multi else "value", radius=self.radius,
-                     weight=self.weight, target_points=dst, box=BOX, parity=PARITY_T, cond_max=self.cond_max)
+                     weight=self.weight, target_points=dst, box=BOX, parity=PARITY_T, cond_max=self.cond_max,
+                     exact_cond=False)
             if tag is not None:
                 self._phase_store(("interp", tag), (src.copy(), dst.copy(), op))
         return np.concatenate([op.apply(k, y) for k in targets])
@@ -265,7 +271,7 @@ class ParticleModel(_Model):
             y_old, dt_old = history
             t_prev, x_prev = self._prev
             if abs((t - dt_old) - t_prev) <= 1e-12 * max(1.0, abs(t)):
-                back, _ = advect(self._x0, t, t_prev, self.U, self.max_cfl)
+                back, _ = advect(self._x0, 0.0, -round(t - t_prev, 12), self.U, self.max_cfl)
                 new_history = (self._interpolate(x_prev, y_old, back, tag=("old", phase, round(dt_old, 15))), dt_old)
         self._prev = None
         self._x = self._x0.copy()
@@ -286,7 +292,19 @@ class ParticleModel(_Model):
         if not self.moving or t == self._t:
             return self._x
         t0 = time.perf_counter()
-        x, n_out = advect(self._x, self._t, t, self.U, self.max_cfl)
+        if self.remesh_every > 0:
+            # advance by the difference of phase times (rounded), not of absolute times: the
+            # step lengths, hence the positions, then repeat bit for bit every remesh cycle
+            key = ("pos", self._phase_key(self._t), self._phase_key(t))
+            hit = self._phase_cache.get(key) if self.reuse_phases else None
+            if hit is not None and np.array_equal(hit[0], self._x):
+                x, n_out = hit[1], 0
+            else:
+                x, n_out = advect(self._x, key[1], key[2], self.U, self.max_cfl)
+                if self.reuse_phases:
+                    self._phase_store(key, (self._x.copy(), x))
+        else:
+            x, n_out = advect(self._x, self._t, t, self.U, self.max_cfl)
         self.timings["advect"] += time.perf_counter() - t0
         self.n_clipped += n_out
         self._prev = (self._t, self._x)
@@ -323,7 +341,7 @@ class ParticleModel(_Model):
         sampling = "value+gradient" if self.method == "mado" else "value"
         nb = self._neighborhood(pts)
         return fit(pts, targets, self.order, sampling, radius=self.radius, weight=self.weight, box=BOX,
-                   parity=PARITY_T, neighborhood=nb, method=self.method, cond_max=self.cond_max)
+                   parity=PARITY_T, neighborhood=nb, method=self.method, cond_max=self.cond_max, exact_cond=False)
 
     def _targets(self):
         if self.method == "mado":
@@ -408,6 +426,7 @@ class GridModel(_Model):
     Eulerian, mirror closure (column A of Table 1)."""
 
     moving = False
+    n_searches = 0  # grid stencils need no neighbour search
 
     def __init__(self, method, n, peclet, radius, order=4, fd_order=4):
         super().__init__(peclet, radius, order, "quadratic")

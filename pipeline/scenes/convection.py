@@ -105,6 +105,7 @@ class Convection(Scene):
         Param("dt", float, default=2.5e-4, check=greater_than(0), doc="largest time step", units="1"),
         Param("integrator", str, default="bdf2", choices=tuple(INTEGRATORS), doc="time integrator"),
         Param("remesh", float, default=0.5, check=at_least(0), doc="remesh interval in strain times 1/(pi U); 0 = never", units="1"),
+        Param("skin", float, default=0.0, check=at_least(0), doc="neighbour-list skin in spacings: lists for re + skin are reused until a particle has moved skin/2 (0 = search at every build)", units="1"),
         Param("reuse", bool, default=True, doc="reuse the operators of each phase of the remesh cycle (bit-identical; steady flow)"),
         Param("cond_max", float, default=1e6, check=greater_than(1), doc="largest accepted condition number of a least-squares system", units="1"),
         Param("output_times", list, default=[0.01, 0.05, 0.1], check=_check_times, sweepable=False, item_type=(int, float),
@@ -128,10 +129,11 @@ class Convection(Scene):
         "n_refits": VarMeta("1", "operator builds"),
         "n_reused": VarMeta("1", "operator builds avoided by reusing a phase of the remesh cycle"),
         "n_remesh": VarMeta("1", "remeshing operations"),
+        "n_searches": VarMeta("1", "neighbour searches (with a skin: fewer than operator builds)"),
         "n_clipped": VarMeta("1", "particle positions the integrator put outside the box (reflected back)"),
         "n_fallback": VarMeta("1", "largest number of particles whose radius was enlarged in one build"),
         "min_neighbors": VarMeta("1", "smallest neighbour count seen"),
-        "max_cond": VarMeta("1", "largest condition number of a least-squares system seen"),
+        "max_cond": VarMeta("1", "largest condition number of a least-squares system seen (power-iteration estimate, within 0.7-1x of the exact one)"),
         "blew_up": VarMeta("1", "1 if the run stopped on a non-finite or unbounded state"),
         "t_blowup": VarMeta("1", "time at which the run stopped (NaN if it did not)"),
         "gmres_iterations": VarMeta("1", "mean GMRES iterations per implicit solve (0 for direct solves)"),
@@ -194,7 +196,7 @@ class Convection(Scene):
             model = ParticleModel(method, initial_points(n, case["noise"], case["seed"]), U, radius=re,
                                   h=case["h"] * dx, order=case["order"], weight=case["weight"],
                                   kernel=case["kernel"], moving=moving, remesh_every=interval,
-                                  cond_max=case["cond_max"], reuse_phases=case["reuse"])
+                                  cond_max=case["cond_max"], reuse_phases=case["reuse"], skin=case["skin"] * dx)
         stepper = integrator(case["integrator"], "iterative" if moving else "direct")
         times = [float(t) for t in case["output_times"]]
         N = n * n
@@ -245,6 +247,7 @@ class Convection(Scene):
             "n_particles": N, "n_steps": steps if not blew else -1, "n_refits": model.n_refits,
             "n_reused": getattr(model, "n_reused", 0),
             "n_remesh": getattr(model, "n_remesh", 0), "n_clipped": model.n_clipped,
+            "n_searches": model.n_searches,
             "n_fallback": model.n_fallback_max,
             "min_neighbors": int(model.min_neighbors) if model.min_neighbors < np.iinfo(np.int64).max else 0,
             "max_cond": float(model.max_cond), "blew_up": blew, "t_blowup": t_blow,
