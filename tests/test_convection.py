@@ -195,3 +195,22 @@ def test_bdf2_initial_guess_is_the_quadratic_through_the_last_three_states():
     st._prev2 = None  # after a remeshing: linear through two states
     lin = f(t0) + dt / (t0 - t1) * (f(t0) - f(t1))
     np.testing.assert_allclose(st._guess(f(t0), dt), lin, rtol=1e-13)
+
+
+def test_remesh_interpolation_does_not_amplify():
+    # value-sampled order-5 interpolation from a cloud strained for two steps at U = 400 back to
+    # the lattice: with the operators' cond limit (1e6) its spectral radius was 20 (SPH blew up
+    # at t = 0.006); the remeshing's own limit (1e5) enlarges the bad targets
+    from mmsph_core import fit
+    from mmsph_core.scenes.convection import BOX, PARITY_T
+    n = 16
+    x0 = initial_points(n, 0.0, 0)
+    x1, _ = advect(x0, 0.0, 5e-4, 400.0)
+    m = ParticleModel("sph", x0, 400.0, radius=3.9 / n, h=1.3 / n, order=5)
+    rho = {}
+    for limit in (1e6, m.remesh_cond_max):
+        R = fit(x1, ["f"], 5, "value", radius=3.9 / n, target_points=x0, box=BOX, parity=PARITY_T,
+                cond_max=limit).matrices["f"].toarray()
+        rho[limit] = np.abs(np.linalg.eigvals(R)).max()
+    assert rho[1e6] > 5
+    assert rho[m.remesh_cond_max] < 1 + 1e-6, rho

@@ -185,10 +185,19 @@ class ParticleModel(_Model):
         and reuse them when the cloud is back in exactly the same configuration (checked
         with ``array_equal``: the velocity is steady, so it is, unless the step sequence
         differs, e.g. next to an output time); results are bit-identical to rebuilding
+    remesh_cond_max : condition limit of the remeshing interpolation (targets above it get
+        a larger radius). Measured (n = 16, p = 5, value sampling, U = 400, two steps of
+        strain): with the limit 1e6 of the operators, a few lattice targets near the walls
+        get stencils with Σ|w| up to 152 and the interpolation matrix has spectral radius
+        20, so repeated remeshing amplifies noise (classic SPH, whose Laplacian damps it
+        least, blew up at t = 0.006); with 1e5 the radius is 1.000 and Σ|w| ≤ 4.4
+        (28 of 256 targets enlarged). The value+gradient (mado) interpolation is well
+        conditioned either way (Σ|w| ≤ 1.1).
     """
 
     def __init__(self, method, points, peclet, radius, h, order=4, weight="quadratic", kernel="cubic",
-                 moving=True, skin=0.0, max_cfl=0.02, remesh_every=0.0, cond_max=1e10, reuse_phases=True):
+                 moving=True, skin=0.0, max_cfl=0.02, remesh_every=0.0, cond_max=1e10, reuse_phases=True,
+                 remesh_cond_max=1e5):
         super().__init__(peclet, radius, order, weight)
         if method not in ("lsq", "mado", "sph"):
             raise ValueError(f"unknown particle method {method!r}; allowed: lsq, mado, sph")
@@ -200,6 +209,7 @@ class ParticleModel(_Model):
         self.max_cfl = max_cfl
         self.n_moments = 3 if method == "mado" else 1
         self.cond_max = cond_max
+        self.remesh_cond_max = float(remesh_cond_max)
         self._t = 0.0
         self._x = np.array(points, dtype=float)
         self._cache = {}  # t -> (points, M, c, ops)
@@ -236,8 +246,8 @@ class ParticleModel(_Model):
             self.n_reused += 1
         else:
             op = fit(src, targets, max(self.order, 2), "value+gradient" if multi else "value", radius=self.radius,
-                     weight=self.weight, target_points=dst, box=BOX, parity=PARITY_T, cond_max=self.cond_max,
-                     exact_cond=False)
+                     weight=self.weight, target_points=dst, box=BOX, parity=PARITY_T,
+                     cond_max=self.remesh_cond_max, exact_cond=False)
             if tag is not None:
                 self._phase_store(("interp", tag), (src.copy(), dst.copy(), op))
         return np.concatenate([op.apply(k, y) for k in targets])

@@ -88,7 +88,7 @@ def _rel(a, b):
 @register_scene
 class Convection(Scene):
     name = "convection"
-    version = "1"
+    version = "2"  # 2: rounded phase times, GMRES rtol 1e-9, estimated max_cond, n_searches and skin
     params = param_table(
         Param("method", str, default="mado", choices=METHODS, doc="discretisation (Table 1)"),
         Param("n", int, default=32, check=at_least(4), doc="particles (grid nodes) per side", units="1"),
@@ -105,6 +105,7 @@ class Convection(Scene):
         Param("dt", float, default=2.5e-4, check=greater_than(0), doc="largest time step", units="1"),
         Param("integrator", str, default="bdf2", choices=tuple(INTEGRATORS), doc="time integrator"),
         Param("remesh", float, default=0.5, check=at_least(0), doc="remesh interval in strain times 1/(pi U); 0 = never", units="1"),
+        Param("remesh_cond_max", float, default=1e5, check=greater_than(1), doc="condition limit of the remeshing interpolation (larger radius above it)", units="1"),
         Param("skin", float, default=0.0, check=at_least(0), doc="neighbour-list skin in spacings: lists for re + skin are reused until a particle has moved skin/2 (0 = search at every build)", units="1"),
         Param("reuse", bool, default=True, doc="reuse the operators of each phase of the remesh cycle (bit-identical; steady flow)"),
         Param("cond_max", float, default=1e6, check=greater_than(1), doc="largest accepted condition number of a least-squares system", units="1"),
@@ -196,7 +197,8 @@ class Convection(Scene):
             model = ParticleModel(method, initial_points(n, case["noise"], case["seed"]), U, radius=re,
                                   h=case["h"] * dx, order=case["order"], weight=case["weight"],
                                   kernel=case["kernel"], moving=moving, remesh_every=interval,
-                                  cond_max=case["cond_max"], reuse_phases=case["reuse"], skin=case["skin"] * dx)
+                                  cond_max=case["cond_max"], reuse_phases=case["reuse"], skin=case["skin"] * dx,
+                                  remesh_cond_max=case["remesh_cond_max"])
         stepper = integrator(case["integrator"], "iterative" if moving else "direct")
         times = [float(t) for t in case["output_times"]]
         N = n * n
