@@ -188,10 +188,10 @@ class ParticleModel(_Model):
     remesh_cond_max : condition limit of the remeshing interpolation (targets above it get
         a larger radius). Measured (n = 16, p = 5, value sampling, U = 400, two steps of
         strain): with the limit 1e6 of the operators, a few lattice targets near the walls
-        get stencils with Σ|w| up to 152 and the interpolation matrix has spectral radius
-        20, so repeated remeshing amplifies noise (classic SPH, whose Laplacian damps it
-        least, blew up at t = 0.006); with 1e5 the radius is 1.000 and Σ|w| ≤ 4.4
-        (28 of 256 targets enlarged). The value+gradient (mado) interpolation is well
+        get stencils with Σ|w| up to 18 and the interpolation matrix has spectral radius
+        2.5 (20, Σ|w| = 152, without a limit), so repeated remeshing amplifies noise
+        (classic SPH, whose Laplacian damps it least, blew up at t = 0.006); with 1e5 the
+        radius is 0.9999 and Σ|w| ≤ 4.3 (28 of 256 targets enlarged). The value+gradient (mado) interpolation is well
         conditioned either way (Σ|w| ≤ 1.1).
     """
 
