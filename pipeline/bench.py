@@ -88,14 +88,6 @@ def _peak_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def have_pycompadre() -> bool:
-    try:
-        import pycompadre  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
 def _errors(pts, re, fxx, lap):
     from mmsph_core import Box
     _, fxx_ex, lap_ex = sinsin(pts)
@@ -140,82 +132,31 @@ def _mmx(spec):
 
 
 def _pycompadre(spec):
-    import pycompadre as pc
     from mmsph_core import find_neighbors
-    kp = pc.KokkosParser()
-    try:
-        return _pycompadre_run(pc, spec, find_neighbors)
-    finally:
-        del kp
-
-
-def _gmls(pc, order):
-    g = pc.GMLS(pc.ReconstructionSpace.ScalarTaylorPolynomial, pc.SamplingFunctionals["PointSample"], order, 2,
-                "QR", "STANDARD")
-    g.setWeightingType(pc.WeightingFunctionType.Power)
-    g.setWeightingParameter(2, 0)  # (1 - (r/h)^1)^2: mmx's quadratic weight
-    g.setWeightingParameter(1, 1)
-    g.addTargets([pc.TargetOperation.LaplacianOfScalarPointEvaluation])
-    return g
-
-
-def _pc_build(pc, pts, re, order, lists, knn):
-    """Set up and generate pycompadre's stencils; returns (gmls, helper, seconds)."""
-    t0 = time.perf_counter()
-    g = _gmls(pc, order)
-    h = pc.ParticleHelper(g)
-    h.generateKDTree(pts)
-    if knn:
-        h.generateNeighborListsFromKNNSearchAndSet(pts, order, 2, KNN_EPS)
-    else:
-        h.setTargetSites(pts)
-        h.setNeighbors(lists)
-        h.setWindowSizes(np.full(len(pts), re))
-    g.generateAlphas(1, True)  # keep the polynomial coefficients: f_xx comes from them
-    return g, h, time.perf_counter() - t0
-
-
-def _pc_lists(nb):
-    """mmx neighbour lists in pycompadre's layout: count, then the target itself, then its neighbours."""
-    cnt = nb.counts()
-    out = np.full((nb.n_targets, int(cnt.max()) + 2), -1, np.int32)
-    out[:, 0] = cnt + 1
-    out[:, 1] = np.arange(nb.n_targets)
-    rows = nb.rows()
-    slot = np.arange(len(rows)) - np.repeat(nb.indptr[:-1], cnt)
-    out[rows, 2 + slot] = nb.indices
-    return out
-
-
-def _pycompadre_run(pc, spec, find_neighbors):
+    from pipeline import peers
+    peers._pc()  # Kokkos up before timing anything
     n = spec["n"]
     order = spec.get("order", ORDER)
     knn = spec["method"] == "pycompadre_knn"
     pts = points(n, spec.get("noise", NOISE))
     re = spec.get("support", SUPPORT) / n
     # warm-up and a check of the coefficient layout on a quadratic
-    from mmsph_core import Box
-    wp = points(16)
-    wre = SUPPORT / 16
-    g, h, warm = _pc_build(pc, wp, wre, order, _pc_lists(find_neighbors(wp, radius=wre)), False)
-    c = h.getPolynomialCoefficients(1.5 * wp[:, 0] ** 2 + wp[:, 0] * wp[:, 1])  # f_xx = 3
-    inner = Box.unit(2).distance_to_wall(wp) > wre
-    ok = np.allclose((c[:, 3] / h.getWindowSizes() ** 2)[inner], 3.0, rtol=1e-6)
-    del g, h, c
-    if not ok:
-        raise RuntimeError("unexpected pycompadre coefficient layout (f_xx is not c[:, 3] / h^2)")
+    t0 = time.perf_counter()
+    peers._check_layout(order)
+    warm = time.perf_counter() - t0
     lists = None
     t_lists = 0.0
     if not knn:
         t0 = time.perf_counter()
-        lists = _pc_lists(find_neighbors(pts, radius=re))
+        lists = peers.gmls_lists(find_neighbors(pts, radius=re))
         t_lists = time.perf_counter() - t0
     base = _rss_mb()
-    g, h, t_build = _pc_build(pc, pts, re, order, lists, knn)
+    g, h, t_build = peers.gmls_build(pts, re, order, lists, KNN_EPS if knn else None)
+    op = peers.GMLSOperator(g, h, ("fxx", "lap"), {})
     mom, _, _ = sinsin(pts)
-    lap = h.applyStencil(mom[0], pc.TargetOperation.LaplacianOfScalarPointEvaluation)
+    lap = op.apply("lap", mom[0])
+    fxx = op.apply("fxx", mom[0])
     wsz = h.getWindowSizes()
-    fxx = h.getPolynomialCoefficients(mom[0])[:, 3] / wsz**2
     nl = h.getNeighborLists()
     mean_nb = nl.getTotalNeighborsOverAllLists() / len(pts) - 1  # without the target itself
     out = {"time": t_build, "time_neighbors": (0.0 if not knn else float("nan")), "time_weights": t_build,
@@ -223,7 +164,7 @@ def _pycompadre_run(pc, spec, find_neighbors):
            "n_points": len(pts), "radius": float(np.median(wsz)), "mean_neighbors": float(mean_nb),
            "workers": int(os.environ.get("OMP_NUM_THREADS", os.cpu_count() or 1))}
     out.update(_errors(pts, re, fxx, lap))
-    del g, h, nl
+    del g, h, nl, op
     return out
 
 
@@ -276,6 +217,7 @@ def _spec_of(label, n):
 
 def cmd_derivatives(args):
     mmx = ["lsq", "mado"] + [f"{m}_s{s}" for s in args.extra_supports.split(",") if s for m in ("lsq", "mado")]
+    from pipeline.peers import have_pycompadre
     peer = have_pycompadre()
     if not peer:
         print("pycompadre is not installed (pip install pycompadre, or the 'peers' extra): "

@@ -6,7 +6,8 @@ registers its figure function with ``@register_plot("<scene>")``. A figure funct
 
 The ``derivatives`` figures are registered here: error vs N (log-log, one line per
 combination of the other swept keys, a reference slope line, and the observed order in
-the legend) and error vs h when h is swept with more than one value.
+the legend), error vs h when h is swept with more than one value, and the time-against-
+error front (:func:`front_figure`, build time of the operators) when n is swept.
 """
 from __future__ import annotations
 
@@ -25,7 +26,7 @@ import xarray as xr  # noqa: E402
 
 from pipeline.store import StoreError, ensure_writable, open_summary  # noqa: E402
 
-__all__ = ["PLOTS", "register_plot", "make_figures", "observed_order", "convergence_figure",
+__all__ = ["PLOTS", "register_plot", "make_figures", "observed_order", "convergence_figure", "front_figure",
            "save_figure", "DEFAULT_FIGURES", "PlotError"]
 
 DEFAULT_FIGURES = Path("results") / "figures"
@@ -172,6 +173,38 @@ def convergence_figure(ds: xr.Dataset, variables: Sequence[str], xdim: str, *,
     return fig
 
 
+def front_figure(ds: xr.Dataset, var: str, seconds: str, *, along: str = "n", time_index: int | None = None,
+                 xlabel: str = "wall time [s]", title: str = "") -> plt.Figure:
+    """Time against error: one line per combination of the swept keys other than ``along``
+    (each point one value of ``along``, labelled), error on the y axis, seconds on the x
+    axis, both logarithmic; a reader sees which method reaches an accuracy soonest.
+    ``time_index`` selects an output time for variables along ``time``."""
+    d0 = ds.isel(time=time_index) if time_index is not None and "time" in ds.dims else ds
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    keys = [k for k in _swept(d0) if k in d0.dims and k != along]
+    for combo in itertools.product(*(range(d0.sizes[k]) for k in keys)):
+        d = d0.isel(dict(zip(keys, combo)))
+        label = ", ".join(f"{k}={d0[k].values[i].item()}" for k, i in zip(keys, combo)) or "all"
+        err = np.atleast_1d(d[var].values).astype(float)
+        sec = np.atleast_1d(d[seconds].values).astype(float)
+        ok = np.isfinite(err) & np.isfinite(sec) & (err > 0) & (sec > 0)
+        if not ok.any():
+            continue
+        ax.plot(sec[ok], err[ok], marker="o", label=label)
+        if along in d.dims:
+            for s_, e, v in zip(sec[ok], err[ok], d[along].values[ok]):
+                ax.annotate(str(v), (s_, e), fontsize=6, xytext=(2, 2), textcoords="offset points")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(var if time_index is None else f"{var} at t = {float(ds['time'].values[time_index]):g}")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    ax.set_title(textwrap.shorten(title, 110) + f" (labels: {along})", fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
 def _scalar_vars(ds: xr.Dataset, prefix: str = "err_") -> list[str]:
     keys = set(_swept(ds))
     return [str(v) for v in ds.data_vars if str(v).startswith(prefix) and set(ds[v].dims) <= keys]
@@ -217,6 +250,11 @@ def derivatives_figures(ds: xr.Dataset, out_dir: Path, stem: str) -> list[Path]:
                                  reference=False, show_order=False, xscale="linear",
                                  title=title)
         written += save_figure(fig, out_dir, f"{stem}_err_vs_h")
+    if "n" in ds.dims and ds.sizes["n"] > 1 and "time_build" in ds:
+        for var in [v for v in ("err_fxx", "err_lap") if v in ds]:
+            fig = front_figure(ds, var, "time_build", xlabel="wall time of building the operators [s]"
+                               " (neighbour search + stencils, time_build)", title=title)
+            written += save_figure(fig, out_dir, f"{stem}_time_vs_{var}")
     if not written:
         raise PlotError("nothing to plot: sweep n (error vs N) or h with more than one "
                         "value (error vs h)")

@@ -18,7 +18,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import xarray as xr
 
-from pipeline.plots import _swept, convergence_figure, register_plot, save_figure
+from pipeline.plots import _swept, convergence_figure, front_figure, register_plot, save_figure
 
 MAX_PROFILE_ROWS = 8
 
@@ -103,31 +103,6 @@ def nusselt_figure(ds: xr.Dataset):
     return fig
 
 
-def time_vs_error_figure(ds: xr.Dataset, var: str = "err_T", time_index: int = -1):
-    fig, ax = plt.subplots(figsize=(7, 4.5))
-    keys = [k for k in _swept(ds) if k in ds.dims and k != "n"]
-    for combo in itertools.product(*(range(ds.sizes[k]) for k in keys)):
-        d = ds.isel(dict(zip(keys, combo)))
-        label = ", ".join(f"{k}={ds[k].values[i].item()}" for k, i in zip(keys, combo)) or "all"
-        err = np.atleast_1d(d[var].isel(time=time_index).values)
-        sec = np.atleast_1d(d["time_run"].values if "time_run" in d else d["time_total"].values)
-        ok = np.isfinite(err) & np.isfinite(sec)
-        if ok.any():
-            ax.plot(sec[ok], err[ok], marker="o", label=label)
-            if "n" in d.dims:
-                for s, e, n in zip(sec[ok], err[ok], d["n"].values[ok]):
-                    ax.annotate(str(n), (s, e), fontsize=6, xytext=(2, 2), textcoords="offset points")
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    ax.set_xlabel("wall time of the simulation [s] (time_run: scoring and reference excluded)")
-    ax.set_ylabel(f"{var} at t = {float(ds['time'].values[time_index]):g}")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7)
-    ax.set_title(f"{ds.attrs.get('title', '')}: time against error (labels: n)", fontsize=10)
-    fig.tight_layout()
-    return fig
-
-
 @register_plot("convection")
 def convection_figures(ds: xr.Dataset, out_dir: Path, stem: str) -> list[Path]:
     out = []
@@ -140,7 +115,10 @@ def convection_figures(ds: xr.Dataset, out_dir: Path, stem: str) -> list[Path]:
         fig = convergence_figure(last, variables, "n", xlabel="particles per side n", reference=False,
                                  title=f"{ds.attrs.get('title', '')}: errors at t = {float(ds['time'].values[-1]):g}")
         out += save_figure(fig, out_dir, f"{stem}_err_vs_N")
-        out += save_figure(time_vs_error_figure(ds), out_dir, f"{stem}_time_vs_err")
+        fig = front_figure(ds, "err_T", "time_run" if "time_run" in ds else "time_total", time_index=-1,
+                           xlabel="wall time of the simulation [s] (time_run: scoring and reference excluded)",
+                           title=f"{ds.attrs.get('title', '')}: time against error")
+        out += save_figure(fig, out_dir, f"{stem}_time_vs_err")
     return out
 
 

@@ -45,7 +45,7 @@ import xarray as xr
 from pipeline.provenance import git_commit, mmx_version, utc_now
 from pipeline.scene import Scene
 from pipeline.scenes import SCENES
-from pipeline.spec import Case, Spec
+from pipeline.spec import Case, Spec, drop_unavailable
 from pipeline.store import (case_attrs, case_path, ensure_writable, read_case,
                             remove_stale_tmp, write_atomic)
 
@@ -277,6 +277,7 @@ def run_sweep(spec: Spec, out: str | Path | None = None, *,
 
     Raises :class:`pipeline.store.OutputError` if ``out`` cannot be written.
     """
+    spec, skipped = drop_unavailable(spec)  # before anything is written
     scene = spec.scene_obj
     out_dir = Path(out) if out is not None else default_out(spec)
     ensure_writable(out_dir)
@@ -290,6 +291,8 @@ def run_sweep(spec: Spec, out: str | Path | None = None, *,
 
     for p in remove_stale_tmp(cases_dir):
         note(f"removed unfinished temporary file {p}")
+    for msg in skipped:
+        note(msg)
 
     cases = order_cases(spec, spec.cases())
     if progress:

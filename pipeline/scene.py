@@ -218,6 +218,12 @@ class Scene:
         """Error text if this combination of (individually valid) values is impossible."""
         return None
 
+    def unavailable_value(self, key: str, value: Any) -> str | None:
+        """Why the value ``value`` of parameter ``key`` cannot run on this machine (an
+        optional package missing, say), or None. Swept values with a reason are skipped
+        with a message (:func:`pipeline.spec.drop_unavailable`)."""
+        return None
+
     def warnings(self, spec: Spec) -> list[str]:
         """Non-fatal remarks on a valid spec, e.g. ``"sph cannot give fxx: err_fxx will be NaN"``."""
         return []

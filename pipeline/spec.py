@@ -28,6 +28,7 @@ import json
 import math
 import re
 import tomllib
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterator, Mapping
@@ -418,3 +419,34 @@ def _toml_type(v: Any) -> str:
     if isinstance(v, dict):
         return "a table"
     return f"a TOML {type(v).__name__}"
+
+
+def drop_unavailable(spec: Spec) -> tuple[Spec, list[str]]:
+    """``spec`` without the swept values the scene cannot run on this machine, and why.
+
+    A value is unavailable when :meth:`Scene.unavailable_value` names a reason (e.g. an
+    optional peer package that is not installed): its cases are skipped, with a message,
+    instead of failing. Raises :class:`SpecError` if a fixed parameter, or every value of
+    a swept key, is unavailable (nothing could run).
+    """
+    scene = spec.scene_obj
+    notes: list[str] = []
+    sweep: dict[str, tuple] = {}
+    for key, values in spec.sweep.items():
+        keep = []
+        for v in values:
+            why = scene.unavailable_value(key, v)
+            if why:
+                notes.append(f"skipping the cases with {key} = {v!r}: {why}")
+            else:
+                keep.append(v)
+        if not keep:
+            raise SpecError(f"no value of {key!r} can run here: {'; '.join(notes)}", path=spec.path, key=key)
+        sweep[key] = tuple(keep)
+    for key, v in spec.fixed.items():
+        why = scene.unavailable_value(key, v)
+        if why:
+            raise SpecError(f"{key} = {v!r} cannot run here: {why}", path=spec.path, key=key)
+    if not notes:
+        return spec, notes
+    return dataclasses.replace(spec, sweep=sweep), notes

@@ -39,9 +39,11 @@ from mmsph_core.lsq import Operator
 from mmsph_core.neighbors import find_neighbors
 from mmsph_core.sph import NotAvailable, SPH_TARGETS, sph_operators
 from mmsph_core.weights import KERNELS, WEIGHTS
+from pipeline import peers
+from pipeline.memory import PeakMemory
 from pipeline.scene import Param, Scene, VarMeta, at_least, between, greater_than, param_table, register_scene
 
-METHODS = ("fd", "ido", "lsq", "mado", "sph")
+METHODS = ("fd", "ido", "lsq", "mado", "sph", "pycompadre")
 GRID_METHODS = ("fd", "ido")
 IDO_TARGETS = {1: ("f", "fx", "fxx", "fxxx", "lap", "lap_x"),
                2: ("f", "fx", "fy", "fxx", "fyy", "lap", "fxxx", "fyyy", "fxyy", "fxxy", "lap_x", "lap_y")}
@@ -81,13 +83,28 @@ def unavailable(method: str, target: str, dim: int, order: int) -> str | None:
     except ValueError as e:
         return str(e)
     deg = max(sum(a) for a in alpha)
+    if method == "pycompadre" and target not in peers.PYCOMPADRE_TARGETS:
+        return f"the pycompadre peer gives only {', '.join(peers.PYCOMPADRE_TARGETS)}"
     if method == "sph" and target not in SPH_TARGETS(dim):
         return f"classic SPH gives only {', '.join(SPH_TARGETS(dim))}"
     if method == "ido" and target not in IDO_TARGETS.get(dim, ()):
         return f"ido in {dim}-D gives only {', '.join(IDO_TARGETS.get(dim, ())) or 'nothing (1-D and 2-D only)'}"
-    if method in ("lsq", "mado") and deg > order:
+    if method in ("lsq", "mado", "pycompadre") and deg > order:
         return f"{method} of order {order} gives derivatives up to order {order}, {target} needs {deg}"
     return None
+
+
+_WARM: set = set()
+
+
+def _warm_up(method: str, dim: int) -> None:
+    """Load compiled kernels (numba's cache) once per process before anything is timed."""
+    key = ("lsq" if method in ("lsq", "pycompadre") else method, dim)
+    if method not in ("lsq", "mado", "pycompadre") or key in _WARM:
+        return
+    pts = lattice(6, dim)
+    fit(pts, ["fx"], 2, "value" if key[0] == "lsq" else "value+gradient", radius=3.5 / 6)
+    _WARM.add(key)
 
 
 @register_scene
@@ -126,6 +143,8 @@ class Derivatives(Scene):
         "time_weights": VarMeta("s", "wall time of building the stencils (assembly and solve)", timing=True),
         "time_apply": VarMeta("s", "wall time of applying the operators", timing=True),
         "time_total": VarMeta("s", "wall time of the case", timing=True),
+        "time_build": VarMeta("s", "wall time of building the operators as if alone: neighbour search (even when reused from the previous case) and stencils", timing=True),
+        "mem_build_mb": VarMeta("MiB", "peak resident memory of building the operators above the case's start (Linux VmHWM; NaN elsewhere)", timing=True),
     }
 
     def error_meta(self, target: str, interior: bool) -> VarMeta:
@@ -144,6 +163,17 @@ class Derivatives(Scene):
             return "method 'ido' exists in 1-D and 2-D only"
         if case["method"] == "mado" and case["order"] < 2:
             return "method 'mado' needs order >= 2 (orders 0 and 1 are its data)"
+        if case["method"] == "pycompadre" and case["dim"] != 2:
+            return "the pycompadre peer is wired for dim = 2 only"
+        if case["method"] == "pycompadre" and case["order"] < 2:
+            return "the pycompadre peer needs order >= 2"
+        if case["method"] == "pycompadre" and case["weight"] != "quadratic":
+            return "the pycompadre peer is wired for the quadratic weight only"
+        return None
+
+    def unavailable_value(self, key, value):
+        if key == "method" and value == "pycompadre" and not peers.have_pycompadre():
+            return f"pycompadre is not installed ({peers.PYCOMPADRE_HINT})"
         return None
 
     def warnings(self, spec):
@@ -205,9 +235,11 @@ class Derivatives(Scene):
         timings = {"neighbors": 0.0, "weights": 0.0}
         op: Operator | None = None
         failed = 0
+        mem = PeakMemory()
         if possible:
             try:
-                op = self._build(method, pts, possible, case, re, dx, cache)
+                with mem:
+                    op = self._build(method, pts, possible, case, re, dx, cache)
                 timings.update(op.timings)
             except FitError:
                 failed = 1
@@ -246,6 +278,8 @@ class Derivatives(Scene):
             "time_weights": timings["weights"],
             "time_apply": t_apply,
             "time_total": time.perf_counter() - t_start,
+            "time_build": timings.get("search", timings["neighbors"]) + timings["weights"],
+            "mem_build_mb": mem.extra_mb,
         })
         ds = xr.Dataset({k: ((), v) for k, v in data.items()})
         for t in targets:
@@ -257,17 +291,28 @@ class Derivatives(Scene):
 
     def _build(self, method, pts, targets, case, re, dx, cache) -> Operator:
         dim, n = case["dim"], case["n"]
-        if method in ("lsq", "mado"):
+        _warm_up(method, dim)
+        if method in ("lsq", "mado", "pycompadre"):
             # lsq and mado on the same cloud and radius share one neighbour search
             nb_key = ("nb", re)
             t_nb = 0.0
             if nb_key not in cache:
                 t0 = time.perf_counter()
-                cache[nb_key] = find_neighbors(pts, radius=re)
+                nb = find_neighbors(pts, radius=re)
                 t_nb = time.perf_counter() - t0
+                cache[nb_key] = nb
+                cache[("nb_seconds", re)] = t_nb
+            search = cache[("nb_seconds", re)]  # what the search cost whoever paid it
+            if method == "pycompadre":
+                # the peer on the same points, order, weight and neighbour lists as lsq
+                op = peers.gmls_operator(pts, targets, case["order"], re, cache[nb_key])
+                op.timings["neighbors"] += t_nb
+                op.timings["search"] = search
+                return op
             op = fit(pts, targets, case["order"], "value" if method == "lsq" else "value+gradient",
                      radius=re, weight=case["weight"], fallback=case["fallback"], solver=case["solver"],
                      neighborhood=cache[nb_key], method=method)
+            op.timings["search"] = search + op.timings["neighbors"]  # own re-queries included
             op.timings["neighbors"] += t_nb  # plus any re-queries of enlarged points inside fit
             return op
         if method == "sph":

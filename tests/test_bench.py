@@ -1,0 +1,90 @@
+"""Benchmark plumbing: peak memory, the pycompadre peer, skipping unavailable values, the front figure."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import xarray as xr
+from typer.testing import CliRunner
+
+from pipeline import peers
+from pipeline.cli import app
+from pipeline.memory import PeakMemory
+from pipeline.runner import run_case
+from pipeline.scenes import SCENES
+
+runner = CliRunner()
+
+SPEC = """
+name = "peer"
+scene = "derivatives"
+[sweep]
+method = {methods}
+n = [12, 16]
+[params]
+noise = 0.2
+order = 4
+targets = ["fxx", "lap"]
+"""
+
+
+def test_peak_memory_sees_a_block_allocation():
+    with PeakMemory() as m:
+        a = np.ones(25_000_000)  # 200 MB
+        a[::1000] = 2.0
+        del a
+    if not m.reset_ok:
+        pytest.skip("no /proc/self/clear_refs here")
+    assert 150 < m.extra_mb < 400, m.extra_mb
+    with PeakMemory() as m2:
+        np.ones(10)
+    assert m2.extra_mb < 50, m2.extra_mb  # the earlier 200 MB peak is not counted again
+
+
+def test_unavailable_peer_is_skipped_with_a_message(tmp_path, monkeypatch):
+    monkeypatch.setattr(peers, "have_pycompadre", lambda: False)
+    spec = tmp_path / "s.toml"
+    spec.write_text(SPEC.format(methods='["lsq", "pycompadre"]'))
+    res = runner.invoke(app, ["sweep", str(spec), "--out", str(tmp_path / "run")])
+    assert res.exit_code == 0, res.output
+    assert "skipping the cases with method = 'pycompadre'" in res.output
+    assert "pip install -e '.[peers]'" in res.output
+    ds = xr.open_dataset(tmp_path / "run" / "summary.nc")
+    assert list(ds["method"].values) == ["lsq"]
+    assert np.all(np.isfinite(ds["err_fxx"].values))
+
+
+def test_only_unavailable_values_is_a_clear_error(tmp_path, monkeypatch):
+    monkeypatch.setattr(peers, "have_pycompadre", lambda: False)
+    spec = tmp_path / "s.toml"
+    spec.write_text(SPEC.format(methods='["pycompadre"]'))
+    res = runner.invoke(app, ["sweep", str(spec), "--out", str(tmp_path / "run")])
+    assert res.exit_code == 2
+    assert "method" in res.output and "pycompadre is not installed" in res.output
+    assert "Traceback" not in res.output
+    assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.skipif(not peers.have_pycompadre(), reason="pycompadre (the optional peer) is not installed")
+def test_pycompadre_peer_is_exact_on_polynomials_and_matches_lsq():
+    scene = SCENES["derivatives"]
+    base = {k: p.default for k, p in scene.params.items()}
+    case = {**base, "n": 16, "order": 4, "function": "poly:4", "targets": ["fxx", "lap"]}
+    pc = run_case("derivatives", {**case, "method": "pycompadre"})
+    assert float(pc.err_fxx) < 1e-8 and float(pc.err_lap) < 1e-8
+    # same points, order, weight and neighbour lists: errors on a smooth field agree closely
+    s = {**case, "function": "sinsin", "order": 5}
+    a = run_case("derivatives", {**s, "method": "pycompadre"})
+    b = run_case("derivatives", {**s, "method": "lsq"})
+    assert 0.5 < float(a.err_lap_interior) / float(b.err_lap_interior) < 2.0
+
+
+def test_front_figure_draws_one_line_per_method(tmp_path):
+    from pipeline.plots import front_figure
+    ds = xr.Dataset({"err_fxx": (("method", "n"), [[1e-3, 1e-4], [1e-4, np.nan]]),
+                     "time_build": (("method", "n"), [[0.1, 0.5], [0.2, 1.0]])},
+                    coords={"method": ["lsq", "mado"], "n": [10, 20]},
+                    attrs={"swept_keys": '["method", "n"]'})
+    fig = front_figure(ds, "err_fxx", "time_build")
+    lines = fig.axes[0].get_lines()
+    assert [len(line.get_xdata()) for line in lines] == [2, 1]  # the NaN point is left out
+    assert [t.get_text() for t in fig.axes[0].get_legend().get_texts()] == ["method=lsq", "method=mado"]
