@@ -5,6 +5,7 @@ Usage::
     python -m pipeline.bench derivatives [--n 320] [--repeats 5] [--out results/bench/bench_peer.csv]
     python -m pipeline.bench core [--n 320] [--repeats 3] [--out results/bench/bench_core.csv]
     python -m pipeline.bench reach [--target 1e-8] [--out results/bench/bench_reach.csv]
+    python -m pipeline.bench profile [--cases derivatives-lsq,...] [--label COMMIT] [--out results/bench/bench_profile.csv]
 
 ``derivatives``: on ``jitter(lattice(n, 2), 0.2, 1/n, default_rng(0))`` build, at Taylor order
 p = 5 with the quadratic weight ``(1 − r/re)²`` and ``re = 3.9/n`` (h = 1.3 spacings, support 3),
@@ -411,6 +412,94 @@ def cmd_reach(args):
     return rows
 
 
+PROFILE_CASES = {
+    "derivatives-lsq": ("derivatives", {"method": "lsq", "n": 320, "h": 1.3, "noise": 0.2, "order": 5, "targets": ["fxx", "lap"]}),
+    "derivatives-mado": ("derivatives", {"method": "mado", "n": 320, "h": 1.3, "noise": 0.2, "order": 5, "targets": ["fxx", "lap"]}),
+    "convection-mado": ("convection", {"method": "mado", "n": 64, "peclet": 100.0, "moving": True, "dt": 2.5e-4,
+                                        "output_times": [0.1, 0.3]}),
+}
+# (file suffix, function name) of the functions whose inclusive time makes each category
+_CATEGORIES = {
+    "neighbours": [("neighbors.py", "find_neighbors")],
+    "stencils": [("lsq.py", "fit"), ("sph.py", "sph_operators"), ("grid.py", "fd_operators"), ("grid.py", "ido_operators")],
+    "assembly": [("convection.py", "_assemble")],
+    "solve": [("integrators.py", "solve")],
+    "apply": [("lsq.py", "apply")],
+    "advect": [("convection.py", "advect")],
+    "io": [("store.py", "write_atomic")],
+}
+
+
+def _profile_one(scene_name: str, params: dict) -> dict:
+    """Run one case under cProfile (and write its case file); seconds per category.
+
+    Categories are inclusive times of named functions; the neighbour searches a stencil
+    build makes itself are moved from ``stencils`` to ``neighbours`` and the applications
+    inside a build or a solve are not double counted (``apply`` counts calls from the
+    scene only); ``other`` is the rest (reference solution, scoring, bookkeeping).
+    Works on older checkouts too (it uses only ``run_case`` and ``write_atomic``).
+    """
+    import cProfile
+    import pstats
+    import tempfile
+
+    from pipeline.runner import run_case
+    from pipeline.scenes import SCENES
+    from pipeline.store import write_atomic
+
+    scene = SCENES[scene_name]
+    case = {k: p.default for k, p in scene.params.items()}
+    case.update({k: v for k, v in params.items() if k in scene.params})
+    run_case(scene_name, {**case, **({"n": 16} if "n" in case else {}),
+                          **({"output_times": [0.001]} if "output_times" in case else {})})  # warm-up
+    prof = cProfile.Profile()
+    t0 = time.perf_counter()
+    prof.enable()
+    ds = run_case(scene_name, case)
+    with tempfile.TemporaryDirectory() as tmp:
+        write_atomic(ds, Path(tmp) / "case.nc")
+    prof.disable()
+    total = time.perf_counter() - t0
+    st = pstats.Stats(prof).stats  # {(file, line, func): (cc, nc, tt, ct, callers)}
+
+    def match(key, names):
+        return any(key[0].endswith(f) and key[2] == fn for f, fn in names)
+
+    out = {}
+    for cat, names in _CATEGORIES.items():
+        out[cat] = sum(v[3] for k, v in st.items() if match(k, names))
+    builders = _CATEGORIES["stencils"]
+    for k, v in st.items():
+        callers = v[4]
+        if match(k, _CATEGORIES["neighbours"]):
+            out["stencils"] -= sum(c[3] for ck, c in callers.items() if match(ck, builders))
+        if match(k, _CATEGORIES["apply"]):  # applications inside builds (none) or outputs stay; count once
+            out["apply"] -= sum(c[3] for ck, c in callers.items() if match(ck, _CATEGORIES["apply"]))
+    out["other"] = total - sum(out.values())
+    out["total"] = total
+    return out
+
+
+def cmd_profile(args):
+    rows = []
+    for name in args.cases.split(","):
+        scene_name, params = PROFILE_CASES[name]
+        for r in range(args.repeats):
+            res = _profile_one(scene_name, params)
+            for cat, sec in res.items():
+                rows.append({"label": args.label, "case": name, "repeat": r, "category": cat, "seconds": round(sec, 4)})
+            print(name, args.label, " ".join(f"{k}={v:.2f}" for k, v in res.items()), flush=True)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    new = not out.exists()
+    with open(out, "a", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        if new:
+            w.writeheader()
+        w.writerows(rows)
+    print(f"appended to {out}")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m pipeline.bench", description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -432,13 +521,18 @@ def main(argv=None):
     p.add_argument("--lsq-supports", default="3.0,3.3,3.6,3.9,4.2,4.6")
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--out", default="results/bench/bench_reach.csv")
+    p = sub.add_parser("profile", help="where the time goes (neighbours, stencils, assembly, solve, apply, io) per scene")
+    p.add_argument("--cases", default=",".join(PROFILE_CASES))
+    p.add_argument("--label", default="current", help="code version label written to the CSV (e.g. a commit)")
+    p.add_argument("--repeats", type=int, default=1)
+    p.add_argument("--out", default="results/bench/bench_profile.csv")
     p = sub.add_parser("_one")
     p.add_argument("spec")
     args = ap.parse_args(argv)
     if args.cmd == "_one":
         print(json.dumps(_one(json.loads(args.spec))), flush=True)
         return 0
-    {"derivatives": cmd_derivatives, "core": cmd_core, "reach": cmd_reach}[args.cmd](args)
+    {"derivatives": cmd_derivatives, "core": cmd_core, "reach": cmd_reach, "profile": cmd_profile}[args.cmd](args)
     return 0
 
 
