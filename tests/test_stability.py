@@ -46,3 +46,88 @@ def test_point_sets_stay_in_the_box(kind):
     p = point_set(kind, 12, 0.5, np.random.default_rng(0))
     assert p.shape[1] == 2 and len(p) > 10
     assert np.all((p >= 0) & (p <= 1))
+
+
+@pytest.mark.parametrize("method, order, why", [("lsq", 1, "order 2"), ("mado", 1, "order >= 2"),
+                                                ("mado", 2, "lap_x")])
+def test_an_order_that_cannot_give_the_operator_is_recorded_not_raised(method, order, why):
+    ds = run_case("stability", _case(method=method, order=order, n=8))
+    assert int(ds.fit_failed) == 1
+    for v in ("err_lap", "max_cond", "max_real_eig", "dt_pred", "dt_meas"):
+        assert np.isnan(float(ds[v])), v
+    assert ds.fit_failed.attrs["error_type"] == "ValueError"
+    assert why in ds.fit_failed.attrs["reason"] and ds.attrs["fit_error"] == ds.fit_failed.attrs["reason"]
+
+
+def test_order_two_lsq_gives_a_laplacian():
+    ds = run_case("stability", _case(method="lsq", order=2, n=8, spectrum=False))
+    assert int(ds.fit_failed) == 0 and np.isfinite(float(ds.err_lap))
+    assert ds.fit_failed.attrs["reason"] == "none"
+
+
+def test_other_exceptions_are_not_swallowed(monkeypatch):
+    scene = SCENES["stability"]
+
+    def broken(*a, **k):
+        raise RuntimeError("a bug, not a refusal")
+
+    monkeypatch.setattr(scene, "_build", broken)
+    with pytest.raises(RuntimeError, match="a bug"):
+        run_case("stability", _case(n=8))
+
+
+def test_low_orders_are_a_warning_not_a_spec_error(tmp_path):
+    from pipeline.spec import load_spec
+
+    f = tmp_path / "s.toml"
+    f.write_text('name = "s"\nscene = "stability"\n[sweep]\nmethod = ["lsq", "mado"]\norder = [1, 2, 5]\n')
+    spec = load_spec(f)
+    text = " ".join(SCENES["stability"].warnings(spec))
+    assert "lsq needs order >= 2: order 1 " in text and "mado needs order >= 3" in text and "order 1, 2 " in text
+
+
+def test_spectrum_limit_skips_only_the_spectrum():
+    ds = run_case("stability", _case(method="lsq", n=8, spectrum_limit=63))
+    assert np.isfinite(float(ds.err_lap)) and int(ds.fit_failed) == 0
+    assert np.isnan(float(ds.max_real_eig)) and np.isnan(float(ds.dt_meas))
+    assert ds.attrs["spectrum"].startswith("skipped: 64 unknowns")
+    assert run_case("stability", _case(method="lsq", n=8, spectrum_limit=64)).attrs["spectrum"] == "dense"
+
+
+def test_hyperviscosity_zero_is_bit_identical_to_the_stored_table():
+    from pathlib import Path
+
+    from pipeline.tables import read_table
+
+    table = read_table(Path(__file__).resolve().parents[1] / "results" / "tables" / "stability_points.csv")
+    row = next(r for r in table.rows if r[:3] == ["lsq", "clustered", "1.0"])
+    stored = dict(zip(table.columns, row))
+    ds = run_case("stability", _case(method="lsq", points="clustered", h=1.0, n=16, noise=0.2, hyperviscosity=0.0))
+    for v in ("err_lap", "max_cond", "dt_meas", "n_fallback", "min_neighbors"):
+        assert str(ds[v].values.item()) == stored[v], v
+    # dense LAPACK eigenvalues vary in the last bits with the BLAS thread count
+    for v in ("max_real_eig", "dt_pred"):
+        assert abs(float(ds[v]) - float(stored[v])) <= 1e-12 * abs(float(stored[v])), v
+
+
+def test_hyperviscosity_removes_a_positive_eigenvalue_at_an_o_dx2_error():
+    # lsq on the clustered set at h = 1.0 has an eigenvalue +860 (stability_points);
+    # L - eps dx² L L maps it to 860 - eps dx² 860², negative from eps ≈ 0.3 at n = 16
+    base = run_case("stability", _case(method="lsq", points="clustered", h=1.0, n=16))
+    hv = run_case("stability", _case(method="lsq", points="clustered", h=1.0, n=16, hyperviscosity=1.0))
+    assert float(base.max_real_eig) > 100 and float(base.dt_pred) == 0
+    assert float(hv.max_real_eig) < 0 and float(hv.dt_pred) > 0
+    assert abs(float(hv.dt_meas) / float(hv.dt_pred) - 1) < 0.05
+    # the added term is the consistent -eps dx² ∇⁴f: relative error eps dx² 2π² on this field
+    expected = 1.0 * (1 / 16) ** 2 * 2 * np.pi**2
+    assert 0.8 * expected < float(hv.err_lap) < 1.2 * expected
+
+
+def test_hyperviscosity_on_the_mado_block_operator_is_consistent():
+    # A - eps dx² A·A on (T, T_x, T_y): the value row then carries -eps dx² ∇⁴f (up to the fit error)
+    eps, n = 1.0, 12
+    base = run_case("stability", _case(method="mado", n=n, spectrum=False))
+    hv = run_case("stability", _case(method="mado", n=n, spectrum=False, hyperviscosity=eps))
+    expected = eps * (1 / n) ** 2 * 2 * np.pi**2
+    assert float(base.err_lap) < 0.05 * expected
+    assert abs(float(hv.err_lap) - expected) < 0.05 * expected

@@ -17,6 +17,28 @@ mirror walls (Dirichlet plates odd, side walls even; the homogeneous version, wa
   (dense eigenvalues; 0 if an eigenvalue has positive real part), and ``dt_meas``: the
   largest step found by bisection (12 halvings) for which 400 Heun steps from random
   data do not grow the state by more than 10×.
+
+The spectrum (``max_real_eig``, ``dt_pred``, ``dt_meas``) is skipped, NaN, when
+``spectrum = false`` or when the operator has more than ``spectrum_limit`` unknowns
+(0: no limit); the case attribute ``spectrum`` says which of ``dense``, ``arpack`` or
+``skipped ...`` applied.
+
+A request the fit cannot satisfy (order 1 gives no Laplacian; ``mado`` needs order ≥ 3,
+since its block operator holds the third derivatives ``∂_x∇²``, ``∂_y∇²``) or a
+neighbourhood beyond rescue is a case result, not a crash: ``fit_failed = 1``, every
+measure NaN, and the error (``FitError`` or ``ValueError`` raised by the fit) in the case
+attribute ``fit_error`` and in the attributes ``reason``/``error_type`` of ``fit_failed``.
+
+Hyperviscosity (``hyperviscosity = ε``, 0 = off): the assembled operator ``L`` is replaced
+by ``L − ε dx² L·L`` (an added ``−ε dx² ∇⁴``, consistent, with a relative error
+``ε dx² 2π²`` on this field). For ``mado`` it is applied to the whole block operator
+``A`` (``A − ε dx² A·A``): ``A`` maps the moments ``(T, T_x, T_y)`` to the moments of ``∇²T``,
+so ``A·A`` maps them to the moments of ``∇⁴T`` and the value and gradient moments keep
+evolving consistently (a term on the value block alone would need ``∇⁴T`` from ``L·A``
+and leave ``T_x`` evolving without it). The inner application uses the homogeneous
+operator (``∇²f`` vanishes on the plates), so the measured ``err_lap`` includes the added
+term; the spectrum is that of the modified operator, each eigenvalue ``λ`` of ``L``
+becoming ``λ − ε dx² λ²``.
 """
 from __future__ import annotations
 
@@ -115,6 +137,10 @@ class Stability(Scene):
         Param("fallback", str, default="enlarge", choices=("enlarge", "error"), doc="ill-conditioned neighbourhoods"),
         Param("cond_max", float, default=1e10, check=greater_than(1), doc="accepted condition number", units="1"),
         Param("spectrum", bool, default=True, doc="compute eigenvalues and explicit step limits"),
+        Param("spectrum_limit", int, default=0, check=at_least(0),
+              doc="skip the spectrum and step limits above this many unknowns (0: no limit)", units="1"),
+        Param("hyperviscosity", float, default=0.0, check=at_least(0.0),
+              doc="epsilon: the operator L becomes L - epsilon dx^2 L L (0: off)", units="1"),
         Param("seed", int, default=0, check=at_least(0), doc="random seed", units="1"),
     )
     share_keys = ("points", "n", "noise", "seed")
@@ -136,7 +162,23 @@ class Stability(Scene):
     }
 
     def is_fast(self, case):
-        return case["n"] <= 20
+        """The CI subset: n <= 20, h in {0.5, 1.0, 1.3} and hyperviscosity in {0, 1} — every case
+        of stability_points, _jitter and _remedy, and a cross-section of the h, order, n and
+        hyperviscosity sweeps (their failing cases included)."""
+        return case["n"] <= 20 and case["h"] in (0.5, 1.0, 1.3) and case["hyperviscosity"] in (0.0, 1.0)
+
+    def warnings(self, spec):
+        out = []
+        for m in spec.values("method"):
+            if m == "sph":
+                continue
+            low = [o for o in spec.values("order") if o < (3 if m == "mado" else 2)]
+            if low:
+                need = ("order >= 3 (its block operator needs the third derivatives of lap_x, lap_y)"
+                        if m == "mado" else "order >= 2")
+                out.append(f"{m} needs {need}: order {', '.join(map(str, low))} will record fit_failed = 1 "
+                           "and NaN measures, with the fit's error text")
+        return out
 
     def _build(self, case, pts, parity):
         dx = 1.0 / case["n"]
@@ -160,24 +202,39 @@ class Stability(Scene):
         rng = np.random.default_rng(case["seed"])
         pts = point_set(case["points"], case["n"], case["noise"], rng)
         dx = 1.0 / case["n"]
+        eps = case["hyperviscosity"]
         nan = float("nan")
         out = {"n_particles": len(pts), "err_lap": nan, "fit_failed": 0, "n_fallback": 0, "min_neighbors": 0,
                "max_cond": nan, "max_real_eig": nan, "dt_pred": nan, "dt_meas": nan}
-        message = "none"
+        message, kind, spectrum = "none", "none", "off"
         try:
             op, M, c = self._build(case, pts, PARITY)
-        except FitError as e:
+        except (FitError, ValueError) as e:  # the fit's well-defined refusals (FitError is a ValueError)
             out["fit_failed"] = 1
-            message = str(e)
+            message, kind = str(e), type(e).__name__
+            spectrum = "skipped: the fit failed"
         else:
             mom, lap = _field(pts)
-            got = op.apply("lap", mom[: op.n_moments])
+            M0, limit = None, case["spectrum_limit"]
+            if case["spectrum"] and 0 < limit < M.shape[0]:
+                spectrum = f"skipped: {M.shape[0]} unknowns > spectrum_limit = {limit}"
+            elif case["spectrum"]:
+                spectrum = "dense" if M.shape[0] <= DENSE_LIMIT else "arpack"
+            if eps > 0 or spectrum in ("dense", "arpack"):
+                _, M0, _ = self._build(case, pts, HOMOGENEOUS)
+            if eps > 0:  # L -> L - eps dx² L·L; the inner L acts on ∇²f, which vanishes on the plates
+                k = eps * dx * dx
+                c = c - k * (M0 @ c)
+                M = (M - k * (M0 @ M)).tocsr()
+                M0 = (M0 - k * (M0 @ M0)).tocsr()
+                got = (M @ mom[: op.n_moments].ravel() + c)[: len(pts)]
+            else:
+                got = op.apply("lap", mom[: op.n_moments])
             out["err_lap"] = rel_l2(got, lap)
             d = op.diagnostics
             out.update(n_fallback=d.n_fallback, min_neighbors=d.min_neighbors, max_cond=d.max_cond)
-            if case["spectrum"]:
-                _, M0, _ = self._build(case, pts, HOMOGENEOUS)
-                if M0.shape[0] <= DENSE_LIMIT:
+            if spectrum in ("dense", "arpack"):
+                if spectrum == "dense":
                     ev = sla.eigvals(M0.toarray())
                     out["max_real_eig"] = float(ev.real.max())
                     out["dt_pred"] = predicted_dt(ev)
@@ -190,6 +247,10 @@ class Stability(Scene):
         out["dt_meas_dx2"] = out["dt_meas"] / dx**2
         out["time_total"] = time.perf_counter() - t0
         ds = xr.Dataset({k: ((), v) for k, v in out.items()})
+        ds["fit_failed"].attrs.update(reason=message, error_type=kind)
         ds.attrs["fit_error"] = message
+        ds.attrs["spectrum"] = spectrum
         return ds
+
+
 from pipeline import plots_convection  # noqa: E402,F401  (registers the figures of this scene)
