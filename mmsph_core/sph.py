@@ -23,7 +23,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .basis import parse_target
-from .lsq import FitDiagnostics, Operator
+from .lsq import FitDiagnostics, FitError, Operator
 from .neighbors import Box, Parity, check_points, find_neighbors
 from .weights import kernel as get_kernel
 
@@ -54,6 +54,12 @@ def sph_operators(points: np.ndarray, targets, h: float, kernel: str = "cubic", 
     Returns
     -------
     Operator with ``method="sph"``, one moment (values).
+
+    Raises
+    ------
+    FitError
+        if some point has no neighbour within the support (its stencil would be empty:
+        ∇²f = 0 and the point's value frozen, silently).
     """
     pts = check_points(points, "points")
     n, dim = pts.shape
@@ -72,6 +78,13 @@ def sph_operators(points: np.ndarray, targets, h: float, kernel: str = "cubic", 
     t0 = time.perf_counter()
     nb = find_neighbors(pts, radius=K.support * h, box=box, mirror=parity is not None)
     t_nb = time.perf_counter() - t0
+    counts = nb.counts()
+    lonely = np.flatnonzero(counts == 0)
+    if len(lonely):
+        i = int(lonely[0])
+        raise FitError(f"classic SPH: {len(lonely)} of {n} points have no neighbour within the kernel support "
+                       f"2h = {K.support * h:.4g}; first: point {i} at {pts[i].tolist()}. Its sums would be its own "
+                       "value only (no derivative information): use a larger h")
     t0 = time.perf_counter()
     rows = nb.rows()
     cols = nb.indices
@@ -108,7 +121,6 @@ def sph_operators(points: np.ndarray, targets, h: float, kernel: str = "cubic", 
         A.sum_duplicates()
         matrices[t] = A
         offsets[t] = c
-    counts = nb.counts()
     diag = FitDiagnostics(n_neighbors=counts, cond=np.ones(n), radius=nb.radius,
                           radius_factor=np.ones(n), n_unknowns=0)
     return Operator(method="sph", dim=dim, n_moments=1, matrices=matrices, offsets=offsets,

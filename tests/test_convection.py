@@ -214,3 +214,9 @@ def test_remesh_interpolation_does_not_amplify():
         rho[limit] = np.abs(np.linalg.eigvals(R)).max()
     assert rho[1e6] > 2
     assert rho[m.remesh_cond_max] < 1 + 1e-6, rho
+
+
+def test_mado_below_order_3_is_a_spec_error():
+    from pipeline.spec import SpecError, parse_spec
+    with pytest.raises(SpecError, match="needs order >= 3"):
+        parse_spec('name = "x"\nscene = "convection"\n[sweep]\nmethod = ["lsq", "mado"]\n[params]\norder = 2\n')

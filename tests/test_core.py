@@ -318,3 +318,11 @@ def test_lists_longer_than_the_radius_give_the_same_matrices_without_stored_zero
         A, B = plain.matrices[t], wide.matrices[t]
         assert A.nnz == B.nnz
         np.testing.assert_allclose(B.toarray(), A.toarray(), rtol=0, atol=1e-9 * abs(A).max())
+
+
+def test_sph_refuses_points_without_neighbours():
+    pts = jitter(lattice(16, 2), 0.2, 1 / 16, np.random.default_rng(0))
+    with pytest.raises(FitError, match="no neighbour within the kernel support"):
+        sph_operators(pts, ["lap"], h=0.25 / 16)
+    op = sph_operators(pts, ["lap"], h=1.3 / 16)
+    assert op.diagnostics.min_neighbors > 0

@@ -156,6 +156,12 @@ class Convection(Scene):
         "lapT_ref": VarMeta("1", "reference Laplacian of T at the particles"),
     }
 
+    def check_case(self, case):
+        if case["method"] == "mado" and case["order"] < 3:
+            return ("method 'mado' (IDO-SPH) evolves T_x and T_z with the gradient of the Laplacian, a third "
+                    "derivative: it needs order >= 3")
+        return None
+
     def warnings(self, spec):
         out = []
         for case in spec.cases():
