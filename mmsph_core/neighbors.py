@@ -297,6 +297,17 @@ def find_neighbors(sources: np.ndarray, targets: np.ndarray | None = None, radiu
     dim = src.shape[1]
     if mirror and box is None:
         raise ValueError("mirror=True needs a box")
+    if mirror:
+        # an image of a point outside the box lands inside it: the lists would be garbage
+        if box.dim != dim:
+            raise ValueError(f"the box is {box.dim}-D but the points are {dim}-D")
+        span = float(np.max(np.asarray(box.hi) - np.asarray(box.lo)))
+        for what, p in (("sources", src), ("targets", tgt)):
+            out = ~box.contains(p, tol=1e-12 * span)
+            if out.any():
+                i = int(np.flatnonzero(out)[0])
+                raise ValueError(f"{int(out.sum())} {what} lie outside the box {list(box.lo)}..{list(box.hi)} "
+                                 f"(mirror images need every point inside); first: point {i} at {p[i].tolist()}")
     if (radius is None) == (k is None):
         raise ValueError("give exactly one of radius or k")
 

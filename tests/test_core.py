@@ -326,3 +326,12 @@ def test_sph_refuses_points_without_neighbours():
         sph_operators(pts, ["lap"], h=0.25 / 16)
     op = sph_operators(pts, ["lap"], h=1.3 / 16)
     assert op.diagnostics.min_neighbors > 0
+
+
+def test_points_outside_the_box_are_refused_with_mirror_images():
+    from mmsph_core.scenes.convection import BOX, PARITY_T
+    p = jitter(lattice(8, 2), 0.2, 1 / 8, np.random.default_rng(0))
+    p[3] = [1.2, 0.5]
+    with pytest.raises(ValueError, match="1 sources lie outside the box.*point 3"):
+        fit(p, ["lap"], 3, radius=0.4, box=BOX, parity=PARITY_T)
+    fit(p, ["lap"], 3, radius=0.4)  # no walls, no images: allowed
