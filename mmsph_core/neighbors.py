@@ -259,6 +259,40 @@ def _images(sources: np.ndarray, box: Box, reach: float):
     return np.concatenate(pos), np.concatenate(idx), np.concatenate(flips)
 
 
+def _knn_lists(src, tgt, tree, kk, exclude_self, target_ids, spare: int = 8):
+    """The lists of the k-nearest query straight from one ``query`` (no images), or None.
+
+    Same result as the general path (radius 1.0001 × the k-th distance, ties included,
+    each list in source order), but from a ``kk + spare`` nearest query run on every
+    core instead of a ball query per target; None if some target has more than ``spare``
+    ties at its radius (then the general path answers).
+    """
+    n_t, n_src = len(tgt), len(src)
+    kq = min(kk + spare, n_src)
+    dist, idx = tree.query(tgt, k=kq, workers=-1)
+    dist = dist.reshape(n_t, -1)
+    idx = idx.reshape(n_t, -1)
+    radius = dist[:, kk - 1] * 1.0001 + 1e-300
+    if not (np.all(np.isfinite(radius)) and np.all(radius > 0)):
+        return None
+    inside = dist < (radius * (1 - 1e-12))[:, None]
+    if kq < n_src and inside[:, -1].any():
+        return None  # more ties than spare slots: let the ball query find them all
+    if exclude_self:
+        inside &= idx != np.asarray(target_ids)[:, None]
+    dtype = np.int32 if n_src < 2**31 - 1 else np.int64  # sorting int32 is faster
+    cols = np.where(inside, idx, n_src).astype(dtype, copy=False)
+    cols.sort(axis=1)
+    counts = inside.sum(axis=1)
+    cols = cols[cols < n_src]  # row-major: each list in source order, rows in target order
+    offsets = np.take(src, cols, axis=0)
+    offsets -= np.repeat(tgt, counts, axis=0)
+    indptr = np.zeros(n_t + 1, np.int64)
+    np.cumsum(counts, out=indptr[1:])
+    return Neighborhood(indptr, cols.astype(np.int64, copy=False), offsets, np.zeros(len(cols), np.int8),
+                        radius, n_src)
+
+
 def find_neighbors(sources: np.ndarray, targets: np.ndarray | None = None, radius=None,
                    k: int | None = None, box: Box | None = None, mirror: bool = False,
                    exclude_self: bool | None = None, target_ids: np.ndarray | None = None) -> Neighborhood:
@@ -318,6 +352,10 @@ def find_neighbors(sources: np.ndarray, targets: np.ndarray | None = None, radiu
         kk = min(k + (1 if exclude_self else 0), len(src))
         if kk < 1:
             raise ValueError("not enough sources for a k-nearest query")
+        if not mirror:
+            nb = _knn_lists(src, tgt, tree0, kk, exclude_self, target_ids)
+            if nb is not None:
+                return nb
         dist, _ = tree0.query(tgt, k=kk)
         dist = np.atleast_2d(dist.reshape(n_t, -1))
         radius = dist[:, -1] * 1.0001 + 1e-300

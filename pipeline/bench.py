@@ -116,14 +116,14 @@ def _mmx(spec):
     warm = time.perf_counter() - t0
     base = _rss_mb()
     t0 = time.perf_counter()
-    nb = find_neighbors(pts, radius=re)
+    nb = find_neighbors(pts, k=spec["k"]) if spec.get("k") else find_neighbors(pts, radius=re)
     t1 = time.perf_counter()
-    op = fit(pts, targets, order, sampling, radius=re, neighborhood=nb, solver=spec.get("solver", "qr"),
+    op = fit(pts, targets, order, sampling, radius=nb.radius, neighborhood=nb, solver=spec.get("solver", "qr"),
              **({"chunk": spec["chunk"]} if spec.get("chunk") else {}))
     t2 = time.perf_counter()
     out = {"time": t2 - t0, "time_neighbors": (t1 - t0) + op.timings["neighbors"], "time_weights": op.timings["weights"],
            "time_warmup": warm, "rss_base_mb": base, "peak_rss_mb": _peak_mb(),
-           "n_points": len(pts), "radius": re, "mean_neighbors": float(op.diagnostics.n_neighbors.mean()),
+           "n_points": len(pts), "radius": float(np.median(nb.radius)), "mean_neighbors": float(op.diagnostics.n_neighbors.mean()),
            "max_cond": op.diagnostics.max_cond, "n_fallback": op.diagnostics.n_fallback,
            "workers": lsq._workers(), "numba": bool(lsq._accel())}
     if "fxx" in op.matrices and "lap" in op.matrices:
@@ -208,16 +208,23 @@ def _write(rows, out):
 
 
 def _spec_of(label, n):
-    """'lsq', 'mado' (support 3.9), 'lsq_s3.0' (another support), 'pycompadre', 'pycompadre_knn'."""
+    """'lsq', 'mado' (support 3.9), 'lsq_s3.0' (another support), 'lsq_k27' (the 27 nearest,
+    as pycompadre's k-NN run), 'pycompadre', 'pycompadre_knn'."""
+    if label.startswith("pycompadre"):
+        return {"method": label, "n": n}
+    if "_k" in label:
+        method, _, k = label.partition("_k")
+        return {"method": method, "n": n, "k": int(k)}
     method, _, sup = label.partition("_s")
-    spec = {"method": label if label.startswith("pycompadre") else method, "n": n}
-    if sup and not label.startswith("pycompadre"):
+    spec = {"method": method, "n": n}
+    if sup:
         spec["support"] = float(sup)
     return spec
 
 
 def cmd_derivatives(args):
-    mmx = ["lsq", "mado"] + [f"{m}_s{s}" for s in args.extra_supports.split(",") if s for m in ("lsq", "mado")]
+    mmx = (["lsq", "mado"] + [f"{m}_s{s}" for s in args.extra_supports.split(",") if s for m in ("lsq", "mado")]
+           + [f"lsq_k{k}" for k in args.knn.split(",") if k])
     from pipeline.peers import have_pycompadre
     peer = have_pycompadre()
     if not peer:
@@ -508,6 +515,7 @@ def main(argv=None):
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--extra-supports", default="3.0",
                    help="more mmx supports (in spacings, comma separated) besides 3.9, e.g. for equal error")
+    p.add_argument("--knn", default="27", help="mmx lsq with the k nearest (comma separated), like pycompadre_knn")
     p.add_argument("--out", default="results/bench/bench_peer.csv")
     p = sub.add_parser("core", help="build times of the lsq/mado operators, targets, QR vs Cholesky")
     p.add_argument("--n", type=int, default=320)

@@ -335,3 +335,15 @@ def test_points_outside_the_box_are_refused_with_mirror_images():
     with pytest.raises(ValueError, match="1 sources lie outside the box.*point 3"):
         fit(p, ["lap"], 3, radius=0.4, box=BOX, parity=PARITY_T)
     fit(p, ["lap"], 3, radius=0.4)  # no walls, no images: allowed
+
+
+@pytest.mark.parametrize("noise", [0.0, 0.2])  # the lattice has many ties at the k-th distance
+def test_knn_lists_equal_the_ball_query_at_the_same_radius(noise):
+    pts = jitter(lattice(20, 2), noise, 1 / 20, np.random.default_rng(1)) if noise else lattice(20, 2)
+    for k in (6, 27):
+        nb = find_neighbors(pts, k=k)
+        ref = find_neighbors(pts, radius=nb.radius)  # the general (ball query) path
+        np.testing.assert_array_equal(nb.indptr, ref.indptr)
+        np.testing.assert_array_equal(nb.indices, ref.indices)
+        np.testing.assert_allclose(nb.offsets, ref.offsets, rtol=0, atol=1e-15)
+        assert nb.counts().min() >= k
