@@ -88,3 +88,18 @@ def test_front_figure_draws_one_line_per_method(tmp_path):
     lines = fig.axes[0].get_lines()
     assert [len(line.get_xdata()) for line in lines] == [2, 1]  # the NaN point is left out
     assert [t.get_text() for t in fig.axes[0].get_legend().get_texts()] == ["method=lsq", "method=mado"]
+
+
+@pytest.mark.parametrize("scene, params", [
+    ("derivatives", {"method": "lsq", "n": 24}),
+    ("convection", {"method": "mado", "n": 8, "peclet": 100.0, "output_times": [0.004]}),
+])
+def test_profile_categories_do_not_double_count(scene, params):
+    from pipeline.bench import _profile_one
+    got = _profile_one(scene, params)
+    parts = {k: v for k, v in got.items() if k != "total"}
+    assert all(v >= -1e-3 for v in parts.values()), parts  # "other" < 0 would mean nested double counting
+    assert abs(sum(parts.values()) - got["total"]) < 1e-9
+    assert got["stencils"] > 0
+    if scene == "convection":
+        assert got["solve"] > 0 and got["advect"] > 0
