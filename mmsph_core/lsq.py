@@ -45,7 +45,8 @@ computed, so accepting or rejecting a target is decided exactly. QR loses ``κ�
 digits where the normal equations (``solver="cholesky"``, a Jacobi-scaled Cholesky
 factorisation of ``BᵀB``) lose ``κ₂(B)²·ε``.
 
-Speed. Targets are solved in chunks (``chunk``, 512: they stay in cache) in order of their
+Speed. Targets are solved in chunks (``chunk``; by default about :data:`CHUNK_ROWS` sample
+rows per chunk, see :func:`_chunk_size`) in order of their
 neighbour count (little zero padding), on :data:`WORKERS` threads (numpy's LAPACK, matmul
 and the compiled kernels release the GIL; the result does not depend on the thread count).
 With numba installed (optional; ``MMX_NUMBA=0`` or :data:`ACCEL` turns it off), compiled
@@ -643,7 +644,7 @@ def _kernels():
 def fit(points: np.ndarray, targets, order: int, sampling: str = "value", radius=None, k: int | None = None,
         weight: str = "quadratic", target_points: np.ndarray | None = None, box: Box | None = None,
         parity: Parity | None = None, fallback: str = "enlarge", solver: str = "qr",
-        cond_max: float = 1e10, grow: float = 1.25, max_grow: int = 10, chunk: int = 512,
+        cond_max: float = 1e10, grow: float = 1.25, max_grow: int = 10, chunk: int | None = None,
         neighborhood: Neighborhood | None = None, method: str | None = None, exact_cond: bool = True) -> Operator:
     """Fit least-squares derivative operators of order ``p`` on a point cloud.
 
@@ -670,7 +671,8 @@ def fit(points: np.ndarray, targets, order: int, sampling: str = "value", radius
     cond_max : largest accepted condition number κ₂ of the scaled weighted design matrix
         (for ``"cholesky"`` the limit is ``min(cond_max, 1e7)``, since it squares κ₂)
     grow, max_grow : radius growth factor per enlargement step and the number of steps
-    chunk : targets per batched solve (bounds memory; small chunks stay in cache: 512 is fastest here)
+    chunk : targets per batched solve (bounds memory); default: about ``CHUNK_ROWS`` sample
+        rows (neighbours × samplings) per chunk, at least two chunks per thread
     neighborhood : a precomputed :class:`Neighborhood` to reuse (must match the other arguments)
     exact_cond : recompute, from singular values, the condition numbers of the targets
         whose estimate is within a factor 2 of the largest, so that ``max_cond`` is exact
@@ -736,6 +738,8 @@ def fit(points: np.ndarray, targets, order: int, sampling: str = "value", radius
     radius_used = base_radius.copy()
     asm = _Assembler(n_src, n_t, dim, len(targets), smps, parity, anchored, multi)
     workers = _workers()
+    if chunk is None:
+        chunk = _chunk_size(nb.counts(), len(smps), workers)
     pool = ThreadPoolExecutor(workers) if workers > 1 and n_t > chunk else None
     # solve all targets in chunks, then retry the failures with a larger radius
     pending = np.arange(n_t)
@@ -962,6 +966,20 @@ def _entries(indptr, sel, cnt):
         return slice(int(indptr[sel[0]]), int(indptr[sel[-1] + 1]))
     c = cnt[sel]
     return np.repeat(indptr[sel] - (np.cumsum(c) - c), c) + np.arange(int(c.sum()))
+
+
+CHUNK_ROWS = 100_000
+
+
+def _chunk_size(counts, n_samplings: int, workers: int) -> int:
+    """Targets per chunk: about :data:`CHUNK_ROWS` rows of design matrices (measured at
+    102,400 points, p = 5, 2 threads: lsq with 45 neighbours 0.75 s at 2048 targets against
+    1.00 s at 512; mado, 135 rows per target, 1.9 s at 512–1024 and 2.2 s at 2048), but
+    at least two chunks per thread so that small clouds still use every thread."""
+    n = len(counts)
+    rows = max(1.0, float(np.mean(counts)) * n_samplings) if n else 1.0
+    size = int(np.clip(CHUNK_ROWS / rows, 128, 4096))
+    return max(16, min(size, -(-n // (2 * max(1, workers)))))
 
 
 def _chunks(counts, chunk):

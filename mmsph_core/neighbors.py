@@ -259,13 +259,14 @@ def _images(sources: np.ndarray, box: Box, reach: float):
     return np.concatenate(pos), np.concatenate(idx), np.concatenate(flips)
 
 
-def _knn_lists(src, tgt, tree, kk, exclude_self, target_ids, spare: int = 8):
-    """The lists of the k-nearest query straight from one ``query`` (no images), or None.
+def _knn_lists(src, tgt, tree, kk, exclude_self, target_ids, spare: int = 2):
+    """The lists of the k-nearest query from one parallel ``query`` (no images), or None.
 
     Same result as the general path (radius 1.0001 × the k-th distance, ties included,
-    each list in source order), but from a ``kk + spare`` nearest query run on every
-    core instead of a ball query per target; None if some target has more than ``spare``
-    ties at its radius (then the general path answers).
+    each list in source order), from a ``kk + spare`` nearest query run on every core
+    instead of a ball query per target. The few targets with more than ``spare`` ties at
+    their radius get a ball query of their own; if they are many (a lattice), None: the
+    general path answers.
     """
     n_t, n_src = len(tgt), len(src)
     kq = min(kk + spare, n_src)
@@ -275,20 +276,41 @@ def _knn_lists(src, tgt, tree, kk, exclude_self, target_ids, spare: int = 8):
     radius = dist[:, kk - 1] * 1.0001 + 1e-300
     if not (np.all(np.isfinite(radius)) and np.all(radius > 0)):
         return None
-    inside = dist < (radius * (1 - 1e-12))[:, None]
-    if kq < n_src and inside[:, -1].any():
-        return None  # more ties than spare slots: let the ball query find them all
+    r_in = radius * (1 - 1e-12)
+    inside = dist < r_in[:, None]
+    over = np.flatnonzero(inside[:, -1]) if kq < n_src else np.zeros(0, np.int64)
+    if len(over) > max(16, n_t // 100):
+        return None
+    tid = np.asarray(target_ids) if exclude_self else None
     if exclude_self:
-        inside &= idx != np.asarray(target_ids)[:, None]
+        inside &= idx != tid[:, None]
     dtype = np.int32 if n_src < 2**31 - 1 else np.int64  # sorting int32 is faster
-    cols = np.where(inside, idx, n_src).astype(dtype, copy=False)
-    cols.sort(axis=1)
+    cols2d = np.where(inside, idx, n_src).astype(dtype, copy=False)
+    cols2d.sort(axis=1)
     counts = inside.sum(axis=1)
-    cols = cols[cols < n_src]  # row-major: each list in source order, rows in target order
-    offsets = np.take(src, cols, axis=0)
-    offsets -= np.repeat(tgt, counts, axis=0)
+    extra = []
+    if len(over):
+        for i, lst in zip(over, tree.query_ball_point(tgt[over], r_in[over])):
+            lst = np.sort(np.asarray(lst, dtype=dtype))
+            extra.append(lst[lst != tid[i]] if exclude_self else lst)
+        counts[over] = [len(e) for e in extra]
     indptr = np.zeros(n_t + 1, np.int64)
     np.cumsum(counts, out=indptr[1:])
+    if not len(over):
+        cols = cols2d[cols2d < n_src]  # row-major: each list in source order, rows in target order
+    else:
+        keep = np.ones(n_t, bool)
+        keep[over] = False
+        c = counts[keep]
+        valid = cols2d < n_src
+        valid[over] = False
+        cols = np.empty(int(indptr[-1]), dtype)
+        dest = np.repeat(indptr[:-1][keep] - (np.cumsum(c) - c), c) + np.arange(int(c.sum()))
+        cols[dest] = cols2d[valid]
+        for i, e in zip(over, extra):
+            cols[indptr[i]:indptr[i + 1]] = e
+    offsets = np.take(src, cols, axis=0)
+    offsets -= np.repeat(tgt, counts, axis=0)
     return Neighborhood(indptr, cols.astype(np.int64, copy=False), offsets, np.zeros(len(cols), np.int8),
                         radius, n_src)
 

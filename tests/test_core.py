@@ -347,3 +347,20 @@ def test_knn_lists_equal_the_ball_query_at_the_same_radius(noise):
         np.testing.assert_array_equal(nb.indices, ref.indices)
         np.testing.assert_allclose(nb.offsets, ref.offsets, rtol=0, atol=1e-15)
         assert nb.counts().min() >= k
+
+
+def test_knn_lists_with_more_ties_than_spare_slots():
+    # a jittered cloud with a few exact ties planted at the k-th distance of point 0
+    from mmsph_core.neighbors import _knn_lists
+    from scipy.spatial import cKDTree
+    pts = jitter(lattice(30, 2), 0.2, 1 / 30, np.random.default_rng(4))
+    d = np.linalg.norm(pts - pts[0], axis=1)
+    order = np.argsort(d)
+    r = d[order[5]]  # the 6th nearest counting the point itself: the radius of k = 5 (kk = 6)
+    ang = np.linspace(0.1, 1.4, 5)
+    pts[order[40:45]] = pts[0] + r * np.c_[np.cos(ang), np.sin(ang)]  # 5 more at the same distance
+    nb = _knn_lists(pts, pts, cKDTree(pts), 6, True, np.arange(len(pts)), spare=2)
+    ref = find_neighbors(pts, radius=nb.radius)
+    np.testing.assert_array_equal(nb.indptr, ref.indptr)
+    np.testing.assert_array_equal(nb.indices, ref.indices)
+    assert nb.counts()[0] >= 10
