@@ -51,6 +51,8 @@ def test_unavailable_peer_is_skipped_with_a_message(tmp_path, monkeypatch):
     ds = xr.open_dataset(tmp_path / "run" / "summary.nc")
     assert list(ds["method"].values) == ["lsq"]
     assert np.all(np.isfinite(ds["err_fxx"].values))
+    val = runner.invoke(app, ["validate", str(spec)])
+    assert val.exit_code == 0 and "will be skipped" in val.output
 
 
 def test_only_unavailable_values_is_a_clear_error(tmp_path, monkeypatch):

@@ -189,6 +189,8 @@ class Derivatives(Scene):
                 if why and key not in seen:
                     seen.add(key)
                     out.append(f"{p['method']} cannot give {t} ({why}): err_{t} will be NaN for method={p['method']}")
+        if "pycompadre" in methods and (why := self.unavailable_value("method", "pycompadre")):
+            out.append(f"{why}: the cases with method=pycompadre will be skipped")
         if any(m in GRID_METHODS for m in methods):
             out.append("fd and ido run on the unperturbed lattice: noise is not applied to them (noise_applied = 0)")
         return out
