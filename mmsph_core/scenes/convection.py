@@ -191,8 +191,8 @@ class ParticleModel(_Model):
         get stencils with Σ|w| up to 18 and the interpolation matrix has spectral radius
         2.5 (20, Σ|w| = 152, without a limit), so repeated remeshing amplifies noise
         (classic SPH, whose Laplacian damps it least, blew up at t = 0.006); with 1e5 the
-        radius is 0.9999 and Σ|w| ≤ 4.3 (28 of 256 targets enlarged). The value+gradient (mado) interpolation is well
-        conditioned either way (Σ|w| ≤ 1.1).
+        radius is 0.9999 and Σ|w| ≤ 4.3 (28 of 256 targets enlarged). The value+gradient
+        (mado) interpolation is well conditioned either way (Σ|w| ≤ 1.1).
     """
 
     def __init__(self, method, points, peclet, radius, h, order=4, weight="quadratic", kernel="cubic",
@@ -308,11 +308,11 @@ class ParticleModel(_Model):
             key = ("pos", self._phase_key(self._t), self._phase_key(t))
             hit = self._phase_cache.get(key) if self.reuse_phases else None
             if hit is not None and np.array_equal(hit[0], self._x):
-                x, n_out = hit[1], 0
+                x, n_out = hit[1], hit[2]
             else:
                 x, n_out = advect(self._x, key[1], key[2], self.U, self.max_cfl)
                 if self.reuse_phases:
-                    self._phase_store(key, (self._x.copy(), x))
+                    self._phase_store(key, (self._x.copy(), x, n_out))
         else:
             x, n_out = advect(self._x, self._t, t, self.U, self.max_cfl)
         self.timings["advect"] += time.perf_counter() - t0
