@@ -70,27 +70,13 @@ def sinsin(pts):
     return np.array([f, fx, fy]), -PI**2 * f, -2 * PI**2 * f
 
 
-def rel_l2(got, exact) -> float:
-    return float(np.sqrt(np.sum((got - exact) ** 2) / np.sum(exact**2)))
-
-
-def _rss_mb() -> float:
-    try:
-        with open("/proc/self/status") as fh:
-            for line in fh:
-                if line.startswith("VmRSS:"):
-                    return float(line.split()[1]) / 1024.0
-    except OSError:  # pragma: no cover - not Linux
-        pass
-    return float("nan")
-
-
 def _peak_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
 def _errors(pts, re, fxx, lap):
     from mmsph_core import Box
+    from mmsph_core.diagnostics import rel_l2
     _, fxx_ex, lap_ex = sinsin(pts)
     inner = Box.unit(2).distance_to_wall(pts) > re
     return {"err_fxx": rel_l2(fxx, fxx_ex), "err_fxx_interior": rel_l2(fxx[inner], fxx_ex[inner]),
@@ -114,7 +100,8 @@ def _mmx(spec):
     t0 = time.perf_counter()
     fit(points(12), targets, order, sampling, radius=spec.get("support", SUPPORT) / 12, solver=spec.get("solver", "qr"))
     warm = time.perf_counter() - t0
-    base = _rss_mb()
+    from pipeline.memory import resident_mb  # here, not at the top: `profile` runs on older checkouts
+    base = resident_mb()
     t0 = time.perf_counter()
     nb = find_neighbors(pts, k=spec["k"]) if spec.get("k") else find_neighbors(pts, radius=re)
     t1 = time.perf_counter()
@@ -151,7 +138,8 @@ def _pycompadre(spec):
         t0 = time.perf_counter()
         lists = peers.gmls_lists(find_neighbors(pts, radius=re))
         t_lists = time.perf_counter() - t0
-    base = _rss_mb()
+    from pipeline.memory import resident_mb  # here, not at the top: `profile` runs on older checkouts
+    base = resident_mb()
     g, h, t_build = peers.gmls_build(pts, re, order, lists, KNN_EPS if knn else None)
     op = peers.GMLSOperator(g, h, ("fxx", "lap"), {})
     mom, _, _ = sinsin(pts)

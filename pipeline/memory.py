@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["PeakMemory"]
+__all__ = ["PeakMemory", "resident_mb"]
 
 
 def _status(field: str) -> float:
@@ -23,6 +23,11 @@ def _status(field: str) -> float:
     except OSError:  # pragma: no cover - not Linux
         pass
     return math.nan
+
+
+def resident_mb() -> float:
+    """The process's resident set now (VmRSS, MiB; NaN if unknown)."""
+    return _status("VmRSS")
 
 
 class PeakMemory:
@@ -40,7 +45,7 @@ class PeakMemory:
             self.reset_ok = True
         except OSError:  # pragma: no cover - not Linux or not permitted
             self.reset_ok = False
-        self.base_mb = _status("VmRSS")
+        self.base_mb = resident_mb()
         return self
 
     def __exit__(self, *exc) -> None:
