@@ -354,6 +354,7 @@ def cmd_reach(args):
     alternately in fresh subprocesses (``--repeats``; total = neighbours + weights).
     """
     from mmsph_core import FitError, fit
+    from mmsph_core.diagnostics import rel_l2
     rows, first = [], {}
     ns = [int(v) for v in args.ns.split(",")]
     sup_of = {"mado": [float(v) for v in args.mado_supports.split(",")],
