@@ -430,9 +430,8 @@ def _profile_one(scene_name: str, params: dict) -> dict:
     """Run one case under cProfile (and write its case file); seconds per category.
 
     Categories are inclusive times of named functions; the neighbour searches a stencil
-    build makes itself are moved from ``stencils`` to ``neighbours`` and the applications
-    inside a build or a solve are not double counted (``apply`` counts calls from the
-    scene only); ``other`` is the rest (reference solution, scoring, bookkeeping).
+    build makes itself are moved from ``stencils`` to ``neighbours``; ``other`` is the rest
+    (reference solution, scoring, bookkeeping).
     Works on older checkouts too (it uses only ``run_case`` and ``write_atomic``).
     """
     import cProfile
@@ -469,8 +468,6 @@ def _profile_one(scene_name: str, params: dict) -> dict:
         callers = v[4]
         if match(k, _CATEGORIES["neighbours"]):
             out["stencils"] -= sum(c[3] for ck, c in callers.items() if match(ck, builders))
-        if match(k, _CATEGORIES["apply"]):  # applications inside builds (none) or outputs stay; count once
-            out["apply"] -= sum(c[3] for ck, c in callers.items() if match(ck, _CATEGORIES["apply"]))
     out["other"] = total - sum(out.values())
     out["total"] = total
     return out
