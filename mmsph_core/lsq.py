@@ -71,7 +71,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .basis import monomial_recurrence, monomial_table, multi_indices, n_monomials, parse_target
-from .neighbors import Box, Neighborhood, Parity, check_points, find_neighbors, flip_axes
+from .neighbors import Box, KNearest, Neighborhood, Parity, check_points, find_neighbors, flip_axes
 from .weights import weight as get_weight
 
 __all__ = ["FitError", "FitDiagnostics", "Operator", "fit", "SAMPLINGS", "FALLBACKS", "SOLVERS"]
@@ -723,23 +723,30 @@ def fit(points: np.ndarray, targets, order: int, sampling: str = "value", radius
     timings = {"neighbors": 0.0, "weights": 0.0}
     t0 = time.perf_counter()
     mirror = parity is not None
-    if neighborhood is None:
-        nb = find_neighbors(pts, None if anchored else tgt, radius=radius, k=k, box=box, mirror=mirror)
-    else:
+    # k nearest without images and without given lists: searched chunk by chunk on the
+    # worker threads (KNearest), never all at once
+    stream = neighborhood is None and k is not None and not mirror
+    if neighborhood is not None:
         nb = neighborhood
         if nb.n_targets != n_t or nb.n_sources != n_src:
             raise ValueError("the neighborhood given does not match the points and targets")
+    elif stream:
+        if radius is not None:
+            raise ValueError("give exactly one of radius or k")
+        nb = KNearest(pts, None if anchored else tgt, k=k)
+    else:
+        nb = find_neighbors(pts, None if anchored else tgt, radius=radius, k=k, box=box, mirror=mirror)
     timings["neighbors"] += time.perf_counter() - t0
-    base_radius = nb.radius.copy()
 
     t0 = time.perf_counter()
     t_retry = 0.0
+    t_search = 0.0  # chunk searches of a stream, summed over the threads
     conds, npos = np.full(n_t, np.inf), np.zeros(n_t, int)
-    radius_used = base_radius.copy()
+    radius_used = np.full(n_t, np.nan) if stream else nb.radius.copy()
     asm = _Assembler(n_src, n_t, dim, len(targets), smps, parity, anchored, multi)
     workers = _workers()
     if chunk is None:
-        chunk = _chunk_size(nb.counts(), len(smps), workers)
+        chunk = _chunk_size(np.full(n_t, nb.kk) if stream else nb.counts(), len(smps), workers)
     pool = ThreadPoolExecutor(workers) if workers > 1 and n_t > chunk else None
     # solve all targets in chunks, then retry the failures with a larger radius
     pending = np.arange(n_t)
@@ -748,23 +755,37 @@ def fit(points: np.ndarray, targets, order: int, sampling: str = "value", radius
     rounds = []  # (neighbourhood, targets) of every pass
     try:
         while True:
-            cnt = cur.counts()
+            if isinstance(cur, KNearest):
+                blocks = [pending[a:a + chunk] for a in range(0, len(pending), chunk)]
+            else:
+                cnt = cur.counts()
+                blocks = _chunks(cnt, chunk)
 
-            def job(sel, cur=cur, cnt=cnt, pending=pending):
-                ent = _entries(cur.indptr, sel, cnt)
-                coef, cnd, npz = _solve_chunk(cur.offsets[ent], cur.radius[sel], cnt[sel], alphas, smps,
-                                              wfun, C0, solver, limit)
+            def job(sel, cur=cur, pending=pending):
+                ts = time.perf_counter()
+                if isinstance(cur, KNearest):
+                    sub = cur.lists(pending[sel])
+                    locs, c = np.arange(len(sel)), sub.counts()
+                    offs = sub.offsets
+                else:
+                    sub, locs, c = cur, sel, cnt[sel]
+                    offs = cur.offsets[_entries(cur.indptr, sel, cnt)]
+                ts = time.perf_counter() - ts
+                coef, cnd, npz = _solve_chunk(offs, sub.radius[locs], c, alphas, smps, wfun, C0, solver, limit)
                 good = cnd <= limit
-                part = asm.part(coef[good], cur, sel[good], pending[sel][good]) if good.any() else None
-                return sel, cnd, npz, part
+                part = asm.part(coef[good], sub, locs[good], pending[sel][good]) if good.any() else None
+                return sel, cnd, npz, sub.radius[locs], part, ts
 
             rounds.append((cur, pending))
-            blocks = _chunks(cnt, chunk)
-            for sel, cnd, npz, part in (pool.map(job, blocks) if pool is not None and len(blocks) > 1
-                                        else map(job, blocks)):
+            for sel, cnd, npz, rad, part, ts in (pool.map(job, blocks) if pool is not None and len(blocks) > 1
+                                                 else map(job, blocks)):
+                if isinstance(cur, KNearest):
+                    t_search += ts
                 tids = pending[sel]
-                conds[tids], npos[tids], radius_used[tids] = cnd, npz, cur.radius[sel]
+                conds[tids], npos[tids], radius_used[tids] = cnd, npz, rad
                 asm.append(part)
+            if stream and step == 0:
+                base_radius = radius_used.copy()
             failed = pending[~(conds[pending] <= limit)]
             if len(failed) == 0:
                 break
@@ -787,11 +808,16 @@ def fit(points: np.ndarray, targets, order: int, sampling: str = "value", radius
     finally:
         if pool is not None:
             pool.shutdown()
-    timings["neighbors"] += t_retry
+    if not stream:
+        base_radius = nb.radius
+    # a stream's searches ran on the worker threads, interleaved with the fits: their
+    # share of the wall time is their summed time over the threads that ran them
+    t_stream = t_search / (workers if pool is not None else 1)
+    timings["neighbors"] += t_retry + t_stream
     if exact_cond:
         _exact_top(conds, rounds, alphas, smps, wfun)
     matrices, offsets = asm.finish(targets, n_mom, direct)
-    timings["weights"] += time.perf_counter() - t0 - t_retry
+    timings["weights"] += time.perf_counter() - t0 - t_retry - t_stream
     diag = FitDiagnostics(n_neighbors=npos, cond=conds, radius=radius_used,
                           radius_factor=radius_used / base_radius, n_unknowns=M)
     return Operator(method=method or ("mado" if multi else "lsq"), dim=dim, n_moments=n_mom,

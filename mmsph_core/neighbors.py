@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
-__all__ = ["Box", "Parity", "Neighborhood", "find_neighbors", "WALLS", "check_points"]
+__all__ = ["Box", "Parity", "Neighborhood", "KNearest", "find_neighbors", "WALLS", "check_points"]
 
 WALLS = ("x-", "x+", "y-", "y+", "z-", "z+")
 
@@ -259,7 +259,7 @@ def _images(sources: np.ndarray, box: Box, reach: float):
     return np.concatenate(pos), np.concatenate(idx), np.concatenate(flips)
 
 
-def _knn_lists(src, tgt, tree, kk, exclude_self, target_ids, spare: int = 2):
+def _knn_lists(src, tgt, tree, kk, exclude_self, target_ids, spare: int = 2, workers: int = -1):
     """The lists of the k-nearest query from one parallel ``query`` (no images), or None.
 
     Same result as the general path (radius 1.0001 × the k-th distance, ties included,
@@ -270,7 +270,7 @@ def _knn_lists(src, tgt, tree, kk, exclude_self, target_ids, spare: int = 2):
     """
     n_t, n_src = len(tgt), len(src)
     kq = min(kk + spare, n_src)
-    dist, idx = tree.query(tgt, k=kq, workers=-1)
+    dist, idx = tree.query(tgt, k=kq, workers=workers)
     dist = dist.reshape(n_t, -1)
     idx = idx.reshape(n_t, -1)
     radius = dist[:, kk - 1] * 1.0001 + 1e-300
@@ -313,6 +313,58 @@ def _knn_lists(src, tgt, tree, kk, exclude_self, target_ids, spare: int = 2):
     offsets -= np.repeat(tgt, counts, axis=0)
     return Neighborhood(indptr, cols.astype(np.int64, copy=False), offsets, np.zeros(len(cols), np.int8),
                         radius, n_src)
+
+
+class KNearest:
+    """The k-nearest lists of any subset of targets, on demand (one tree, built once).
+
+    ``lists(ids)`` is the :class:`Neighborhood` of targets ``ids`` (in that order), the same
+    lists as ``find_neighbors(sources, targets, k=k).subset(ids)`` without the mirror: a
+    fit can then search chunk by chunk on its worker threads and never hold the lists,
+    offsets and distances of all targets at once (at 10⁵ points ~150 MB of fresh memory,
+    whose first touch alone costs up to 0.2 s). Thread-safe: ``cKDTree.query`` only reads.
+
+    Parameters
+    ----------
+    sources : (N, d) source points
+    targets : (M, d) target points; default the sources (each target then excludes itself)
+    k : neighbours per target
+    """
+
+    def __init__(self, sources: np.ndarray, targets: np.ndarray | None = None, k: int = 1):
+        self.sources = check_points(sources, "sources")
+        self.exclude_self = targets is None
+        self.targets = self.sources if targets is None else check_points(targets, "targets")
+        if self.targets.shape[1] != self.sources.shape[1]:
+            raise ValueError(f"targets are {self.targets.shape[1]}-D but sources are {self.sources.shape[1]}-D")
+        if int(k) != k or k < 1:
+            raise ValueError(f"k must be an integer >= 1, got {k!r}")
+        self.k = int(k)
+        self.kk = min(self.k + (1 if self.exclude_self else 0), len(self.sources))
+        self.tree = cKDTree(self.sources)
+
+    @property
+    def n_targets(self) -> int:
+        return len(self.targets)
+
+    @property
+    def n_sources(self) -> int:
+        return len(self.sources)
+
+    @property
+    def dim(self) -> int:
+        return self.sources.shape[1]
+
+    def lists(self, ids: np.ndarray) -> Neighborhood:
+        ids = np.asarray(ids, dtype=np.int64)
+        tid = ids if self.exclude_self else None
+        nb = _knn_lists(self.sources, self.targets[ids], self.tree, self.kk, self.exclude_self, tid, workers=1)
+        if nb is None:  # many ties (a lattice): the general path, a ball query per target
+            nb = find_neighbors(self.sources, self.targets[ids], k=self.k, exclude_self=self.exclude_self,
+                                target_ids=tid)
+        return nb
+
+    subset = lists  # the interface of Neighborhood.subset
 
 
 def find_neighbors(sources: np.ndarray, targets: np.ndarray | None = None, radius=None,

@@ -102,15 +102,21 @@ def _mmx(spec):
     warm = time.perf_counter() - t0
     from pipeline.memory import resident_mb  # here, not at the top: `profile` runs on older checkouts
     base = resident_mb()
+    extra = {"chunk": spec["chunk"]} if spec.get("chunk") else {}
     t0 = time.perf_counter()
-    nb = find_neighbors(pts, k=spec["k"]) if spec.get("k") else find_neighbors(pts, radius=re)
-    t1 = time.perf_counter()
-    op = fit(pts, targets, order, sampling, radius=nb.radius, neighborhood=nb, solver=spec.get("solver", "qr"),
-             **({"chunk": spec["chunk"]} if spec.get("chunk") else {}))
+    if spec.get("k") and not spec.get("prebuilt"):
+        # k nearest: fit searches chunk by chunk on its threads (the default of fit(k=...))
+        t1 = t0
+        op = fit(pts, targets, order, sampling, k=spec["k"], solver=spec.get("solver", "qr"), **extra)
+    else:
+        nb = find_neighbors(pts, k=spec["k"]) if spec.get("k") else find_neighbors(pts, radius=re)
+        t1 = time.perf_counter()
+        op = fit(pts, targets, order, sampling, radius=nb.radius, neighborhood=nb, solver=spec.get("solver", "qr"),
+                 **extra)
     t2 = time.perf_counter()
     out = {"time": t2 - t0, "time_neighbors": (t1 - t0) + op.timings["neighbors"], "time_weights": op.timings["weights"],
            "time_warmup": warm, "rss_base_mb": base, "peak_rss_mb": _peak_mb(),
-           "n_points": len(pts), "radius": float(np.median(nb.radius)), "mean_neighbors": float(op.diagnostics.n_neighbors.mean()),
+           "n_points": len(pts), "radius": float(np.median(op.diagnostics.radius)), "mean_neighbors": float(op.diagnostics.n_neighbors.mean()),
            "max_cond": op.diagnostics.max_cond, "n_fallback": op.diagnostics.n_fallback,
            "workers": lsq._workers(), "numba": bool(lsq._accel())}
     if "fxx" in op.matrices and "lap" in op.matrices:
@@ -197,12 +203,14 @@ def _write(rows, out):
 
 def _spec_of(label, n):
     """'lsq', 'mado' (support 3.9), 'lsq_s3.0' (another support), 'lsq_k27' (the 27 nearest,
-    as pycompadre's k-NN run), 'pycompadre', 'pycompadre_knn'."""
+    as pycompadre's k-NN run; fit searches chunk by chunk), 'lsq_k27_lists' (the same from
+    lists found first by find_neighbors), 'pycompadre', 'pycompadre_knn'."""
     if label.startswith("pycompadre"):
         return {"method": label, "n": n}
     if "_k" in label:
         method, _, k = label.partition("_k")
-        return {"method": method, "n": n, "k": int(k)}
+        k, _, lists = k.partition("_")
+        return {"method": method, "n": n, "k": int(k), "prebuilt": lists == "lists"}
     method, _, sup = label.partition("_s")
     spec = {"method": method, "n": n}
     if sup:
@@ -211,14 +219,19 @@ def _spec_of(label, n):
 
 
 def cmd_derivatives(args):
-    mmx = (["lsq", "mado"] + [f"{m}_s{s}" for s in args.extra_supports.split(",") if s for m in ("lsq", "mado")]
-           + [f"lsq_k{k}" for k in args.knn.split(",") if k])
     from pipeline.peers import have_pycompadre
     peer = have_pycompadre()
     if not peer:
         print("pycompadre is not installed (pip install pycompadre, or the 'peers' extra): "
               "the peer is skipped, only mmx is measured.")
-    peers = ["pycompadre", "pycompadre_knn"] if peer else []
+    if args.methods:
+        labels = [m for m in args.methods.split(",") if m]
+        mmx = [m for m in labels if not m.startswith("pycompadre")]
+        peers = [m for m in labels if m.startswith("pycompadre")] if peer else []
+    else:
+        mmx = (["lsq", "mado"] + [f"{m}_s{s}" for s in args.extra_supports.split(",") if s for m in ("lsq", "mado")]
+               + [f"lsq_k{k}" for k in args.knn.split(",") if k])
+        peers = ["pycompadre", "pycompadre_knn"] if peer else []
     methods = mmx + peers
     # alternate mmx and pycompadre runs, the order rotated every repeat
     order = []
@@ -248,13 +261,15 @@ def cmd_derivatives(args):
                **{k: rs[0][k] for k in ("err_fxx", "err_fxx_interior", "err_lap", "err_lap_interior")},
                "memory": "peak RSS (ru_maxrss) of one subprocess per measurement"}
         rows.append(row)
-    if peer:
+    if peers:
         ref = {r["method"]: r for r in rows}
         for r in rows:
             if not r["method"].startswith("pycompadre"):
-                r["ratio_total_to_pycompadre"] = r["time_median"] / ref["pycompadre"]["time_median"]
-                r["ratio_weights_to_pycompadre"] = r["time_weights_median"] / ref["pycompadre"]["time_median"]
-                r["ratio_total_to_pycompadre_knn"] = r["time_median"] / ref["pycompadre_knn"]["time_median"]
+                if "pycompadre" in ref:
+                    r["ratio_total_to_pycompadre"] = r["time_median"] / ref["pycompadre"]["time_median"]
+                    r["ratio_weights_to_pycompadre"] = r["time_weights_median"] / ref["pycompadre"]["time_median"]
+                if "pycompadre_knn" in ref:
+                    r["ratio_total_to_pycompadre_knn"] = r["time_median"] / ref["pycompadre_knn"]["time_median"]
     print(f"\n{'method':15s} {'nbrs':>5s} {'total s':>8s} {'weights s':>9s} {'peak MB':>8s} {'err_fxx':>10s} "
           f"{'err_fxx_int':>11s} {'/pc':>6s} {'/pc_knn':>7s}")
     for r in rows:
@@ -502,6 +517,8 @@ def main(argv=None):
     p.add_argument("--extra-supports", default="3.0",
                    help="more mmx supports (in spacings, comma separated) besides 3.9, e.g. for equal error")
     p.add_argument("--knn", default="27", help="mmx lsq with the k nearest (comma separated), like pycompadre_knn")
+    p.add_argument("--methods", default="", help="instead: exactly these labels, comma separated "
+                   "(lsq, mado, lsq_s3.0, lsq_k27, lsq_k27_lists, pycompadre, pycompadre_knn)")
     p.add_argument("--out", default="results/bench/bench_peer.csv")
     p = sub.add_parser("core", help="build times of the lsq/mado operators, targets, QR vs Cholesky")
     p.add_argument("--n", type=int, default=320)

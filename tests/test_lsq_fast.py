@@ -106,3 +106,47 @@ def test_only_requested_targets_are_assembled():
     assert op.targets == ("fxx",)
     both = fit(pts, ["fxx", "lap"], 4, radius=4.2 / 12)
     np.testing.assert_allclose(both.matrices["fxx"].toarray(), op.matrices["fxx"].toarray(), rtol=0, atol=1e-12 * abs(op.matrices["fxx"]).max())
+
+
+@pytest.mark.parametrize("noise", [0.0, 0.3])  # the lattice's ties send every chunk down the general path
+@pytest.mark.parametrize("method", ["lsq", "mado"])
+def test_k_nearest_searched_chunk_by_chunk_equals_lists_found_first(monkeypatch, method, noise):
+    # fit(k=...) searches inside its chunk loop (KNearest); the operators must be those of the
+    # lists of find_neighbors(k=...) to rounding, on two threads and many small chunks
+    monkeypatch.setattr(lsq, "WORKERS", 2)
+    pts = cloud(16, noise) if noise else lattice(16, 2)
+    k = 27 if method == "lsq" else 12
+    streamed = fit(pts, ["fxx", "lap"], 5, SAMPLINGS[method], k=k, chunk=23)
+    nb = find_neighbors(pts, k=k)
+    listed = fit(pts, ["fxx", "lap"], 5, SAMPLINGS[method], neighborhood=nb, chunk=23)
+    same_ops(streamed, listed, 1e-12)
+    np.testing.assert_array_equal(streamed.diagnostics.radius, listed.diagnostics.radius)
+    np.testing.assert_array_equal(streamed.diagnostics.radius_factor, listed.diagnostics.radius_factor)
+    np.testing.assert_array_equal(streamed.diagnostics.n_neighbors, listed.diagnostics.n_neighbors)
+    assert streamed.timings["neighbors"] > 0
+
+
+def test_k_nearest_stream_enlarges_and_off_cloud_targets():
+    from mmsph_core.neighbors import KNearest
+    pts = cloud(14)
+    # 8 neighbours cannot fit 20 unknowns: every target is enlarged (a radius retry after the stream)
+    a = fit(pts, ["fxx"], 5, "value", k=8, chunk=31)
+    b = fit(pts, ["fxx"], 5, "value", neighborhood=find_neighbors(pts, k=8), chunk=31)
+    assert a.diagnostics.n_fallback == len(pts)
+    same_ops(a, b, 1e-12)
+    np.testing.assert_array_equal(a.diagnostics.radius_factor, b.diagnostics.radius_factor)
+    # targets that are not sources: nothing excluded, all orders unknown
+    tp = np.random.default_rng(3).uniform(0.2, 0.8, (40, 2))
+    c = fit(pts, ["fxx"], 4, "value", k=24, target_points=tp, chunk=9)
+    d = fit(pts, ["fxx"], 4, "value", target_points=tp, neighborhood=find_neighbors(pts, tp, k=24), chunk=9)
+    same_ops(c, d, 1e-12)
+    kn = KNearest(pts, tp, k=24)
+    ids = np.array([5, 0, 39])
+    sub, ref = kn.lists(ids), find_neighbors(pts, tp, k=24).subset(ids)
+    np.testing.assert_array_equal(sub.indptr, ref.indptr)
+    np.testing.assert_array_equal(sub.indices, ref.indices)
+    np.testing.assert_allclose(sub.offsets, ref.offsets, rtol=0, atol=1e-15)
+    with pytest.raises(ValueError, match="exactly one of radius or k"):
+        fit(pts, ["fxx"], 4, k=24, radius=0.3)
+    with pytest.raises(ValueError, match="k must be an integer >= 1"):
+        fit(pts, ["fxx"], 4, k=0)
