@@ -219,6 +219,14 @@ COND_RTOL = 0.02
 CSNE_COND = 1e5
 # Compiled kernels: None = numba when it is installed and MMX_NUMBA is not "0"; True/False force.
 ACCEL: bool | None = None
+# Compiled path for systems of at most this many sample rows (neighbours × samplings): the
+# kernel ``lanes`` solves LANES targets at a time side by side (one SIMD lane each), design
+# to stencil in cache. Measured at 102,400 points, p = 5, per 4096 targets, one thread:
+# lsq 27 rows 23 ms against 33 ms (design + LAPACK QR + post_qr), 45 rows 37 against 43;
+# mado 36 rows 24 against 38, 54 rows 34 against 38, but 81 rows 53 against 51 and 135
+# rows 86 against 82 (its working set outgrows L1). 0 turns it off.
+LANES_MAX_ROWS = 64
+LANES = 8
 
 
 def _householder(Bt, inplace=True):
@@ -366,24 +374,20 @@ def _gradient_map(dim, order, lo):
     return tuple(out)
 
 
-def _design(offsets, radius, counts, dim, order, lo, samplings, wfun, accel):
-    """Weighted design matrices of one chunk, transposed: ``Bt`` (nc, M, m), rows = unknowns.
-
-    Columns of target c: value samples of its kmax neighbour slots, then each gradient
-    component; padded slots are zero; ``m = max(L·kmax, M)``. Also returns ``√w`` (nc, kmax)
-    and the number of neighbours with positive weight.
-    """
+def _sqrt_weights(offsets, radius, counts, wfun):
+    """``√w`` of every neighbour entry of a chunk, flat (``swf``) and in (nc, kmax) slots
+    (``sw``, zero padded), with what the design matrices are built from: ``1/re``, the
+    first entry of each target, kmax, whether every target has kmax entries, the slot of
+    each entry, the scaled offsets (slots when full, flat otherwise) and the number of
+    neighbours with positive weight."""
     nc = len(counts)
+    dim = offsets.shape[1]
     kmax = int(counts.max()) if nc else 0
-    L = len(samplings)
     full = (int(counts.min()) == kmax) if nc else True
     inv_r = 1.0 / radius
-    n_full = n_monomials(dim, order, 0)
-    M = n_full - (n_monomials(dim, lo - 1, 0) if lo > 0 else 0)
-    m = max(L * kmax, M)
     starts = np.cumsum(counts) - counts
+    flat, s, sf = None, None, None
     if full:
-        flat = None
         s = [offsets[:, k].reshape(nc, kmax) * inv_r[:, None] for k in range(dim)]
         swf = np.sqrt(wfun(np.sqrt(sum(c * c for c in s)))).ravel()
         sw = swf.reshape(nc, kmax)
@@ -396,6 +400,22 @@ def _design(offsets, radius, counts, dim, order, lo, samplings, wfun, accel):
         sw[flat] = swf
         sw = sw.reshape(nc, kmax)
     npos = np.count_nonzero(sw > 0, axis=1)
+    return inv_r, starts, kmax, full, flat, s, sf, swf, sw, npos
+
+
+def _design(offsets, radius, counts, dim, order, lo, samplings, wfun, accel):
+    """Weighted design matrices of one chunk, transposed: ``Bt`` (nc, M, m), rows = unknowns.
+
+    Columns of target c: value samples of its kmax neighbour slots, then each gradient
+    component; padded slots are zero; ``m = max(L·kmax, M)``. Also returns ``√w`` (nc, kmax)
+    and the number of neighbours with positive weight.
+    """
+    nc = len(counts)
+    L = len(samplings)
+    n_full = n_monomials(dim, order, 0)
+    M = n_full - (n_monomials(dim, lo - 1, 0) if lo > 0 else 0)
+    inv_r, starts, kmax, full, flat, s, sf, swf, sw, npos = _sqrt_weights(offsets, radius, counts, wfun)
+    m = max(L * kmax, M)
     if accel:
         parent, axis, power = monomial_recurrence(dim, order)
         Bt = np.zeros((nc, M, m))
@@ -434,6 +454,36 @@ def _gmap_arrays(dim, order, lo, L):
     return out
 
 
+def _solve_lanes(offsets, radius, counts, dim, order, lo, samplings, wfun, C, limit):
+    """:func:`_solve_chunk` for small systems: one compiled pass per group of LANES targets
+    (design, Householder QR, condition estimate and stencils side by side in SIMD lanes,
+    in cache). The few targets whose estimate is not settled get their R again from the
+    plain path for the exact singular values (:func:`_settle`)."""
+    nc = len(counts)
+    L = len(samplings)
+    T = C.shape[2]
+    n_full = n_monomials(dim, order, 0)
+    M = n_full - (n_monomials(dim, lo - 1, 0) if lo > 0 else 0)
+    inv_r, starts, kmax, _, _, _, _, swf, sw, npos = _sqrt_weights(offsets, radius, counts, wfun)
+    parent, axis, power = monomial_recurrence(dim, order)
+    coef = np.zeros((nc, T, L, kmax))
+    est, change = np.empty(nc), np.empty(nc)
+    _kernels().lanes(np.ascontiguousarray(offsets), starts, np.ascontiguousarray(counts), inv_r, swf,
+                     parent, axis, 1.0 / np.maximum(power, 1), n_full - M, _gmap_arrays(dim, order, lo, L),
+                     kmax, M, np.ascontiguousarray(C), COND_STEPS, coef, est, change)
+
+    def lower(u):
+        u = np.flatnonzero(u)
+        ent = _entries(np.r_[starts, starts[-1] + counts[-1]], u, counts)
+        Bt, _, _, _ = _design(offsets[ent], radius[u], counts[u], dim, order, lo, samplings, wfun, True)
+        h, _ = _householder(Bt, inplace=True)
+        return _lower(h)
+
+    cond = _settle(lower, est, change, npos * L >= M, min(limit, 1e15))
+    coef[~np.isfinite(cond)] = 0.0
+    return coef, cond, npos
+
+
 def _solve_chunk(offsets, radius, counts, alphas, samplings, wfun, C0, solver, limit=1e15, accel=None):
     """Batched weighted least squares for one chunk of targets.
 
@@ -451,6 +501,8 @@ def _solve_chunk(offsets, radius, counts, alphas, samplings, wfun, C0, solver, l
     T = C0.shape[1]
     # per-target scaling back from u_alpha = re^|alpha| D^alpha f
     C = C0[None, :, :] * radius[:, None, None] ** -deg[None, :, None].astype(float)
+    if accel and solver == "qr" and L * (int(counts.max()) if nc else 0) <= LANES_MAX_ROWS:
+        return _solve_lanes(offsets, radius, counts, dim, order, lo, samplings, wfun, C, limit)
     Bt, sw, npos, kmax = _design(offsets, radius, counts, dim, order, lo, samplings, wfun, accel)
     m = Bt.shape[2]
     good = npos * L >= M
@@ -638,7 +690,212 @@ def _kernels():
                     for i in range(j + 1, m):
                         xt[i] -= acc * hj[i]
 
-    return SimpleNamespace(design=design, post_qr=post_qr)
+    @jit
+    def lanes(offs, starts, counts, inv_r, sw, parent, axis, inv_power, first, gmap, kmax, M, C, steps, coef, est, change):
+        # design, QR, condition estimate and stencils of W targets at a time, each in one lane
+        # of the last axis (loops over it are the SIMD ones); the arithmetic per target is that
+        # of design + LAPACK geqr2 + post_qr. Lanes past the chunk's end stay zero and unused.
+        W = 8  # = LANES
+        nc = counts.shape[0]
+        d = offs.shape[1]
+        n_full = parent.shape[0]
+        L = gmap.shape[0] + 1
+        T = C.shape[2]
+        mmax = max(L * kmax, M)
+        H = np.zeros((M, mmax, W))
+        tau = np.zeros((M, W))
+        mono = np.empty(n_full)
+        s = np.empty(d)
+        Lc = np.zeros((M, M, W))
+        Li = np.zeros((M, M, W))
+        vx = np.zeros((M, W))
+        vy = np.zeros((M, W))
+        xt = np.zeros((mmax, W))
+        acc = np.zeros(W)
+        lam = np.zeros(W)
+        prev = np.zeros(W)
+        nrm = np.zeros(W)
+        norms = np.zeros((2, W))
+        chg = np.zeros((2, W))
+        ok = np.zeros(W, np.bool_)
+        for g0 in range(0, nc, W):
+            nw = min(W, nc - g0)
+            kg = 0
+            for w in range(nw):
+                kg = max(kg, counts[g0 + w])
+            mm = max(L * kg, M)
+            for i in range(M):
+                for q in range(mm):
+                    for w in range(W):
+                        H[i, q, w] = 0.0
+            for w in range(nw):
+                c = g0 + w
+                for q in range(counts[c]):
+                    e = starts[c] + q
+                    for k in range(d):
+                        s[k] = offs[e, k] * inv_r[c]
+                    mono[0] = sw[e]
+                    for r in range(1, n_full):
+                        mono[r] = mono[parent[r]] * (s[axis[r]] * inv_power[r])
+                    for i in range(M):
+                        H[i, q, w] = mono[first + i]
+                    for g in range(gmap.shape[0]):
+                        col = (g + 1) * kg + q
+                        for t in range(gmap.shape[2]):
+                            dst = gmap[g, 0, t]
+                            if dst < 0:
+                                break
+                            H[dst, col, w] = mono[gmap[g, 1, t]]
+            # Householder QR of every lane's B = H[:, :, w]ᵀ (as LAPACK geqr2), lanes side by side
+            for j in range(min(M, mm)):
+                for w in range(W):
+                    acc[w] = 0.0
+                for i in range(j + 1, mm):
+                    for w in range(W):
+                        acc[w] += H[j, i, w] * H[j, i, w]
+                for w in range(W):
+                    alpha = H[j, j, w]
+                    xn = acc[w]
+                    beta = -np.copysign(np.sqrt(alpha * alpha + xn), alpha)
+                    nz = xn != 0.0
+                    tau[j, w] = (beta - alpha) / beta if nz else 0.0
+                    nrm[w] = 1.0 / (alpha - beta) if nz else 1.0
+                    H[j, j, w] = beta if nz else alpha
+                for i in range(j + 1, mm):
+                    for w in range(W):
+                        H[j, i, w] *= nrm[w]
+                for k in range(j + 1, M):
+                    for w in range(W):
+                        acc[w] = H[k, j, w]
+                    for i in range(j + 1, mm):
+                        for w in range(W):
+                            acc[w] += H[j, i, w] * H[k, i, w]
+                    for w in range(W):
+                        acc[w] *= tau[j, w]
+                        H[k, j, w] -= acc[w]
+                    for i in range(j + 1, mm):
+                        for w in range(W):
+                            H[k, i, w] -= acc[w] * H[j, i, w]
+            for w in range(W):
+                ok[w] = (mm >= M) and (w < nw)
+            for i in range(M):
+                for w in range(W):
+                    dgi = H[i, i, w]
+                    if dgi == 0.0 or not np.isfinite(dgi):
+                        ok[w] = False
+                for j in range(i + 1):
+                    for w in range(W):
+                        Lc[i, j, w] = H[i, j, w]
+            for w in range(W):  # failed lanes get an identity so that the arithmetic stays finite
+                if not ok[w]:
+                    for i in range(M):
+                        for j in range(i + 1):
+                            Lc[i, j, w] = 1.0 if i == j else 0.0
+            # L⁻¹ row by row
+            for i in range(M):
+                for k in range(i + 1):
+                    for w in range(W):
+                        Li[i, k, w] = 0.0
+                for j in range(i):
+                    for k in range(j + 1):
+                        for w in range(W):
+                            Li[i, k, w] -= Lc[i, j, w] * Li[j, k, w]
+                for w in range(W):
+                    nrm[w] = 1.0 / Lc[i, i, w]
+                for k in range(i):
+                    for w in range(W):
+                        Li[i, k, w] *= nrm[w]
+                for w in range(W):
+                    Li[i, i, w] = nrm[w]
+            # ‖L‖₂ and ‖L⁻¹‖₂ by power iteration on AᵀA from A's row of largest norm
+            for which in range(2):
+                A = Lc if which == 0 else Li
+                for w in range(W):
+                    best, bi = -1.0, 0
+                    for i in range(M):
+                        a2 = 0.0
+                        for j in range(i + 1):
+                            a2 += A[i, j, w] * A[i, j, w]
+                        if a2 > best:
+                            best, bi = a2, i
+                    for j in range(M):
+                        vx[j, w] = A[bi, j, w] if j <= bi else 0.0
+                    lam[w] = 0.0
+                    prev[w] = 0.0
+                for _ in range(steps):
+                    for w in range(W):
+                        nrm[w] = 0.0
+                    for j in range(M):
+                        for w in range(W):
+                            nrm[w] += vx[j, w] * vx[j, w]
+                    for w in range(W):
+                        nrm[w] = 1.0 / np.sqrt(nrm[w])
+                        prev[w] = lam[w]
+                        lam[w] = 0.0
+                    for i in range(M):
+                        for w in range(W):
+                            acc[w] = 0.0
+                        for j in range(i + 1):
+                            for w in range(W):
+                                acc[w] += A[i, j, w] * vx[j, w]
+                        for w in range(W):
+                            vy[i, w] = acc[w] * nrm[w]
+                            lam[w] += vy[i, w] * vy[i, w]
+                    for j in range(M):
+                        for w in range(W):
+                            vx[j, w] = 0.0
+                    for i in range(M):
+                        for j in range(i + 1):
+                            for w in range(W):
+                                vx[j, w] += A[i, j, w] * vy[i, w]
+                for w in range(W):
+                    norms[which, w] = np.sqrt(lam[w])
+                    chg[which, w] = abs(lam[w] - prev[w]) / lam[w]
+            for w in range(nw):
+                c = g0 + w
+                if ok[w]:
+                    est[c] = norms[0, w] * norms[1, w]
+                    change[c] = max(chg[0, w], chg[1, w])
+                else:
+                    est[c] = np.inf
+                    change[c] = 0.0
+            # stencils: Rᵀ y = C by substitution, then Q [y; 0] by the reflectors (last first)
+            for t in range(T):
+                for i in range(M):
+                    for w in range(nw):
+                        acc[w] = C[g0 + w, i, t]
+                    for w in range(nw, W):
+                        acc[w] = 0.0
+                    for j in range(i):
+                        for w in range(W):
+                            acc[w] -= Lc[i, j, w] * xt[j, w]
+                    for w in range(W):
+                        xt[i, w] = acc[w] / Lc[i, i, w]
+                for i in range(M, mm):
+                    for w in range(W):
+                        xt[i, w] = 0.0
+                for j in range(M - 1, -1, -1):
+                    for w in range(W):
+                        acc[w] = xt[j, w]
+                    for i in range(j + 1, mm):
+                        for w in range(W):
+                            acc[w] += H[j, i, w] * xt[i, w]
+                    for w in range(W):
+                        acc[w] *= tau[j, w]
+                        xt[j, w] -= acc[w]
+                    for i in range(j + 1, mm):
+                        for w in range(W):
+                            xt[i, w] -= acc[w] * H[j, i, w]
+                for w in range(nw):
+                    c = g0 + w
+                    if not ok[w]:
+                        continue
+                    cnt = counts[c]
+                    for l in range(L):
+                        for q in range(cnt):
+                            coef[c, t, l, q] = xt[l * kg + q, w] * sw[starts[c] + q]
+
+    return SimpleNamespace(design=design, post_qr=post_qr, lanes=lanes)
 
 
 def fit(points: np.ndarray, targets, order: int, sampling: str = "value", radius=None, k: int | None = None,

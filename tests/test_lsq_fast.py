@@ -150,3 +150,43 @@ def test_k_nearest_stream_enlarges_and_off_cloud_targets():
         fit(pts, ["fxx"], 4, k=24, radius=0.3)
     with pytest.raises(ValueError, match="k must be an integer >= 1"):
         fit(pts, ["fxx"], 4, k=0)
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="numba is not installed")
+@pytest.mark.parametrize("method, support, enlarged", [("lsq", 3.6, False), ("lsq", 2.2, True), ("mado", 2.4, False),
+                                                       ("mado", 1.2, True)])
+def test_lane_kernel_equals_lapack_qr_and_post_qr(monkeypatch, method, support, enlarged):
+    # small systems go through the SIMD-lane kernel; LANES_MAX_ROWS = 0 sends them through
+    # design + LAPACK QR + post_qr. Mirror images, uneven counts, a last group of fewer than
+    # LANES targets (chunk 37), and at the small supports targets refused and enlarged.
+    n = 18
+    pts = cloud(n)
+
+    def run(rows):
+        monkeypatch.setattr(lsq, "LANES_MAX_ROWS", rows)
+        return fit(pts, ["fxx", "lap", "fy"], 5, SAMPLINGS[method], radius=support / n, chunk=37,
+                   box=Box.unit(2), parity=ODD)
+
+    a, b = run(64), run(0)
+    assert (a.diagnostics.n_fallback > 0) == enlarged
+    same_ops(a, b, 1e-11)
+    np.testing.assert_array_equal(a.diagnostics.radius, b.diagnostics.radius)
+    np.testing.assert_array_equal(a.diagnostics.n_neighbors, b.diagnostics.n_neighbors)
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="numba is not installed")
+def test_lane_kernel_refuses_what_lapack_refuses(monkeypatch):
+    # collinear neighbours and a duplicate point: rank deficient in both paths, the same error
+    pts = cloud(10)
+    pts[:12] = np.c_[np.linspace(0.05, 0.6, 12), np.full(12, 0.5)]
+    pts[20] = pts[21]
+    msgs = []
+    for rows in (64, 0):
+        monkeypatch.setattr(lsq, "LANES_MAX_ROWS", rows)
+        with pytest.raises(lsq.FitError) as err:
+            fit(pts, ["fxx"], 4, "value", k=14, fallback="error")
+        msgs.append(str(err.value))
+        op = fit(pts, ["fxx"], 4, "value", k=14)
+        assert np.all(np.isfinite(op.matrices["fxx"].data)) and op.diagnostics.n_fallback > 0
+        assert op.diagnostics.max_cond <= 1e10
+    assert msgs[0].split("cond =")[0] == msgs[1].split("cond =")[0]
