@@ -175,6 +175,23 @@ def test_lane_kernel_equals_lapack_qr_and_post_qr(monkeypatch, method, support, 
 
 
 @pytest.mark.skipif(not HAVE_NUMBA, reason="numba is not installed")
+@pytest.mark.parametrize("method, k", [("lsq", 30), ("mado", 12)])
+def test_lane_kernel_in_3d(monkeypatch, method, k):
+    pts = jitter(lattice(7, 3), 0.3, 1 / 7, np.random.default_rng(2))
+    ops = []
+    for rows in (64, 0):
+        monkeypatch.setattr(lsq, "LANES_MAX_ROWS", rows)
+        ops.append(fit(pts, ["fxx", "lap", "fz"], 3, SAMPLINGS[method], k=k, chunk=41))
+    same_ops(*ops, 1e-11)
+    # and exact on a cubic (order 3): the lane path reproduces polynomial derivatives
+    x, y, z = pts.T
+    f = x**3 - 2 * x * y * z + z**2 * y
+    grad = np.array([3 * x**2 - 2 * y * z, -2 * x * z + z**2, -2 * x * y + 2 * z * y])
+    mom = np.vstack([f, grad]) if method == "mado" else f[None]
+    np.testing.assert_allclose(ops[0].apply("lap", mom[: ops[0].n_moments]), 6 * x + 2 * y, atol=1e-9)
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="numba is not installed")
 def test_lane_kernel_refuses_what_lapack_refuses(monkeypatch):
     # collinear neighbours and a duplicate point: rank deficient in both paths, the same error
     pts = cloud(10)
