@@ -50,8 +50,14 @@ rows per chunk, see :func:`_chunk_size`) in order of their
 neighbour count (little zero padding), on :data:`WORKERS` threads (numpy's LAPACK, matmul
 and the compiled kernels release the GIL; the result does not depend on the thread count).
 With numba installed (optional; ``MMX_NUMBA=0`` or :data:`ACCEL` turns it off), compiled
-kernels build the design matrices and do all the work after the QR; numba and numpy paths
-agree to rounding (tests).
+kernels build the design matrices and do all the work after the QR; systems of at most
+:data:`LANES_MAX_ROWS` sample rows skip LAPACK altogether: one kernel (``lanes``) takes 8
+targets side by side, one per SIMD lane, from design through Householder QR (the same
+reflectors as LAPACK's ``geqr2``), condition estimate and stencils, all in cache. numba,
+lane and numpy paths agree to rounding (tests). With ``k`` (and no mirror images, no
+given lists) the search runs inside the chunk loop too (:class:`~.neighbors.KNearest`):
+each thread searches the targets of its chunk, so the lists of all targets never exist
+at once.
 
 Bad neighbourhoods. A target whose system is rank deficient or has ``κ₂(B) > cond_max``
 (too few neighbours, points on a line, duplicates) never yields a stencil silently:
