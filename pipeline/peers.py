@@ -71,7 +71,7 @@ def gmls_lists(nb) -> np.ndarray:
     return out
 
 
-def gmls_build(pts: np.ndarray, re: float, order: int, lists: np.ndarray | None = None, knn_eps: float | None = None):
+def gmls_build(pts: np.ndarray, re, order: int, lists: np.ndarray | None = None, knn_eps: float | None = None):
     """Set up and generate pycompadre's stencils; returns ``(gmls, helper, seconds)``.
 
     ``lists`` (from :func:`gmls_lists`) with window ``re``; or, with ``knn_eps``, pycompadre's
@@ -88,7 +88,7 @@ def gmls_build(pts: np.ndarray, re: float, order: int, lists: np.ndarray | None 
     else:
         h.setTargetSites(pts)
         h.setNeighbors(lists)
-        h.setWindowSizes(np.full(len(pts), re))
+        h.setWindowSizes(np.broadcast_to(np.asarray(re, dtype=float), (len(pts),)).copy())
     g.generateAlphas(1, True)  # keep the polynomial coefficients: f_xx comes from them
     return g, h, time.perf_counter() - t0
 
@@ -133,8 +133,9 @@ class GMLSOperator:
         raise KeyError(f"pycompadre peer gives only {PYCOMPADRE_TARGETS}, not {target!r}")
 
 
-def gmls_operator(pts: np.ndarray, targets, order: int, re: float, nb) -> GMLSOperator:
-    """pycompadre's f_xx / Laplacian operator on mmx's neighbour lists ``nb`` (radius ``re``)."""
+def gmls_operator(pts: np.ndarray, targets, order: int, re, nb) -> GMLSOperator:
+    """pycompadre's f_xx / Laplacian operator on mmx's neighbour lists ``nb`` (window ``re``:
+    one radius, or one per point such as ``nb.radius`` of k-nearest lists)."""
     bad = [t for t in targets if t not in PYCOMPADRE_TARGETS]
     if bad:
         raise ValueError(f"pycompadre peer gives only {PYCOMPADRE_TARGETS}, not {bad}")

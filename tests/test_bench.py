@@ -105,3 +105,32 @@ def test_profile_categories_do_not_double_count(scene, params):
     assert got["stencils"] > 0
     if scene == "convection":
         assert got["solve"] > 0 and got["advect"] > 0
+
+
+def test_derivatives_scene_on_the_k_nearest():
+    # k > 0: lsq and mado on the k nearest neighbours, the same operators as fit on those lists,
+    # and exact on a polynomial of the order
+    from mmsph_core import find_neighbors, fit, jitter, lattice
+    scene = SCENES["derivatives"]
+    base = {k: p.default for k, p in scene.params.items()}
+    case = {**base, "n": 20, "order": 4, "k": 20, "targets": ["fxx", "lap"]}
+    for method, sampling in (("lsq", "value"), ("mado", "value+gradient")):
+        ds = run_case("derivatives", {**case, "method": method})
+        assert float(ds.mean_neighbors) == pytest.approx(20, abs=0.5)
+        pts = jitter(lattice(20, 2), 0.2, 1 / 20, np.random.default_rng(0))
+        op = fit(pts, ["fxx"], 4, sampling, neighborhood=find_neighbors(pts, k=20))
+        assert float(ds.max_cond) == pytest.approx(op.diagnostics.max_cond, rel=1e-9)
+        poly = run_case("derivatives", {**case, "method": method, "function": "poly:4"})
+        assert float(poly.err_fxx) < 1e-9 and float(poly.err_lap) < 1e-9
+    radius = run_case("derivatives", {**case, "method": "lsq", "k": 0})
+    assert float(radius.mean_neighbors) != pytest.approx(20, abs=0.5)  # k = 0 is the radius search
+
+
+@pytest.mark.skipif(not peers.have_pycompadre(), reason="pycompadre (the optional peer) is not installed")
+def test_pycompadre_peer_on_the_k_nearest_matches_lsq():
+    scene = SCENES["derivatives"]
+    base = {k: p.default for k, p in scene.params.items()}
+    s = {**base, "n": 24, "k": 27, "targets": ["fxx", "lap"]}
+    a = run_case("derivatives", {**s, "method": "pycompadre"})
+    b = run_case("derivatives", {**s, "method": "lsq"})
+    assert 0.5 < float(a.err_lap_interior) / float(b.err_lap_interior) < 2.0

@@ -13,6 +13,9 @@ Conventions (also written to every summary's ``conventions`` attribute):
 * ``h`` is the smoothing length in particle spacings. Least squares use the support
   radius ``re = support · h · dx`` (default support 3: the paper's ``h = 1.3`` is
   ``re = 3.9 dx``). Classic SPH uses its kernel's own support ``2 h dx``.
+* ``k > 0``: lsq, mado and pycompadre use the ``k`` nearest neighbours instead (each
+  particle's radius 1.0001 × its k-th distance); ``re`` above still defines the interior
+  of the ``_interior`` errors. The other methods ignore ``k``.
 * Boundaries: no mirror images; near the walls least-squares neighbourhoods are
   one-sided, FD and IDO use one-sided stencils of the same order, SPH kernels are
   truncated (its known boundary deficiency).
@@ -123,12 +126,14 @@ class Derivatives(Scene):
         Param("targets", list, default=["fxx", "lap"], check=_check_targets, sweepable=False, item_type=str,
               doc="derivatives to compute and score"),
         Param("support", float, default=3.0, check=greater_than(0), doc="least-squares support radius re / (h dx)", units="1"),
+        Param("k", int, default=0, check=at_least(0),
+              doc="least squares on the k nearest neighbours instead of the radius re (0: the radius)", units="1"),
         Param("weight", str, default="quadratic", choices=tuple(WEIGHTS), doc="least-squares weight function"),
         Param("fallback", str, default="enlarge", choices=("enlarge", "error"), doc="what to do with ill-conditioned neighbourhoods"),
         Param("kernel", str, default="cubic", choices=tuple(KERNELS), doc="classic SPH kernel"),
         Param("solver", str, default="qr", choices=("qr", "cholesky"), doc="least-squares solver"),
     )
-    share_keys = ("dim", "n", "noise", "seed", "h", "support")
+    share_keys = ("dim", "n", "noise", "seed", "h", "support", "k")
     conventions = __doc__.split("Conventions (also written to every summary's ``conventions`` attribute):")[1].strip()
     variables = {
         "n_particles": VarMeta("1", "number of particles N"),
@@ -295,24 +300,25 @@ class Derivatives(Scene):
         dim, n = case["dim"], case["n"]
         _warm_up(method, dim)
         if method in ("lsq", "mado", "pycompadre"):
-            # lsq and mado on the same cloud and radius share one neighbour search
-            nb_key = ("nb", re)
+            # lsq and mado on the same cloud and radius (or k) share one neighbour search
+            k = case["k"]
+            nb_key = ("nb", re) if k == 0 else ("nb_k", k)
             t_nb = 0.0
             if nb_key not in cache:
                 t0 = time.perf_counter()
-                nb = find_neighbors(pts, radius=re)
+                nb = find_neighbors(pts, radius=re) if k == 0 else find_neighbors(pts, k=k)
                 t_nb = time.perf_counter() - t0
                 cache[nb_key] = nb
-                cache[("nb_seconds", re)] = t_nb
-            search = cache[("nb_seconds", re)]  # what the search cost whoever paid it
+                cache[("nb_seconds",) + nb_key] = t_nb
+            search = cache[("nb_seconds",) + nb_key]  # what the search cost whoever paid it
             if method == "pycompadre":
                 # the peer on the same points, order, weight and neighbour lists as lsq
-                op = peers.gmls_operator(pts, targets, case["order"], re, cache[nb_key])
+                op = peers.gmls_operator(pts, targets, case["order"], cache[nb_key].radius, cache[nb_key])
                 op.timings["neighbors"] += t_nb
                 op.timings["search"] = search
                 return op
             op = fit(pts, targets, case["order"], "value" if method == "lsq" else "value+gradient",
-                     radius=re, weight=case["weight"], fallback=case["fallback"], solver=case["solver"],
+                     weight=case["weight"], fallback=case["fallback"], solver=case["solver"],
                      neighborhood=cache[nb_key], method=method)
             op.timings["search"] = search + op.timings["neighbors"]  # own re-queries included
             op.timings["neighbors"] += t_nb  # plus any re-queries of enlarged points inside fit
