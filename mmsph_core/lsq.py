@@ -783,7 +783,7 @@ def _kernels():
                         for w in range(W):
                             H[k, i, w] -= acc[w] * H[j, i, w]
             for w in range(W):
-                ok[w] = (mm >= M) and (w < nw)
+                ok[w] = w < nw
             for i in range(M):
                 for w in range(W):
                     dgi = H[i, i, w]
@@ -1018,13 +1018,14 @@ def fit(points: np.ndarray, targets, order: int, sampling: str = "value", radius
     rounds = []  # (neighbourhood, targets) of every pass
     try:
         while True:
-            if isinstance(cur, KNearest):
-                blocks = [pending[a:a + chunk] for a in range(0, len(pending), chunk)]
+            if isinstance(cur, KNearest):  # counts are known only after the search: blocks in order
+                cnt = None
+                blocks = [np.arange(a, min(a + chunk, len(pending))) for a in range(0, len(pending), chunk)]
             else:
                 cnt = cur.counts()
                 blocks = _chunks(cnt, chunk)
 
-            def job(sel, cur=cur, pending=pending):
+            def job(sel, cur=cur, cnt=cnt, pending=pending):
                 ts = time.perf_counter()
                 if isinstance(cur, KNearest):
                     sub = cur.lists(pending[sel])
