@@ -578,6 +578,15 @@ def _kernels():
     jit = numba.njit(nogil=True, cache=True, fastmath={"reassoc", "contract", "nsz", "arcp"})
 
     @jit
+    def monomials(offs, e, inv_r, sw_e, parent, axis, inv_power, s, mono):
+        # √w · s^α/α! of neighbour entry e (s = offset / re), every α up to the order
+        for k in range(offs.shape[1]):
+            s[k] = offs[e, k] * inv_r
+        mono[0] = sw_e
+        for r in range(1, parent.shape[0]):
+            mono[r] = mono[parent[r]] * (s[axis[r]] * inv_power[r])
+
+    @jit
     def design(offs, starts, counts, inv_r, sw, parent, axis, inv_power, first, gmap, kmax, Bt):
         nc = counts.shape[0]
         d = offs.shape[1]
@@ -588,11 +597,7 @@ def _kernels():
         for c in range(nc):
             for q in range(counts[c]):
                 e = starts[c] + q
-                for k in range(d):
-                    s[k] = offs[e, k] * inv_r[c]
-                mono[0] = sw[e]
-                for r in range(1, n_full):
-                    mono[r] = mono[parent[r]] * (s[axis[r]] * inv_power[r])
+                monomials(offs, e, inv_r[c], sw[e], parent, axis, inv_power, s, mono)
                 for i in range(M):
                     Bt[c, i, q] = mono[first + i]
                 for g in range(gmap.shape[0]):
@@ -738,11 +743,7 @@ def _kernels():
                 c = g0 + w
                 for q in range(counts[c]):
                     e = starts[c] + q
-                    for k in range(d):
-                        s[k] = offs[e, k] * inv_r[c]
-                    mono[0] = sw[e]
-                    for r in range(1, n_full):
-                        mono[r] = mono[parent[r]] * (s[axis[r]] * inv_power[r])
+                    monomials(offs, e, inv_r[c], sw[e], parent, axis, inv_power, s, mono)
                     for i in range(M):
                         H[i, q, w] = mono[first + i]
                     for g in range(gmap.shape[0]):
