@@ -4,15 +4,26 @@ For each ``<tables>/<name>.csv`` the spec is found from the table header, its sh
 compared with the recorded one, and the cases are recomputed with
 :func:`pipeline.runner.run_case` (in memory; nothing is written). By default only the
 *fast subset* is recomputed: the cases for which the scene's ``is_fast(case)`` is true
-(e.g. ``n <= 80`` for the derivatives scene); ``all_cases=True`` recomputes every row.
+(e.g. ``n <= 80`` for the derivatives scene) and, in a table without any fast case, its
+cheapest case by the scene's ``cost(case)`` estimate, so that every table is guarded by
+at least one recomputed row; ``all_cases=True`` recomputes every row.
+
+Outcome per table: ``OK`` (rows recomputed, all equal within tolerance), ``FAILED`` (a
+difference, or the table cannot be checked: spec missing or changed, malformed file) or
+``NOT VERIFIED`` (nothing was recomputed, e.g. every row needs an optional package this
+machine lacks): a check that compared nothing is not a pass, and ``mmx check`` exits 1.
 
 Comparison: integer and boolean values and text exactly; other numbers with
-``|new - stored| <= atol + rtol * |stored|`` using the scene's ``rtol``/``atol``
-(default rtol = 1e-6, atol = 0); NaN equals NaN. Timing columns are never compared.
+``|new - stored| <= atol + rtol * |stored|`` using the tolerance the scene gives for that
+stored row (:meth:`pipeline.scene.Scene.tolerance`: the scene's ``rtol``/``atol``, default
+rtol = 1e-6, atol = 0, widened by the derivatives scene where the row's recorded
+condition number says rounding alone can move its errors further); NaN equals NaN.
+Timing columns are never compared.
 """
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -51,6 +62,10 @@ class TableCheck:
         spec: the spec path used ("" if not found).
         rtol, atol: tolerance used.
         n_rows, n_checked: rows in the table / rows recomputed.
+        subset: ``"all"``, ``"fast"`` or ``"cheapest"`` (no fast row: the cheapest one).
+        seconds: wall time of the recomputation.
+        widened: rows compared with a tolerance wider than the scene's (label: rtol).
+        skipped: rows this machine cannot recompute (an optional package missing), with why.
         ignored: timing columns not compared.
         problems: reasons the table could not be checked at all (spec missing/changed...).
         mismatches: value differences.
@@ -63,13 +78,28 @@ class TableCheck:
     n_rows: int = 0
     n_checked: int = 0
     subset: str = "fast"
+    seconds: float = 0.0
+    widened: dict[str, float] = field(default_factory=dict)
+    skipped: list[str] = field(default_factory=list)
     ignored: list[str] = field(default_factory=list)
     problems: list[str] = field(default_factory=list)
     mismatches: list[Mismatch] = field(default_factory=list)
 
     @property
+    def verified(self) -> bool:
+        """Whether at least one row was recomputed."""
+        return self.n_checked > 0
+
+    @property
+    def status(self) -> str:
+        """``OK``, ``FAILED`` or ``NOT VERIFIED`` (see the module docstring)."""
+        if self.problems or self.mismatches:
+            return "FAILED"
+        return "OK" if self.verified else "NOT VERIFIED"
+
+    @property
     def ok(self) -> bool:
-        return not self.problems and not self.mismatches
+        return self.status == "OK"
 
 
 @dataclass
@@ -123,10 +153,39 @@ def _compare(stored: str, value: object, rtol: float, atol: float) -> str | None
     return f"relative difference {rel:.3g} > rtol"
 
 
+def _unavailable(scene, case) -> str | None:
+    """Why ``case`` cannot run on this machine (an optional package missing), or None."""
+    for key, value in case.params.items():
+        why = scene.unavailable_value(key, value)
+        if why:
+            return why
+    return None
+
+
+def _selected(scene, cases, all_cases: bool) -> tuple[set[str], str]:
+    """Ids of the cases to recompute (among those this machine can run) and the subset's name."""
+    cases = [c for c in cases if _unavailable(scene, c) is None]
+    if all_cases:
+        return {c.id for c in cases}, "all"
+    fast = {c.id for c in cases if scene.is_fast(dict(c.params))}
+    if fast or not cases:
+        return fast, "fast"
+    cheapest = min(cases, key=lambda c: scene.cost(dict(c.params)))
+    return {cheapest.id}, "cheapest"
+
+
 def check_table(path: str | Path, all_cases: bool = False) -> TableCheck:
     """Recompute and compare one table (see module docstring)."""
     path = Path(path)
+    t_start = time.perf_counter()
     res = TableCheck(path, subset="all" if all_cases else "fast")
+    try:
+        return _check_table(path, all_cases, res)
+    finally:
+        res.seconds = time.perf_counter() - t_start
+
+
+def _check_table(path: Path, all_cases: bool, res: TableCheck) -> TableCheck:
     try:
         table = read_table(path)
     except TableError as e:
@@ -161,7 +220,9 @@ def check_table(path: str | Path, all_cases: bool = False) -> TableCheck:
                    if c in table.timing or ((m := scene.meta(c.partition("@")[0])) is not None and m.timing)]
     rows = {tuple(r[: len(keys)]): r for r in table.rows}
     seen = set()
-    for case in spec.iter_cases():
+    cases = spec.cases()
+    chosen, res.subset = _selected(scene, cases, all_cases)
+    for case in cases:
         label = ", ".join(f"{k}={fmt_value(v)}" for k, v in case.coords.items()) or "(single case)"
         key = tuple(fmt_value(case.coords[k]) for k in keys)
         seen.add(key)
@@ -169,19 +230,25 @@ def check_table(path: str | Path, all_cases: bool = False) -> TableCheck:
         if row is None:
             res.mismatches.append(Mismatch(label, "(row)", "missing", "expected"))
             continue
-        if not (all_cases or scene.is_fast(dict(case.params))):
+        if case.id not in chosen:
+            why = _unavailable(scene, case)
+            if why:
+                res.skipped.append(f"{label}: {why}")
             continue
         ds = run_case(spec.scene, case.params)
         res.n_checked += 1
         values = flat_values(ds)
         scalars = set(values)
+        rtol, atol = scene.tolerance(dict(zip(value_cols, row[len(keys):])))
+        if (rtol, atol) != (res.rtol, res.atol):
+            res.widened[label] = rtol
         for col, stored in zip(value_cols, row[len(keys):]):
             if col in res.ignored:
                 continue
             if col not in scalars:
                 res.mismatches.append(Mismatch(label, col, stored, "(not produced)"))
                 continue
-            why = _compare(stored, values[col], res.rtol, res.atol)
+            why = _compare(stored, values[col], rtol, atol)
             if why:
                 res.mismatches.append(Mismatch(label, col, stored, fmt_value(values[col]),
                                                why))
@@ -196,13 +263,23 @@ def check_table(path: str | Path, all_cases: bool = False) -> TableCheck:
 
 
 def check_tables(tables_dir: str | Path | None = None, all_cases: bool = False,
-                 progress=None) -> CheckReport:
-    """Check every ``*.csv`` table in ``tables_dir`` (default ``results/tables``)."""
+                 progress=None, names: list[str] | None = None) -> CheckReport:
+    """Check every ``*.csv`` table in ``tables_dir`` (default ``results/tables``), or only
+    the tables ``names`` (table names such as ``fig1a``; an unknown name is a
+    :class:`TableError` listing the tables there)."""
     folder = Path(tables_dir) if tables_dir is not None else DEFAULT_TABLES
     if not folder.is_dir():
         raise TableError(f"tables folder {folder} does not exist")
+    paths = sorted(folder.glob("*.csv"))
+    if names:
+        have = {p.stem: p for p in paths}
+        unknown = [n for n in names if Path(n).stem not in have]
+        if unknown:
+            raise TableError(f"no table {', '.join(map(repr, unknown))} in {folder}; tables there: "
+                             f"{', '.join(sorted(have)) or 'none'}")
+        paths = [have[Path(n).stem] for n in dict.fromkeys(names)]
     out = []
-    for p in sorted(folder.glob("*.csv")):
+    for p in paths:
         if progress:
             progress(p)
         out.append(check_table(p, all_cases=all_cases))
@@ -214,13 +291,21 @@ def format_report(report: CheckReport, max_lines: int = 50) -> str:
     if not report.tables:
         return "no tables to check"
     lines = []
+    which_text = {"all": "all rows", "fast": "fast subset; --all for every row",
+                  "cheapest": "no fast row, so the cheapest one; --all for every row"}
     for t in report.tables:
-        status = "OK" if t.ok else "FAILED"
         tol = f"rtol = {t.rtol:g}, atol = {t.atol:g}" if t.spec else ""
-        which = "all rows" if t.subset == "all" else "fast subset; --all for every row"
-        lines.append(f"{status}: {t.path}: recomputed {t.n_checked} of {t.n_rows} rows "
-                     f"({which}){', ' + tol if tol else ''}"
+        lines.append(f"{t.status}: {t.path}: recomputed {t.n_checked} of {t.n_rows} rows "
+                     f"({which_text[t.subset]}) in {t.seconds:.1f} s{', ' + tol if tol else ''}"
                      f"{'; timing columns not compared: ' + ', '.join(t.ignored) if t.ignored else ''}")
+        if t.widened:
+            lines.append(f"  rows compared with a tolerance widened by their condition number: "
+                         + "; ".join(f"{k}: rtol = {v:.2g}" for k, v in t.widened.items()))
+        if t.skipped:
+            lines.append(f"  {len(t.skipped)} row(s) not recomputable here: {t.skipped[0]}"
+                         + (" ..." if len(t.skipped) > 1 else ""))
+        if t.status == "NOT VERIFIED" and t.spec:
+            lines.append("  ! no row was recomputed, so nothing was compared")
         for p in t.problems:
             lines.append(f"  ! {p}")
         for m in t.mismatches[:max_lines]:

@@ -215,6 +215,9 @@ def plot_cmd(
 
 @app.command("check")
 def check_cmd(
+    names: Optional[list[str]] = typer.Argument(
+        None, metavar="[TABLE]...", show_default=False,
+        help="Check only these tables (names such as fig1a) [default: every table]."),
     tables: Optional[Path] = typer.Option(None, "--tables",
                                           help="Tables folder [default: results/tables]."),
     all_cases: bool = typer.Option(False, "--all",
@@ -223,15 +226,18 @@ def check_cmd(
     """Recompute the stored tables' cases and compare with the stored values.
 
     By default only the fast subset is recomputed: the cases the scene declares cheap
-    (Scene.is_fast, e.g. n <= 80 for the derivatives scene); --all recomputes every row.
-    Numbers are compared with the scene's relative tolerance (printed; default
-    rtol = 1e-6), integers and text exactly; timing columns are never compared. Exit
-    code 1 and a diff on any mismatch.
+    (Scene.is_fast, e.g. n <= 80 for the derivatives scene) or, in a table without one,
+    its cheapest case, so every table is guarded; --all recomputes every row. Numbers
+    are compared with the scene's relative tolerance (printed; default rtol = 1e-6,
+    widened for rows whose recorded condition number says rounding alone can move them
+    further), integers and text exactly; timing columns are never compared. Each table
+    is OK, FAILED or NOT VERIFIED (nothing recomputed). Exit code 1 and a diff unless
+    every table is OK.
     """
     from pipeline.check import check_tables, format_report
 
     try:
-        report = check_tables(tables, all_cases=all_cases,
+        report = check_tables(tables, all_cases=all_cases, names=names,
                               progress=lambda p: typer.echo(f"checking {p} ...", err=True))
     except USER_ERRORS as e:
         _fail(e)

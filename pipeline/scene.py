@@ -253,6 +253,19 @@ class Scene:
         """Whether ``mmx check`` recomputes this case by default (the CI subset)."""
         return True
 
+    def cost(self, case: dict[str, Any]) -> float:
+        """A rough estimate of the case's run time (any unit, only compared between the
+        cases of one table): ``mmx check`` recomputes the cheapest case of a table that
+        has no fast case, so that every table is guarded by at least one row."""
+        return 1.0
+
+    def tolerance(self, row: dict[str, str]) -> tuple[float, float]:
+        """``(rtol, atol)`` with which ``mmx check`` compares a stored row (``{column:
+        stored text}``). Default: the scene's :attr:`rtol` and :attr:`atol` for every row; a
+        scene may widen it for rows whose own recorded diagnostics (a condition number,
+        say) bound how far rounding alone can move them."""
+        return self.rtol, self.atol
+
     def expected_order(self, case: dict[str, Any], variable: str) -> float | None:
         """Theoretical convergence order of ``variable`` in the spacing (for reference
         slopes in plots), or None if unknown."""

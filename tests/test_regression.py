@@ -1,9 +1,11 @@
 """CI regression: recompute the fast subset of every stored error table and compare.
 
 The tables in ``results/tables`` are written by ``mmx sweep --table`` (never by hand);
-this is ``mmx check`` run as a test: every fast case is recomputed in-process and each
-non-timing column compared with the scene's stated tolerance (derivatives: rtol 1e-6;
-convection: rtol 1e-5).
+this is ``mmx check`` run as a test: every fast case (or, in a table without one, its
+cheapest case) is recomputed in-process and each non-timing column compared with the
+scene's stated tolerance (derivatives: rtol 1e-6, widened per row by its recorded
+condition number; convection and stability: rtol 1e-5). A table of which nothing was
+recomputed fails (NOT VERIFIED): a check that compared nothing is no guard.
 """
 from __future__ import annotations
 
@@ -22,5 +24,5 @@ TABLES = sorted((ROOT / "results" / "tables").glob("*.csv"))
 def test_stored_table_has_not_drifted(table, monkeypatch):
     monkeypatch.chdir(ROOT)  # spec paths in the table headers are relative to the checkout
     res = check_table(table)
-    assert res.n_checked > 0 or res.mismatches == [], format_report(CheckReport([res]))
-    assert res.ok, format_report(CheckReport([res]))
+    assert res.n_checked > 0, format_report(CheckReport([res]))
+    assert res.status == "OK", format_report(CheckReport([res]))

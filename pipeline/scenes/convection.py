@@ -180,6 +180,13 @@ class Convection(Scene):
     def is_fast(self, case):
         return case["n"] <= 16 and max(case["output_times"]) <= 0.05
 
+    # seconds per particle and time step, roughly, from the long runs (n = 32, 20,000 steps)
+    _STEP_COST = {"fd": 1e-7, "ido": 1e-6, "lsq": 2e-6, "mado": 4e-6, "sph": 1e-6}
+
+    def cost(self, case):
+        steps = max(case["output_times"]) / case["dt"]
+        return case["n"] ** 2 * steps * self._STEP_COST.get(case["method"], 4e-6)
+
     def expected_order(self, case, variable):
         return None
 

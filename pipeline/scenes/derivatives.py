@@ -203,6 +203,32 @@ class Derivatives(Scene):
     def is_fast(self, case):
         return case["n"] ** case["dim"] <= 80 * 80
 
+    def cost(self, case):
+        return float(case["n"] ** case["dim"])
+
+    #: rows whose worst point has condition number κ₂ may move by up to this many units of
+    #: u·κ₂ (u = 2**-53) between code paths and machines (see :meth:`tolerance`)
+    COND_TOLERANCE_FACTOR = 100.0
+
+    def tolerance(self, row):
+        """``rtol = max(1e-6, COND_TOLERANCE_FACTOR · u · max_cond)`` for a stored row.
+
+        An error sum dominated by a few ill-conditioned points (lsq's enlarged boundary
+        points at n = 320, κ₂ up to 1e10) moves with the rounding of those points'
+        stencils, which the QR solve bounds by about u·κ₂ relative; the order of the
+        floating-point operations differs between the compiled kernels, the LAPACK path
+        and CPUs with other vector widths. The factor was measured: across those code paths
+        the relative spread of every err_* value of fig1a, fig1b and methods stayed below
+        that bound (README, "Stored tables and their tolerances").
+        """
+        try:
+            cond = float(row.get("max_cond", "nan"))
+        except ValueError:
+            cond = float("nan")
+        if not np.isfinite(cond):
+            return self.rtol, self.atol
+        return max(self.rtol, self.COND_TOLERANCE_FACTOR * 2.0**-53 * cond), self.atol
+
     def expected_order(self, case, variable):
         m, p = case["method"], case["order"]
         if not variable.startswith("err_"):

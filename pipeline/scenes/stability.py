@@ -167,6 +167,9 @@ class Stability(Scene):
         hyperviscosity sweeps (their failing cases included)."""
         return case["n"] <= 20 and case["h"] in (0.5, 1.0, 1.3) and case["hyperviscosity"] in (0.0, 1.0)
 
+    def cost(self, case):
+        return float(case["n"] ** 2)
+
     def warnings(self, spec):
         out = []
         for m in spec.values("method"):

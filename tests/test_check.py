@@ -1,0 +1,103 @@
+"""`mmx check`: every table guarded, NOT VERIFIED when nothing was compared, row tolerances.
+
+On the toy scene of conftest.py (err_u = b a^-2 or b a^-3, is_fast: a <= 4).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from conftest import TOY_SPEC, logged_cases
+from pipeline.check import _compare, check_table
+from pipeline.cli import app
+from pipeline.scenes import SCENES
+
+runner = CliRunner()
+
+
+def mmx(*args):
+    return runner.invoke(app, [str(a) for a in args])
+
+
+def _table(tmp_path: Path, monkeypatch, text: str = TOY_SPEC) -> Path:
+    monkeypatch.chdir(tmp_path)
+    spec = tmp_path / "toy.toml"
+    spec.write_text(text)
+    res = mmx("sweep", spec, "--out", tmp_path / "run", "--table", "--tables", tmp_path / "tables")
+    assert res.exit_code == 0, res.output
+    return tmp_path / "tables" / "toyrun.csv"
+
+
+SLOW_ONLY = TOY_SPEC.replace("a = [1, 2, 4, 8]", "a = [16, 8, 32]")
+
+
+def test_table_without_a_fast_row_recomputes_its_cheapest_row(tmp_path, monkeypatch, toy_log):
+    table = _table(tmp_path, monkeypatch, SLOW_ONLY)
+    toy_log.unlink()
+    monkeypatch.setattr(type(SCENES["toy"]), "cost", lambda self, case: case["a"] * (2 if case["method"] == "times" else 1),
+                        raising=False)
+    res = mmx("check", "--tables", table.parent)
+    assert res.exit_code == 0, res.output
+    assert "OK:" in res.output and "recomputed 1 of 6 rows (no fast row, so the cheapest one" in res.output
+    assert [(c["method"], c["a"]) for c in logged_cases(toy_log)] == [("plus", 8)]
+
+
+def test_a_table_with_nothing_recomputed_is_not_verified_and_fails(tmp_path, monkeypatch):
+    table = _table(tmp_path, monkeypatch)
+    # every method needs a package this machine lacks: no row can be recomputed
+    monkeypatch.setattr(type(SCENES["toy"]), "unavailable_value",
+                        lambda self, key, value: "toypkg is not installed" if key == "method" else None,
+                        raising=False)
+    res = check_table(table)
+    assert res.n_checked == 0 and res.status == "NOT VERIFIED" and not res.ok
+    assert res.skipped and "toypkg is not installed" in res.skipped[0]
+    out = mmx("check", "--tables", table.parent)
+    assert out.exit_code == 1, out.output
+    assert "NOT VERIFIED:" in out.output and "OK:" not in out.output
+    assert "nothing was compared" in out.output
+
+
+def test_check_names_select_tables_and_unknown_names_exit_2(tmp_path, monkeypatch, toy_log):
+    table = _table(tmp_path, monkeypatch)
+    res = mmx("check", "toyrun", "--tables", table.parent)
+    assert res.exit_code == 0 and "recomputed 6 of 8 rows" in res.output, res.output
+    res = mmx("check", "fig9", "--tables", table.parent)
+    assert res.exit_code == 2 and "no table 'fig9'" in res.output and "toyrun" in res.output
+
+
+def test_row_tolerance_of_the_scene_is_used(tmp_path, monkeypatch):
+    table = _table(tmp_path, monkeypatch)
+    text = table.read_text()
+    table.write_text(text.replace("plus,2,0.125,", "plus,2,0.12501,"))  # 8e-5 relative
+    assert not check_table(table).ok
+    # a scene that says this row may move by 1e-3 (e.g. from its recorded conditioning)
+    monkeypatch.setattr(type(SCENES["toy"]), "tolerance",
+                        lambda self, row: (1e-3, 0.0) if row["err_u"] == "0.12501" else (self.rtol, self.atol),
+                        raising=False)
+    res = check_table(table)
+    assert res.ok, res.mismatches
+    assert list(res.widened.values()) == [1e-3]
+
+
+@pytest.mark.parametrize("name, rtol", [("derivatives", 1e-6), ("convection", 1e-5), ("stability", 1e-5)])
+def test_scene_tolerances_are_pinned(name, rtol):
+    """The tolerances of the stored tables: derivatives errors are deterministic to about
+    1e-13 except in rows with ill-conditioned points (widened per row, see
+    Derivatives.tolerance); convection and stability carry GMRES (relative residual 1e-9)
+    and ARPACK over many steps. Loosening them would let real drift pass."""
+    scene = SCENES[name]
+    assert scene.rtol == rtol and scene.atol == 0.0
+    assert _compare(repr(1.0), 1.0 + 0.5 * rtol, scene.rtol, scene.atol) is None
+    assert _compare(repr(1.0), 1.0 + 2.0 * rtol, scene.rtol, scene.atol) is not None
+
+
+def test_derivatives_tolerance_follows_the_recorded_condition_number():
+    scene = SCENES["derivatives"]
+    assert scene.tolerance({"max_cond": "12.0"}) == (scene.rtol, scene.atol)
+    assert scene.tolerance({"max_cond": "nan"}) == (scene.rtol, scene.atol)
+    assert scene.tolerance({}) == (scene.rtol, scene.atol)
+    wide = scene.tolerance({"max_cond": "1e10"})[0]
+    assert scene.rtol < wide <= 1e-3
+    assert scene.tolerance({"max_cond": "1e9"})[0] == pytest.approx(wide / 10)
