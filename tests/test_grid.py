@@ -2,13 +2,14 @@
 from __future__ import annotations
 
 import itertools
+from fractions import Fraction
 from math import factorial
 
 import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from mmsph_core.grid import WALLS, _hermite_weights, fd_operators, fd_weights, ido_operators
+from mmsph_core.grid import WALLS, fd_operators, fd_weights, ido_operators
 from mmsph_core.points import lattice
 
 AX = "xyz"
@@ -267,19 +268,82 @@ def test_fd_mirror_wrong_wall_value_fails():
 # --------------------------------------------------------------------------------------
 # IDO: the printed formulas, eqs 19-20
 # --------------------------------------------------------------------------------------
-def test_ido_hermite_derivation_gives_eq19_with_2dx_and_eq20():
-    # Numerical derivation: quintic Hermite through -1, 0, 1 (values and slopes).
-    wf, wg = _hermite_weights(0.0, [-1, 0, 1], 2)
-    np.testing.assert_allclose(wf, [2, -4, 2], atol=1e-12)
-    np.testing.assert_allclose(wg, [0.5, 0, -0.5], atol=1e-12)   # -(g+ - g-)/(2 dx)
-    wf, wg = _hermite_weights(0.0, [-1, 0, 1], 3)
-    np.testing.assert_allclose(wf, [-7.5, 0, 7.5], atol=1e-12)
-    np.testing.assert_allclose(wg, [-1.5, -12, -1.5], atol=1e-12)
-    # The slope term with 1/dx (as in the PAPER.md restatement) fails on f = x^2:
-    f, g = np.array([1.0, 0.0, 1.0]), np.array([-2.0, 0.0, 2.0])
-    printed = 2 * (f[2] - 2 * f[1] + f[0]) - (g[2] - g[0])
-    derived = 2 * (f[2] - 2 * f[1] + f[0]) - (g[2] - g[0]) / 2
-    assert printed == 0.0 and derived == 2.0
+def _solve_exact(A, b):
+    """Gauss-Jordan elimination in exact rational arithmetic (A square, nonsingular)."""
+    n = len(A)
+    M = [[Fraction(v) for v in row] + [Fraction(bi)] for row, bi in zip(A, b)]
+    for c in range(n):
+        p = next(r for r in range(c, n) if M[r][c] != 0)
+        M[c], M[p] = M[p], M[c]
+        M[c] = [v / M[c][c] for v in M[c]]
+        for r in range(n):
+            if r != c and M[r][c] != 0:
+                M[r] = [a - M[r][c] * b for a, b in zip(M[r], M[c])]
+    return [M[r][n] for r in range(n)]
+
+
+def ido_weights_from_taylor(m):
+    """Weights of f^(m)_i, m = 2 or 3, over (f_{i-1}, f_i, f_{i+1}) and (fx_{i-1}, fx_i,
+    fx_{i+1}), Δx = 1, derived from the paper's Taylor series (eqs 17-18) truncated after
+    the 5th derivative: the four equations
+
+        f_{i±1} − f_i ∓ fx_i = Σ_{k=2..5} (±1)^k a_k / k!        (17)
+        fx_{i±1} − fx_i      = Σ_{k=2..5} (±1)^(k−1) a_k / (k−1)! (18)
+
+    for the unknowns a_2..a_5 are solved exactly, for each unit datum in turn."""
+    rows = []
+    for sgn in (1, -1):  # eq 17 at i+1, i-1
+        rows.append([Fraction(sgn**k, factorial(k)) for k in range(2, 6)])
+    for sgn in (1, -1):  # eq 18 at i+1, i-1
+        rows.append([Fraction(sgn ** (k - 1), factorial(k - 1)) for k in range(2, 6)])
+    wf, wg = [], []
+    # data: f_{i-1}, f_i, f_{i+1}, fx_{i-1}, fx_i, fx_{i+1} -> right-hand sides of the four equations
+    unit_rhs = {
+        ("f", -1): [0, 1, 0, 0], ("f", 0): [-1, -1, 0, 0], ("f", 1): [1, 0, 0, 0],
+        ("g", -1): [0, 0, 0, 1], ("g", 0): [-1, 1, -1, -1], ("g", 1): [0, 0, 1, 0],
+    }
+    for (kind, j), rhs in unit_rhs.items():
+        a = _solve_exact(rows, rhs)[m - 2]
+        (wf if kind == "f" else wg).append(a)
+    return wf, wg
+
+
+def test_ido_operator_rows_are_eq19_and_eq20_derived_from_the_taylor_series():
+    """The interior rows of the operators ido_operators really builds, against the
+    coefficients derived here from eqs 17-18 (not from the library's Hermite solver):
+
+        f_xx,i  = 2 (f_{i+1} − 2 f_i + f_{i−1})/Δx² − (fx_{i+1} − fx_{i−1})/(2 Δx)   (19, corrected)
+        f_xxx,i = (15/2)(f_{i+1} − f_{i−1})/Δx³ − (3/2)(fx_{i+1} + 8 fx_i + fx_{i−1})/Δx²   (20)
+    """
+    wf2, wg2 = ido_weights_from_taylor(2)
+    assert wf2 == [2, -4, 2] and wg2 == [Fraction(1, 2), 0, Fraction(-1, 2)]  # 1/(2Δx), not 1/Δx
+    wf3, wg3 = ido_weights_from_taylor(3)
+    assert wf3 == [Fraction(-15, 2), 0, Fraction(15, 2)] and wg3 == [Fraction(-3, 2), -12, Fraction(-3, 2)]
+
+    n, lo, hi = 11, -0.5, 1.7
+    dx = (hi - lo) / n
+    for closure in ("mirror", "one-sided"):
+        ops = ido_operators(n, 1, ["fxx", "fxxx"], closure=closure,
+                            parity={"x-": "even", "x+": ("odd", 0.4)}, lo=lo, hi=hi)
+        for t, (wf, wg), m in (("fxx", (wf2, wg2), 2), ("fxxx", (wf3, wg3), 3)):
+            A, c = ops[t]
+            A = A.toarray()
+            for i in (1, n // 2, n - 2):
+                want = np.zeros(2 * n)
+                want[i - 1:i + 2] = np.array(wf, float) / dx**m
+                want[n + i - 1:n + i + 2] = np.array(wg, float) / dx ** (m - 1)
+                np.testing.assert_allclose(A[i], want, rtol=1e-13, atol=1e-10 / dx**m, err_msg=(t, closure, i))
+                assert c[i] == 0.0
+
+    # what the misprinted slope term 1/Δx would give: on f = x² (f_xx = 2) the operator
+    # gives 2, the printed formula 0
+    x = lattice(n, 1, lo, hi)[:, 0]
+    A, c = ido_operators(n, 1, ["fxx"], closure="one-sided", lo=lo, hi=hi)["fxx"]
+    got = A @ np.concatenate([x**2, 2 * x]) + c
+    np.testing.assert_allclose(got, 2.0, rtol=1e-12)
+    i = n // 2
+    printed = 2 * (x[i + 1] ** 2 - 2 * x[i] ** 2 + x[i - 1] ** 2) / dx**2 - (2 * x[i + 1] - 2 * x[i - 1]) / dx
+    assert abs(printed) < 1e-10
 
 
 @pytest.mark.parametrize("closure", ["mirror", "one-sided"])
