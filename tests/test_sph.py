@@ -1,0 +1,110 @@
+"""Classic SPH operators (mmsph_core.sph) against eqs 34-36 evaluated by brute force.
+
+test_core.py shows that the Brookshaw Laplacian stalls on jittered points and is close
+to 4 for x² + y² on a lattice; neither pins the operators down to the formula. Here:
+
+* on a jittered cloud, every row of f (34), ∇f (35) and ∇²f (36) equals the sums of the
+  paper written out over all pairs, with the M4 kernel of test_weights.py;
+* on a lattice with odd mirror walls, f = sin πx sin πy is an eigenvector of the
+  Brookshaw operator (it acts as a convolution on the odd extension), with the discrete
+  symbol λ = Σ_j 2 ΔV (−W'(r_j)/r_j) (cos πΔx_j cos πΔy_j − 1) computed here over the
+  lattice offsets; λ tends to −2π²(1 + ε), where ε is the lattice error of the kernel's
+  second moment (ε ≈ 0.0105 at h = 1.3 dx), at second order in dx.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mmsph_core import Box, Parity, jitter, lattice
+from mmsph_core.sph import sph_operators
+
+from test_weights import SIGMA, cubic_dphi, cubic_phi
+
+PI = np.pi
+
+
+def W(r, h):  # 2-D M4 kernel and its radial derivative, from the textbook form
+    return SIGMA["cubic"][2] / h**2 * cubic_phi(r / h)
+
+
+def dW(r, h):
+    return SIGMA["cubic"][2] / h**3 * cubic_dphi(r / h)
+
+
+def brute_force(pts, f, h, dV):
+    """Eqs 34-36 at every point, pair by pair."""
+    n = len(pts)
+    out = {"f": np.zeros(n), "fx": np.zeros(n), "fy": np.zeros(n), "lap": np.zeros(n)}
+    for i in range(n):
+        xji = pts - pts[i]  # x_j − x_i
+        r = np.hypot(xji[:, 0], xji[:, 1])
+        nb = np.flatnonzero((r < 2 * h) & (np.arange(n) != i))
+        rj, x = r[nb], xji[nb]
+        gradW = (dW(rj, h) / rj)[:, None] * (-x)  # ∇_i W_ij = W'(r) (x_i − x_j)/r
+        out["f"][i] = dV * (np.sum(f[nb] * W(rj, h)) + f[i] * W(0.0, h))  # (34), j = i included
+        out["fx"][i] = dV * np.sum(f[nb] * gradW[:, 0])  # (35)
+        out["fy"][i] = dV * np.sum(f[nb] * gradW[:, 1])
+        out["lap"][i] = 2 * dV * np.sum((f[nb] - f[i]) * np.einsum("jk,jk->j", x, gradW) / rj**2)  # (36)
+    return out
+
+
+def test_sph_rows_equal_eqs_34_to_36_on_a_jittered_cloud():
+    n = 16
+    dx = 1.0 / n
+    pts = jitter(lattice(n, 2), 0.3, dx, np.random.default_rng(5))
+    x, y = pts.T
+    f = np.exp(x) * np.sin(2 * y) + np.cos(3 * x * y)
+    h = 1.3 * dx
+    op = sph_operators(pts, ["f", "fx", "fy", "lap"], h=h, kernel="cubic")
+    want = brute_force(pts, f, h, dV=dx * dx)
+    for t in ("f", "fx", "fy", "lap"):
+        got = op.apply(t, f)
+        scale = np.abs(want[t]).max()
+        np.testing.assert_allclose(got, want[t], rtol=0, atol=1e-12 * scale, err_msg=t)
+    # the Brookshaw form has positive weights: x_ji·∇_i W_ij = −r W' > 0
+    A = op.matrices["lap"].tocoo()
+    off = A.row != A.col
+    assert np.all(A.data[off] > 0) and np.all(A.diagonal() < 0)
+
+
+def lattice_symbol(n, c):
+    """λ_n for sin πx sin πy on the lattice of spacing 1/n, h = c/n."""
+    dx, h = 1.0 / n, c / n
+    k = np.arange(-int(np.ceil(2 * c)) - 1, int(np.ceil(2 * c)) + 2)
+    X, Y = np.meshgrid(k * dx, k * dx, indexing="ij")
+    X, Y = X.ravel(), Y.ravel()
+    r = np.hypot(X, Y)
+    keep = (r > 0) & (r < 2 * h)
+    X, Y, r = X[keep], Y[keep], r[keep]
+    return float(np.sum(2 * dx * dx * (-dW(r, h) / r) * (np.cos(PI * X) * np.cos(PI * Y) - 1)))
+
+
+def second_moment_error(c):
+    """ε: lattice sum of the Brookshaw operator on |x|² over its continuum value 2d = 4."""
+    k = np.arange(-int(np.ceil(2 * c)) - 1, int(np.ceil(2 * c)) + 2)
+    X, Y = np.meshgrid(k, k, indexing="ij")
+    r = np.hypot(X.ravel(), Y.ravel()).astype(float)
+    r = r[(r > 0) & (r < 2 * c)]
+    return float(np.sum(2 * (-dW(r, c) / r) * r * r)) / 4 - 1
+
+
+@pytest.mark.parametrize("c", [1.3, 2.0])
+def test_brookshaw_on_a_lattice_is_the_discrete_symbol_and_converges(c):
+    odd = Parity({w: ("odd", 0.0) for w in ("x-", "x+", "y-", "y+")})
+    eps = second_moment_error(c)
+    assert 0 < abs(eps) < 0.02
+    dev = []
+    for n in (20, 40, 80):
+        pts = lattice(n, 2)
+        x, y = pts.T
+        f = np.sin(PI * x) * np.sin(PI * y)
+        op = sph_operators(pts, ["lap"], h=c / n, box=Box.unit(2), parity=odd)
+        lam = lattice_symbol(n, c)
+        # every point, walls included (the odd images make the operator a convolution)
+        np.testing.assert_allclose(op.apply("lap", f), lam * f, rtol=1e-11, atol=1e-11 * abs(lam))
+        dev.append(lam / (-2 * PI**2) - (1 + eps))
+    dev = np.abs(dev)
+    orders = np.log2(dev[:-1] / dev[1:])
+    assert np.all(np.abs(orders - 2) < 0.15), (dev, orders)
+    assert dev[-1] < 1e-3
