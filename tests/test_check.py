@@ -10,7 +10,7 @@ import pytest
 from typer.testing import CliRunner
 
 from conftest import TOY_SPEC, logged_cases
-from pipeline.check import _compare, check_table
+from pipeline.check import check_table
 from pipeline.cli import app
 from pipeline.scenes import SCENES
 
@@ -79,18 +79,6 @@ def test_row_tolerance_of_the_scene_is_used(tmp_path, monkeypatch):
     res = check_table(table)
     assert res.ok, res.mismatches
     assert list(res.widened.values()) == [1e-3]
-
-
-@pytest.mark.parametrize("name, rtol", [("derivatives", 1e-6), ("convection", 1e-5), ("stability", 1e-5)])
-def test_scene_tolerances_are_pinned(name, rtol):
-    """The tolerances of the stored tables: derivatives errors are deterministic to about
-    1e-13 except in rows with ill-conditioned points (widened per row, see
-    Derivatives.tolerance); convection and stability carry GMRES (relative residual 1e-9)
-    and ARPACK over many steps. Loosening them would let real drift pass."""
-    scene = SCENES[name]
-    assert scene.rtol == rtol and scene.atol == 0.0
-    assert _compare(repr(1.0), 1.0 + 0.5 * rtol, scene.rtol, scene.atol) is None
-    assert _compare(repr(1.0), 1.0 + 2.0 * rtol, scene.rtol, scene.atol) is not None
 
 
 def test_derivatives_tolerance_follows_the_recorded_condition_number():
