@@ -21,6 +21,7 @@ from typing import Any
 
 import xarray as xr
 
+from pipeline.accessor import MmxAccessor  # noqa: F401  (registers ds.mmx; re-exported)
 from pipeline.spec import Case, canonical_json, case_hash, case_id
 
 __all__ = ["OutputError", "StoreError", "ensure_writable", "write_atomic", "case_path",
@@ -30,19 +31,6 @@ __all__ = ["OutputError", "StoreError", "ensure_writable", "write_atomic", "case
 TMP_SUFFIX = ".nc.tmp"
 CASE_ATTRS = ("mmx_case_id", "mmx_case_hash", "mmx_case_params", "mmx_scene",
               "mmx_scene_version")
-
-
-@xr.register_dataset_accessor("mmx")
-class MmxAccessor:
-    """``ds.mmx.sel(method="mado", n=80)``: label selection by keyword for any dimension
-    name, including ``method`` (which ``Dataset.sel`` takes as its own fill-method keyword;
-    the plain spelling is ``ds.sel({"method": "mado", "n": 80})``)."""
-
-    def __init__(self, ds: xr.Dataset) -> None:
-        self._ds = ds
-
-    def sel(self, **labels: Any) -> xr.Dataset:
-        return self._ds.sel(labels)
 
 
 class OutputError(Exception):

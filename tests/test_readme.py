@@ -1,0 +1,66 @@
+"""Examples of README.md that must work as written."""
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+from pipeline.runner import run_sweep
+from pipeline.spec import parse_spec
+
+ROOT = Path(__file__).resolve().parent.parent
+
+SMALL_FIG1A = """\
+name = "fig1a"
+scene = "derivatives"
+description = "a small stand-in for experiments/fig1a.toml"
+[sweep]
+method = ["lsq", "mado"]
+n = [10, 80]
+[params]
+targets = ["fxx"]
+"""
+
+
+def _readme_python_example() -> dict[str, str]:
+    """The code spans of the README paragraph on opening a summary in Python."""
+    text = (ROOT / "README.md").read_text()
+    start = text.index("In Python, `xr.open_dataset(")
+    paragraph = text[start:text.index("\n\n", start)]
+    spans = re.findall(r"`([^`]+)`", paragraph)
+    found = {
+        "open": [s for s in spans if s.startswith("xr.open_dataset(")],
+        "sel": [s for s in spans if s.startswith("ds.sel(")],
+        "mmx": [s for s in spans if s.startswith("ds.mmx.sel(")],
+        "import": [s for s in spans if s == "import pipeline"],
+    }
+    assert all(len(v) == 1 for v in found.values()), (found, paragraph)
+    return {k: v[0] for k, v in found.items()}
+
+
+def test_readme_xarray_example_runs_as_written(tmp_path):
+    ex = _readme_python_example()
+    # a real (small) derivatives summary where the README's path points, below tmp_path
+    path = re.fullmatch(r'xr\.open_dataset\("([^"]+)"\)', ex["open"]).group(1)
+    out = tmp_path / Path(path).parent
+    run_sweep(parse_spec(SMALL_FIG1A), out)
+    assert (tmp_path / path).is_file()
+    # a fresh interpreter: in this one the tests have imported pipeline long ago
+    program = "\n".join([
+        "import xarray as xr",
+        f"ds = {ex['open']}",
+        "assert not hasattr(ds, 'mmx')  # the accessor comes from the import below",
+        f"a = {ex['sel']}",
+        ex["import"],
+        f"b = {ex['mmx']}",
+        "import xarray.testing",
+        "xarray.testing.assert_identical(a, b)",
+        "assert a['method'].item() == 'mado' and a['n'].item() == 80, a",
+        "print(float(b['err_fxx']))",
+    ])
+    res = subprocess.run([sys.executable, "-c", program], cwd=tmp_path, capture_output=True,
+                         text=True, timeout=120, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert res.returncode == 0, res.stderr
+    assert 0 < float(res.stdout) < 1e-3
