@@ -122,7 +122,10 @@ class Derivatives(Scene):
         Param("order", int, default=5, check=at_least(1), doc="Taylor order p", units="1"),
         Param("seed", int, default=0, check=at_least(0), doc="random seed of the jitter (and of poly:D)", units="1"),
         Param("dim", int, default=2, check=between(1, 3), doc="space dimension", units="1"),
-        Param("function", str, default="sinsin", check=_check_function, doc="test field: sinsin (eq 37) or poly:D"),
+        Param("function", str, default="sinsin", check=_check_function, doc="test field: \"sinsin\" = prod_k sin(pi x_k) (eq 37), or \"poly:D\" = a polynomial of "
+              "total degree D in x - 0.5 (every monomial up to degree D, normal random coefficients drawn "
+              "from seed, those of degree D at least 0.5 in magnitude) for exactness tests: lsq and mado "
+              "of order >= D reproduce its derivatives to round-off"),
         Param("targets", list, default=["fxx", "lap"], check=_check_targets, sweepable=False, item_type=str,
               doc="derivatives to compute and score"),
         Param("support", float, default=3.0, check=greater_than(0), doc="least-squares support radius re / (h dx)", units="1"),
