@@ -218,10 +218,17 @@ def table_cmd(
 def plot_cmd(
     run: Path = typer.Argument(..., help="Run folder or summary .nc file.", show_default=False,
                               metavar="DIR_OR_FILE"),
-    out: Optional[Path] = typer.Option(None, "--out", "-o",
-                                       help="Figure folder [default: results/figures]."),
+    out: Optional[Path] = typer.Option(
+        None, "--out", "-o",
+        help="Figure folder [default: DIR/figures for a run folder DIR, <folder of the "
+             "file>/figures for a summary file]. The committed figures are rewritten only "
+             "with an explicit --out results/figures."),
 ) -> None:
-    """Regenerate the figures of a run from its NetCDF summary alone (PNG and PDF)."""
+    """Regenerate the figures of a run from its NetCDF summary alone (PNG and PDF).
+
+    By default the figures go next to the run (DIR/figures/), so plotting a scratch run
+    leaves the checkout's results/figures/ untouched.
+    """
     from pipeline.plots import make_figures
 
     try:

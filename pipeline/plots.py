@@ -24,12 +24,14 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import xarray as xr  # noqa: E402
 
-from pipeline.store import StoreError, ensure_writable, open_summary  # noqa: E402
+from pipeline.store import StoreError, ensure_writable, find_summary, open_summary  # noqa: E402
 
 __all__ = ["PLOTS", "register_plot", "make_figures", "observed_order", "convergence_figure", "front_figure",
-           "save_figure", "DEFAULT_FIGURES", "PlotError"]
+           "save_figure", "default_figures_dir", "COMMITTED_FIGURES", "PlotError"]
 
-DEFAULT_FIGURES = Path("results") / "figures"
+COMMITTED_FIGURES = Path("results") / "figures"
+"""The figures committed with the stored results; ``mmx plot DIR --out results/figures``
+rewrites them."""
 PlotFn = Callable[[xr.Dataset, Path, str], list[Path]]
 PLOTS: dict[str, PlotFn] = {}
 
@@ -46,9 +48,17 @@ def register_plot(scene: str) -> Callable[[PlotFn], PlotFn]:
     return deco
 
 
+def default_figures_dir(dir_or_file: str | Path) -> Path:
+    """Where :func:`make_figures` writes by default: next to the run, ``DIR/figures/`` for
+    a run folder ``DIR`` and ``<folder of the file>/figures/`` for a summary file. The
+    committed figures (:data:`COMMITTED_FIGURES`) are rewritten only when asked for."""
+    return find_summary(dir_or_file).parent / "figures"
+
+
 def make_figures(dir_or_file: str | Path, out: str | Path | None = None) -> list[Path]:
     """Draw the figures of a stored summary (run folder or ``.nc`` file) into ``out``
-    (default ``results/figures``); returns the files written."""
+    (default :func:`default_figures_dir`: ``figures/`` next to the summary); returns the
+    files written."""
     import pipeline.scenes  # noqa: F401  (scenes may register plots on import)
 
     ds = open_summary(dir_or_file)
@@ -57,7 +67,7 @@ def make_figures(dir_or_file: str | Path, out: str | Path | None = None) -> list
     if fn is None:
         raise PlotError(f"no figures are registered for scene {scene!r} "
                         f"(registered: {', '.join(sorted(PLOTS)) or 'none'})")
-    folder = ensure_writable(Path(out) if out is not None else DEFAULT_FIGURES)
+    folder = ensure_writable(Path(out) if out is not None else default_figures_dir(dir_or_file))
     return fn(ds, folder, str(ds.attrs.get("title", scene)))
 
 
