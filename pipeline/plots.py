@@ -2,12 +2,16 @@
 
 Plotting dispatches on the summary's ``scene`` attribute through :data:`PLOTS`; a scene
 registers its figure function with ``@register_plot("<scene>")``. A figure function is
-``fn(ds, out_dir, stem) -> list[Path]`` and writes each figure as PNG and PDF.
+``fn(ds, out_dir, stem) -> list[Path]`` and writes each figure as PNG and PDF; the
+built-in ones draw through a function returning ``{file name: Figure}``
+(:func:`derivatives_figure_set`, :func:`pipeline.plots_convection.convection_figure_set`)
+that tests can inspect.
 
 The ``derivatives`` figures are registered here: error vs N (log-log, one line per
-combination of the other swept keys, a reference slope line, and the observed order in
-the legend), error vs h when h is swept with more than one value, and the time-against-
-error front (:func:`front_figure`, build time of the operators) when n is swept.
+combination of the other swept keys, one reference slope line per distinct expected
+order, and the observed order in the legend), error vs h when h is swept with more than
+one value, and the time-against-error front (:func:`front_figure`, build time of the
+operators) when n is swept.
 """
 from __future__ import annotations
 
@@ -27,7 +31,8 @@ import xarray as xr  # noqa: E402
 from pipeline.store import StoreError, ensure_writable, find_summary, open_summary  # noqa: E402
 
 __all__ = ["PLOTS", "register_plot", "make_figures", "observed_order", "convergence_figure", "front_figure",
-           "save_figure", "default_figures_dir", "COMMITTED_FIGURES", "PlotError"]
+           "save_figure", "save_figures", "derivatives_figure_set", "at_roundoff", "order_text",
+           "default_figures_dir", "COMMITTED_FIGURES", "PlotError"]
 
 COMMITTED_FIGURES = Path("results") / "figures"
 """The figures committed with the stored results; ``mmx plot DIR --out results/figures``
@@ -85,14 +90,48 @@ def save_figure(fig: plt.Figure, out_dir: Path, name: str) -> list[Path]:
 def observed_order(x: Sequence[float], err: Sequence[float], last: int = 3) -> float:
     """Observed order ``-s``, where ``s`` is the least-squares slope of ``log err`` against
     ``log x`` over the last ``last`` points with finite positive error (NaN if < 2)."""
-    x = np.asarray(x, dtype=float)
-    e = np.asarray(err, dtype=float)
-    ok = np.isfinite(e) & (e > 0) & np.isfinite(x) & (x > 0)
-    x, e = x[ok][-last:], e[ok][-last:]
+    x, e = _fit_points(x, err, last)
     if len(x) < 2:
         return float("nan")
     slope = np.polyfit(np.log(x), np.log(e), 1)[0]
     return float(-slope)
+
+
+ROUNDOFF = 1e-12
+"""Errors at most this large are round-off: their slope is no order of convergence."""
+ROUNDOFF_FLOOR = 1e-9
+"""Errors that no longer decrease (observed order below 0.5) while this small are taken as
+round-off as well (round-off grows like eps / dx^k for a derivative of order k)."""
+
+
+def _fit_points(x: Sequence[float], err: Sequence[float], last: int) -> tuple[np.ndarray, np.ndarray]:
+    x = np.asarray(x, dtype=float)
+    e = np.asarray(err, dtype=float)
+    ok = np.isfinite(e) & (e > 0) & np.isfinite(x) & (x > 0)
+    return x[ok][-last:], e[ok][-last:]
+
+
+def at_roundoff(x: Sequence[float], err: Sequence[float], last: int = 3) -> bool:
+    """Whether the points :func:`observed_order` fits are at round-off level: all of them
+    at most :data:`ROUNDOFF`, or not decreasing (observed order < 0.5) with the smallest
+    at most :data:`ROUNDOFF_FLOOR`. A diverging method with large errors is not."""
+    xs, es = _fit_points(x, err, last)
+    if len(es) == 0:
+        return False
+    if es.max() <= ROUNDOFF:
+        return True
+    p = observed_order(x, err, last)
+    return bool(np.isfinite(p) and p < 0.5 and es.min() <= ROUNDOFF_FLOOR)
+
+
+def order_text(x: Sequence[float], err: Sequence[float], last: int = 3) -> str:
+    """The legend's note on a line's convergence: ``" (order 4.00)"``, ``" (round-off)"``
+    for errors at round-off level (:func:`at_roundoff`), ``""`` when there are too few
+    points for an order (never ``"order nan"``)."""
+    if at_roundoff(x, err, last):
+        return " (round-off)"
+    p = observed_order(x, err, last)
+    return f" (order {p:.2f})" if np.isfinite(p) else ""
 
 
 def _fixed(ds: xr.Dataset) -> dict[str, Any]:
@@ -133,10 +172,16 @@ def convergence_figure(ds: xr.Dataset, variables: Sequence[str], xdim: str, *,
                        show_order: bool = True, xscale: str = "log",
                        title: str = "") -> plt.Figure:
     """One panel per variable (log y; ``xscale`` x): value vs ``x_of(xdim values, line
-    coords)`` (default the ``xdim`` values), one line per combination of the other dims,
-    the observed order (:func:`observed_order` against ``xdim``) in the legend and a
-    dashed reference line ``~ xdim^-p`` with ``p = order_of(variable, line coords)`` or,
-    if that is None, the rounded observed order of the first line."""
+    coords)`` (default the ``xdim`` values), one line per combination of the other dims.
+
+    The legend gives each line's observed order (:func:`observed_order` against
+    ``xdim``; :func:`order_text`: none when there are too few points, "round-off" for
+    errors at round-off level). With ``reference``, each panel gets one dashed black
+    reference line ``~ xdim^-p`` per distinct expected order ``p = order_of(variable,
+    line coords)`` among its lines, each labelled with its order (and, when a panel has
+    several, the lines expecting it), anchored below the last point of the first such
+    line not at round-off. If no line has an expected order, one line of the rounded
+    observed order of the first line that has one is drawn instead."""
     ncols = min(2, len(variables))
     nrows = -(-len(variables) // ncols)
     fig, axes = plt.subplots(nrows, ncols, figsize=(6.0 * ncols, 4.6 * nrows), squeeze=False)
@@ -145,29 +190,22 @@ def convergence_figure(ds: xr.Dataset, variables: Sequence[str], xdim: str, *,
     for ax, var in zip(axes.flat, variables):
         da = ds[var]
         varying = {d for d in da.dims if d != xdim and da.sizes[d] > 1}
-        ref_drawn = False
+        drawn = []  # (label, xs, px, ys, expected order or None, at round-off)
         for k, (coords, line) in enumerate(_lines(da, xdim)):
             xs = np.asarray(line[xdim].values, dtype=float)
             ys = np.asarray(line.values, dtype=float)
             if not np.any(np.isfinite(ys) & (ys > 0)):
                 continue
             px = x_of(xs, coords) if x_of else xs
-            p_obs = observed_order(xs, ys, last)
-            label = _label(coords, varying) + (f" (order {p_obs:.2f})" if show_order else "")
+            name = _label(coords, varying)
+            label = name + (order_text(xs, ys, last) if show_order else "")
             style = ("-", "--", ":", "-.")[(k // 10) % 4]
             # earlier lines wider, so a line hidden under an identical later one still shows
             ax.plot(px, ys, marker="o", ls=style, ms=4, lw=max(1.2, 4.0 - 1.0 * k), label=label)
-            if reference and not ref_drawn:
-                p_ref = order_of(var, coords) if order_of else None
-                how = "expected"
-                if p_ref is None and np.isfinite(p_obs):
-                    p_ref, how = float(round(p_obs)), "rounded observed"
-                if p_ref is not None and p_ref != 0:
-                    ok = np.isfinite(ys) & (ys > 0)
-                    x0, y0 = xs[ok][-1], ys[ok][-1]
-                    yref = 0.5 * y0 * (xs / x0) ** (-p_ref)
-                    ax.plot(px, yref, "k--", lw=1, label=f"~ {xdim}^-{p_ref:g} ({how})")
-                    ref_drawn = True
+            expected = order_of(var, coords) if (order_of and reference) else None
+            drawn.append((name, xs, px, ys, expected, at_roundoff(xs, ys, last)))
+        if reference:
+            _reference_lines(ax, drawn, xdim, last)
         ax.set_xscale(xscale)
         ax.set_yscale("log")
         ax.set_xlabel(xlabel or xdim)
@@ -183,12 +221,45 @@ def convergence_figure(ds: xr.Dataset, variables: Sequence[str], xdim: str, *,
     return fig
 
 
+REFERENCE_STYLES = ("--", "-.", ":", (0, (6, 2, 1, 2, 1, 2)))
+
+
+def _reference_lines(ax, drawn: list, xdim: str, last: int) -> None:
+    """The reference slopes of one panel of :func:`convergence_figure` (see there)."""
+    groups: dict[float, list] = {}
+    for item in drawn:
+        p = item[4]
+        if p is not None and np.isfinite(p) and p != 0:
+            groups.setdefault(float(p), []).append(item)
+    how = "expected"
+    if not groups:  # nothing expected: the rounded observed order of the first line
+        for item in drawn:
+            p_obs = observed_order(item[1], item[3], last)
+            if np.isfinite(p_obs) and not item[5] and round(p_obs) != 0:
+                groups[float(round(p_obs))] = [item]
+                how = "rounded observed"
+                break
+    for j, (p, items) in enumerate(sorted(groups.items())):
+        anchor = next((it for it in items if not it[5]), None)
+        if anchor is None:  # every line expecting p is at round-off: no slope to show
+            continue
+        _, xs, px, ys, _, _ = anchor
+        ok = np.isfinite(ys) & (ys > 0)
+        x0, y0 = xs[ok][-1], ys[ok][-1]
+        label = f"~ {xdim}^-{p:g} ({how}"
+        if len(groups) > 1:
+            label += ": " + textwrap.shorten("; ".join(it[0] for it in items), 50, placeholder=" ...")
+        ax.plot(px, 0.5 * y0 * (xs / x0) ** (-p), color="k", lw=1,
+                ls=REFERENCE_STYLES[j % len(REFERENCE_STYLES)], label=label + ")")
+
+
 def front_figure(ds: xr.Dataset, var: str, seconds: str, *, along: str = "n", time_index: int | None = None,
                  xlabel: str = "wall time [s]", title: str = "") -> plt.Figure:
     """Time against error: one line per combination of the swept keys other than ``along``
     (each point one value of ``along``, labelled), error on the y axis, seconds on the x
     axis, both logarithmic; a reader sees which method reaches an accuracy soonest.
-    ``time_index`` selects an output time for variables along ``time``."""
+    ``time_index`` selects an output time for variables along ``time``. ``title`` should
+    name ``var`` (default ``"<var> against <seconds>"``)."""
     d0 = ds.isel(time=time_index) if time_index is not None and "time" in ds.dims else ds
     fig, ax = plt.subplots(figsize=(7, 4.5))
     keys = [k for k in _swept(d0) if k in d0.dims and k != along]
@@ -210,7 +281,8 @@ def front_figure(ds: xr.Dataset, var: str, seconds: str, *, along: str = "n", ti
     ax.set_ylabel(var if time_index is None else f"{var} at t = {float(ds['time'].values[time_index]):g}")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7)
-    ax.set_title(textwrap.shorten(title, 110) + f" (labels: {along})", fontsize=9)
+    ax.set_title(textwrap.shorten(title or f"{var} against {seconds}", 110)
+                 + f" (labels: {along})", fontsize=9)
     fig.tight_layout()
     return fig
 
@@ -220,9 +292,18 @@ def _scalar_vars(ds: xr.Dataset, prefix: str = "err_") -> list[str]:
     return [str(v) for v in ds.data_vars if str(v).startswith(prefix) and set(ds[v].dims) <= keys]
 
 
-@register_plot("derivatives")
-def derivatives_figures(ds: xr.Dataset, out_dir: Path, stem: str) -> list[Path]:
-    """Error vs N = n**dim (if n is swept) and error vs h (if h has > 1 value)."""
+def save_figures(figures: dict[str, plt.Figure], out_dir: Path) -> list[Path]:
+    """Save each ``{name: figure}`` as ``name.png`` and ``name.pdf`` (:func:`save_figure`)."""
+    written: list[Path] = []
+    for name, fig in figures.items():
+        written += save_figure(fig, out_dir, name)
+    return written
+
+
+def derivatives_figure_set(ds: xr.Dataset, stem: str) -> dict[str, plt.Figure]:
+    """The figures of a ``derivatives`` summary, ``{file name: Figure}``: error vs N =
+    n**dim (if n is swept), error vs h (if h has > 1 value) and, with ``time_build``, the
+    front of build time against err_fxx and err_lap."""
     from pipeline.scenes import SCENES
 
     variables = _scalar_vars(ds)
@@ -244,28 +325,36 @@ def derivatives_figures(ds: xr.Dataset, out_dir: Path, stem: str) -> list[Path]:
         d = coords.get("dim", fixed.get("dim"))
         return int(d) if d is not None else None
 
-    written: list[Path] = []
+    figures: dict[str, plt.Figure] = {}
     title = str(ds.attrs.get("description", "")) or stem
     if "n" in ds.dims and ds.sizes["n"] > 1:
         dims = {dim_of({})} if "dim" not in ds.dims else set()
         has_dim = None not in dims
-        fig = convergence_figure(
+        figures[f"{stem}_err_vs_N"] = convergence_figure(
             ds, variables, "n",
             x_of=(lambda n, c: n ** dim_of(c)) if has_dim else None,
             xlabel="number of particles N = n^dim" if has_dim else "particles per side n",
             order_of=order_of, title=title)
-        written += save_figure(fig, out_dir, f"{stem}_err_vs_N")
     if "h" in ds.dims and ds.sizes["h"] > 1:
-        fig = convergence_figure(ds, variables, "h", xlabel="smoothing length h / spacing",
-                                 reference=False, show_order=False, xscale="linear",
-                                 title=title)
-        written += save_figure(fig, out_dir, f"{stem}_err_vs_h")
+        figures[f"{stem}_err_vs_h"] = convergence_figure(
+            ds, variables, "h", xlabel="smoothing length h / spacing", reference=False,
+            show_order=False, xscale="linear", title=title)
     if "n" in ds.dims and ds.sizes["n"] > 1 and "time_build" in ds:
         for var in [v for v in ("err_fxx", "err_lap") if v in ds]:
-            fig = front_figure(ds, var, "time_build", xlabel="wall time of building the operators [s]"
-                               " (neighbour search + stencils, time_build)", title=title)
-            written += save_figure(fig, out_dir, f"{stem}_time_vs_{var}")
-    if not written:
+            # the spec's description names what the spec is about (often one target);
+            # this figure shows one variable, so its title names that one
+            figures[f"{stem}_time_vs_{var}"] = front_figure(
+                ds, var, "time_build",
+                xlabel="wall time of building the operators [s] (neighbour search + "
+                       "stencils, time_build)",
+                title=f"{stem}: {var} against build time")
+    if not figures:
         raise PlotError("nothing to plot: sweep n (error vs N) or h with more than one "
                         "value (error vs h)")
-    return written
+    return figures
+
+
+@register_plot("derivatives")
+def derivatives_figures(ds: xr.Dataset, out_dir: Path, stem: str) -> list[Path]:
+    """Draw and save :func:`derivatives_figure_set`."""
+    return save_figures(derivatives_figure_set(ds, stem), out_dir)

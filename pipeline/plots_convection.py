@@ -20,7 +20,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 import xarray as xr
 
-from pipeline.plots import _swept, convergence_figure, front_figure, register_plot, save_figure
+from pipeline.plots import (_swept, convergence_figure, front_figure, register_plot, save_figure,
+                            save_figures)
 
 MAX_PROFILE_ROWS = 8
 
@@ -42,6 +43,13 @@ def _varying(ds):
 
 
 def profiles_figure(ds: xr.Dataset, time_index: int = -1):
+    """One row per case (at most :data:`MAX_PROFILE_ROWS`) at output ``time_index``:
+    ∇²T and T of every particle against its depth z, and the T field (particles at
+    (x, z) coloured by T, colour bar "T").
+
+    In the two profile panels the reference values at the same particles are drawn *on
+    top of* the particles' values, in grey with smaller markers, so they stay visible
+    where the two agree (the particles are not made transparent)."""
     cases = [(c, d) for c, d in _cases(ds) if np.isfinite(d["T"].isel(time=time_index).values).any()]
     if len(cases) > MAX_PROFILE_ROWS:  # keep the finest resolution of each other combination
         if "n" in ds.dims:
@@ -57,8 +65,8 @@ def profiles_figure(ds: xr.Dataset, time_index: int = -1):
         ok = np.isfinite(d["T"].values)
         z, x = d["pz"].values[ok], d["px"].values[ok]
         ax = axes[row, 0]
-        ax.plot(d["lapT_ref"].values[ok], z, ".", ms=2, color="0.6", label="reference")
-        ax.plot(d["lapT"].values[ok], z, ".", ms=2, color="C3", label="particles")
+        ax.plot(d["lapT"].values[ok], z, ".", ms=2.5, color="C3", label="particles", zorder=2)
+        ax.plot(d["lapT_ref"].values[ok], z, ".", ms=1, color="0.45", label="reference", zorder=3)
         ax.set_xlabel("∇²T")
         ax.set_ylabel("z")
         ax.set_title(f"{_label(coords, varying)}: ∇²T, scatter {float(d['lapT_scatter']):.2e}", fontsize=9)
@@ -67,8 +75,8 @@ def profiles_figure(ds: xr.Dataset, time_index: int = -1):
         pad = 0.5 * (hi - lo)
         ax.set_xlim(lo - pad, hi + pad)
         ax = axes[row, 1]
-        ax.plot(d["T_ref"].values[ok], z, ".", ms=2, color="0.6", label="reference")
-        ax.plot(d["T"].values[ok], z, ".", ms=2, color="C0", label="particles")
+        ax.plot(d["T"].values[ok], z, ".", ms=2.5, color="C0", label="particles", zorder=2)
+        ax.plot(d["T_ref"].values[ok], z, ".", ms=1, color="0.45", label="reference", zorder=3)
         ax.set_xlabel("T")
         ax.set_title(f"T, err_T {float(d['err_T']):.2e}", fontsize=9)
         ax.legend(fontsize=7, markerscale=4)
@@ -77,8 +85,10 @@ def profiles_figure(ds: xr.Dataset, time_index: int = -1):
         ax.set_aspect("equal")
         ax.set_xlim(0, 1)
         ax.set_ylim(0, 1)
+        ax.set_xlabel("x")
+        ax.set_ylabel("z")
         ax.set_title(f"T field, Nu {float(d['nu_top']):.4f} (ref {float(d['nu_ref']):.4f})", fontsize=9)
-        fig.colorbar(sc, ax=ax, fraction=0.046)
+        fig.colorbar(sc, ax=ax, fraction=0.046).set_label("T")
     fig.suptitle(f"{ds.attrs.get('title', '')}: profiles at t = {t:g} (paper Figs. 2-3)")
     fig.tight_layout()
     return fig
@@ -105,23 +115,30 @@ def nusselt_figure(ds: xr.Dataset):
     return fig
 
 
-@register_plot("convection")
-def convection_figures(ds: xr.Dataset, out_dir: Path, stem: str) -> list[Path]:
-    out = []
+def convection_figure_set(ds: xr.Dataset, stem: str) -> dict[str, plt.Figure]:
+    """The figures of a ``convection`` summary, ``{file name: Figure}`` (module docstring)."""
+    figures = {}
     if "particle" in ds.dims and "T" in ds:
-        out += save_figure(profiles_figure(ds), out_dir, f"{stem}_profiles")
-    out += save_figure(nusselt_figure(ds), out_dir, f"{stem}_nusselt")
+        figures[f"{stem}_profiles"] = profiles_figure(ds)
+    figures[f"{stem}_nusselt"] = nusselt_figure(ds)
     last = ds.isel(time=-1)
+    t_last = float(ds["time"].values[-1])
     if "n" in ds.dims and ds.sizes["n"] > 1:
         variables = [v for v in ("err_T", "err_lapT", "err_nu", "lapT_scatter") if v in last]
-        fig = convergence_figure(last, variables, "n", xlabel="particles per side n", reference=False,
-                                 title=f"{ds.attrs.get('title', '')}: errors at t = {float(ds['time'].values[-1]):g}")
-        out += save_figure(fig, out_dir, f"{stem}_err_vs_N")
-        fig = front_figure(ds, "err_T", "time_run" if "time_run" in ds else "time_total", time_index=-1,
-                           xlabel="wall time of the simulation [s] (time_run: scoring and reference excluded)",
-                           title=f"{ds.attrs.get('title', '')}: time against error")
-        out += save_figure(fig, out_dir, f"{stem}_time_vs_err")
-    return out
+        figures[f"{stem}_err_vs_N"] = convergence_figure(
+            last, variables, "n", xlabel="particles per side n", reference=False,
+            title=f"{ds.attrs.get('title', '')}: errors at t = {t_last:g}")
+        figures[f"{stem}_time_vs_err"] = front_figure(
+            ds, "err_T", "time_run" if "time_run" in ds else "time_total", time_index=-1,
+            xlabel="wall time of the simulation [s] (time_run: scoring and reference excluded)",
+            title=f"{ds.attrs.get('title', '')}: err_T at t = {t_last:g} against wall time")
+    return figures
+
+
+@register_plot("convection")
+def convection_figures(ds: xr.Dataset, out_dir: Path, stem: str) -> list[Path]:
+    """Draw and save :func:`convection_figure_set`."""
+    return save_figures(convection_figure_set(ds, stem), out_dir)
 
 
 NUMERIC_X = ("hyperviscosity", "order", "n", "h", "noise", "support")

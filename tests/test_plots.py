@@ -1,0 +1,176 @@
+"""What the figures say: titles, labels, legends and reference slopes, read from the
+matplotlib Figures that the figure functions return (no files)."""
+from __future__ import annotations
+
+import json
+
+import matplotlib.pyplot as plt
+from matplotlib.colors import to_rgb
+import numpy as np
+import pytest
+import xarray as xr
+
+from pipeline.plots import at_roundoff, derivatives_figure_set, order_text
+from pipeline.plots_convection import convection_figure_set, profiles_figure
+
+N = np.array([5, 10, 20, 40, 80])
+
+
+def _attrs(title: str, swept: list[str], fixed: dict, scene: str = "derivatives") -> dict:
+    return {"scene": scene, "title": title, "spec": "", "description": "error of f_xx",
+            "swept_keys": json.dumps(swept), "fixed_params": json.dumps(fixed)}
+
+
+def fake_derivatives(dim: int = 3) -> xr.Dataset:
+    """fd (expected order 4) and lsq, mado at orders 4 and 5 (expected 3 and 4) on f_xx;
+    the interior error only at the finest n (as in 3-D at small n); err_lap at growing
+    round-off level (an exactness test)."""
+    methods, orders = ["fd", "lsq", "mado"], np.array([4, 5])
+    shape = (len(methods), len(N), len(orders))
+    err, t = np.empty(shape), np.empty(shape)
+    for i, m in enumerate(methods):
+        for k, p in enumerate(orders):
+            err[i, :, k] = 0.3 * N ** -float(4 if m == "fd" else p - 1)
+            t[i, :, k] = 1e-4 * N ** 2 * (i + 1)
+    interior = err.copy()
+    interior[:, :-1, :] = np.nan
+    lap = np.broadcast_to((1e-16 * N ** 2.0)[None, :, None], shape).copy()
+    dims = ("method", "n", "order")
+    ds = xr.Dataset({"err_fxx": (dims, err, {"units": "1", "long_name": "fxx"}),
+                     "err_fxx_interior": (dims, interior, {"units": "1", "long_name": "interior"}),
+                     "err_lap": (dims, lap, {"units": "1", "long_name": "lap"}),
+                     "time_build": (dims, t, {"units": "s", "long_name": "build time"})},
+                    coords={"method": methods, "n": N, "order": orders})
+    ds.attrs = _attrs("fake", list(dims), {"dim": dim})
+    return ds
+
+
+@pytest.fixture(scope="module")
+def figures():
+    figs = derivatives_figure_set(fake_derivatives(), "fake")
+    yield figs
+    for f in figs.values():
+        plt.close(f)
+
+
+def _panel(fig, ylabel: str):
+    return next(ax for ax in fig.axes if ax.get_ylabel() == ylabel)
+
+
+def _legend(ax) -> list[str]:
+    return ax.get_legend_handles_labels()[1]
+
+
+def test_front_figure_titles_name_their_variable_and_the_spec(figures):
+    assert sorted(figures) == ["fake_err_vs_N", "fake_time_vs_err_fxx", "fake_time_vs_err_lap"]
+    for var in ("err_fxx", "err_lap"):
+        (ax,) = figures[f"fake_time_vs_{var}"].axes
+        title = ax.get_title()
+        assert var in title and "fake" in title, title
+        assert "f_xx" not in title  # the spec's description is not this figure's subject
+        assert ax.get_ylabel() == var
+
+
+def test_legend_has_no_nan_order(figures):
+    labels = _legend(_panel(figures["fake_err_vs_N"], "err_fxx_interior"))
+    lines = [x for x in labels if not x.startswith("~")]
+    assert len(lines) == 6
+    assert not any("nan" in x for x in labels)
+    assert not any("(order" in x for x in lines)  # one point per line: no order at all
+
+
+def test_roundoff_errors_get_no_order(figures):
+    labels = _legend(_panel(figures["fake_err_vs_N"], "err_lap"))
+    assert len(labels) == 6 and all(x.endswith(" (round-off)") for x in labels), labels
+    assert not any("(order" in x for x in labels)  # and no reference slope anchored on them
+
+
+def test_one_reference_line_per_distinct_expected_order(figures):
+    ax = _panel(figures["fake_err_vs_N"], "err_fxx")
+    refs = {line.get_label(): line for line in ax.get_lines() if line.get_label().startswith("~")}
+    assert sorted(refs) == [
+        "~ n^-3 (expected: method=lsq, order=4; method=mado, order=4)",
+        "~ n^-4 (expected: method=fd, order=4; method=fd, order=5; ...)"], sorted(refs)
+    for p, label in ((3, "~ n^-3"), (4, "~ n^-4")):
+        line = next(v for k, v in refs.items() if k.startswith(label))
+        x, y = np.asarray(line.get_xdata(), float), np.asarray(line.get_ydata(), float)
+        # plotted against N = n^3: the slope in N is -p / dim
+        assert np.polyfit(np.log(x), np.log(y), 1)[0] == pytest.approx(-p / 3)
+    lines = [x for x in _legend(ax) if not x.startswith("~")]
+    assert "method=lsq, order=4 (order 3.00)" in lines and "method=fd, order=5 (order 4.00)" in lines
+
+
+def test_single_expected_order_gives_one_plain_reference_line():
+    ds = fake_derivatives(dim=2).sel({"method": ["fd"]})
+    fig = derivatives_figure_set(ds, "fake")["fake_err_vs_N"]
+    refs = [x for x in _legend(_panel(fig, "err_fxx")) if x.startswith("~")]
+    assert refs == ["~ n^-4 (expected)"]
+    plt.close("all")
+
+
+def test_roundoff_and_order_texts():
+    assert order_text(N, 0.3 * N ** -4.0) == " (order 4.00)"
+    assert order_text(N, 1e-16 * N ** 2.0) == " (round-off)"  # small and growing
+    assert order_text(N, np.full(5, 3e-13)) == " (round-off)"  # flat below 1e-12
+    assert order_text(N, [np.nan] * 4 + [1e-3]) == ""  # one point: no order, no "nan"
+    # a diverging method (classic SPH's Laplacian on jittered points) keeps its order
+    assert order_text(N, 0.1 * N ** 0.7) == " (order -0.70)"
+    assert not at_roundoff(N, 0.1 * N ** 0.7)
+    # a converging line that reaches 1e-10 is still converging
+    assert not at_roundoff(N, 1e-3 * (N / 5.0) ** -4)
+    # round-off reached: the last points no longer fall
+    assert at_roundoff(N, [1e-5, 1e-7, 3e-10, 2e-10, 4e-10])
+
+
+# ------------------------------------------------------------------ convection
+def fake_convection() -> xr.Dataset:
+    rng = np.random.default_rng(0)
+    methods, n_list, t = ["mado", "sph"], np.array([8, 16]), np.array([0.01, 0.05])
+    P = 64
+    pz = np.broadcast_to(rng.random(P), (2, 2, 2, P)).copy()
+    px = np.broadcast_to(rng.random(P), (2, 2, 2, P)).copy()
+    T_ref = 1 - pz
+    lap_ref = -np.pi ** 2 * np.sin(np.pi * pz)
+    d4 = ("method", "n", "time", "particle")
+    d3 = ("method", "n", "time")
+    m = {"units": "1", "long_name": "x"}
+    err = np.full((2, 2, 2), 1e-3)
+    ds = xr.Dataset({"T": (d4, T_ref + 1e-3, m), "T_ref": (d4, T_ref, m),
+                     "lapT": (d4, lap_ref + 0.1, m), "lapT_ref": (d4, lap_ref, m),
+                     "px": (d4, px, m), "pz": (d4, pz, m),
+                     "lapT_scatter": (d3, err, m), "err_T": (d3, err, m), "err_lapT": (d3, err, m),
+                     "nu_top": (d3, err + 6, m), "nu_bot": (d3, err + 6, m),
+                     "nu_ref": (d3, err * 0 + 6, m),
+                     "time_run": (("method", "n"), np.array([[1.0, 2.0], [3.0, 4.0]]), m)},
+                    coords={"method": methods, "n": n_list, "time": t})
+    ds.attrs = _attrs("fakeconv", ["method", "n"], {"peclet": 100.0}, scene="convection")
+    return ds
+
+
+def test_profiles_figure_labels_and_reference_on_top():
+    fig = profiles_figure(fake_convection())
+    panels = [ax for ax in fig.axes if ax.get_label() != "<colorbar>"]
+    bars = [ax for ax in fig.axes if ax.get_label() == "<colorbar>"]
+    assert len(panels) == 2 * 2 * 3 and len(bars) == 4  # a row per case
+    for row in range(4):
+        lap_ax, t_ax, field_ax = panels[3 * row: 3 * row + 3]
+        assert (field_ax.get_xlabel(), field_ax.get_ylabel()) == ("x", "z")
+        assert field_ax.collections[0].colorbar.ax.get_ylabel() == "T"
+        for ax in (lap_ax, t_ax):
+            lines = {line.get_label(): line for line in ax.get_lines()}
+            ref, part = lines["reference"], lines["particles"]
+            assert ref.get_zorder() > part.get_zorder()  # drawn on top ...
+            assert ref.get_markersize() < part.get_markersize()  # ... and smaller
+            r, g, b = to_rgb(ref.get_color())
+            assert r == g == b and 0 < r < 1  # grey
+    assert [bar.get_ylabel() for bar in bars] == ["T"] * 4
+    plt.close(fig)
+
+
+def test_convection_front_title_names_err_t():
+    figs = convection_figure_set(fake_convection(), "fakeconv")
+    assert sorted(figs) == ["fakeconv_err_vs_N", "fakeconv_nusselt", "fakeconv_profiles",
+                            "fakeconv_time_vs_err"]
+    (ax,) = figs["fakeconv_time_vs_err"].axes
+    assert "err_T" in ax.get_title() and "fakeconv" in ax.get_title()
+    plt.close("all")
