@@ -155,20 +155,33 @@ def sweep_cmd(
                         TextColumn("{task.fields[case]}"), console=_err_console())
     task = progress.add_task(s.name, total=s.n_cases, case="", start=False)
 
-    def on_case(done: int, total: int, case, reused: bool) -> None:
-        if done == 0:  # the output folder is ready: show the bar
+    distributed = workers is not None or scheduler is not None
+    in_flight = 0
+
+    def on_event(ev) -> None:  # a pipeline.runner.SweepEvent
+        nonlocal in_flight
+        if ev.kind == "start":  # the output folder is ready: show the bar
             progress.start()
             progress.start_task(task)
             return
-        progress.update(task, completed=done, case=("reused " if reused else "") + case.label())
+        label = ev.case.label()
+        if ev.kind == "submitted":
+            in_flight += 1
+            text = f"{in_flight} on the cluster"
+        elif ev.kind in ("computed", "failed") and distributed:
+            in_flight -= 1
+            text = f"{in_flight} on the cluster; {ev.kind} {label}"
+        else:  # running (the case now being computed), reused, computed
+            text = f"{ev.kind} {label}"
+        progress.update(task, completed=ev.done, case=text)
 
     def log(msg: str) -> None:
         progress.console.print(msg, markup=False, highlight=False, soft_wrap=True)
 
     try:
-        if workers is None and scheduler is None:
+        if not distributed:
             try:
-                result = run_sweep(s, out, progress=on_case, log=log)
+                result = run_sweep(s, out, progress=on_event, log=log)
             finally:
                 progress.stop()
         else:
@@ -177,7 +190,7 @@ def sweep_cmd(
             address = scheduler.strip() if scheduler else None
             with dask_client(workers=workers, scheduler=address, log=log) as client:
                 try:
-                    result = run_sweep(s, out, progress=on_case, log=log, client=client)
+                    result = run_sweep(s, out, progress=on_event, log=log, client=client)
                 finally:
                     progress.stop()
         table_path = write_table(result.summary, tables) if table else None

@@ -54,7 +54,7 @@ if TYPE_CHECKING:  # pragma: no cover
 
 __all__ = ["SceneError", "run_case", "order_cases", "summary_part", "assemble_summary",
            "run_sweep", "SweepResult", "default_out", "CaseFailure", "SweepFailed",
-           "ClusterError", "dask_client", "CONNECT_TIMEOUT"]
+           "SweepEvent", "ProgressFn", "ClusterError", "dask_client", "CONNECT_TIMEOUT"]
 
 _CACHES: dict[str, dict] = {}
 
@@ -241,8 +241,43 @@ class SweepFailed(Exception):
         super().__init__("\n".join([head, *("  " + f.describe() for f in failures)]))
 
 
-ProgressFn = Callable[[int, int, Case, bool], None]
-"""``progress(done, total, case, reused)``; called once with ``done=0`` before the first case."""
+@dataclass(frozen=True)
+class SweepEvent:
+    """One report of :func:`run_sweep` to its ``progress`` callback.
+
+    Attributes:
+        kind: what happened:
+
+            * ``"start"``: once, when the run folder is ready, before any case
+              (``case`` is None);
+            * ``"running"``: the serial path is about to compute ``case``; it is
+              reported *before* the scene's ``run`` starts, so a progress display names
+              the case being computed;
+            * ``"submitted"``: the distributed path sent ``case`` to the cluster (cases
+              run there concurrently, in no guaranteed order);
+            * ``"reused"``: ``case`` was taken from its stored file, not computed;
+            * ``"computed"``: ``case`` was computed and its file written;
+            * ``"failed"``: distributed path only, ``case`` produced no result.
+
+            Every case gets exactly one of ``reused``, ``computed`` or ``failed``; a
+            ``computed`` or ``failed`` case had a ``running`` or ``submitted`` report
+            first.
+        done: cases finished (reused, computed or failed), this one included.
+        total: number of cases of the sweep.
+        case: the case, or None for ``start``.
+    """
+
+    kind: str
+    done: int
+    total: int
+    case: Case | None = None
+
+
+ProgressFn = Callable[[SweepEvent], None]
+"""``progress(event)``, called in the thread that called :func:`run_sweep` (see
+:class:`SweepEvent`)."""
+
+
 
 
 def _store_case(ds: xr.Dataset, path: Path, case: Case, scene: Scene) -> xr.Dataset:
@@ -275,6 +310,9 @@ def run_sweep(spec: Spec, out: str | Path | None = None, *,
     :class:`SweepFailed` is raised instead of writing a summary. Without ``client`` every
     case runs in this process and the first exception propagates.
 
+    ``progress`` gets a :class:`SweepEvent` per step: ``start``, then per case
+    ``running`` (before it is computed) and ``computed``, or ``reused``.
+
     Raises :class:`pipeline.store.OutputError` if ``out`` cannot be written.
     """
     spec, skipped = drop_unavailable(spec)  # before anything is written
@@ -295,8 +333,13 @@ def run_sweep(spec: Spec, out: str | Path | None = None, *,
         note(msg)
 
     cases = order_cases(spec, spec.cases())
-    if progress:
-        progress(0, len(cases), cases[0], False)
+    total = len(cases)
+
+    def report(kind: str, done: int, case: Case | None = None) -> None:
+        if progress:
+            progress(SweepEvent(kind, done, total, case))
+
+    report("start", 0)
     parts: dict[tuple[int, ...], xr.Dataset] = {}
     computed: list[str] = []
     reused: list[str] = []
@@ -307,19 +350,19 @@ def run_sweep(spec: Spec, out: str | Path | None = None, *,
             if got.dataset is None:
                 if got.reason:
                     note(got.reason)
+                report("running", i, case)
                 stored = _store_case(run_case(spec.scene, case.params), path, case, scene)
                 computed.append(case.id)
-                was_reused = False
+                kind = "computed"
             else:
                 stored = got.dataset
                 reused.append(case.id)
-                was_reused = True
+                kind = "reused"
             parts[case.index] = summary_part(stored, scene)
-            if progress:
-                progress(i + 1, len(cases), case, was_reused)
+            report(kind, i + 1, case)
     else:
         failures = _sweep_on_client(client, spec, cases, out_dir, parts, computed, reused,
-                                    progress, note, retries)
+                                    report, note, retries)
         if failures:
             raise SweepFailed(out_dir, failures, computed, reused, messages)
 
@@ -364,23 +407,22 @@ def _failure(case: Case, future: Any) -> CaseFailure:
 
 def _sweep_on_client(client: "Client", spec: Spec, cases: list[Case], out_dir: Path,
                      parts: dict[tuple[int, ...], xr.Dataset], computed: list[str],
-                     reused: list[str], progress: ProgressFn | None,
+                     reused: list[str], report: Callable[..., None],
                      note: Callable[[str], None], retries: int) -> list[CaseFailure]:
     """Reuse stored cases, compute the others as Dask tasks and store each result here.
 
     Fills ``parts``, ``computed`` and ``reused``; returns the failed cases (case order).
+    ``report(kind, done, case)`` makes the :class:`SweepEvent` of each step.
     """
     from distributed import as_completed
 
     scene = spec.scene_obj
-    total = len(cases)
     done = 0
 
-    def advance(case: Case, was_reused: bool) -> None:
+    def advance(case: Case, kind: str) -> None:
         nonlocal done
         done += 1
-        if progress:
-            progress(done, total, case, was_reused)
+        report(kind, done, case)
 
     todo: list[Case] = []
     for case in cases:
@@ -392,19 +434,21 @@ def _sweep_on_client(client: "Client", spec: Spec, cases: list[Case], out_dir: P
         else:
             reused.append(case.id)
             parts[case.index] = summary_part(got.dataset, scene)
-            advance(case, True)
+            advance(case, "reused")
     if not todo:
         return []
 
     # Keys unique per sweep: two clients on one scheduler never share a task, and the
     # dashboard groups the tasks as "run_case".
     token = uuid.uuid4().hex[:8]
-    pending = {client.submit(run_case, spec.scene, case.params, pure=False, retries=retries,
-                             key=f"run_case-{case.id}-{token}"): case
-               for case in todo}
+    pending = {}
     failures: list[CaseFailure] = []
     ok: set[str] = set()
     try:
+        for case in todo:
+            pending[client.submit(run_case, spec.scene, case.params, pure=False,
+                                  retries=retries, key=f"run_case-{case.id}-{token}")] = case
+            report("submitted", done, case)
         completed = as_completed(list(pending), loop=client.loop)
         for future in completed:
             if future.status in ("lost", "pending"):
@@ -427,10 +471,11 @@ def _sweep_on_client(client: "Client", spec: Spec, cases: list[Case], out_dir: P
                 parts[case.index] = summary_part(stored, scene)
                 ok.add(case.id)
                 del ds
+                advance(case, "computed")
             else:
                 failures.append(failure)
                 note(f"case failed: {failure.describe()}")
-            advance(case, False)
+                advance(case, "failed")
     finally:
         if pending:  # interrupted: do not leave our tasks running on a shared cluster
             client.cancel(list(pending))
