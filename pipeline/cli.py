@@ -9,7 +9,9 @@ from __future__ import annotations
 import difflib
 import json
 import math
+import os
 import re
+import shlex
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -135,6 +137,12 @@ def sweep_cmd(
     command then exits with code 1 without writing summary.nc (never a summary with
     holes), and running it again recomputes only the failed cases. A worker dying
     mid-case makes Dask run the case on another worker.
+
+    Ctrl-C (SIGINT) stops the sweep within about a second, also while a case is inside
+    a long native computation: the finished cases stay stored, no summary is written,
+    one line says how many cases were kept and how to resume, and the exit code is 130.
+    The case that was running is abandoned (this process then ends at once, without
+    waiting for it); no half-written file is left.
     """
     from pipeline.runner import ClusterError, SweepFailed, dask_client, default_out, run_sweep
     from pipeline.tables import write_table
@@ -157,6 +165,7 @@ def sweep_cmd(
 
     distributed = workers is not None or scheduler is not None
     in_flight = 0
+    reported = False  # the interrupt line was printed
 
     def on_event(ev) -> None:  # a pipeline.runner.SweepEvent
         nonlocal in_flight
@@ -191,6 +200,13 @@ def sweep_cmd(
             with dask_client(workers=workers, scheduler=address, log=log) as client:
                 try:
                     result = run_sweep(s, out, progress=on_event, log=log, client=client)
+                except KeyboardInterrupt as e:
+                    # say so now: closing a local cluster takes a few seconds
+                    progress.stop()
+                    typer.echo(interrupt_line(e, s, spec, out, table=table, tables=tables),
+                               err=True)
+                    reported = True
+                    raise
                 finally:
                     progress.stop()
         table_path = write_table(result.summary, tables) if table else None
@@ -200,10 +216,71 @@ def sweep_cmd(
         typer.echo(f"mmx: error: {e}\nFor a full traceback, run the sweep without --workers "
                    "and --scheduler (it stops at the first failing case).", err=True)
         raise typer.Exit(1)
+    except KeyboardInterrupt as e:
+        progress.stop()
+        _report_interrupt(e, s, spec, out, table=table, tables=tables, reported=reported)
     typer.echo(f"wrote {result.summary_path} ({len(result.computed)} computed, "
                f"{len(result.reused)} reused)")
     if table_path is not None:
         typer.echo(f"wrote {table_path}")
+
+
+INTERRUPTED = 130
+"""Exit code of an interrupted sweep (128 + SIGINT, as a shell reports Ctrl-C)."""
+
+
+def _hard_exit(code: int) -> None:  # pragma: no cover - ends the process
+    """End the process now, without waiting for a case thread that is still inside native
+    code (an orderly exit would join the core's thread pools first)."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except Exception:  # noqa: BLE001
+            pass
+    os._exit(code)
+
+
+def interrupt_line(e: KeyboardInterrupt, s: Spec, spec_arg: Path, out: Optional[Path], *,
+                   table: bool, tables: Optional[Path]) -> str:
+    """``interrupted: K of N cases kept in DIR/cases; resume with: mmx sweep SPEC ...``"""
+    from pipeline.runner import SweepInterrupted, default_out
+    from pipeline.store import case_path
+
+    if isinstance(e, SweepInterrupted):
+        out_dir, kept, total = e.out_dir, len(e.kept), e.total
+    else:  # before or after the cases ran (cluster start, table): count the files
+        out_dir = Path(out) if out is not None else default_out(s)
+        kept = sum(case_path(out_dir, c).exists() for c in s.cases())
+        total = s.n_cases
+    cmd = ["mmx", "sweep", str(spec_arg)]
+    if out is not None:
+        cmd += ["--out", str(out)]
+    if table:
+        cmd += ["--table"] + (["--tables", str(tables)] if tables is not None else [])
+    return (f"interrupted: {kept} of {total} cases kept in {out_dir / 'cases'}; "
+            f"resume with: {shlex.join(cmd)}")
+
+
+def _report_interrupt(e: KeyboardInterrupt, s: Spec, spec_arg: Path, out: Optional[Path], *,
+                      table: bool, tables: Optional[Path], reported: bool = False) -> None:
+    """Print the one line of an interrupted sweep (unless ``reported``) and exit with
+    :data:`INTERRUPTED`; at once (:func:`_hard_exit`) if a case thread is still busy."""
+    import signal
+    import threading
+
+    in_main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if in_main else None
+    try:
+        if not reported:
+            typer.echo(interrupt_line(e, s, spec_arg, out, table=table, tables=tables),
+                       err=True)
+        abandoned = getattr(e, "abandoned", None)
+        if abandoned is not None and abandoned.is_alive():
+            _hard_exit(INTERRUPTED)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
+    raise typer.Exit(INTERRUPTED)
 
 
 @app.command("table")

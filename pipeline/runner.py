@@ -27,11 +27,21 @@ Two execution paths share the reuse rules and the summary assembly:
   error while the other cases complete and are kept; :class:`SweepFailed` is raised at
   the end and no summary is written, as a summary with holes would be mistaken for a
   complete one. Rerunning recomputes only the failed cases.
+
+In the serial path each case runs in a worker thread while this (the main) thread waits
+in short timed waits, so Ctrl-C (KeyboardInterrupt) is seen within a fraction of a second
+even while a case is inside a long native call that releases the GIL (numpy, LAPACK,
+numba), which would not see the interrupt until it returns. The worker thread only
+computes; this thread writes every case file. On an interrupt :func:`run_sweep` raises
+:class:`SweepInterrupted` (a KeyboardInterrupt) saying how many cases are stored; the
+running case is abandoned (its daemon thread is left to the process's exit) and no
+summary is written.
 """
 from __future__ import annotations
 
 import json
 import logging
+import threading
 import traceback as _traceback
 import uuid
 from contextlib import contextmanager
@@ -54,7 +64,8 @@ if TYPE_CHECKING:  # pragma: no cover
 
 __all__ = ["SceneError", "run_case", "order_cases", "summary_part", "assemble_summary",
            "run_sweep", "SweepResult", "default_out", "CaseFailure", "SweepFailed",
-           "SweepEvent", "ProgressFn", "ClusterError", "dask_client", "CONNECT_TIMEOUT"]
+           "SweepInterrupted", "SweepEvent", "ProgressFn", "ClusterError", "dask_client",
+           "CONNECT_TIMEOUT"]
 
 _CACHES: dict[str, dict] = {}
 
@@ -241,6 +252,29 @@ class SweepFailed(Exception):
         super().__init__("\n".join([head, *("  " + f.describe() for f in failures)]))
 
 
+class SweepInterrupted(KeyboardInterrupt):
+    """A sweep stopped by KeyboardInterrupt (Ctrl-C, SIGINT); no summary was written.
+
+    Attributes:
+        out_dir: the run folder; its ``cases/`` keeps every case finished before.
+        kept: ids of this spec's cases stored there (reused or computed), case order.
+        total: number of cases of the spec.
+        running: the case that was running (serial path) or None.
+        abandoned: the worker thread of ``running`` if it was still busy (a daemon
+            thread inside the scene's code; it never writes a file), else None.
+    """
+
+    def __init__(self, out_dir: Path, kept: list[str], total: int,
+                 running: Case | None = None, abandoned: threading.Thread | None = None):
+        self.out_dir = Path(out_dir)
+        self.kept = kept
+        self.total = total
+        self.running = running
+        self.abandoned = abandoned
+        super().__init__(f"interrupted: {len(kept)} of {total} cases kept in "
+                         f"{self.out_dir / 'cases'}")
+
+
 @dataclass(frozen=True)
 class SweepEvent:
     """One report of :func:`run_sweep` to its ``progress`` callback.
@@ -278,8 +312,6 @@ ProgressFn = Callable[[SweepEvent], None]
 :class:`SweepEvent`)."""
 
 
-
-
 def _store_case(ds: xr.Dataset, path: Path, case: Case, scene: Scene) -> xr.Dataset:
     """Write a computed case atomically and read it back (the summary is built from files)."""
     write_atomic(ds, path)
@@ -287,6 +319,56 @@ def _store_case(ds: xr.Dataset, path: Path, case: Case, scene: Scene) -> xr.Data
     if got.dataset is None:  # pragma: no cover - the file was just written
         raise SceneError(f"cannot read back {path}: {got.reason}")
     return got.dataset
+
+
+# ----------------------------------------------------------------------------- sweeps
+_POLL = 0.1
+"""Seconds between checks for KeyboardInterrupt while a case runs in its thread."""
+
+
+def _run_case_in_thread(scene_name: str, case: Case) -> xr.Dataset:
+    """``run_case(scene_name, case.params)`` in a daemon thread; this thread waits in
+    short timed waits so that KeyboardInterrupt reaches it at once. On an interrupt the
+    worker is abandoned (see :class:`SweepInterrupted`): it keeps running to the end of
+    its native call but never writes anything, and the scene's cache is dropped so a
+    later sweep in this process does not share it with the abandoned thread."""
+    box: dict[str, Any] = {}
+    finished = threading.Event()
+
+    def work() -> None:
+        try:
+            box["result"] = run_case(scene_name, case.params)
+        except BaseException as e:  # noqa: BLE001 - handed to the waiting thread
+            box["error"] = e
+        finally:
+            finished.set()
+
+    worker = threading.Thread(target=work, name=f"mmx-case-{case.id}", daemon=True)
+    worker.start()
+    try:
+        while not finished.wait(_POLL):
+            pass
+    except KeyboardInterrupt:
+        if worker.is_alive():
+            _CACHES.pop(scene_name, None)
+            raise _Abandoned(worker) from None
+        raise
+    if "error" in box:
+        raise box["error"]
+    return box["result"]
+
+
+def _inode(path: Path) -> int | None:
+    try:
+        return path.stat().st_ino
+    except OSError:
+        return None
+
+
+class _Abandoned(KeyboardInterrupt):
+    def __init__(self, thread: threading.Thread):
+        super().__init__()
+        self.thread = thread
 
 
 def run_sweep(spec: Spec, out: str | Path | None = None, *,
@@ -302,16 +384,21 @@ def run_sweep(spec: Spec, out: str | Path | None = None, *,
     a message). The summary is always assembled from the stored case files, so a resumed
     sweep gives the same summary as an uninterrupted one.
 
+    ``progress`` gets a :class:`SweepEvent` per step: ``start``, then per case
+    ``running`` (before it is computed) and ``computed``, or ``reused``.
+
     With ``client`` (a :class:`distributed.Client`, e.g. from :func:`dask_client`) the
     cases to compute are submitted as Dask tasks (``retries`` is passed to
     ``Client.submit``: re-runs after an exception; a worker dying is handled by the
     scheduler's ``allowed-failures`` regardless) and stored by this process as they
     complete. If any case fails, the others are still completed and stored, and
     :class:`SweepFailed` is raised instead of writing a summary. Without ``client`` every
-    case runs in this process and the first exception propagates.
+    case runs in this process (in a worker thread, one at a time) and the first exception
+    propagates.
 
-    ``progress`` gets a :class:`SweepEvent` per step: ``start``, then per case
-    ``running`` (before it is computed) and ``computed``, or ``reused``.
+    KeyboardInterrupt (Ctrl-C) becomes :class:`SweepInterrupted`, raised within about
+    0.1 s also while a case is in native code; the cases stored so far are kept, no
+    summary is written.
 
     Raises :class:`pipeline.store.OutputError` if ``out`` cannot be written.
     """
@@ -339,35 +426,65 @@ def run_sweep(spec: Spec, out: str | Path | None = None, *,
         if progress:
             progress(SweepEvent(kind, done, total, case))
 
-    report("start", 0)
     parts: dict[tuple[int, ...], xr.Dataset] = {}
     computed: list[str] = []
     reused: list[str] = []
-    if client is None:
-        for i, case in enumerate(cases):
-            path = case_path(out_dir, case)
-            got = read_case(path, case, scene.version)
-            if got.dataset is None:
-                if got.reason:
-                    note(got.reason)
-                report("running", i, case)
-                stored = _store_case(run_case(spec.scene, case.params), path, case, scene)
-                computed.append(case.id)
-                kind = "computed"
-            else:
-                stored = got.dataset
-                reused.append(case.id)
-                kind = "reused"
-            parts[case.index] = summary_part(stored, scene)
-            report(kind, i + 1, case)
-    else:
-        failures = _sweep_on_client(client, spec, cases, out_dir, parts, computed, reused,
-                                    report, note, retries)
-        if failures:
-            raise SweepFailed(out_dir, failures, computed, reused, messages)
+    running: Case | None = None
+    storing: dict[str, tuple[Path, int | None]] = {}  # case id -> (file, inode before)
 
-    summary = assemble_summary(spec, parts)
-    summary_path = write_atomic(summary, out_dir / "summary.nc")
+    def store(ds: xr.Dataset, case: Case) -> xr.Dataset:
+        """Write a computed case; ``computed`` lists it once its file is in place."""
+        path = case_path(out_dir, case)
+        storing[case.id] = (path, _inode(path))
+        stored = _store_case(ds, path, case, scene)
+        computed.append(case.id)
+        del storing[case.id]
+        return stored
+
+    def interrupted(abandoned: threading.Thread | None = None) -> SweepInterrupted:
+        done = set(computed) | set(reused)
+        # a case interrupted while being stored is kept if its new file is in place
+        # (write_atomic renames a complete file onto the path: a new inode)
+        done |= {cid for cid, (path, before) in storing.items()
+                 if _inode(path) not in (None, before)}
+        return SweepInterrupted(out_dir, [c.id for c in cases if c.id in done], total,
+                                running, abandoned)
+
+    try:
+        report("start", 0)
+        if client is None:
+            for i, case in enumerate(cases):
+                path = case_path(out_dir, case)
+                got = read_case(path, case, scene.version)
+                if got.dataset is None:
+                    if got.reason:
+                        note(got.reason)
+                    running = case
+                    report("running", i, case)
+                    ds = _run_case_in_thread(spec.scene, case)
+                    running = None
+                    stored = store(ds, case)
+                    kind = "computed"
+                else:
+                    stored = got.dataset
+                    reused.append(case.id)
+                    kind = "reused"
+                parts[case.index] = summary_part(stored, scene)
+                report(kind, i + 1, case)
+        else:
+            failures = _sweep_on_client(client, spec, cases, out_dir, parts, computed, reused,
+                                        report, note, retries, store)
+            if failures:
+                raise SweepFailed(out_dir, failures, computed, reused, messages)
+
+        summary = assemble_summary(spec, parts)
+        summary_path = write_atomic(summary, out_dir / "summary.nc")
+    except _Abandoned as e:
+        raise interrupted(e.thread) from None
+    except SweepInterrupted:
+        raise
+    except KeyboardInterrupt:
+        raise interrupted() from None
     return SweepResult(summary, out_dir, summary_path, computed, reused, messages)
 
 
@@ -408,11 +525,14 @@ def _failure(case: Case, future: Any) -> CaseFailure:
 def _sweep_on_client(client: "Client", spec: Spec, cases: list[Case], out_dir: Path,
                      parts: dict[tuple[int, ...], xr.Dataset], computed: list[str],
                      reused: list[str], report: Callable[..., None],
-                     note: Callable[[str], None], retries: int) -> list[CaseFailure]:
-    """Reuse stored cases, compute the others as Dask tasks and store each result here.
+                     note: Callable[[str], None], retries: int,
+                     store: Callable[[xr.Dataset, Case], xr.Dataset]) -> list[CaseFailure]:
+    """Reuse stored cases, compute the others as Dask tasks and store each result here
+    with ``store(ds, case)`` (which appends to ``computed`` as each file is written, so an
+    interrupt knows what is kept).
 
-    Fills ``parts``, ``computed`` and ``reused``; returns the failed cases (case order).
-    ``report(kind, done, case)`` makes the :class:`SweepEvent` of each step.
+    Fills ``parts``, ``computed`` (in case order at the end) and ``reused``; returns the
+    failed cases (case order).
     """
     from distributed import as_completed
 
@@ -443,7 +563,6 @@ def _sweep_on_client(client: "Client", spec: Spec, cases: list[Case], out_dir: P
     token = uuid.uuid4().hex[:8]
     pending = {}
     failures: list[CaseFailure] = []
-    ok: set[str] = set()
     try:
         for case in todo:
             pending[client.submit(run_case, spec.scene, case.params, pure=False,
@@ -467,9 +586,8 @@ def _sweep_on_client(client: "Client", spec: Spec, cases: list[Case], out_dir: P
                 failure = _failure(case, future)
             future.release()  # free the worker's copy now
             if failure is None:
-                stored = _store_case(ds, case_path(out_dir, case), case, scene)
+                stored = store(ds, case)
                 parts[case.index] = summary_part(stored, scene)
-                ok.add(case.id)
                 del ds
                 advance(case, "computed")
             else:
@@ -479,8 +597,8 @@ def _sweep_on_client(client: "Client", spec: Spec, cases: list[Case], out_dir: P
     finally:
         if pending:  # interrupted: do not leave our tasks running on a shared cluster
             client.cancel(list(pending))
-    computed.extend(c.id for c in todo if c.id in ok)
     rank = {c.id: i for i, c in enumerate(cases)}
+    computed.sort(key=rank.__getitem__)
     return sorted(failures, key=lambda f: rank[f.case.id])
 
 

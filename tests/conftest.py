@@ -7,7 +7,11 @@ Environment knobs read by the toy scene at run time:
 
 * ``MMX_TOY_LOG``: file to which each computed case appends one JSON line (proves which
   cases ran);
-* ``MMX_TOY_SLEEP``: seconds to sleep per case (lets a test kill a sweep midway).
+* ``MMX_TOY_SLEEP``: seconds to sleep per case (lets a test kill a sweep midway);
+* ``MMX_TOY_NATIVE``: seconds that each case with ``a >= 2`` spends in a stand-in for a
+  long native call (numpy, LAPACK, numba code that releases the GIL): a sleep with SIGINT
+  blocked in the sleeping thread, so KeyboardInterrupt cannot reach that thread before
+  the sleep ends.
 
 The toy scene raises ``ValueError`` for ``a = 13`` (a deterministic failing case).
 """
@@ -15,6 +19,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -73,6 +78,13 @@ class ToyScene(Scene):
         delay = float(os.environ.get("MMX_TOY_SLEEP", "0") or 0)
         if delay:
             time.sleep(delay)
+        native = float(os.environ.get("MMX_TOY_NATIVE", "0") or 0)
+        if native and case["a"] >= 2:
+            blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+            try:
+                time.sleep(native)
+            finally:
+                signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
         if case["a"] == FAILING_A:
             raise ValueError(f"toy scene fails for a = {FAILING_A} (on purpose)")
         cache["points"] = cache.get("points", 0) + 1

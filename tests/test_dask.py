@@ -284,3 +284,41 @@ def test_serial_default_starts_no_cluster(toy_spec, tmp_path, monkeypatch):
     res = cli("sweep", toy_spec, "--out", tmp_path / "run")
     assert res.exit_code == 0, res.output
     assert "Dask" not in res.output and (tmp_path / "run" / "summary.nc").is_file()
+
+
+def test_ctrl_c_on_the_cluster_keeps_stored_cases_and_says_how_to_resume(dask_cluster,
+                                                                        tmp_path):
+    spec = tmp_path / "many.toml"
+    values = [a for a in range(1, 41) if a != FAILING_A]  # 78 cases of 0.25 s on 2 workers
+    spec.write_text(TOY_SPEC.replace("[1, 2, 4, 8]", str(values)))
+    out = tmp_path / "dask"
+    sweep = subprocess.Popen([*MMX_CMD, "sweep", str(spec), "--out", str(out),
+                              "--scheduler", dask_cluster.address], env=dask_cluster.env,
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        deadline = time.monotonic() + 60
+        while len(list((out / "cases").glob("*.nc"))) < 2:
+            assert sweep.poll() is None and time.monotonic() < deadline, "no case finished"
+            time.sleep(0.02)
+        sweep.send_signal(signal.SIGINT)
+        stdout, stderr = sweep.communicate(timeout=30)
+    finally:
+        if sweep.poll() is None:
+            sweep.kill()
+            sweep.wait()
+        # let the workers finish what they had started before the next test clears the log
+        deadline = time.monotonic() + 30
+        while any(dask_cluster.client.processing().values()) and time.monotonic() < deadline:
+            time.sleep(0.05)
+    assert sweep.returncode == 130, stderr
+    kept = len(list((out / "cases").glob("*.nc")))
+    assert 2 <= kept < 78
+    lines = [x for x in stderr.splitlines() if x.startswith("interrupted")]
+    assert lines == [f"interrupted: {kept} of 78 cases kept in {out / 'cases'}; resume with: "
+                     f"mmx sweep {spec} --out {out}"], stderr
+    assert "Traceback" not in stderr and not (out / "summary.nc").exists()
+    assert not list((out / "cases").glob(".*"))  # no temporary file left
+    # the resume (here serial) reuses the kept cases
+    res = cli("sweep", spec, "--out", out)
+    assert res.exit_code == 0 and f"({78 - kept} computed, {kept} reused)" in res.output, res.output
