@@ -122,6 +122,11 @@ def sweep_cmd(
              "`dask scheduler` + `dask worker`, dask-jobqueue, ...). The workers need mmx "
              "installed (pip install) and the same MMX_EXTRA_SCENES; they need no access "
              "to the run folder. Not together with --workers."),
+    force: bool = typer.Option(
+        False, "--force",
+        help="Run even if the run folder holds another spec's results (its summary.nc "
+             "names another spec or scene, or its case files do); without it that is "
+             "refused (exit code 2, nothing written)."),
 ) -> None:
     """Run the cartesian product of SPEC's [sweep] lists and write DIR/summary.nc.
 
@@ -138,13 +143,18 @@ def sweep_cmd(
     holes), and running it again recomputes only the failed cases. A worker dying
     mid-case makes Dask run the case on another worker.
 
+    A run folder belongs to one spec: if DIR holds the results of a spec of another name
+    or scene, the sweep is refused (exit code 2, nothing written) unless --force is
+    given; the same spec runs into its own folder (and resumes there) as always.
+
     Ctrl-C (SIGINT) stops the sweep within about a second, also while a case is inside
     a long native computation: the finished cases stay stored, no summary is written,
     one line says how many cases were kept and how to resume, and the exit code is 130.
     The case that was running is abandoned (this process then ends at once, without
     waiting for it); no half-written file is left.
     """
-    from pipeline.runner import ClusterError, SweepFailed, dask_client, default_out, run_sweep
+    from pipeline.runner import (ClusterError, SweepFailed, check_out_dir, dask_client,
+                                 default_out, run_sweep)
     from pipeline.tables import write_table
 
     if workers is not None and scheduler is not None:
@@ -190,21 +200,24 @@ def sweep_cmd(
     try:
         if not distributed:
             try:
-                result = run_sweep(s, out, progress=on_event, log=log)
+                result = run_sweep(s, out, progress=on_event, log=log, force=force)
             finally:
                 progress.stop()
         else:
             # check the run folder before starting or reaching a cluster
-            ensure_writable(Path(out) if out is not None else default_out(s))
+            out_dir = Path(out) if out is not None else default_out(s)
+            check_out_dir(s, out_dir, force=force)
+            ensure_writable(out_dir)
             address = scheduler.strip() if scheduler else None
             with dask_client(workers=workers, scheduler=address, log=log) as client:
                 try:
-                    result = run_sweep(s, out, progress=on_event, log=log, client=client)
+                    result = run_sweep(s, out, progress=on_event, log=log, client=client,
+                                       force=force)
                 except KeyboardInterrupt as e:
                     # say so now: closing a local cluster takes a few seconds
                     progress.stop()
-                    typer.echo(interrupt_line(e, s, spec, out, table=table, tables=tables),
-                               err=True)
+                    typer.echo(interrupt_line(e, s, spec, out, table=table, tables=tables,
+                                              force=force), err=True)
                     reported = True
                     raise
                 finally:
@@ -218,7 +231,8 @@ def sweep_cmd(
         raise typer.Exit(1)
     except KeyboardInterrupt as e:
         progress.stop()
-        _report_interrupt(e, s, spec, out, table=table, tables=tables, reported=reported)
+        _report_interrupt(e, s, spec, out, table=table, tables=tables, force=force,
+                          reported=reported)
     typer.echo(f"wrote {result.summary_path} ({len(result.computed)} computed, "
                f"{len(result.reused)} reused)")
     if table_path is not None:
@@ -241,28 +255,31 @@ def _hard_exit(code: int) -> None:  # pragma: no cover - ends the process
 
 
 def interrupt_line(e: KeyboardInterrupt, s: Spec, spec_arg: Path, out: Optional[Path], *,
-                   table: bool, tables: Optional[Path]) -> str:
+                   table: bool, tables: Optional[Path], force: bool) -> str:
     """``interrupted: K of N cases kept in DIR/cases; resume with: mmx sweep SPEC ...``"""
     from pipeline.runner import SweepInterrupted, default_out
     from pipeline.store import case_path
 
     if isinstance(e, SweepInterrupted):
-        out_dir, kept, total = e.out_dir, len(e.kept), e.total
+        out_dir, kept, total, forced = e.out_dir, len(e.kept), e.total, e.forced
     else:  # before or after the cases ran (cluster start, table): count the files
         out_dir = Path(out) if out is not None else default_out(s)
         kept = sum(case_path(out_dir, c).exists() for c in s.cases())
-        total = s.n_cases
+        total, forced = s.n_cases, force
     cmd = ["mmx", "sweep", str(spec_arg)]
     if out is not None:
         cmd += ["--out", str(out)]
     if table:
         cmd += ["--table"] + (["--tables", str(tables)] if tables is not None else [])
+    if forced:
+        cmd += ["--force"]
     return (f"interrupted: {kept} of {total} cases kept in {out_dir / 'cases'}; "
             f"resume with: {shlex.join(cmd)}")
 
 
 def _report_interrupt(e: KeyboardInterrupt, s: Spec, spec_arg: Path, out: Optional[Path], *,
-                      table: bool, tables: Optional[Path], reported: bool = False) -> None:
+                      table: bool, tables: Optional[Path], force: bool,
+                      reported: bool = False) -> None:
     """Print the one line of an interrupted sweep (unless ``reported``) and exit with
     :data:`INTERRUPTED`; at once (:func:`_hard_exit`) if a case thread is still busy."""
     import signal
@@ -272,8 +289,8 @@ def _report_interrupt(e: KeyboardInterrupt, s: Spec, spec_arg: Path, out: Option
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if in_main else None
     try:
         if not reported:
-            typer.echo(interrupt_line(e, s, spec_arg, out, table=table, tables=tables),
-                       err=True)
+            typer.echo(interrupt_line(e, s, spec_arg, out, table=table, tables=tables,
+                                      force=force), err=True)
         abandoned = getattr(e, "abandoned", None)
         if abandoned is not None and abandoned.is_alive():
             _hard_exit(INTERRUPTED)

@@ -36,6 +36,10 @@ computes; this thread writes every case file. On an interrupt :func:`run_sweep` 
 :class:`SweepInterrupted` (a KeyboardInterrupt) saying how many cases are stored; the
 running case is abandoned (its daemon thread is left to the process's exit) and no
 summary is written.
+
+A run folder belongs to one spec (:func:`check_out_dir`): a sweep into a folder whose
+``summary.nc`` (or, without one, whose case files) come from a spec of another name or
+scene is refused with :class:`FolderInUse` unless ``force=True``.
 """
 from __future__ import annotations
 
@@ -56,16 +60,16 @@ from pipeline.provenance import git_commit, mmx_version, utc_now
 from pipeline.scene import Scene
 from pipeline.scenes import SCENES
 from pipeline.spec import Case, Spec, drop_unavailable
-from pipeline.store import (case_attrs, case_path, ensure_writable, read_case,
-                            remove_stale_tmp, write_atomic)
+from pipeline.store import (SPEC_ATTR, OutputError, case_attrs, case_path, ensure_writable,
+                            read_case, remove_stale_tmp, write_atomic)
 
 if TYPE_CHECKING:  # pragma: no cover
     from distributed import Client
 
 __all__ = ["SceneError", "run_case", "order_cases", "summary_part", "assemble_summary",
            "run_sweep", "SweepResult", "default_out", "CaseFailure", "SweepFailed",
-           "SweepInterrupted", "SweepEvent", "ProgressFn", "ClusterError", "dask_client",
-           "CONNECT_TIMEOUT"]
+           "SweepInterrupted", "SweepEvent", "ProgressFn", "FolderInUse", "check_out_dir",
+           "ClusterError", "dask_client", "CONNECT_TIMEOUT"]
 
 _CACHES: dict[str, dict] = {}
 
@@ -262,15 +266,19 @@ class SweepInterrupted(KeyboardInterrupt):
         running: the case that was running (serial path) or None.
         abandoned: the worker thread of ``running`` if it was still busy (a daemon
             thread inside the scene's code; it never writes a file), else None.
+        forced: whether ``force=True`` overrode :func:`check_out_dir` (a rerun into
+            the same folder then needs it again).
     """
 
     def __init__(self, out_dir: Path, kept: list[str], total: int,
-                 running: Case | None = None, abandoned: threading.Thread | None = None):
+                 running: Case | None = None, abandoned: threading.Thread | None = None,
+                 forced: bool = False):
         self.out_dir = Path(out_dir)
         self.kept = kept
         self.total = total
         self.running = running
         self.abandoned = abandoned
+        self.forced = forced
         super().__init__(f"interrupted: {len(kept)} of {total} cases kept in "
                          f"{self.out_dir / 'cases'}")
 
@@ -312,13 +320,111 @@ ProgressFn = Callable[[SweepEvent], None]
 :class:`SweepEvent`)."""
 
 
-def _store_case(ds: xr.Dataset, path: Path, case: Case, scene: Scene) -> xr.Dataset:
-    """Write a computed case atomically and read it back (the summary is built from files)."""
+def _store_case(ds: xr.Dataset, path: Path, case: Case, scene: Scene,
+                spec_name: str) -> xr.Dataset:
+    """Write a computed case atomically and read it back (the summary is built from files).
+
+    The file also records the spec's name (:data:`pipeline.store.SPEC_ATTR`), which
+    :func:`check_out_dir` reads; it does not take part in reuse."""
+    ds = ds.copy()
+    ds.attrs[SPEC_ATTR] = spec_name
     write_atomic(ds, path)
     got = read_case(path, case, scene.version)
     if got.dataset is None:  # pragma: no cover - the file was just written
         raise SceneError(f"cannot read back {path}: {got.reason}")
     return got.dataset
+
+
+# ----------------------------------------------------------------------------- run folder
+class FolderInUse(OutputError):
+    """The run folder holds the results of another spec (see :func:`check_out_dir`).
+
+    Attributes: ``out_dir``, ``owner`` (the other spec's name, or its scene for case files
+    that record no name), ``given`` (the spec that was to run there).
+    """
+
+    def __init__(self, out_dir: Path, owner: str, evidence: str, given: Spec):
+        self.out_dir = Path(out_dir)
+        self.owner = owner
+        self.given = given
+        where = f" ({given.path})" if given.path else ""
+        super().__init__(
+            f"run folder {out_dir} holds the results of spec {owner} ({evidence}), not of "
+            f"spec {given.name!r}{where} (scene {given.scene!r}); running {given.name!r} "
+            f"there would replace them, so nothing was written. Give it a folder of its own "
+            f"with --out (its default is {default_out(given)}), or add --force to run it "
+            "there anyway (the other spec's summary.nc is then replaced once the sweep "
+            "completes; its case files stay and are reused only for identical cases).")
+
+
+def _nc_attrs(path: Path, names: tuple[str, ...]) -> dict[str, str] | None:
+    """Some global attributes of a NetCDF file (None if it cannot be read)."""
+    import netCDF4
+
+    try:
+        with netCDF4.Dataset(path, "r") as nc:
+            have = set(nc.ncattrs())
+            return {k: str(nc.getncattr(k)) for k in names if k in have}
+    except Exception:  # unreadable: the reuse rules deal with it
+        return None
+
+
+def check_out_dir(spec: Spec, out: str | Path, *, force: bool = False) -> list[str]:
+    """Refuse to run ``spec`` into a folder that holds another spec's results.
+
+    The folder's owner is the spec named by its ``summary.nc`` (attributes ``title`` and
+    ``scene``) or, if there is no readable summary, by its case files (the spec name
+    they record, :data:`pipeline.store.SPEC_ATTR`, and their scene; files that record no
+    name count by scene only). A case file of one of ``spec``'s own cases (same id: same
+    scene and parameters) never counts against it. A folder of the same name and scene
+    is ``spec``'s own, however its swept values changed, so resuming works as before.
+
+    Raises :class:`FolderInUse` if the folder belongs to another spec, unless ``force``;
+    returns notes on what ``force`` overrode. Writes nothing.
+    """
+    out_dir = Path(out)
+    summary = out_dir / "summary.nc"
+    if summary.is_file():
+        got = _nc_attrs(summary, ("title", "scene", "spec_path"))
+        if got is not None and "title" in got:
+            if (got["title"], got.get("scene", spec.scene)) != (spec.name, spec.scene):
+                origin = f", spec file {got['spec_path']}" if got.get("spec_path") else ""
+                owner = f"{got['title']!r}"
+                evidence = f"its summary.nc: scene {got.get('scene', '?')!r}{origin}"
+                if not force:
+                    raise FolderInUse(out_dir, owner, evidence, spec)
+                return [f"--force: running spec {spec.name!r} in {out_dir}, which held the "
+                        f"results of spec {owner} ({evidence}); its summary.nc will be "
+                        "replaced"]
+            return []
+    cases_dir = out_dir / "cases"
+    if not cases_dir.is_dir():
+        return []
+    own = {c.id for c in spec.cases()}
+    others: dict[str, int] = {}
+    for path in sorted(cases_dir.glob("*.nc")):
+        if path.stem in own:
+            continue
+        got = _nc_attrs(path, (SPEC_ATTR, "mmx_scene"))
+        if not got or "mmx_scene" not in got:
+            continue
+        name = got.get(SPEC_ATTR)
+        if name is not None and name != spec.name:
+            key = f"{name!r}"
+        elif got["mmx_scene"] != spec.scene:
+            key = f"{name!r}" if name is not None else f"of scene {got['mmx_scene']!r}"
+        else:
+            continue
+        others[key] = others.get(key, 0) + 1
+    if not others:
+        return []
+    owner = " and ".join(others)
+    count = sum(others.values())
+    evidence = f"{count} case file{'s' if count != 1 else ''} in {cases_dir}, no summary.nc"
+    if not force:
+        raise FolderInUse(out_dir, owner, evidence, spec)
+    return [f"--force: running spec {spec.name!r} in {out_dir}, which held the results of "
+            f"spec {owner} ({evidence})"]
 
 
 # ----------------------------------------------------------------------------- sweeps
@@ -375,7 +481,7 @@ def run_sweep(spec: Spec, out: str | Path | None = None, *,
               progress: ProgressFn | None = None,
               log: Callable[[str], None] | None = None,
               client: "Client | None" = None,
-              retries: int = 0) -> SweepResult:
+              retries: int = 0, force: bool = False) -> SweepResult:
     """Run every case of ``spec`` not already stored under ``out`` and write the summary.
 
     Each finished case is written atomically to ``out/cases/<case_id>.nc`` so an
@@ -383,6 +489,9 @@ def run_sweep(spec: Spec, out: str | Path | None = None, *,
     recorded parameters and scene version match (else, or if unreadable, recomputed with
     a message). The summary is always assembled from the stored case files, so a resumed
     sweep gives the same summary as an uninterrupted one.
+
+    ``out`` must not hold another spec's results (:func:`check_out_dir`): that raises
+    :class:`FolderInUse` before anything is written, unless ``force``.
 
     ``progress`` gets a :class:`SweepEvent` per step: ``start``, then per case
     ``running`` (before it is computed) and ``computed``, or ``reused``.
@@ -405,6 +514,7 @@ def run_sweep(spec: Spec, out: str | Path | None = None, *,
     spec, skipped = drop_unavailable(spec)  # before anything is written
     scene = spec.scene_obj
     out_dir = Path(out) if out is not None else default_out(spec)
+    overridden = check_out_dir(spec, out_dir, force=force)
     ensure_writable(out_dir)
     cases_dir = ensure_writable(out_dir / "cases")
     messages: list[str] = []
@@ -414,6 +524,8 @@ def run_sweep(spec: Spec, out: str | Path | None = None, *,
         if log:
             log(msg)
 
+    for msg in overridden:
+        note(msg)
     for p in remove_stale_tmp(cases_dir):
         note(f"removed unfinished temporary file {p}")
     for msg in skipped:
@@ -436,7 +548,7 @@ def run_sweep(spec: Spec, out: str | Path | None = None, *,
         """Write a computed case; ``computed`` lists it once its file is in place."""
         path = case_path(out_dir, case)
         storing[case.id] = (path, _inode(path))
-        stored = _store_case(ds, path, case, scene)
+        stored = _store_case(ds, path, case, scene, spec.name)
         computed.append(case.id)
         del storing[case.id]
         return stored
@@ -448,7 +560,7 @@ def run_sweep(spec: Spec, out: str | Path | None = None, *,
         done |= {cid for cid, (path, before) in storing.items()
                  if _inode(path) not in (None, before)}
         return SweepInterrupted(out_dir, [c.id for c in cases if c.id in done], total,
-                                running, abandoned)
+                                running, abandoned, forced=bool(overridden))
 
     try:
         report("start", 0)

@@ -25,12 +25,16 @@ from pipeline.accessor import MmxAccessor  # noqa: F401  (registers ds.mmx; re-e
 from pipeline.spec import Case, canonical_json, case_hash, case_id
 
 __all__ = ["OutputError", "StoreError", "ensure_writable", "write_atomic", "case_path",
-           "read_case", "CaseRead", "case_attrs", "remove_stale_tmp", "open_summary", "find_summary", "CASE_ATTRS",
+           "read_case", "CaseRead", "case_attrs", "remove_stale_tmp", "open_summary", "find_summary", "CASE_ATTRS", "SPEC_ATTR",
            "TMP_SUFFIX"]
 
 TMP_SUFFIX = ".nc.tmp"
 CASE_ATTRS = ("mmx_case_id", "mmx_case_hash", "mmx_case_params", "mmx_scene",
               "mmx_scene_version")
+SPEC_ATTR = "mmx_spec"
+"""Global attribute of a case file: the name of the spec whose sweep wrote it (used to
+tell whose results a run folder holds; not part of the reuse check, and older files lack
+it)."""
 
 
 class OutputError(Exception):

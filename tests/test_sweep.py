@@ -1,4 +1,5 @@
-"""`run_sweep` and `mmx sweep` as a user meets them: progress reports and Ctrl-C."""
+"""`run_sweep` and `mmx sweep` as a user meets them: progress reports, Ctrl-C, and run
+folders that belong to one spec."""
 from __future__ import annotations
 
 import signal
@@ -7,13 +8,14 @@ import time
 from pathlib import Path
 
 import pytest
+import xarray as xr
 from typer.testing import CliRunner
 
-from conftest import MMX_CMD, ToyScene, logged_cases, mmx_env
+from conftest import MMX_CMD, TOY_SPEC, ToyScene, logged_cases, mmx_env
 from pipeline.cli import app
-from pipeline.runner import SweepEvent, run_sweep
-from pipeline.spec import case_id, load_spec
-from pipeline.store import case_path
+from pipeline.runner import FolderInUse, SweepEvent, run_sweep
+from pipeline.spec import case_id, load_spec, parse_spec
+from pipeline.store import SPEC_ATTR, case_path
 
 
 def cli(*args):
@@ -134,3 +136,118 @@ def test_ctrl_c_resume_line_for_the_default_folder(toy_spec, tmp_path):
     assert (f"interrupted: 2 of 8 cases kept in {Path('results/runs/toyrun/cases')}; "
             f"resume with: mmx sweep {toy_spec} --table\n") in stderr
     assert not (tmp_path / "results" / "tables").exists()
+
+
+# ------------------------------------------------------------------ one spec per folder
+OTHER = TOY_SPEC.replace('name = "toyrun"', 'name = "other"')
+
+
+def _files(folder: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*"))
+            if p.is_file()}
+
+
+def test_sweep_into_another_specs_folder_is_refused(toy_spec, tmp_path, toy_log):
+    out = tmp_path / "run"
+    assert cli("sweep", toy_spec, "--out", out).exit_code == 0
+    before = _files(out)
+    other = tmp_path / "other.toml"
+    other.write_text(OTHER)
+    res = cli("sweep", other, "--out", out)
+    assert res.exit_code == 2, res.output
+    msg = res.output.strip()
+    assert "\n" not in msg and "Traceback" not in msg  # one paragraph
+    assert "spec 'toyrun'" in msg and "spec 'other'" in msg and str(other) in msg
+    assert str(toy_spec.resolve()) in msg  # where the folder's spec came from
+    assert "--force" in msg and str(out) in msg
+    assert _files(out) == before  # nothing written
+    assert len(logged_cases(toy_log)) == 8  # nothing computed either
+
+    # the library refuses too
+    with pytest.raises(FolderInUse) as err:
+        run_sweep(load_spec(other), out)
+    assert err.value.owner == "'toyrun'" and "--force" in str(err.value)
+    assert _files(out) == before
+
+
+def test_folder_without_summary_is_judged_by_its_case_files(toy_spec, tmp_path):
+    out = tmp_path / "run"
+    assert cli("sweep", toy_spec, "--out", out).exit_code == 0
+    (out / "summary.nc").unlink()  # e.g. an interrupted first run
+    assert xr.load_dataset(next((out / "cases").glob("*.nc"))).attrs[SPEC_ATTR] == "toyrun"
+    other = tmp_path / "other.toml"
+    other.write_text(OTHER.replace("[1, 2, 4, 8]", "[3, 5]"))
+    res = cli("sweep", other, "--out", out)
+    assert res.exit_code == 2 and "spec 'toyrun' (8 case files" in res.output, res.output
+    assert not (out / "summary.nc").exists()
+
+
+def test_same_spec_resumes_and_changes_in_its_own_folder(toy_spec, tmp_path, toy_log):
+    out = tmp_path / "run"
+    assert cli("sweep", toy_spec, "--out", out).exit_code == 0
+    (out / "summary.nc").unlink()
+    res = cli("sweep", toy_spec, "--out", out)  # resume without a summary
+    assert res.exit_code == 0 and "(0 computed, 8 reused)" in res.output, res.output
+    toy_spec.write_text(TOY_SPEC.replace("[1, 2, 4, 8]", "[3, 5]"))  # same name, new values
+    res = cli("sweep", toy_spec, "--out", out)
+    assert res.exit_code == 0 and "(4 computed, 0 reused)" in res.output, res.output
+
+
+def test_force_runs_into_another_specs_folder(toy_spec, tmp_path, toy_log):
+    out = tmp_path / "run"
+    assert cli("sweep", toy_spec, "--out", out).exit_code == 0
+    other = tmp_path / "other.toml"
+    other.write_text(OTHER.replace("[1, 2, 4, 8]", "[1, 2, 3]"))
+    toy_log.unlink()
+    res = cli("sweep", other, "--out", out, "--force")
+    assert res.exit_code == 0, res.output
+    assert "--force: running spec 'other'" in res.output and "spec 'toyrun'" in res.output
+    ds = xr.load_dataset(out / "summary.nc")
+    assert ds.attrs["title"] == "other" and list(ds["a"].values) == [1, 2, 3]
+    # its cases are its own (the case id is the scene and the parameters, so the a = 1
+    # and a = 2 files of 'toyrun' are the same cases and are reused)
+    assert "(2 computed, 4 reused)" in res.output
+    assert sorted(c["a"] for c in logged_cases(toy_log)) == [3, 3]
+    # now the folder is 'other''s: it resumes without --force, 'toyrun' is refused
+    assert cli("sweep", other, "--out", out).exit_code == 0
+    res = cli("sweep", toy_spec, "--out", out)
+    assert res.exit_code == 2 and "spec 'other'" in res.output
+    # the library takes force= as well
+    result = run_sweep(load_spec(toy_spec), out, force=True)
+    assert result.summary.attrs["title"] == "toyrun"
+    assert any(m.startswith("--force:") for m in result.messages)
+
+
+def test_other_scene_in_folder_is_refused(tmp_path):
+    out = tmp_path / "run"
+    run_sweep(parse_spec(TOY_SPEC), out)
+    deriv = tmp_path / "d.toml"
+    deriv.write_text('name = "toyrun"\nscene = "derivatives"\n[sweep]\nn = [4]\n')
+    res = cli("sweep", deriv, "--out", out)
+    assert res.exit_code == 2, res.output
+    assert "scene 'toy'" in res.output and "scene 'derivatives'" in res.output
+
+
+def test_interrupted_forced_sweep_says_to_resume_with_force(toy_spec, tmp_path):
+    from pipeline.cli import interrupt_line
+    from pipeline.runner import SweepInterrupted
+
+    out = tmp_path / "run"
+    run_sweep(load_spec(toy_spec), out)
+    other = tmp_path / "other.toml"
+    other.write_text(OTHER.replace("[1, 2, 4, 8]", "[3, 5, 6]"))
+    spec = load_spec(other)
+
+    def stop_after_two(ev: SweepEvent) -> None:
+        if ev.kind == "computed" and ev.done == 2:
+            raise KeyboardInterrupt  # as Ctrl-C in the main thread would
+
+    with pytest.raises(SweepInterrupted) as err:
+        run_sweep(spec, out, progress=stop_after_two, force=True)
+    e = err.value
+    assert e.forced and e.total == 6 and len(e.kept) == 2 and e.abandoned is None
+    assert set(e.kept) <= {p.stem for p in (out / "cases").glob("*.nc")}
+    assert xr.load_dataset(out / "summary.nc").attrs["title"] == "toyrun"  # not replaced
+    line = interrupt_line(e, spec, other, out, table=False, tables=None, force=True)
+    assert line == (f"interrupted: 2 of 6 cases kept in {out / 'cases'}; resume with: "
+                    f"mmx sweep {other} --out {out} --force")
