@@ -177,11 +177,22 @@ def sweep_cmd(
     in_flight = 0
     reported = False  # the interrupt line was printed
 
+    shown = False  # the bar is on screen
+
+    def stop_bar() -> None:
+        # once: rich's Progress.stop prints an empty line on each call when the
+        # console is not interactive
+        nonlocal shown
+        if shown:
+            shown = False
+            progress.stop()
+
     def on_event(ev) -> None:  # a pipeline.runner.SweepEvent
-        nonlocal in_flight
+        nonlocal in_flight, shown
         if ev.kind == "start":  # the output folder is ready: show the bar
             progress.start()
             progress.start_task(task)
+            shown = True
             return
         label = ev.case.label()
         if ev.kind == "submitted":
@@ -202,7 +213,7 @@ def sweep_cmd(
             try:
                 result = run_sweep(s, out, progress=on_event, log=log, force=force)
             finally:
-                progress.stop()
+                stop_bar()
         else:
             # check the run folder before starting or reaching a cluster
             out_dir = Path(out) if out is not None else default_out(s)
@@ -215,13 +226,13 @@ def sweep_cmd(
                                        force=force)
                 except KeyboardInterrupt as e:
                     # say so now: closing a local cluster takes a few seconds
-                    progress.stop()
+                    stop_bar()
                     typer.echo(interrupt_line(e, s, spec, out, table=table, tables=tables,
                                               force=force), err=True)
                     reported = True
                     raise
                 finally:
-                    progress.stop()
+                    stop_bar()
         table_path = write_table(result.summary, tables) if table else None
     except (*USER_ERRORS, ClusterError) as e:
         _fail(e)
@@ -230,7 +241,7 @@ def sweep_cmd(
                    "and --scheduler (it stops at the first failing case).", err=True)
         raise typer.Exit(1)
     except KeyboardInterrupt as e:
-        progress.stop()
+        stop_bar()
         _report_interrupt(e, s, spec, out, table=table, tables=tables, force=force,
                           reported=reported)
     typer.echo(f"wrote {result.summary_path} ({len(result.computed)} computed, "
