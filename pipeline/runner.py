@@ -27,11 +27,25 @@ Two execution paths share the reuse rules and the summary assembly:
   error while the other cases complete and are kept; :class:`SweepFailed` is raised at
   the end and no summary is written, as a summary with holes would be mistaken for a
   complete one. Rerunning recomputes only the failed cases.
+
+In the serial path each case runs in a worker thread while this (the main) thread waits
+in short timed waits, so Ctrl-C (KeyboardInterrupt) is seen within a fraction of a second
+even while a case is inside a long native call that releases the GIL (numpy, LAPACK,
+numba), which would not see the interrupt until it returns. The worker thread only
+computes; this thread writes every case file. On an interrupt :func:`run_sweep` raises
+:class:`SweepInterrupted` (a KeyboardInterrupt) saying how many cases are stored; the
+running case is abandoned (its daemon thread is left to the process's exit) and no
+summary is written.
+
+A run folder belongs to one spec (:func:`check_out_dir`): a sweep into a folder whose
+``summary.nc`` (or, without one, whose case files) come from a spec of another name or
+scene is refused with :class:`FolderInUse` unless ``force=True``.
 """
 from __future__ import annotations
 
 import json
 import logging
+import threading
 import traceback as _traceback
 import uuid
 from contextlib import contextmanager
@@ -46,14 +60,15 @@ from pipeline.provenance import git_commit, mmx_version, utc_now
 from pipeline.scene import Scene
 from pipeline.scenes import SCENES
 from pipeline.spec import Case, Spec, drop_unavailable
-from pipeline.store import (case_attrs, case_path, ensure_writable, read_case,
-                            remove_stale_tmp, write_atomic)
+from pipeline.store import (SPEC_ATTR, OutputError, case_attrs, case_path, ensure_writable,
+                            read_case, remove_stale_tmp, write_atomic)
 
 if TYPE_CHECKING:  # pragma: no cover
     from distributed import Client
 
 __all__ = ["SceneError", "run_case", "order_cases", "summary_part", "assemble_summary",
            "run_sweep", "SweepResult", "default_out", "CaseFailure", "SweepFailed",
+           "SweepInterrupted", "SweepEvent", "ProgressFn", "FolderInUse", "check_out_dir",
            "ClusterError", "dask_client", "CONNECT_TIMEOUT"]
 
 _CACHES: dict[str, dict] = {}
@@ -241,12 +256,78 @@ class SweepFailed(Exception):
         super().__init__("\n".join([head, *("  " + f.describe() for f in failures)]))
 
 
-ProgressFn = Callable[[int, int, Case, bool], None]
-"""``progress(done, total, case, reused)``; called once with ``done=0`` before the first case."""
+class SweepInterrupted(KeyboardInterrupt):
+    """A sweep stopped by KeyboardInterrupt (Ctrl-C, SIGINT); no summary was written.
+
+    Attributes:
+        out_dir: the run folder; its ``cases/`` keeps every case finished before.
+        kept: ids of this spec's cases stored there (reused or computed), case order.
+        total: number of cases of the spec.
+        running: the case that was running (serial path) or None.
+        abandoned: the worker thread of ``running`` if it was still busy (a daemon
+            thread inside the scene's code; it never writes a file), else None.
+        forced: whether ``force=True`` overrode :func:`check_out_dir` (a rerun into
+            the same folder then needs it again).
+    """
+
+    def __init__(self, out_dir: Path, kept: list[str], total: int,
+                 running: Case | None = None, abandoned: threading.Thread | None = None,
+                 forced: bool = False):
+        self.out_dir = Path(out_dir)
+        self.kept = kept
+        self.total = total
+        self.running = running
+        self.abandoned = abandoned
+        self.forced = forced
+        super().__init__(f"interrupted: {len(kept)} of {total} cases kept in "
+                         f"{self.out_dir / 'cases'}")
 
 
-def _store_case(ds: xr.Dataset, path: Path, case: Case, scene: Scene) -> xr.Dataset:
-    """Write a computed case atomically and read it back (the summary is built from files)."""
+@dataclass(frozen=True)
+class SweepEvent:
+    """One report of :func:`run_sweep` to its ``progress`` callback.
+
+    Attributes:
+        kind: what happened:
+
+            * ``"start"``: once, when the run folder is ready, before any case
+              (``case`` is None);
+            * ``"running"``: the serial path is about to compute ``case``; it is
+              reported *before* the scene's ``run`` starts, so a progress display names
+              the case being computed;
+            * ``"submitted"``: the distributed path sent ``case`` to the cluster (cases
+              run there concurrently, in no guaranteed order);
+            * ``"reused"``: ``case`` was taken from its stored file, not computed;
+            * ``"computed"``: ``case`` was computed and its file written;
+            * ``"failed"``: distributed path only, ``case`` produced no result.
+
+            Every case gets exactly one of ``reused``, ``computed`` or ``failed``; a
+            ``computed`` or ``failed`` case had a ``running`` or ``submitted`` report
+            first.
+        done: cases finished (reused, computed or failed), this one included.
+        total: number of cases of the sweep.
+        case: the case, or None for ``start``.
+    """
+
+    kind: str
+    done: int
+    total: int
+    case: Case | None = None
+
+
+ProgressFn = Callable[[SweepEvent], None]
+"""``progress(event)``, called in the thread that called :func:`run_sweep` (see
+:class:`SweepEvent`)."""
+
+
+def _store_case(ds: xr.Dataset, path: Path, case: Case, scene: Scene,
+                spec_name: str) -> xr.Dataset:
+    """Write a computed case atomically and read it back (the summary is built from files).
+
+    The file also records the spec's name (:data:`pipeline.store.SPEC_ATTR`), which
+    :func:`check_out_dir` reads; it does not take part in reuse."""
+    ds = ds.copy()
+    ds.attrs[SPEC_ATTR] = spec_name
     write_atomic(ds, path)
     got = read_case(path, case, scene.version)
     if got.dataset is None:  # pragma: no cover - the file was just written
@@ -254,11 +335,153 @@ def _store_case(ds: xr.Dataset, path: Path, case: Case, scene: Scene) -> xr.Data
     return got.dataset
 
 
+# ----------------------------------------------------------------------------- run folder
+class FolderInUse(OutputError):
+    """The run folder holds the results of another spec (see :func:`check_out_dir`).
+
+    Attributes: ``out_dir``, ``owner`` (the other spec's name, or its scene for case files
+    that record no name), ``given`` (the spec that was to run there).
+    """
+
+    def __init__(self, out_dir: Path, owner: str, evidence: str, given: Spec):
+        self.out_dir = Path(out_dir)
+        self.owner = owner
+        self.given = given
+        where = f" ({given.path})" if given.path else ""
+        super().__init__(
+            f"run folder {out_dir} holds the results of spec {owner} ({evidence}), not of "
+            f"spec {given.name!r}{where} (scene {given.scene!r}); running {given.name!r} "
+            f"there would replace them, so nothing was written. Give it a folder of its own "
+            f"with --out (its default is {default_out(given)}), or add --force to run it "
+            "there anyway (the other spec's summary.nc is then replaced once the sweep "
+            "completes; its case files stay and are reused only for identical cases).")
+
+
+def _nc_attrs(path: Path, names: tuple[str, ...]) -> dict[str, str] | None:
+    """Some global attributes of a NetCDF file (None if it cannot be read)."""
+    import netCDF4
+
+    try:
+        with netCDF4.Dataset(path, "r") as nc:
+            have = set(nc.ncattrs())
+            return {k: str(nc.getncattr(k)) for k in names if k in have}
+    except Exception:  # unreadable: the reuse rules deal with it
+        return None
+
+
+def check_out_dir(spec: Spec, out: str | Path, *, force: bool = False) -> list[str]:
+    """Refuse to run ``spec`` into a folder that holds another spec's results.
+
+    The folder's owner is the spec named by its ``summary.nc`` (attributes ``title`` and
+    ``scene``) or, if there is no readable summary, by its case files (the spec name
+    they record, :data:`pipeline.store.SPEC_ATTR`, and their scene; files that record no
+    name count by scene only). A case file of one of ``spec``'s own cases (same id: same
+    scene and parameters) never counts against it. A folder of the same name and scene
+    is ``spec``'s own, however its swept values changed, so resuming works as before.
+
+    Raises :class:`FolderInUse` if the folder belongs to another spec, unless ``force``;
+    returns notes on what ``force`` overrode. Writes nothing.
+    """
+    out_dir = Path(out)
+    summary = out_dir / "summary.nc"
+    if summary.is_file():
+        got = _nc_attrs(summary, ("title", "scene", "spec_path"))
+        if got is not None and "title" in got:
+            if (got["title"], got.get("scene", spec.scene)) != (spec.name, spec.scene):
+                origin = f", spec file {got['spec_path']}" if got.get("spec_path") else ""
+                owner = f"{got['title']!r}"
+                evidence = f"its summary.nc: scene {got.get('scene', '?')!r}{origin}"
+                if not force:
+                    raise FolderInUse(out_dir, owner, evidence, spec)
+                return [f"--force: running spec {spec.name!r} in {out_dir}, which held the "
+                        f"results of spec {owner} ({evidence}); its summary.nc will be "
+                        "replaced"]
+            return []
+    cases_dir = out_dir / "cases"
+    if not cases_dir.is_dir():
+        return []
+    own = {c.id for c in spec.cases()}
+    others: dict[str, int] = {}
+    for path in sorted(cases_dir.glob("*.nc")):
+        if path.stem in own:
+            continue
+        got = _nc_attrs(path, (SPEC_ATTR, "mmx_scene"))
+        if not got or "mmx_scene" not in got:
+            continue
+        name = got.get(SPEC_ATTR)
+        if name is not None and name != spec.name:
+            key = f"{name!r}"
+        elif got["mmx_scene"] != spec.scene:
+            key = f"{name!r}" if name is not None else f"of scene {got['mmx_scene']!r}"
+        else:
+            continue
+        others[key] = others.get(key, 0) + 1
+    if not others:
+        return []
+    owner = " and ".join(others)
+    count = sum(others.values())
+    evidence = f"{count} case file{'s' if count != 1 else ''} in {cases_dir}, no summary.nc"
+    if not force:
+        raise FolderInUse(out_dir, owner, evidence, spec)
+    return [f"--force: running spec {spec.name!r} in {out_dir}, which held the results of "
+            f"spec {owner} ({evidence})"]
+
+
+# ----------------------------------------------------------------------------- sweeps
+_POLL = 0.1
+"""Seconds between checks for KeyboardInterrupt while a case runs in its thread."""
+
+
+def _run_case_in_thread(scene_name: str, case: Case) -> xr.Dataset:
+    """``run_case(scene_name, case.params)`` in a daemon thread; this thread waits in
+    short timed waits so that KeyboardInterrupt reaches it at once. On an interrupt the
+    worker is abandoned (see :class:`SweepInterrupted`): it keeps running to the end of
+    its native call but never writes anything, and the scene's cache is dropped so a
+    later sweep in this process does not share it with the abandoned thread."""
+    box: dict[str, Any] = {}
+    finished = threading.Event()
+
+    def work() -> None:
+        try:
+            box["result"] = run_case(scene_name, case.params)
+        except BaseException as e:  # noqa: BLE001 - handed to the waiting thread
+            box["error"] = e
+        finally:
+            finished.set()
+
+    worker = threading.Thread(target=work, name=f"mmx-case-{case.id}", daemon=True)
+    worker.start()
+    try:
+        while not finished.wait(_POLL):
+            pass
+    except KeyboardInterrupt:
+        if worker.is_alive():
+            _CACHES.pop(scene_name, None)
+            raise _Abandoned(worker) from None
+        raise
+    if "error" in box:
+        raise box["error"]
+    return box["result"]
+
+
+def _inode(path: Path) -> int | None:
+    try:
+        return path.stat().st_ino
+    except OSError:
+        return None
+
+
+class _Abandoned(KeyboardInterrupt):
+    def __init__(self, thread: threading.Thread):
+        super().__init__()
+        self.thread = thread
+
+
 def run_sweep(spec: Spec, out: str | Path | None = None, *,
               progress: ProgressFn | None = None,
               log: Callable[[str], None] | None = None,
               client: "Client | None" = None,
-              retries: int = 0) -> SweepResult:
+              retries: int = 0, force: bool = False) -> SweepResult:
     """Run every case of ``spec`` not already stored under ``out`` and write the summary.
 
     Each finished case is written atomically to ``out/cases/<case_id>.nc`` so an
@@ -267,19 +490,31 @@ def run_sweep(spec: Spec, out: str | Path | None = None, *,
     a message). The summary is always assembled from the stored case files, so a resumed
     sweep gives the same summary as an uninterrupted one.
 
+    ``out`` must not hold another spec's results (:func:`check_out_dir`): that raises
+    :class:`FolderInUse` before anything is written, unless ``force``.
+
+    ``progress`` gets a :class:`SweepEvent` per step: ``start``, then per case
+    ``running`` (before it is computed) and ``computed``, or ``reused``.
+
     With ``client`` (a :class:`distributed.Client`, e.g. from :func:`dask_client`) the
     cases to compute are submitted as Dask tasks (``retries`` is passed to
     ``Client.submit``: re-runs after an exception; a worker dying is handled by the
     scheduler's ``allowed-failures`` regardless) and stored by this process as they
     complete. If any case fails, the others are still completed and stored, and
     :class:`SweepFailed` is raised instead of writing a summary. Without ``client`` every
-    case runs in this process and the first exception propagates.
+    case runs in this process (in a worker thread, one at a time) and the first exception
+    propagates.
+
+    KeyboardInterrupt (Ctrl-C) becomes :class:`SweepInterrupted`, raised within about
+    0.1 s also while a case is in native code; the cases stored so far are kept, no
+    summary is written.
 
     Raises :class:`pipeline.store.OutputError` if ``out`` cannot be written.
     """
     spec, skipped = drop_unavailable(spec)  # before anything is written
     scene = spec.scene_obj
     out_dir = Path(out) if out is not None else default_out(spec)
+    overridden = check_out_dir(spec, out_dir, force=force)
     ensure_writable(out_dir)
     cases_dir = ensure_writable(out_dir / "cases")
     messages: list[str] = []
@@ -289,42 +524,79 @@ def run_sweep(spec: Spec, out: str | Path | None = None, *,
         if log:
             log(msg)
 
+    for msg in overridden:
+        note(msg)
     for p in remove_stale_tmp(cases_dir):
         note(f"removed unfinished temporary file {p}")
     for msg in skipped:
         note(msg)
 
     cases = order_cases(spec, spec.cases())
-    if progress:
-        progress(0, len(cases), cases[0], False)
+    total = len(cases)
+
+    def report(kind: str, done: int, case: Case | None = None) -> None:
+        if progress:
+            progress(SweepEvent(kind, done, total, case))
+
     parts: dict[tuple[int, ...], xr.Dataset] = {}
     computed: list[str] = []
     reused: list[str] = []
-    if client is None:
-        for i, case in enumerate(cases):
-            path = case_path(out_dir, case)
-            got = read_case(path, case, scene.version)
-            if got.dataset is None:
-                if got.reason:
-                    note(got.reason)
-                stored = _store_case(run_case(spec.scene, case.params), path, case, scene)
-                computed.append(case.id)
-                was_reused = False
-            else:
-                stored = got.dataset
-                reused.append(case.id)
-                was_reused = True
-            parts[case.index] = summary_part(stored, scene)
-            if progress:
-                progress(i + 1, len(cases), case, was_reused)
-    else:
-        failures = _sweep_on_client(client, spec, cases, out_dir, parts, computed, reused,
-                                    progress, note, retries)
-        if failures:
-            raise SweepFailed(out_dir, failures, computed, reused, messages)
+    running: Case | None = None
+    storing: dict[str, tuple[Path, int | None]] = {}  # case id -> (file, inode before)
 
-    summary = assemble_summary(spec, parts)
-    summary_path = write_atomic(summary, out_dir / "summary.nc")
+    def store(ds: xr.Dataset, case: Case) -> xr.Dataset:
+        """Write a computed case; ``computed`` lists it once its file is in place."""
+        path = case_path(out_dir, case)
+        storing[case.id] = (path, _inode(path))
+        stored = _store_case(ds, path, case, scene, spec.name)
+        computed.append(case.id)
+        del storing[case.id]
+        return stored
+
+    def interrupted(abandoned: threading.Thread | None = None) -> SweepInterrupted:
+        done = set(computed) | set(reused)
+        # a case interrupted while being stored is kept if its new file is in place
+        # (write_atomic renames a complete file onto the path: a new inode)
+        done |= {cid for cid, (path, before) in storing.items()
+                 if _inode(path) not in (None, before)}
+        return SweepInterrupted(out_dir, [c.id for c in cases if c.id in done], total,
+                                running, abandoned, forced=bool(overridden))
+
+    try:
+        report("start", 0)
+        if client is None:
+            for i, case in enumerate(cases):
+                path = case_path(out_dir, case)
+                got = read_case(path, case, scene.version)
+                if got.dataset is None:
+                    if got.reason:
+                        note(got.reason)
+                    running = case
+                    report("running", i, case)
+                    ds = _run_case_in_thread(spec.scene, case)
+                    running = None
+                    stored = store(ds, case)
+                    kind = "computed"
+                else:
+                    stored = got.dataset
+                    reused.append(case.id)
+                    kind = "reused"
+                parts[case.index] = summary_part(stored, scene)
+                report(kind, i + 1, case)
+        else:
+            failures = _sweep_on_client(client, spec, cases, out_dir, parts, computed, reused,
+                                        report, note, retries, store)
+            if failures:
+                raise SweepFailed(out_dir, failures, computed, reused, messages)
+
+        summary = assemble_summary(spec, parts)
+        summary_path = write_atomic(summary, out_dir / "summary.nc")
+    except _Abandoned as e:
+        raise interrupted(e.thread) from None
+    except SweepInterrupted:
+        raise
+    except KeyboardInterrupt:
+        raise interrupted() from None
     return SweepResult(summary, out_dir, summary_path, computed, reused, messages)
 
 
@@ -364,23 +636,25 @@ def _failure(case: Case, future: Any) -> CaseFailure:
 
 def _sweep_on_client(client: "Client", spec: Spec, cases: list[Case], out_dir: Path,
                      parts: dict[tuple[int, ...], xr.Dataset], computed: list[str],
-                     reused: list[str], progress: ProgressFn | None,
-                     note: Callable[[str], None], retries: int) -> list[CaseFailure]:
-    """Reuse stored cases, compute the others as Dask tasks and store each result here.
+                     reused: list[str], report: Callable[..., None],
+                     note: Callable[[str], None], retries: int,
+                     store: Callable[[xr.Dataset, Case], xr.Dataset]) -> list[CaseFailure]:
+    """Reuse stored cases, compute the others as Dask tasks and store each result here
+    with ``store(ds, case)`` (which appends to ``computed`` as each file is written, so an
+    interrupt knows what is kept).
 
-    Fills ``parts``, ``computed`` and ``reused``; returns the failed cases (case order).
+    Fills ``parts``, ``computed`` (in case order at the end) and ``reused``; returns the
+    failed cases (case order).
     """
     from distributed import as_completed
 
     scene = spec.scene_obj
-    total = len(cases)
     done = 0
 
-    def advance(case: Case, was_reused: bool) -> None:
+    def advance(case: Case, kind: str) -> None:
         nonlocal done
         done += 1
-        if progress:
-            progress(done, total, case, was_reused)
+        report(kind, done, case)
 
     todo: list[Case] = []
     for case in cases:
@@ -392,19 +666,20 @@ def _sweep_on_client(client: "Client", spec: Spec, cases: list[Case], out_dir: P
         else:
             reused.append(case.id)
             parts[case.index] = summary_part(got.dataset, scene)
-            advance(case, True)
+            advance(case, "reused")
     if not todo:
         return []
 
     # Keys unique per sweep: two clients on one scheduler never share a task, and the
     # dashboard groups the tasks as "run_case".
     token = uuid.uuid4().hex[:8]
-    pending = {client.submit(run_case, spec.scene, case.params, pure=False, retries=retries,
-                             key=f"run_case-{case.id}-{token}"): case
-               for case in todo}
+    pending = {}
     failures: list[CaseFailure] = []
-    ok: set[str] = set()
     try:
+        for case in todo:
+            pending[client.submit(run_case, spec.scene, case.params, pure=False,
+                                  retries=retries, key=f"run_case-{case.id}-{token}")] = case
+            report("submitted", done, case)
         completed = as_completed(list(pending), loop=client.loop)
         for future in completed:
             if future.status in ("lost", "pending"):
@@ -423,19 +698,19 @@ def _sweep_on_client(client: "Client", spec: Spec, cases: list[Case], out_dir: P
                 failure = _failure(case, future)
             future.release()  # free the worker's copy now
             if failure is None:
-                stored = _store_case(ds, case_path(out_dir, case), case, scene)
+                stored = store(ds, case)
                 parts[case.index] = summary_part(stored, scene)
-                ok.add(case.id)
                 del ds
+                advance(case, "computed")
             else:
                 failures.append(failure)
                 note(f"case failed: {failure.describe()}")
-            advance(case, False)
+                advance(case, "failed")
     finally:
         if pending:  # interrupted: do not leave our tasks running on a shared cluster
             client.cancel(list(pending))
-    computed.extend(c.id for c in todo if c.id in ok)
     rank = {c.id: i for i, c in enumerate(cases)}
+    computed.sort(key=rank.__getitem__)
     return sorted(failures, key=lambda f: rank[f.case.id])
 
 

@@ -1,0 +1,253 @@
+"""`run_sweep` and `mmx sweep` as a user meets them: progress reports, Ctrl-C, and run
+folders that belong to one spec."""
+from __future__ import annotations
+
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+import xarray as xr
+from typer.testing import CliRunner
+
+from conftest import MMX_CMD, TOY_SPEC, ToyScene, logged_cases, mmx_env
+from pipeline.cli import app
+from pipeline.runner import FolderInUse, SweepEvent, run_sweep
+from pipeline.spec import case_id, load_spec, parse_spec
+from pipeline.store import SPEC_ATTR, case_path
+
+
+def cli(*args):
+    return CliRunner().invoke(app, [str(a) for a in args])
+
+
+# ------------------------------------------------------------------ progress reports
+def test_progress_announces_each_case_before_it_runs(toy_spec, tmp_path, monkeypatch):
+    calls: list[tuple] = []
+    original = ToyScene.run
+
+    def run(self, case, cache):
+        calls.append(("scene runs", case_id("toy", case)))
+        return original(self, case, cache)
+
+    monkeypatch.setattr(ToyScene, "run", run)
+
+    def progress(ev: SweepEvent) -> None:
+        calls.append((ev.kind, ev.case.id if ev.case else None, ev.done, ev.total))
+
+    spec = load_spec(toy_spec)
+    run_sweep(spec, tmp_path / "run", progress=progress)
+    assert calls[0] == ("start", None, 0, 8)
+    rest = calls[1:]
+    assert len(rest) == 3 * 8
+    for k in range(8):  # announced, then run, then reported finished
+        (kind, cid, done, total), ran, (kind2, cid2, done2, _) = rest[3 * k: 3 * k + 3]
+        assert (kind, done, total) == ("running", k, 8)
+        assert ran == ("scene runs", cid)
+        assert (kind2, cid2, done2) == ("computed", cid, k + 1)
+    assert sorted(c[1] for c in rest if c[0] == "running") == sorted(c.id for c in spec.cases())
+
+    # a rerun computes nothing: every case is reported reused, none announced as running
+    calls.clear()
+    run_sweep(spec, tmp_path / "run", progress=progress)
+    assert calls[0][0] == "start" and [c[0] for c in calls[1:]] == ["reused"] * 8
+    assert [c[2] for c in calls[1:]] == list(range(1, 9))
+
+    # one missing case: it alone is announced, and before it runs
+    gone = spec.cases()[3]
+    case_path(tmp_path / "run", gone).unlink()
+    calls.clear()
+    run_sweep(spec, tmp_path / "run", progress=progress)
+    kinds = [c[0] for c in calls]
+    i = kinds.index("running")
+    assert calls[i][1] == gone.id and calls[i + 1] == ("scene runs", gone.id)
+    assert calls[i + 2][:2] == ("computed", gone.id)
+    assert kinds.count("running") == 1 and kinds.count("reused") == 7
+
+
+# ------------------------------------------------------------------ Ctrl-C
+def _popen(args, env) -> subprocess.Popen:
+    # SIGINT must not be ignored in the child (it is in a background job of a shell)
+    return subprocess.Popen([*MMX_CMD, *map(str, args)], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+
+
+def _wait_for(cond, proc: subprocess.Popen, what: str, timeout: float = 60) -> None:
+    deadline = time.monotonic() + timeout
+    while not cond():
+        if proc.poll() is not None:
+            pytest.fail(f"sweep ended before {what}: {proc.stderr.read()}")
+        assert time.monotonic() < deadline, f"no {what}"
+        time.sleep(0.02)
+
+
+def test_ctrl_c_stops_a_case_in_native_code_keeps_finished_cases_and_resumes(
+        toy_spec, tmp_path, monkeypatch):
+    """The third case sits 120 s in a stand-in for a native call that never sees
+    KeyboardInterrupt (MMX_TOY_NATIVE); SIGINT must still end the sweep at once."""
+    out = tmp_path / "run"
+    log = tmp_path / "cases.log"
+    proc = _popen(["sweep", toy_spec, "--out", out],
+                  mmx_env(MMX_TOY_NATIVE="120", MMX_TOY_LOG=str(log)))
+    try:
+        # the two a = 1 cases are stored, the third has entered its long call
+        _wait_for(lambda: len(logged_cases(log)) >= 3, proc, "third case")
+        assert len(list((out / "cases").glob("*.nc"))) == 2
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=10)  # not the 120 s of the case
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130, stderr
+    lines = [x for x in stderr.splitlines() if x.startswith("interrupted")]
+    assert lines == [f"interrupted: 2 of 8 cases kept in {out / 'cases'}; resume with: "
+                     f"mmx sweep {toy_spec} --out {out}"], stderr
+    assert "Traceback" not in stderr and "Aborted" not in stderr and stdout == ""
+    assert not (out / "summary.nc").exists()
+    assert sorted(p.name for p in (out / "cases").iterdir()) == sorted(
+        f"{c.id}.nc" for c in load_spec(toy_spec).cases() if c.params["a"] == 1)
+
+    # the resume command works and reuses the kept cases
+    monkeypatch.setenv("MMX_TOY_LOG", str(tmp_path / "resume.log"))
+    res = cli("sweep", toy_spec, "--out", out)
+    assert res.exit_code == 0, res.output
+    assert "(6 computed, 2 reused)" in res.output
+    assert sorted(c["a"] for c in logged_cases(tmp_path / "resume.log")) == [2, 2, 4, 4, 8, 8]
+
+
+def test_ctrl_c_resume_line_for_the_default_folder(toy_spec, tmp_path):
+    log = tmp_path / "cases.log"
+    proc = subprocess.Popen([*MMX_CMD, "sweep", str(toy_spec), "--table"], cwd=tmp_path,
+                            env=mmx_env(MMX_TOY_NATIVE="120", MMX_TOY_LOG=str(log)),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        _wait_for(lambda: len(logged_cases(log)) >= 3, proc, "third case")
+        proc.send_signal(signal.SIGINT)
+        _, stderr = proc.communicate(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130, stderr
+    assert (f"interrupted: 2 of 8 cases kept in {Path('results/runs/toyrun/cases')}; "
+            f"resume with: mmx sweep {toy_spec} --table\n") in stderr
+    assert not (tmp_path / "results" / "tables").exists()
+
+
+# ------------------------------------------------------------------ one spec per folder
+OTHER = TOY_SPEC.replace('name = "toyrun"', 'name = "other"')
+
+
+def _files(folder: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*"))
+            if p.is_file()}
+
+
+def test_sweep_into_another_specs_folder_is_refused(toy_spec, tmp_path, toy_log):
+    out = tmp_path / "run"
+    assert cli("sweep", toy_spec, "--out", out).exit_code == 0
+    before = _files(out)
+    other = tmp_path / "other.toml"
+    other.write_text(OTHER)
+    res = cli("sweep", other, "--out", out)
+    assert res.exit_code == 2, res.output
+    msg = res.output.strip()
+    assert "\n" not in msg and "Traceback" not in msg  # one paragraph
+    assert "spec 'toyrun'" in msg and "spec 'other'" in msg and str(other) in msg
+    assert str(toy_spec.resolve()) in msg  # where the folder's spec came from
+    assert "--force" in msg and str(out) in msg
+    assert _files(out) == before  # nothing written
+    assert len(logged_cases(toy_log)) == 8  # nothing computed either
+
+    # the library refuses too
+    with pytest.raises(FolderInUse) as err:
+        run_sweep(load_spec(other), out)
+    assert err.value.owner == "'toyrun'" and "--force" in str(err.value)
+    assert _files(out) == before
+
+
+def test_folder_without_summary_is_judged_by_its_case_files(toy_spec, tmp_path):
+    out = tmp_path / "run"
+    assert cli("sweep", toy_spec, "--out", out).exit_code == 0
+    (out / "summary.nc").unlink()  # e.g. an interrupted first run
+    assert xr.load_dataset(next((out / "cases").glob("*.nc"))).attrs[SPEC_ATTR] == "toyrun"
+    other = tmp_path / "other.toml"
+    other.write_text(OTHER.replace("[1, 2, 4, 8]", "[3, 5]"))
+    res = cli("sweep", other, "--out", out)
+    assert res.exit_code == 2 and "spec 'toyrun' (8 case files" in res.output, res.output
+    assert not (out / "summary.nc").exists()
+
+
+def test_same_spec_resumes_and_changes_in_its_own_folder(toy_spec, tmp_path, toy_log):
+    out = tmp_path / "run"
+    assert cli("sweep", toy_spec, "--out", out).exit_code == 0
+    (out / "summary.nc").unlink()
+    res = cli("sweep", toy_spec, "--out", out)  # resume without a summary
+    assert res.exit_code == 0 and "(0 computed, 8 reused)" in res.output, res.output
+    toy_spec.write_text(TOY_SPEC.replace("[1, 2, 4, 8]", "[3, 5]"))  # same name, new values
+    res = cli("sweep", toy_spec, "--out", out)
+    assert res.exit_code == 0 and "(4 computed, 0 reused)" in res.output, res.output
+
+
+def test_force_runs_into_another_specs_folder(toy_spec, tmp_path, toy_log):
+    out = tmp_path / "run"
+    assert cli("sweep", toy_spec, "--out", out).exit_code == 0
+    other = tmp_path / "other.toml"
+    other.write_text(OTHER.replace("[1, 2, 4, 8]", "[1, 2, 3]"))
+    toy_log.unlink()
+    res = cli("sweep", other, "--out", out, "--force")
+    assert res.exit_code == 0, res.output
+    assert "--force: running spec 'other'" in res.output and "spec 'toyrun'" in res.output
+    ds = xr.load_dataset(out / "summary.nc")
+    assert ds.attrs["title"] == "other" and list(ds["a"].values) == [1, 2, 3]
+    # its cases are its own (the case id is the scene and the parameters, so the a = 1
+    # and a = 2 files of 'toyrun' are the same cases and are reused)
+    assert "(2 computed, 4 reused)" in res.output
+    assert sorted(c["a"] for c in logged_cases(toy_log)) == [3, 3]
+    # now the folder is 'other''s: it resumes without --force, 'toyrun' is refused
+    assert cli("sweep", other, "--out", out).exit_code == 0
+    res = cli("sweep", toy_spec, "--out", out)
+    assert res.exit_code == 2 and "spec 'other'" in res.output
+    # the library takes force= as well
+    result = run_sweep(load_spec(toy_spec), out, force=True)
+    assert result.summary.attrs["title"] == "toyrun"
+    assert any(m.startswith("--force:") for m in result.messages)
+
+
+def test_other_scene_in_folder_is_refused(tmp_path):
+    out = tmp_path / "run"
+    run_sweep(parse_spec(TOY_SPEC), out)
+    deriv = tmp_path / "d.toml"
+    deriv.write_text('name = "toyrun"\nscene = "derivatives"\n[sweep]\nn = [4]\n')
+    res = cli("sweep", deriv, "--out", out)
+    assert res.exit_code == 2, res.output
+    assert "scene 'toy'" in res.output and "scene 'derivatives'" in res.output
+
+
+def test_interrupted_forced_sweep_says_to_resume_with_force(toy_spec, tmp_path):
+    from pipeline.cli import interrupt_line
+    from pipeline.runner import SweepInterrupted
+
+    out = tmp_path / "run"
+    run_sweep(load_spec(toy_spec), out)
+    other = tmp_path / "other.toml"
+    other.write_text(OTHER.replace("[1, 2, 4, 8]", "[3, 5, 6]"))
+    spec = load_spec(other)
+
+    def stop_after_two(ev: SweepEvent) -> None:
+        if ev.kind == "computed" and ev.done == 2:
+            raise KeyboardInterrupt  # as Ctrl-C in the main thread would
+
+    with pytest.raises(SweepInterrupted) as err:
+        run_sweep(spec, out, progress=stop_after_two, force=True)
+    e = err.value
+    assert e.forced and e.total == 6 and len(e.kept) == 2 and e.abandoned is None
+    assert set(e.kept) <= {p.stem for p in (out / "cases").glob("*.nc")}
+    assert xr.load_dataset(out / "summary.nc").attrs["title"] == "toyrun"  # not replaced
+    line = interrupt_line(e, spec, other, out, table=False, tables=None, force=True)
+    assert line == (f"interrupted: 2 of 6 cases kept in {out / 'cases'}; resume with: "
+                    f"mmx sweep {other} --out {out} --force")
