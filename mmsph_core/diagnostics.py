@@ -6,7 +6,9 @@ from scipy.spatial import cKDTree
 
 from .basis import multi_indices, value_rows
 
-__all__ = ["rel_l2", "roughness"]
+__all__ = ["rel_l2", "rounding_floor", "roughness"]
+
+UNIT_ROUNDOFF = 2.0**-53
 
 
 def rel_l2(got: np.ndarray, exact: np.ndarray) -> float:
@@ -14,6 +16,27 @@ def rel_l2(got: np.ndarray, exact: np.ndarray) -> float:
     den = float(np.sum(np.asarray(exact) ** 2))
     num = float(np.sum((np.asarray(got) - exact) ** 2))
     return float(np.sqrt(num / den)) if den != 0.0 else float(np.sqrt(num))
+
+
+def rounding_floor(matrix, data: np.ndarray, exact: np.ndarray) -> float:
+    """How far floating-point rounding alone can move :func:`rel_l2` of ``matrix @ data``.
+
+    ``u · RMS_i(Σ_j |A_ij d_j|) / RMS_i(exact_i)`` with the unit roundoff ``u = 2⁻⁵³``: a
+    sum ``Σ_j A_ij d_j`` computed in floating point carries an error of a few ``u`` times
+    the sum of the magnitudes of its terms, whatever the order of the additions, so the
+    relative L2 error of ``A d`` against ``exact`` is known only to within about this
+    floor. An order-p stencil of a second derivative has coefficients ~ 1/re², so the
+    floor grows like n² while the error falls like n^-4: at fine resolutions the last
+    digits of the error are rounding (that is what :meth:`Scene.tolerance` of the
+    derivatives scene uses this for).
+    """
+    import scipy.sparse as sp
+
+    A = sp.csr_matrix(matrix)
+    mag = abs(A) @ np.abs(np.asarray(data, dtype=float).ravel())
+    den = float(np.sqrt(np.mean(np.asarray(exact, dtype=float) ** 2)))
+    num = float(np.sqrt(np.mean(mag**2)))
+    return UNIT_ROUNDOFF * num / den if den > 0 else UNIT_ROUNDOFF * num
 
 
 def roughness(points: np.ndarray, values: np.ndarray, k: int = 12, degree: int = 2,

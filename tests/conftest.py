@@ -28,7 +28,8 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from pipeline.plots import convergence_figure, register_plot, save_figure
+from pipeline.plots import register_plot
+from pipeline.plots.common import convergence_figure, save_figure
 from pipeline.scene import (Param, Scene, VarMeta, at_least, param_table,
                             register_scene)
 

@@ -81,7 +81,7 @@ def test_pycompadre_peer_is_exact_on_polynomials_and_matches_lsq():
 
 
 def test_front_figure_draws_one_line_per_method(tmp_path):
-    from pipeline.plots import front_figure
+    from pipeline.plots.common import front_figure
     ds = xr.Dataset({"err_fxx": (("method", "n"), [[1e-3, 1e-4], [1e-4, np.nan]]),
                      "time_build": (("method", "n"), [[0.1, 0.5], [0.2, 1.0]])},
                     coords={"method": ["lsq", "mado"], "n": [10, 20]},

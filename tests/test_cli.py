@@ -15,7 +15,7 @@ from typer.testing import CliRunner
 
 from conftest import TOY_SPEC, logged_cases
 from pipeline.cli import app
-from pipeline.plots import observed_order
+from pipeline.plots.common import observed_order
 from pipeline.spec import load_spec
 from test_spec import BAD_SPECS
 

@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from pipeline.plots import at_roundoff, derivatives_figure_set, order_text
-from pipeline.plots_convection import convection_figure_set, profiles_figure
+from pipeline.plots.common import at_roundoff, order_text
+from pipeline.plots.derivatives import derivatives_figure_set
+from pipeline.plots.convection import convection_figure_set, profiles_figure
 
 N = np.array([5, 10, 20, 40, 80])
 

@@ -282,4 +282,3 @@ class Convection(Scene):
         return ds
 
 
-from pipeline import plots_convection  # noqa: E402,F401  (registers the figures of this scene)

@@ -256,4 +256,3 @@ class Stability(Scene):
         return ds
 
 
-from pipeline import plots_convection  # noqa: E402,F401  (registers the figures of this scene)

@@ -1,18 +1,6 @@
-"""Figures drawn from stored summaries only (never from solver objects), Agg backend.
-
-Plotting dispatches on the summary's ``scene`` attribute through :data:`PLOTS`; a scene
-registers its figure function with ``@register_plot("<scene>")``. A figure function is
-``fn(ds, out_dir, stem) -> list[Path]`` and writes each figure as PNG and PDF; the
-built-in ones draw through a function returning ``{file name: Figure}``
-(:func:`derivatives_figure_set`, :func:`pipeline.plots_convection.convection_figure_set`)
-that tests can inspect.
-
-The ``derivatives`` figures are registered here: error vs N (log-log, one line per
-combination of the other swept keys, one reference slope line per distinct expected
-order, and the observed order in the legend), error vs h when h is swept with more than
-one value, and the time-against-error front (:func:`front_figure`, build time of the
-operators) when n is swept.
-"""
+"""Building blocks of the figures: observed orders, convergence and time-against-error
+panels, saving as PNG and PDF (Agg backend). Figures are drawn from stored summaries only,
+never from solver objects."""
 from __future__ import annotations
 
 import itertools
@@ -21,60 +9,13 @@ import textwrap
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import xarray as xr  # noqa: E402
-
-from pipeline.store import StoreError, ensure_writable, find_summary, open_summary  # noqa: E402
-
-__all__ = ["PLOTS", "register_plot", "make_figures", "observed_order", "convergence_figure", "front_figure",
-           "save_figure", "save_figures", "derivatives_figure_set", "at_roundoff", "order_text",
-           "default_figures_dir", "COMMITTED_FIGURES", "PlotError"]
-
-COMMITTED_FIGURES = Path("results") / "figures"
-"""The figures committed with the stored results; ``mmx plot DIR --out results/figures``
-rewrites them."""
-PlotFn = Callable[[xr.Dataset, Path, str], list[Path]]
-PLOTS: dict[str, PlotFn] = {}
+import matplotlib.pyplot as plt
+import numpy as np
+import xarray as xr
 
 
-class PlotError(StoreError):
-    """No figures can be drawn for this summary."""
-
-
-def register_plot(scene: str) -> Callable[[PlotFn], PlotFn]:
-    """Decorator: ``@register_plot("convection") def figs(ds, out_dir, stem): ...``."""
-    def deco(fn: PlotFn) -> PlotFn:
-        PLOTS[scene] = fn
-        return fn
-    return deco
-
-
-def default_figures_dir(dir_or_file: str | Path) -> Path:
-    """Where :func:`make_figures` writes by default: next to the run, ``DIR/figures/`` for
-    a run folder ``DIR`` and ``<folder of the file>/figures/`` for a summary file. The
-    committed figures (:data:`COMMITTED_FIGURES`) are rewritten only when asked for."""
-    return find_summary(dir_or_file).parent / "figures"
-
-
-def make_figures(dir_or_file: str | Path, out: str | Path | None = None) -> list[Path]:
-    """Draw the figures of a stored summary (run folder or ``.nc`` file) into ``out``
-    (default :func:`default_figures_dir`: ``figures/`` next to the summary); returns the
-    files written."""
-    import pipeline.scenes  # noqa: F401  (scenes may register plots on import)
-
-    ds = open_summary(dir_or_file)
-    scene = ds.attrs["scene"]
-    fn = PLOTS.get(scene)
-    if fn is None:
-        raise PlotError(f"no figures are registered for scene {scene!r} "
-                        f"(registered: {', '.join(sorted(PLOTS)) or 'none'})")
-    folder = ensure_writable(Path(out) if out is not None else default_figures_dir(dir_or_file))
-    return fn(ds, folder, str(ds.attrs.get("title", scene)))
-
+__all__ = ["observed_order", "at_roundoff", "order_text", "convergence_figure", "front_figure",
+           "save_figure", "save_figures", "swept_keys", "fixed_params", "scalar_vars"]
 
 def save_figure(fig: plt.Figure, out_dir: Path, name: str) -> list[Path]:
     """Save ``fig`` as ``name.png`` and ``name.pdf``; close it."""
@@ -134,14 +75,14 @@ def order_text(x: Sequence[float], err: Sequence[float], last: int = 3) -> str:
     return f" (order {p:.2f})" if np.isfinite(p) else ""
 
 
-def _fixed(ds: xr.Dataset) -> dict[str, Any]:
+def fixed_params(ds: xr.Dataset) -> dict[str, Any]:
     try:
         return json.loads(ds.attrs.get("fixed_params", "{}"))
     except ValueError:
         return {}
 
 
-def _swept(ds: xr.Dataset) -> list[str]:
+def swept_keys(ds: xr.Dataset) -> list[str]:
     try:
         return list(json.loads(ds.attrs.get("swept_keys", "[]")))
     except ValueError:
@@ -262,7 +203,7 @@ def front_figure(ds: xr.Dataset, var: str, seconds: str, *, along: str = "n", ti
     name ``var`` (default ``"<var> against <seconds>"``)."""
     d0 = ds.isel(time=time_index) if time_index is not None and "time" in ds.dims else ds
     fig, ax = plt.subplots(figsize=(7, 4.5))
-    keys = [k for k in _swept(d0) if k in d0.dims and k != along]
+    keys = [k for k in swept_keys(d0) if k in d0.dims and k != along]
     for combo in itertools.product(*(range(d0.sizes[k]) for k in keys)):
         d = d0.isel(dict(zip(keys, combo)))
         label = ", ".join(f"{k}={d0[k].values[i].item()}" for k, i in zip(keys, combo)) or "all"
@@ -287,8 +228,8 @@ def front_figure(ds: xr.Dataset, var: str, seconds: str, *, along: str = "n", ti
     return fig
 
 
-def _scalar_vars(ds: xr.Dataset, prefix: str = "err_") -> list[str]:
-    keys = set(_swept(ds))
+def scalar_vars(ds: xr.Dataset, prefix: str = "err_") -> list[str]:
+    keys = set(swept_keys(ds))
     return [str(v) for v in ds.data_vars if str(v).startswith(prefix) and set(ds[v].dims) <= keys]
 
 
@@ -298,63 +239,3 @@ def save_figures(figures: dict[str, plt.Figure], out_dir: Path) -> list[Path]:
     for name, fig in figures.items():
         written += save_figure(fig, out_dir, name)
     return written
-
-
-def derivatives_figure_set(ds: xr.Dataset, stem: str) -> dict[str, plt.Figure]:
-    """The figures of a ``derivatives`` summary, ``{file name: Figure}``: error vs N =
-    n**dim (if n is swept), error vs h (if h has > 1 value) and, with ``time_build``, the
-    front of build time against err_fxx and err_lap."""
-    from pipeline.scenes import SCENES
-
-    variables = _scalar_vars(ds)
-    if not variables:
-        raise PlotError("the summary has no err_* variables along the swept keys")
-    fixed = _fixed(ds)
-    scene = SCENES.get("derivatives")
-
-    def order_of(var: str, coords: dict) -> float | None:
-        if scene is None:
-            return None
-        case = {**fixed, **coords}
-        try:
-            return scene.expected_order(case, var)
-        except Exception:  # noqa: BLE001 - a reference line is optional
-            return None
-
-    def dim_of(coords: dict) -> int | None:
-        d = coords.get("dim", fixed.get("dim"))
-        return int(d) if d is not None else None
-
-    figures: dict[str, plt.Figure] = {}
-    title = str(ds.attrs.get("description", "")) or stem
-    if "n" in ds.dims and ds.sizes["n"] > 1:
-        dims = {dim_of({})} if "dim" not in ds.dims else set()
-        has_dim = None not in dims
-        figures[f"{stem}_err_vs_N"] = convergence_figure(
-            ds, variables, "n",
-            x_of=(lambda n, c: n ** dim_of(c)) if has_dim else None,
-            xlabel="number of particles N = n^dim" if has_dim else "particles per side n",
-            order_of=order_of, title=title)
-    if "h" in ds.dims and ds.sizes["h"] > 1:
-        figures[f"{stem}_err_vs_h"] = convergence_figure(
-            ds, variables, "h", xlabel="smoothing length h / spacing", reference=False,
-            show_order=False, xscale="linear", title=title)
-    if "n" in ds.dims and ds.sizes["n"] > 1 and "time_build" in ds:
-        for var in [v for v in ("err_fxx", "err_lap") if v in ds]:
-            # the spec's description names what the spec is about (often one target);
-            # this figure shows one variable, so its title names that one
-            figures[f"{stem}_time_vs_{var}"] = front_figure(
-                ds, var, "time_build",
-                xlabel="wall time of building the operators [s] (neighbour search + "
-                       "stencils, time_build)",
-                title=f"{stem}: {var} against build time")
-    if not figures:
-        raise PlotError("nothing to plot: sweep n (error vs N) or h with more than one "
-                        "value (error vs h)")
-    return figures
-
-
-@register_plot("derivatives")
-def derivatives_figures(ds: xr.Dataset, out_dir: Path, stem: str) -> list[Path]:
-    """Draw and save :func:`derivatives_figure_set`."""
-    return save_figures(derivatives_figure_set(ds, stem), out_dir)
