@@ -454,7 +454,7 @@ def _profile_one(scene_name: str, params: dict) -> dict:
     import tempfile
 
     from pipeline.runner import run_case
-    from pipeline.scenes import SCENES
+    from pipeline.registry import SCENES
     from pipeline.store import write_atomic
 
     scene = SCENES[scene_name]

@@ -64,7 +64,7 @@ def _free_cores(k: int) -> float:
 def _comparable(path: Path):
     import xarray as xr
 
-    from pipeline.scenes import SCENES
+    from pipeline.registry import SCENES
 
     ds = xr.load_dataset(path)
     scene = SCENES[ds.attrs["scene"]]

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.runner import run_case
-from pipeline.scenes import SCENES
+from pipeline.registry import SCENES
 from pipeline.spec import SpecError, load_spec
 from pipeline.tables import DEFAULT_TABLES, TableError, flat_values, fmt_value, read_table
 

@@ -2,11 +2,10 @@
 function that returns data; errors in user input exit with code 2 and one paragraph.
 
 Extra scenes (e.g. for tests) can be made visible with ``MMX_EXTRA_SCENES`` (see
-:mod:`pipeline.scenes`).
+:mod:`pipeline.registry`).
 """
 from __future__ import annotations
 
-import difflib
 import json
 import math
 import os
@@ -471,19 +470,12 @@ def scene_help(name: str, scene) -> str:
     return "\n".join(lines)
 
 
-def unknown_scene_message(name: str, registered) -> str:
-    names = sorted(registered)
-    close = difflib.get_close_matches(name, names, n=1, cutoff=0.6)
-    hint = f"; did you mean {close[0]!r}?" if close else ";"
-    return f"unknown scene {name!r}{hint} registered: {', '.join(names) or 'none'}"
-
-
 @app.command("scenes")
 def scenes_cmd(name: Optional[str] = typer.Argument(None, help="Show one scene's parameters.")
                ) -> None:
     """List the registered scenes, or the parameters of one scene (plain text; defaults
     spelled as in a TOML spec)."""
-    from pipeline.scenes import SCENES
+    from pipeline.registry import SCENES, unknown_scene_message
 
     if name is None:
         for key, scene in sorted(SCENES.items()):

@@ -58,7 +58,7 @@ import xarray as xr
 
 from pipeline.provenance import git_commit, mmx_version, utc_now
 from pipeline.scene import Scene
-from pipeline.scenes import SCENES
+from pipeline.registry import SCENES
 from pipeline.spec import Case, Spec, drop_unavailable
 from pipeline.store import (SPEC_ATTR, OutputError, case_attrs, case_path, ensure_writable,
                             read_case, remove_stale_tmp, write_atomic)

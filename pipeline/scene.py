@@ -7,12 +7,13 @@ cartesian sweep, case files, the summary, tables and checks -- is generic and li
 rest of :mod:`pipeline`.
 
 Scenes register themselves with the :func:`register_scene` class decorator into
-:data:`SCENES` (re-exported as ``pipeline.scenes.SCENES``); the same keys drive spec
+:data:`SCENES` (filled by :mod:`pipeline.registry`); the same keys drive spec
 validation and the CLI.
 
 Example::
 
-    from pipeline.scene import Param, Scene, VarMeta, at_least, param_table, register_scene
+    from pipeline.scene import Param, Scene, at_least, param_table, register_scene
+    from pipeline.variables import VarMeta
 
     @register_scene
     class Toy(Scene):
@@ -28,9 +29,10 @@ Example::
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Callable, ClassVar
+
+from pipeline.variables import VARIABLES, VarMeta
 
 if TYPE_CHECKING:  # pragma: no cover
     import xarray as xr
@@ -168,22 +170,6 @@ def between(lo: float, hi: float, *, open_lo: bool = False,
     return _make_check(test, text)
 
 
-# ----------------------------------------------------------------------------- variables
-@dataclass(frozen=True)
-class VarMeta:
-    """CF-style metadata of one output variable.
-
-    Attributes:
-        units: CF ``units`` string ("1" for dimensionless, "s" for seconds).
-        long_name: CF ``long_name``.
-        timing: wall-clock measurements; never compared by ``mmx check``.
-    """
-
-    units: str
-    long_name: str
-    timing: bool = False
-
-
 # ----------------------------------------------------------------------------- scene
 class Scene:
     """Base class of a scene; subclass, set the class attributes, decorate with
@@ -273,8 +259,6 @@ class Scene:
 
     def meta(self, var: str) -> VarMeta | None:
         """Metadata of ``var``: the scene table first, then the central table."""
-        from pipeline.variables import VARIABLES
-
         return self.variables.get(var) or VARIABLES.get(var)
 
     def __repr__(self) -> str:
@@ -282,7 +266,7 @@ class Scene:
 
 
 SCENES: dict[str, Scene] = {}
-"""Registry ``{name: scene instance}``; import ``pipeline.scenes`` to have it filled."""
+"""Registry ``{name: scene instance}``; import :mod:`pipeline.registry` to have it filled."""
 
 
 def register_scene(cls: type[Scene]) -> type[Scene]:
@@ -328,8 +312,3 @@ def _declaration_problems(cls: type[Scene]) -> list[str]:
         if d in cls.params:
             out.append(f"summary dim {d!r} clashes with a param")
     return out
-
-
-def is_finite_number(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-

@@ -132,7 +132,7 @@ class Spec:
 
     @property
     def scene_obj(self) -> Scene:
-        from pipeline.scenes import SCENES
+        from pipeline.registry import SCENES
 
         return self._scene or SCENES[self.scene]
 
@@ -218,7 +218,7 @@ def _short(v: Any, limit: int = 60) -> str:
 
 def spec_from_dict(data: Any, path: str | None = None, text: str = "") -> Spec:
     """Validate a parsed TOML document. Raises :class:`SpecError` only."""
-    from pipeline.scenes import SCENES
+    from pipeline.registry import SCENES
 
     def err(msg: str, key: str | None = None) -> SpecError:
         return SpecError(msg, path=path, key=key)

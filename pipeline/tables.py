@@ -120,7 +120,7 @@ def write_table(summary: str | Path | xr.Dataset, tables_dir: str | Path | None 
     ds = summary if isinstance(summary, xr.Dataset) else open_summary(summary)
     keys, scalars = table_columns(ds)
     if timing is None:
-        from pipeline.scenes import SCENES
+        from pipeline.registry import SCENES
         from pipeline.variables import VARIABLES
 
         scene = SCENES.get(ds.attrs["scene"])

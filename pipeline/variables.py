@@ -6,29 +6,34 @@ measurements, which ``mmx check`` never compares.
 """
 from __future__ import annotations
 
-from pipeline.scene import VarMeta
+from dataclasses import dataclass
 
-__all__ = ["VARIABLES", "error_variable"]
+__all__ = ["VarMeta", "VARIABLES"]
+
+
+@dataclass(frozen=True)
+class VarMeta:
+    """CF-style metadata of one output variable.
+
+    Attributes:
+        units: CF ``units`` string ("1" for dimensionless, "s" for seconds).
+        long_name: CF ``long_name``.
+        timing: wall-clock measurements; never compared by ``mmx check``.
+    """
+
+    units: str
+    long_name: str
+    timing: bool = False
+
 
 VARIABLES: dict[str, VarMeta] = {
-    # timings (never compared)
-    "time_total": VarMeta("s", "wall-clock time of the whole case", timing=True),
-    "time_setup": VarMeta("s", "wall-clock time to build points and neighbourhoods", timing=True),
-    "time_fit": VarMeta("s", "wall-clock time to fit the operators", timing=True),
-    "time_apply": VarMeta("s", "wall-clock time to apply the operators", timing=True),
-    # counts
+    "time_total": VarMeta("s", "wall time of the case", timing=True),
     "n_particles": VarMeta("1", "number of particles N"),
-    "n_fallback": VarMeta("1", "number of particles whose neighbourhood needed the fallback"),
-    "n_neighbors_mean": VarMeta("1", "mean number of neighbours per particle"),
-    # common coordinates
+    "n_fallback": VarMeta("1", "particles whose support radius was enlarged"),
+    "min_neighbors": VarMeta("1", "smallest neighbour count of a particle"),
+    "max_cond": VarMeta("1", "largest condition number of a scaled least-squares system"),
+    "fit_failed": VarMeta("1", "1 if the operator could not be built (a well-defined refusal of the fit); "
+                               "its measures are then NaN"),
     "time": VarMeta("1", "simulation time"),
     "particle": VarMeta("1", "particle index"),
-    "x": VarMeta("1", "particle x coordinate"),
-    "y": VarMeta("1", "particle y coordinate"),
-    "z": VarMeta("1", "particle z coordinate"),
 }
-
-
-def error_variable(target: str, what: str = "relative L2 error") -> tuple[str, VarMeta]:
-    """``("err_<target>", VarMeta("1", "<what> of <target>"))`` -- the canonical error name."""
-    return f"err_{target}", VarMeta("1", f"{what} of {target}")

@@ -30,8 +30,9 @@ import xarray as xr
 
 from pipeline.plots import register_plot
 from pipeline.plots.common import convergence_figure, save_figure
-from pipeline.scene import (Param, Scene, VarMeta, at_least, param_table,
+from pipeline.scene import (Param, Scene, at_least, param_table,
                             register_scene)
+from pipeline.variables import VarMeta
 
 HERE = Path(__file__).resolve()
 FAILING_A = 13

@@ -10,7 +10,7 @@ from pipeline import peers
 from pipeline.cli import app
 from pipeline.memory import PeakMemory
 from pipeline.runner import run_case
-from pipeline.scenes import SCENES
+from pipeline.registry import SCENES
 
 runner = CliRunner()
 

@@ -12,7 +12,7 @@ from typer.testing import CliRunner
 from conftest import TOY_SPEC, logged_cases
 from pipeline.check import check_table
 from pipeline.cli import app
-from pipeline.scenes import SCENES
+from pipeline.registry import SCENES
 
 runner = CliRunner()
 

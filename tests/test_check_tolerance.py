@@ -30,13 +30,13 @@ import math
 import pytest
 
 from pipeline.check import _compare
-from pipeline.scenes import SCENES
+from pipeline.registry import SCENES
 
 EXPECTED = {"derivatives": (1e-6, 0.0), "convection": (1e-5, 0.0), "stability": (1e-5, 0.0)}
 
 
 def test_every_builtin_scene_has_its_tolerance_pinned():
-    from pipeline.scenes import BUILTIN
+    from pipeline.registry import BUILTIN
     assert set(BUILTIN) <= set(SCENES)
     assert set(EXPECTED) == set(BUILTIN)
 

@@ -126,7 +126,7 @@ def test_plain_text_strips_rst_markup():
 
 
 def test_scenes_list_is_plain_text():
-    from pipeline.scenes import SCENES
+    from pipeline.registry import SCENES
 
     res = mmx("scenes")
     assert res.exit_code == 0, res.output
@@ -140,7 +140,7 @@ def test_scenes_list_is_plain_text():
 def test_scene_help_gives_defaults_as_toml_values(name):
     import tomllib
 
-    from pipeline.scenes import SCENES
+    from pipeline.registry import SCENES
 
     res = mmx("scenes", name)
     assert res.exit_code == 0, res.output
@@ -181,7 +181,7 @@ def test_scene_help_explains_poly_d():
 
 
 def test_unknown_scene_suggests_the_close_name():
-    from pipeline.scenes import SCENES
+    from pipeline.registry import SCENES
 
     res = mmx("scenes", "derivative")
     assert res.exit_code == 2

@@ -10,7 +10,7 @@ from mmsph_core.scenes.convection import (GridModel, ParticleModel, SimulationEr
                                           simulate)
 from mmsph_core.scenes.reference import ConvectionReference
 from pipeline.runner import run_case
-from pipeline.scenes import SCENES
+from pipeline.registry import SCENES
 
 
 class _Scalar:

@@ -25,7 +25,7 @@ from typer.testing import CliRunner
 from conftest import FAILING_A, MMX_CMD, TOY_SPEC, logged_cases, mmx_env
 from pipeline import runner as runner_mod
 from pipeline.cli import app
-from pipeline.scenes import SCENES
+from pipeline.registry import SCENES
 from pipeline.spec import canonical_json, load_spec
 
 TOY_SLEEP = "0.25"  # seconds per toy case on the shared cluster (lets a test kill a worker)

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from conftest import TOY_SPEC
 from pipeline.runner import order_cases
-from pipeline.scenes import SCENES
+from pipeline.registry import SCENES
 from pipeline.spec import Spec, SpecError, canonical_json, case_id, load_spec, parse_spec, spec_from_dict
 
 

@@ -6,7 +6,7 @@ import pytest
 
 from mmsph_core.points import POINT_SETS, point_set
 from pipeline.runner import run_case
-from pipeline.scenes import SCENES
+from pipeline.registry import SCENES
 from pipeline.scenes.stability import predicted_dt
 
 

@@ -18,7 +18,7 @@ def derivatives_figure_set(ds: xr.Dataset, stem: str) -> dict[str, plt.Figure]:
     """The figures of a ``derivatives`` summary, ``{file name: Figure}``: error vs N =
     n**dim (if n is swept), error vs h (if h has > 1 value) and, with ``time_build``, the
     front of build time against err_fxx and err_lap."""
-    from pipeline.scenes import SCENES
+    from pipeline.registry import SCENES
 
     variables = scalar_vars(ds)
     if not variables:

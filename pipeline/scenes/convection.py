@@ -51,7 +51,8 @@ from mmsph_core.integrators import INTEGRATORS, integrator
 from mmsph_core.scenes.convection import GridModel, ParticleModel, SimulationError, initial_points, simulate
 from mmsph_core.scenes.reference import ConvectionReference
 from mmsph_core.weights import KERNELS, WEIGHTS
-from pipeline.scene import Param, Scene, VarMeta, at_least, between, greater_than, param_table, register_scene
+from pipeline.scene import Param, Scene, at_least, between, greater_than, param_table, register_scene
+from pipeline.variables import VarMeta
 
 METHODS = ("fd", "ido", "lsq", "mado", "sph")
 
@@ -125,7 +126,6 @@ class Convection(Scene):
         "err_T": VarMeta("1", "relative L2 error of T against the reference at the particles"),
         "err_lapT": VarMeta("1", "relative L2 error of the Laplacian of T against the reference at the particles"),
         "lapT_scatter": VarMeta("1", "particle-to-particle noise of the Laplacian of T (see conventions)"),
-        "n_particles": VarMeta("1", "number of particles (grid nodes)"),
         "n_steps": VarMeta("1", "time steps taken"),
         "n_refits": VarMeta("1", "operator builds"),
         "n_reused": VarMeta("1", "operator builds avoided by reusing a phase of the remesh cycle"),

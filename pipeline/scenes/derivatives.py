@@ -44,7 +44,8 @@ from mmsph_core.sph import NotAvailable, SPH_TARGETS, sph_operators
 from mmsph_core.weights import KERNELS, WEIGHTS
 from pipeline import peers
 from pipeline.memory import PeakMemory
-from pipeline.scene import Param, Scene, VarMeta, at_least, between, greater_than, param_table, register_scene
+from pipeline.scene import Param, Scene, at_least, between, greater_than, param_table, register_scene
+from pipeline.variables import VarMeta
 
 METHODS = ("fd", "ido", "lsq", "mado", "sph", "pycompadre")
 GRID_METHODS = ("fd", "ido")
@@ -139,18 +140,12 @@ class Derivatives(Scene):
     share_keys = ("dim", "n", "noise", "seed", "h", "support", "k")
     conventions = __doc__.split("Conventions (also written to every summary's ``conventions`` attribute):")[1].strip()
     variables = {
-        "n_particles": VarMeta("1", "number of particles N"),
         "noise_applied": VarMeta("1", "jitter amplitude actually applied (0: grid methods run on the unperturbed lattice)"),
-        "fit_failed": VarMeta("1", "1 if the operator could not be built (fallback='error' or degenerate), errors are then NaN"),
-        "n_fallback": VarMeta("1", "particles whose support radius was enlarged"),
-        "min_neighbors": VarMeta("1", "smallest neighbour count of a particle"),
         "mean_neighbors": VarMeta("1", "mean neighbour count per particle"),
-        "max_cond": VarMeta("1", "largest condition number of a scaled least-squares system"),
         "max_radius_factor": VarMeta("1", "largest radius enlargement factor"),
         "time_neighbors": VarMeta("s", "wall time of the neighbour search (0 if reused from the previous case)", timing=True),
         "time_weights": VarMeta("s", "wall time of building the stencils (assembly and solve)", timing=True),
         "time_apply": VarMeta("s", "wall time of applying the operators", timing=True),
-        "time_total": VarMeta("s", "wall time of the case", timing=True),
         "time_build": VarMeta("s", "wall time of building the operators as if alone: neighbour search (even when reused from the previous case) and stencils", timing=True),
         "mem_build_mb": VarMeta("MiB", "peak resident memory of building the operators above the case's start (Linux VmHWM; NaN elsewhere)", timing=True),
     }

@@ -56,7 +56,8 @@ from mmsph_core.neighbors import Box, Parity
 from mmsph_core.points import POINT_SETS, point_set
 from mmsph_core.sph import sph_operators
 from mmsph_core.weights import KERNELS, WEIGHTS
-from pipeline.scene import Param, Scene, VarMeta, at_least, between, greater_than, param_table, register_scene
+from pipeline.scene import Param, Scene, at_least, between, greater_than, param_table, register_scene
+from pipeline.variables import VarMeta
 
 BOX = Box.unit(2)
 PARITY = Parity({"x-": "even", "x+": "even", "y-": ("odd", 1.0), "y+": ("odd", 0.0)})
@@ -147,18 +148,12 @@ class Stability(Scene):
     rtol = 1e-5
     conventions = __doc__.split("then measure")[0].strip()
     variables = {
-        "n_particles": VarMeta("1", "number of points"),
         "err_lap": VarMeta("1", "relative L2 error of the Laplacian over all points"),
-        "fit_failed": VarMeta("1", "1 if building the operator raised a well-defined error"),
-        "n_fallback": VarMeta("1", "points whose radius was enlarged"),
-        "min_neighbors": VarMeta("1", "smallest neighbour count"),
-        "max_cond": VarMeta("1", "largest condition number of a scaled least-squares system"),
         "max_real_eig": VarMeta("1", "largest real part of the semi-discrete diffusion spectrum"),
         "dt_pred": VarMeta("1", "largest stable Heun step predicted from the spectrum (0: unstable)"),
         "dt_meas": VarMeta("1", "largest Heun step found stable by bisection (400 steps, growth <= 10x)"),
         "dt_pred_dx2": VarMeta("1", "dt_pred / dx^2"),
         "dt_meas_dx2": VarMeta("1", "dt_meas / dx^2"),
-        "time_total": VarMeta("s", "wall time of the case", timing=True),
     }
 
     def is_fast(self, case):
