@@ -453,7 +453,7 @@ def _profile_one(scene_name: str, params: dict) -> dict:
     import pstats
     import tempfile
 
-    from pipeline.runner import run_case
+    from pipeline.cases import run_case
     from pipeline.registry import SCENES
     from pipeline.store import write_atomic
 

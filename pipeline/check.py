@@ -2,7 +2,7 @@
 
 For each ``<tables>/<name>.csv`` the spec is found from the table header, its sha256 is
 compared with the recorded one, and the cases are recomputed with
-:func:`pipeline.runner.run_case` (in memory; nothing is written). By default only the
+:func:`pipeline.cases.run_case` (in memory; nothing is written). By default only the
 *fast subset* is recomputed: the cases for which the scene's ``is_fast(case)`` is true
 (e.g. ``n <= 80`` for the derivatives scene) and, in a table without any fast case, its
 cheapest case by the scene's ``cost(case)`` estimate, so that every table is guarded by
@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.runner import run_case
+from pipeline.cases import run_case
 from pipeline.registry import SCENES
 from pipeline.spec import SpecError, load_spec
 from pipeline.tables import DEFAULT_TABLES, TableError, flat_values, fmt_value, read_table

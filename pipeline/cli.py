@@ -152,8 +152,8 @@ def sweep_cmd(
     The case that was running is abandoned (this process then ends at once, without
     waiting for it); no half-written file is left.
     """
-    from pipeline.runner import (ClusterError, SweepFailed, check_out_dir, dask_client,
-                                 default_out, run_sweep)
+    from pipeline.distributed import ClusterError, dask_client
+    from pipeline.runner import SweepFailed, check_out_dir, default_out, run_sweep
     from pipeline.tables import write_table
 
     if workers is not None and scheduler is not None:

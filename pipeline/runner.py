@@ -1,41 +1,21 @@
 """Run a sweep: order the cases, reuse or compute each one, assemble ``summary.nc``.
 
-:func:`run_case` is the unit of work: a top-level, picklable function of plain data
-(scene name, parameter dict) returning an :class:`xarray.Dataset`, so cases are shipped to
-Dask workers unchanged.
+The unit of work and the rules of reuse are in :mod:`pipeline.cases`; this module runs the
+cases of a spec one after the other in this process, or hands them to a Dask cluster
+(``client=``, :mod:`pipeline.distributed`), and assembles the summary from the stored case
+files either way.
 
-Two execution paths share the reuse rules and the summary assembly:
-
-* serial (default, ``client=None``): every case runs in this process, in
-  :func:`order_cases` order, so consecutive cases share the scene ``cache``;
-* distributed (``client=`` a :class:`distributed.Client`, see :func:`dask_client`): each
-  case to compute is one task ``run_case(scene, params)``. Workers only compute and
-  return the Dataset; **this process (the client) writes every case file**, atomically
-  with :func:`pipeline.store.write_atomic`, as results arrive. Why: workers need no
-  access to, or shared filesystem with, the run folder (a cluster's nodes need not see
-  it); there is exactly one writer, so no two workers can race on a file; and a file
-  exists only once its result reached the client, so the resume rules are unchanged
-  (finished cases are skipped on restart, changed-spec or corrupted ones recomputed) and
-  results never depend on which worker ran a case. Each worker process has its own
-  scene ``cache`` (the module-level ``_CACHES`` of that process) and cases run in no
-  guaranteed order, so scenes must not let results depend on the cache.
-
-  A worker that dies mid-case makes the scheduler run the case again on another worker
-  (Dask's ``distributed.scheduler.allowed-failures``, default 3, after which the case
-  fails with ``KilledWorker``). A case that raises is not retried (``retries=0``, since
-  the pipeline's cases are deterministic) and is reported with its id, parameters and
-  error while the other cases complete and are kept; :class:`SweepFailed` is raised at
-  the end and no summary is written, as a summary with holes would be mistaken for a
-  complete one. Rerunning recomputes only the failed cases.
-
-In the serial path each case runs in a worker thread while this (the main) thread waits
-in short timed waits, so Ctrl-C (KeyboardInterrupt) is seen within a fraction of a second
-even while a case is inside a long native call that releases the GIL (numpy, LAPACK,
-numba), which would not see the interrupt until it returns. The worker thread only
-computes; this thread writes every case file. On an interrupt :func:`run_sweep` raises
-:class:`SweepInterrupted` (a KeyboardInterrupt) saying how many cases are stored; the
-running case is abandoned (its daemon thread is left to the process's exit) and no
-summary is written.
+* Serial (default, ``client=None``): every case runs in this process, in
+  :func:`order_cases` order, so consecutive cases share the scene's cache. Each case runs
+  in a worker thread while this (the main) thread waits in short timed waits, so Ctrl-C
+  (KeyboardInterrupt) is seen within a fraction of a second even while a case is inside a
+  long native call that releases the GIL (numpy, LAPACK, numba), which would not see the
+  interrupt until it returns. The worker thread only computes; this thread writes every
+  case file. On an interrupt :func:`run_sweep` raises :class:`SweepInterrupted` (a
+  KeyboardInterrupt) saying how many cases are stored; the running case is abandoned (its
+  daemon thread is left to the process's exit) and no summary is written.
+* Distributed: see :mod:`pipeline.distributed`; a case that fails there is reported and
+  the others kept (:class:`SweepFailed`, no summary).
 
 A run folder belongs to one spec (:func:`check_out_dir`): a sweep into a folder whose
 ``summary.nc`` (or, without one, whose case files) come from a spec of another name or
@@ -44,77 +24,25 @@ scene is refused with :class:`FolderInUse` unless ``force=True``.
 from __future__ import annotations
 
 import json
-import logging
 import threading
-import traceback as _traceback
-import uuid
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable, Iterator
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 import xarray as xr
 
+from pipeline.cases import CaseFailure, drop_cache, run_case, store_case, stored_case, summary_part
 from pipeline.provenance import git_commit, mmx_version, utc_now
 from pipeline.scene import Scene
-from pipeline.registry import SCENES
 from pipeline.spec import Case, Spec, drop_unavailable
-from pipeline.store import (SPEC_ATTR, OutputError, case_attrs, case_path, ensure_writable,
-                            read_case, remove_stale_tmp, write_atomic)
+from pipeline.store import SPEC_ATTR, OutputError, case_path, ensure_writable, remove_stale_tmp, write_atomic
 
 if TYPE_CHECKING:  # pragma: no cover
     from distributed import Client
 
-__all__ = ["SceneError", "run_case", "order_cases", "summary_part", "assemble_summary",
-           "run_sweep", "SweepResult", "default_out", "CaseFailure", "SweepFailed",
-           "SweepInterrupted", "SweepEvent", "ProgressFn", "FolderInUse", "check_out_dir",
-           "ClusterError", "dask_client", "CONNECT_TIMEOUT"]
-
-_CACHES: dict[str, dict] = {}
-
-
-class SceneError(RuntimeError):
-    """A scene returned something the pipeline cannot store (a bug in the scene)."""
-
-
-def run_case(scene_name: str, case: dict[str, Any]) -> xr.Dataset:
-    """Compute one case: ``SCENES[scene_name].run(case, cache)`` plus metadata.
-
-    The result carries CF ``units``/``long_name`` on every variable (from the scene's
-    table or :data:`pipeline.variables.VARIABLES`) and the case attributes
-    (:func:`pipeline.store.case_attrs`) identifying it. ``cache`` is a per-process dict
-    per scene.
-    """
-    if scene_name not in SCENES:
-        raise SceneError(f"scene {scene_name!r} is not registered in this process "
-                         f"(registered: {', '.join(sorted(SCENES)) or 'none'}); a Dask "
-                         "worker needs mmx installed and the same MMX_EXTRA_SCENES as the "
-                         "client")
-    scene = SCENES[scene_name]
-    params = dict(case)
-    ds = scene.run(dict(params), _CACHES.setdefault(scene_name, {}))
-    if not isinstance(ds, xr.Dataset):
-        raise SceneError(f"scene {scene_name!r}: run() returned {type(ds).__name__}, "
-                         "not an xarray.Dataset")
-    clash = [d for d in [*ds.dims, *ds.variables] if d in scene.params]
-    if clash:
-        raise SceneError(f"scene {scene_name!r}: result uses parameter name(s) "
-                         f"{sorted(set(map(str, clash)))} as dims/variables")
-    ds = ds.copy()
-    for name, var in ds.variables.items():
-        meta = scene.meta(str(name))
-        if meta is None:
-            if name in ds.data_vars:
-                raise SceneError(
-                    f"scene {scene_name!r}: variable {name!r} has no metadata; declare "
-                    "it in the scene's `variables` or in pipeline.variables.VARIABLES")
-            continue
-        var.attrs.setdefault("units", meta.units)
-        var.attrs.setdefault("long_name", meta.long_name)
-    # the scene's own attributes (e.g. a blow-up diagnostic) stay; the identifying ones win
-    ds.attrs = {**ds.attrs, **case_attrs(scene_name, params, scene.version)}
-    return ds
+__all__ = ["order_cases", "assemble_summary", "run_sweep", "SweepResult", "default_out", "SweepFailed",
+           "SweepInterrupted", "SweepEvent", "ProgressFn", "FolderInUse", "check_out_dir"]
 
 
 def order_cases(spec: Spec, cases: list[Case]) -> list[Case]:
@@ -122,18 +50,6 @@ def order_cases(spec: Spec, cases: list[Case]) -> list[Case]:
     keys = [k for k in spec.scene_obj.share_keys if k in spec.sweep]
     pos = {k: spec.dims.index(k) for k in keys}
     return sorted(cases, key=lambda c: tuple(c.index[pos[k]] for k in keys))
-
-
-def summary_part(ds: xr.Dataset, scene: Scene) -> xr.Dataset:
-    """The variables of a case result that go into the summary: those whose dims are a
-    subset of ``scene.summary_dims`` (scalars always)."""
-    allowed = set(scene.summary_dims)
-    keep = [v for v in ds.data_vars if set(ds[v].dims) <= allowed]
-    part = ds[keep]
-    drop = [c for c in part.coords if not set(part[c].dims) <= allowed]
-    part = part.drop_vars(drop).drop_encoding()
-    part.attrs = {}
-    return part
 
 
 def _coord_attrs(scene: Scene, key: str) -> dict[str, str]:
@@ -209,25 +125,6 @@ class SweepResult:
     computed: list[str] = field(default_factory=list)
     reused: list[str] = field(default_factory=list)
     messages: list[str] = field(default_factory=list)
-
-
-@dataclass
-class CaseFailure:
-    """A case of a distributed sweep that produced no result.
-
-    Attributes:
-        case: the case.
-        error: ``"ExceptionType: message"`` (one line).
-        where: innermost frame of the worker's traceback (``file:line in function``), if known.
-    """
-
-    case: Case
-    error: str
-    where: str = ""
-
-    def describe(self) -> str:
-        loc = f" (at {self.where})" if self.where else ""
-        return f"case {self.case.id} ({self.case.label()}): {self.error}{loc}"
 
 
 class SweepFailed(Exception):
@@ -318,21 +215,6 @@ class SweepEvent:
 ProgressFn = Callable[[SweepEvent], None]
 """``progress(event)``, called in the thread that called :func:`run_sweep` (see
 :class:`SweepEvent`)."""
-
-
-def _store_case(ds: xr.Dataset, path: Path, case: Case, scene: Scene,
-                spec_name: str) -> xr.Dataset:
-    """Write a computed case atomically and read it back (the summary is built from files).
-
-    The file also records the spec's name (:data:`pipeline.store.SPEC_ATTR`), which
-    :func:`check_out_dir` reads; it does not take part in reuse."""
-    ds = ds.copy()
-    ds.attrs[SPEC_ATTR] = spec_name
-    write_atomic(ds, path)
-    got = read_case(path, case, scene.version)
-    if got.dataset is None:  # pragma: no cover - the file was just written
-        raise SceneError(f"cannot read back {path}: {got.reason}")
-    return got.dataset
 
 
 # ----------------------------------------------------------------------------- run folder
@@ -456,7 +338,7 @@ def _run_case_in_thread(scene_name: str, case: Case) -> xr.Dataset:
             pass
     except KeyboardInterrupt:
         if worker.is_alive():
-            _CACHES.pop(scene_name, None)
+            drop_cache(scene_name)
             raise _Abandoned(worker) from None
         raise
     if "error" in box:
@@ -496,7 +378,7 @@ def run_sweep(spec: Spec, out: str | Path | None = None, *,
     ``progress`` gets a :class:`SweepEvent` per step: ``start``, then per case
     ``running`` (before it is computed) and ``computed``, or ``reused``.
 
-    With ``client`` (a :class:`distributed.Client`, e.g. from :func:`dask_client`) the
+    With ``client`` (a :class:`distributed.Client`, e.g. from :func:`pipeline.distributed.dask_client`) the
     cases to compute are submitted as Dask tasks (``retries`` is passed to
     ``Client.submit``: re-runs after an exception; a worker dying is handled by the
     scheduler's ``allowed-failures`` regardless) and stored by this process as they
@@ -548,7 +430,7 @@ def run_sweep(spec: Spec, out: str | Path | None = None, *,
         """Write a computed case; ``computed`` lists it once its file is in place."""
         path = case_path(out_dir, case)
         storing[case.id] = (path, _inode(path))
-        stored = _store_case(ds, path, case, scene, spec.name)
+        stored = store_case(ds, path, case, scene, spec.name)
         computed.append(case.id)
         del storing[case.id]
         return stored
@@ -566,11 +448,8 @@ def run_sweep(spec: Spec, out: str | Path | None = None, *,
         report("start", 0)
         if client is None:
             for i, case in enumerate(cases):
-                path = case_path(out_dir, case)
-                got = read_case(path, case, scene.version)
-                if got.dataset is None:
-                    if got.reason:
-                        note(got.reason)
+                stored = stored_case(out_dir, case, scene, note)
+                if stored is None:
                     running = case
                     report("running", i, case)
                     ds = _run_case_in_thread(spec.scene, case)
@@ -578,13 +457,14 @@ def run_sweep(spec: Spec, out: str | Path | None = None, *,
                     stored = store(ds, case)
                     kind = "computed"
                 else:
-                    stored = got.dataset
                     reused.append(case.id)
                     kind = "reused"
                 parts[case.index] = summary_part(stored, scene)
                 report(kind, i + 1, case)
         else:
-            failures = _sweep_on_client(client, spec, cases, out_dir, parts, computed, reused,
+            from pipeline.distributed import sweep_on_client
+
+            failures = sweep_on_client(client, spec, cases, out_dir, parts, computed, reused,
                                         report, note, retries, store)
             if failures:
                 raise SweepFailed(out_dir, failures, computed, reused, messages)
@@ -600,214 +480,3 @@ def run_sweep(spec: Spec, out: str | Path | None = None, *,
     return SweepResult(summary, out_dir, summary_path, computed, reused, messages)
 
 
-# ----------------------------------------------------------------------------- Dask
-def _one_line(text: str, limit: int = 500) -> str:
-    text = " ".join(str(text).split())
-    return text if len(text) <= limit else text[: limit - 3] + "..."
-
-
-def _failure(case: Case, future: Any) -> CaseFailure:
-    """Describe why ``future`` (status not ``finished``) has no result."""
-    from distributed import KilledWorker
-
-    if future.status == "cancelled":
-        return CaseFailure(case, "cancelled (the task was cancelled or the connection to "
-                                 "the scheduler was lost)")
-    try:
-        exc = future.exception()
-        tb = future.traceback()
-    except Exception as e:  # the error itself could not be fetched
-        return CaseFailure(case, _one_line(f"{type(e).__name__}: {e}"))
-    if isinstance(exc, KilledWorker):
-        return CaseFailure(case, f"KilledWorker: every worker that ran it died "
-                                 f"({exc.allowed_failures + 1} attempts, the scheduler's "
-                                 "distributed.scheduler.allowed-failures + 1); see the "
-                                 "worker logs")
-    where = ""
-    try:
-        frames = _traceback.extract_tb(tb) if tb is not None else []
-        if frames:
-            f = frames[-1]
-            where = f"{Path(f.filename).name}:{f.lineno} in {f.name}"
-    except Exception:  # pragma: no cover - a traceback that cannot be read
-        pass
-    return CaseFailure(case, _one_line(f"{type(exc).__name__}: {exc}"), where)
-
-
-def _sweep_on_client(client: "Client", spec: Spec, cases: list[Case], out_dir: Path,
-                     parts: dict[tuple[int, ...], xr.Dataset], computed: list[str],
-                     reused: list[str], report: Callable[..., None],
-                     note: Callable[[str], None], retries: int,
-                     store: Callable[[xr.Dataset, Case], xr.Dataset]) -> list[CaseFailure]:
-    """Reuse stored cases, compute the others as Dask tasks and store each result here
-    with ``store(ds, case)`` (which appends to ``computed`` as each file is written, so an
-    interrupt knows what is kept).
-
-    Fills ``parts``, ``computed`` (in case order at the end) and ``reused``; returns the
-    failed cases (case order).
-    """
-    from distributed import as_completed
-
-    scene = spec.scene_obj
-    done = 0
-
-    def advance(case: Case, kind: str) -> None:
-        nonlocal done
-        done += 1
-        report(kind, done, case)
-
-    todo: list[Case] = []
-    for case in cases:
-        got = read_case(case_path(out_dir, case), case, scene.version)
-        if got.dataset is None:
-            if got.reason:
-                note(got.reason)
-            todo.append(case)
-        else:
-            reused.append(case.id)
-            parts[case.index] = summary_part(got.dataset, scene)
-            advance(case, "reused")
-    if not todo:
-        return []
-
-    # Keys unique per sweep: two clients on one scheduler never share a task, and the
-    # dashboard groups the tasks as "run_case".
-    token = uuid.uuid4().hex[:8]
-    pending = {}
-    failures: list[CaseFailure] = []
-    try:
-        for case in todo:
-            pending[client.submit(run_case, spec.scene, case.params, pure=False,
-                                  retries=retries, key=f"run_case-{case.id}-{token}")] = case
-            report("submitted", done, case)
-        completed = as_completed(list(pending), loop=client.loop)
-        for future in completed:
-            if future.status in ("lost", "pending"):
-                # Its result was lost with a worker that died before we fetched it: the
-                # scheduler computes it again since we still hold the future; wait again.
-                completed.add(future)
-                continue
-            case = pending.pop(future)
-            failure = None
-            if future.status == "finished":
-                try:
-                    ds = future.result()
-                except Exception as e:  # e.g. the result cannot be deserialised here
-                    failure = CaseFailure(case, _one_line(f"{type(e).__name__}: {e}"))
-            else:
-                failure = _failure(case, future)
-            future.release()  # free the worker's copy now
-            if failure is None:
-                stored = store(ds, case)
-                parts[case.index] = summary_part(stored, scene)
-                del ds
-                advance(case, "computed")
-            else:
-                failures.append(failure)
-                note(f"case failed: {failure.describe()}")
-                advance(case, "failed")
-    finally:
-        if pending:  # interrupted: do not leave our tasks running on a shared cluster
-            client.cancel(list(pending))
-    rank = {c.id: i for i, c in enumerate(cases)}
-    computed.sort(key=rank.__getitem__)
-    return sorted(failures, key=lambda f: rank[f.case.id])
-
-
-CONNECT_TIMEOUT = 10.0
-"""Seconds :func:`dask_client` tries to reach a scheduler before giving up."""
-
-
-class ClusterError(Exception):
-    """A Dask cluster cannot be started or its scheduler cannot be reached."""
-
-
-def _probe_scheduler(address: str, timeout: float) -> None:
-    """Open and close one connection to ``address`` (raises :class:`ClusterError`).
-
-    Done before creating the :class:`distributed.Client`, whose failed construction
-    leaves an object that prints a traceback when garbage-collected.
-    """
-    import asyncio
-
-    from distributed.comm import connect
-
-    async def probe() -> None:
-        comm = await connect(address, timeout=timeout)
-        await comm.close()
-
-    try:
-        asyncio.run(probe())
-    except ValueError as e:  # unparsable address
-        raise ClusterError(f"invalid Dask scheduler address {address!r} ({e}); give the "
-                           "address printed by `dask scheduler`, e.g. tcp://HOST:8786"
-                           ) from None
-    except Exception as e:
-        raise ClusterError(
-            f"cannot reach the Dask scheduler at {address!r} within {timeout:g} s "
-            f"({_one_line(f'{type(e).__name__}: {e}', 300)}). Give the address printed by "
-            "`dask scheduler` (e.g. tcp://HOST:8786) and check that it is running and "
-            "reachable from here.") from None
-
-
-@contextmanager
-def dask_client(workers: int | None = None, scheduler: str | None = None, *,
-                timeout: float | None = None,
-                log: Callable[[str], None] | None = None) -> Iterator["Client"]:
-    """A :class:`distributed.Client` for :func:`run_sweep`, closed (with its cluster) on exit.
-
-    Exactly one of:
-
-    * ``workers=K``: a :class:`distributed.LocalCluster` of K worker processes with one
-      thread each (they inherit this process's environment, so ``MMX_EXTRA_SCENES``
-      applies to them);
-    * ``scheduler=ADDRESS``: a running scheduler (``dask scheduler`` + ``dask worker``,
-      dask-jobqueue, ...). Its workers must have mmx installed (``pip install``) and the
-      same ``MMX_EXTRA_SCENES`` as this process.
-
-    Raises :class:`ClusterError` if the cluster cannot be started or the scheduler is not
-    reachable within ``timeout`` seconds (default :data:`CONNECT_TIMEOUT`), ValueError
-    for bad arguments.
-    """
-    if (workers is None) == (scheduler is None):
-        raise ValueError("give exactly one of workers= and scheduler=")
-    if workers is not None and workers < 1:
-        raise ValueError(f"workers must be >= 1, not {workers}")
-    from distributed import Client, LocalCluster
-
-    timeout = CONNECT_TIMEOUT if timeout is None else float(timeout)
-    cluster = None
-    if scheduler is not None:
-        _probe_scheduler(scheduler, timeout)
-        try:
-            client = Client(scheduler, timeout=timeout, set_as_default=False)
-        except Exception as e:
-            raise ClusterError(f"cannot connect to the Dask scheduler at {scheduler!r}: "
-                               f"{_one_line(f'{type(e).__name__}: {e}', 300)}") from None
-        if log:
-            n = len(client.nthreads())
-            log(f"connected to the Dask scheduler at {scheduler} ({n} worker"
-                f"{'' if n == 1 else 's'}"
-                f"{'; cases wait until workers join' if n == 0 else ''})")
-    else:
-        try:
-            # silence_logs: the workers' own error logs would repeat, with tracebacks,
-            # what run_sweep reports per failed case
-            cluster = LocalCluster(n_workers=workers, processes=True, threads_per_worker=1,
-                                   dashboard_address=None, silence_logs=logging.CRITICAL)
-            client = Client(cluster, set_as_default=False)
-        except Exception as e:
-            if cluster is not None:
-                cluster.close()
-            raise ClusterError(f"cannot start a local Dask cluster of {workers} worker "
-                               f"processes: {_one_line(f'{type(e).__name__}: {e}', 300)}"
-                               ) from None
-        if log:
-            log(f"started a local Dask cluster: {workers} worker process"
-                f"{'' if workers == 1 else 'es'}, 1 thread each")
-    try:
-        yield client
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()

@@ -9,7 +9,7 @@ from typer.testing import CliRunner
 from pipeline import peers
 from pipeline.cli import app
 from pipeline.memory import PeakMemory
-from pipeline.runner import run_case
+from pipeline.cases import run_case
 from pipeline.registry import SCENES
 
 runner = CliRunner()

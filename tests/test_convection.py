@@ -9,7 +9,7 @@ from mmsph_core.integrators import INTEGRATORS, integrator
 from mmsph_core.scenes.convection import (GridModel, ParticleModel, SimulationError, advect, initial_points,
                                           simulate)
 from mmsph_core.scenes.reference import ConvectionReference
-from pipeline.runner import run_case
+from pipeline.cases import run_case
 from pipeline.registry import SCENES
 
 

@@ -23,7 +23,7 @@ from distributed import Client
 from typer.testing import CliRunner
 
 from conftest import FAILING_A, MMX_CMD, TOY_SPEC, logged_cases, mmx_env
-from pipeline import runner as runner_mod
+from pipeline import distributed as dist_mod
 from pipeline.cli import app
 from pipeline.registry import SCENES
 from pipeline.spec import canonical_json, load_spec
@@ -261,7 +261,7 @@ def test_bad_distributed_options_exit_2(args, message, toy_spec, tmp_path):
 
 
 def test_unreachable_scheduler_exits_2_within_timeout(toy_spec, tmp_path, monkeypatch):
-    monkeypatch.setattr(runner_mod, "CONNECT_TIMEOUT", 1.0)
+    monkeypatch.setattr(dist_mod, "CONNECT_TIMEOUT", 1.0)
     address = f"tcp://127.0.0.1:{free_port()}"  # nothing listens there
     t0 = time.monotonic()
     res = cli("sweep", toy_spec, "--out", tmp_path / "run", "--scheduler", address)
@@ -278,7 +278,7 @@ def test_serial_default_starts_no_cluster(toy_spec, tmp_path, monkeypatch):
     def forbidden(*args, **kwargs):
         raise AssertionError("the serial path must not start or reach a Dask cluster")
 
-    monkeypatch.setattr(runner_mod, "dask_client", forbidden)
+    monkeypatch.setattr(dist_mod, "dask_client", forbidden)
     monkeypatch.setattr(distributed, "LocalCluster", forbidden)
     monkeypatch.setattr(distributed.Client, "__init__", forbidden)
     res = cli("sweep", toy_spec, "--out", tmp_path / "run")

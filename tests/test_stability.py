@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from mmsph_core.points import POINT_SETS, point_set
-from pipeline.runner import run_case
+from pipeline.cases import run_case
 from pipeline.registry import SCENES
 from pipeline.scenes.stability import predicted_dt
 

@@ -12,7 +12,8 @@ from typer.testing import CliRunner
 
 from conftest import MMX_CMD, TOY_SPEC, logged_cases, mmx_env
 from pipeline.cli import app
-from pipeline.runner import SceneError, run_case, run_sweep, summary_part
+from pipeline.cases import SceneError, run_case, summary_part
+from pipeline.runner import run_sweep
 from pipeline.scene import SCENES, Param, Scene, param_table
 from pipeline.spec import load_spec, parse_spec
 from pipeline.store import TMP_SUFFIX, case_path, read_case, write_atomic
