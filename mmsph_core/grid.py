@@ -38,7 +38,7 @@ from typing import Iterable, Mapping
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["fd_weights", "fd_operators", "ido_operators", "WALLS", "AXES",
+__all__ = ["fd_weights", "fd_operators", "ido_operators", "IDO_TARGETS", "WALLS", "AXES",
            "FD_CLOSURES", "IDO_CLOSURES"]
 
 AXES = "xyz"
@@ -490,7 +490,7 @@ _IDO_PIECES = {
         "fxxxy": (0, 3, "fy", "fxy"), "fxyyy": (1, 3, "fx", "fxy")},
 }
 # Targets: name -> pieces summed
-_IDO_TARGETS = {
+IDO_TARGETS = {
     1: {"fxx": ("fxx",), "fxxx": ("fxxx",), "lap": ("fxx",), "lap_x": ("fxxx",)},
     2: {"fxx": ("fxx",), "fyy": ("fyy",), "fxxx": ("fxxx",), "fyyy": ("fyyy",),
         "fxyy": ("fxyy",), "fxxy": ("fxxy",), "fxxxy": ("fxxxy",), "fxyyy": ("fxyyy",),
@@ -572,9 +572,9 @@ def ido_operators(n: int, dim: int, targets: Iterable[str], closure: str = "mirr
     dx = L / n
     targets = _as_targets(targets)
     for t in targets:
-        if t not in _IDO_TARGETS[dim]:
+        if t not in IDO_TARGETS[dim]:
             raise ValueError(f"unknown IDO target {t!r} for dim={dim}; allowed are "
-                             f"{tuple(_IDO_TARGETS[dim])}")
+                             f"{tuple(IDO_TARGETS[dim])}")
     rules = _check_parity(parity, dim, required=(closure == "mirror"))
     moments = _IDO_MOMENTS[dim]
     nmom = len(moments)
@@ -607,7 +607,7 @@ def ido_operators(n: int, dim: int, targets: Iterable[str], closure: str = "mirr
     for t in targets:
         A = sp.csr_matrix((N, nmom * N))
         c = np.zeros(N)
-        for p in _IDO_TARGETS[dim][t]:
+        for p in IDO_TARGETS[dim][t]:
             Ap, cp = piece(p)
             A = A + Ap
             c = c + cp

@@ -1,0 +1,402 @@
+"""The methods of the paper's Table 1 as registered objects.
+
+A :class:`Method` knows what the method *is*: its data (the moments it carries: ``f``, or
+``f`` and ``∇f``, or the IDO moments ``f, f_x, f_y, f_xy``), whether it needs the regular
+lattice, in which dimensions it exists, which targets it can give and why not
+(:meth:`Method.why_not`), its expected order of accuracy, and how to build its operators
+(:meth:`Method.build` → :class:`~mmsph_core.operator.Operator`). Everything that used to
+be an ``if method == ...`` chain is a lookup here; scenes take their choices from
+:data:`METHODS`, and tests parametrize over it, so a new method is covered by adding it.
+
+===========  ========================  ======================  ==================================
+name         Table 1 cell              data (moments)          operator
+===========  ========================  ======================  ==================================
+``fd``       A-a (grid)                f                       finite differences, eqs 4-6
+``ido``      A-b (grid)                f, ∇f (2-D: + f_xy)     IDO, eqs 17-20
+``lsq``      B-a / C-a                 f                       least squares, eqs 7-14
+``mado``     B-b / C-b                 f, ∇f                   multi-moment least squares, 21-33
+``sph``      (baseline)                f                       classic SPH, eqs 34-36
+===========  ========================  ======================  ==================================
+
+(The columns B and C differ only in whether the points move; that is the convection
+scene's ``moving`` parameter, not a different operator.) Peers for benchmarks register
+themselves the same way (``pipeline.peers`` registers ``pycompadre``).
+"""
+from __future__ import annotations
+
+import difflib
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from .basis import parse_target
+from .operator import Operator
+from .walls import Mirror
+
+__all__ = ["BuildSettings", "Method", "METHODS", "register_method", "get_method", "canonical_target",
+           "diffusion_target"]
+
+AXES = "xyz"
+
+
+def canonical_target(name: str, dim: int) -> frozenset:
+    """The derivative combination a target name stands for (``fxy`` and ``fyx`` are one)."""
+    return frozenset(parse_target(name, dim).items())
+
+
+def _moment_name(alpha) -> str:
+    return "f" + "".join(AXES[k] * int(a) for k, a in enumerate(alpha))
+
+
+def diffusion_target(moment: str, dim: int) -> str:
+    """The target that gives ``∂/∂t`` of a moment under pure diffusion ``∂f/∂t = ∇²f``: the
+    Laplacian differentiated like the moment (``f → lap``, ``fx → lap_x``, ``fxy → lap_xy``)."""
+    ((alpha, _),) = parse_target(moment, dim).items()
+    letters = "".join(AXES[k] * int(a) for k, a in enumerate(alpha))
+    return "lap" if not letters else f"lap_{letters}"
+
+
+@dataclass(frozen=True)
+class BuildSettings:
+    """Everything a method may need to build its operators; each method reads what it needs.
+
+    Attributes:
+        order: Taylor order p of the least-squares fits (lsq ≥ 1, mado ≥ 2); for ``fd``
+            the stencils are 4th order when p ≥ 4 and 2nd order otherwise unless
+            ``fd_order`` says; ``ido`` and ``sph`` have no order.
+        radius: support radius ``re`` of the least-squares fits (absolute length, scalar
+            or per point); or ``k``.
+        k: the k nearest neighbours instead of a radius (least squares).
+        neighborhood: precomputed neighbour lists to reuse (least squares).
+        weight: least-squares weight function (:data:`mmsph_core.weights.WEIGHTS`).
+        fallback: ``"enlarge"`` or ``"error"`` for ill-conditioned least-squares systems.
+        cond_max: accepted condition number of a scaled least-squares system.
+        solver: ``"qr"`` or ``"cholesky"``.
+        exact_cond: whether the fit makes its largest condition number exact (see ``fit``).
+        h: SPH smoothing length (absolute; the kernel support is 2h).
+        kernel: SPH kernel.
+        boundary: mirror walls (:class:`~mmsph_core.walls.Mirror`), or None: one-sided
+            neighbourhoods, one-sided grid stencils, truncated SPH kernels.
+        n: lattice nodes per axis (grid methods; the points must be that lattice).
+        fd_order: order of the FD stencils (2 or 4; None: from ``order``).
+    """
+
+    order: int = 5
+    radius: Any = None
+    k: int | None = None
+    neighborhood: Any = None
+    weight: str = "quadratic"
+    fallback: str = "enlarge"
+    cond_max: float = 1e10
+    solver: str = "qr"
+    exact_cond: bool = True
+    h: float | None = None
+    kernel: str = "cubic"
+    boundary: Mirror | None = None
+    n: int | None = None
+    fd_order: int | None = None
+
+    def with_(self, **changes) -> "BuildSettings":
+        return replace(self, **changes)
+
+
+@dataclass(frozen=True)
+class Method:
+    """One method (see the module docstring). Subclasses set the attributes and implement
+    :meth:`_targets` (what the method can give), :meth:`_build` and, where it has one,
+    :meth:`expected_order`."""
+
+    name: str
+    title: str
+    table_cell: str
+    dims: tuple[int, ...] = (1, 2, 3)
+    lattice: bool = False
+    uses_neighbors: bool = False
+    min_order: int = 0
+    data: str = "values"
+
+    # ---------------------------------------------------------------- data
+    def moments(self, dim: int) -> tuple[str, ...]:
+        """Names of the moments the method carries, in the order of its stacked input."""
+        return ("f",)
+
+    def n_moments(self, dim: int) -> int:
+        return len(self.moments(dim))
+
+    def diffusion_targets(self, dim: int) -> tuple[str, ...]:
+        """The targets giving ``d/dt`` of every moment under ``∂f/∂t = ∇²f``, in moment
+        order (so that ``op.block(...)`` is the square diffusion operator)."""
+        return tuple(diffusion_target(m, dim) for m in self.moments(dim))
+
+    # ---------------------------------------------------------------- what it can give
+    def why_not(self, target: str, dim: int, order: int) -> str | None:
+        """Why the method cannot give ``target`` in ``dim``-D at Taylor order ``order``
+        (None if it can). Unknown target names and dimensions get the same kind of answer."""
+        if dim not in self.dims:
+            return f"{self.name} exists in {'-D, '.join(map(str, self.dims))}-D only"
+        if order < self.min_order:
+            return f"{self.name} needs order >= {self.min_order}"
+        try:
+            key = canonical_target(target, dim)
+        except ValueError as e:
+            return str(e)
+        if key in {canonical_target(m, dim) for m in self.moments(dim)}:
+            return None  # the method carries it: a moment is its own data
+        return self._why_not(target, key, dim, order)
+
+    def _why_not(self, target: str, key: frozenset, dim: int, order: int) -> str | None:
+        return None
+
+    def expected_order(self, target: str, dim: int, order: int) -> float | None:
+        """Theoretical convergence order of ``target`` in the spacing (None if unknown)."""
+        return None
+
+    # ---------------------------------------------------------------- building
+    def warm_up(self) -> float:
+        """Compile or load whatever the method's builds use before anything is timed;
+        returns the seconds it took (0 when there is nothing to do or it was done)."""
+        return 0.0
+
+    def build(self, points: np.ndarray, targets, settings: BuildSettings = BuildSettings()) -> Operator:
+        """Operators of ``targets`` on ``points`` (a target the method cannot give raises
+        ``ValueError`` with :meth:`why_not`'s reason). Targets that are moments of the
+        method are exact selections of its data."""
+        pts = np.asarray(points, dtype=float)
+        if pts.ndim != 2:
+            raise ValueError(f"points must have shape (N, d), got {pts.shape}")
+        dim = pts.shape[1]
+        targets = list(dict.fromkeys(targets))
+        if not targets:
+            raise ValueError("no targets requested")
+        for t in targets:
+            why = self.why_not(t, dim, settings.order)
+            if why:
+                raise ValueError(f"{self.name} cannot give {t!r}: {why}")
+        moments = {canonical_target(m, dim): k for k, m in enumerate(self.moments(dim))}
+        own = [t for t in targets if canonical_target(t, dim) not in moments or self._builds_moments]
+        op = self._build(pts, own, settings) if own else None
+        n_mom = self.n_moments(dim)
+        N = len(pts)
+        matrices, offsets = (dict(op.matrices), dict(op.offsets)) if op is not None else ({}, {})
+        for t in targets:
+            k = moments.get(canonical_target(t, dim))
+            if t not in matrices and k is not None:
+                sel = sp.hstack([sp.identity(N, format="csr") if j == k else sp.csr_matrix((N, N))
+                                 for j in range(n_mom)], format="csr")
+                matrices[t], offsets[t] = sel, np.zeros(N)
+        ordered = {t: matrices[t] for t in targets}
+        return Operator(method=self.name, dim=dim, n_moments=n_mom, matrices=ordered,
+                        offsets={t: offsets[t] for t in targets},
+                        diagnostics=op.diagnostics if op is not None else None,
+                        timings=dict(op.timings) if op is not None else {"neighbors": 0.0, "weights": 0.0})
+
+    #: whether :meth:`_build` itself handles targets that are moments (least squares do)
+    _builds_moments = False
+
+    def _build(self, points: np.ndarray, targets: list[str], settings: BuildSettings) -> Operator:
+        raise NotImplementedError
+
+
+# ----------------------------------------------------------------------------- least squares
+@dataclass(frozen=True)
+class LeastSquares(Method):
+    """Weighted least squares on the points (``fit``): value sampling (``lsq``) or value
+    and gradient sampling (``mado``)."""
+
+    sampling: str = "value"
+    uses_neighbors: bool = True
+    _builds_moments = True
+
+    def moments(self, dim):
+        if self.sampling == "value":
+            return ("f",)
+        return ("f",) + tuple("f" + AXES[k] for k in range(dim))
+
+    def _why_not(self, target, key, dim, order):
+        deg = max(sum(a) for a, _ in key)
+        if deg > order:
+            return f"{self.name} of order {order} gives derivatives up to order {order}; {target} needs {deg}"
+        return None
+
+    def expected_order(self, target, dim, order):
+        try:
+            deg = max(sum(a) for a in parse_target(target, dim))
+        except ValueError:
+            return None
+        return float(order + 1 - deg)
+
+    def warm_up(self):
+        from . import lsq
+
+        return lsq.compile_kernels() if hasattr(lsq, "compile_kernels") else 0.0
+
+    def _build(self, points, targets, s):
+        from .lsq import fit
+
+        box, parity = (s.boundary.box, s.boundary.parity) if s.boundary is not None else (None, None)
+        kw: dict[str, Any] = {}
+        if s.neighborhood is not None:
+            kw["neighborhood"] = s.neighborhood
+        elif s.k:
+            kw["k"] = s.k
+        else:
+            if s.radius is None:
+                raise ValueError(f"{self.name} needs a support radius or k")
+            kw["radius"] = s.radius
+        return fit(points, targets, s.order, self.sampling, weight=s.weight, box=box, parity=parity,
+                   fallback=s.fallback, solver=s.solver, cond_max=s.cond_max, exact_cond=s.exact_cond,
+                   method=self.name, **kw)
+
+
+# ----------------------------------------------------------------------------- classic SPH
+@dataclass(frozen=True)
+class ClassicSPH(Method):
+    """Classic SPH sums (eqs 34-36): values, first derivatives and the Brookshaw Laplacian.
+    Its ``f`` is the kernel interpolant of eq 34, not the data itself."""
+
+    uses_neighbors: bool = False
+    _builds_moments = True
+
+    def _why_not(self, target, key, dim, order):
+        allowed = ("f",) + tuple("f" + AXES[k] for k in range(dim)) + ("lap",)
+        if key not in {canonical_target(t, dim) for t in allowed}:
+            return f"classic SPH gives only {', '.join(allowed)}"
+        return None
+
+    def _build(self, points, targets, s):
+        from .sph import sph_operators
+
+        if s.h is None:
+            raise ValueError("classic SPH needs the smoothing length h")
+        dim = points.shape[1]
+        box, parity = (s.boundary.box, s.boundary.parity) if s.boundary is not None else (None, None)
+        # the sums are built by name; a target spelled otherwise (``fxx`` is ``lap`` in 1-D) maps to it
+        names = {canonical_target(t, dim): t for t in ("f",) + tuple("f" + AXES[k] for k in range(dim)) + ("lap",)}
+        own = {t: names[canonical_target(t, dim)] for t in targets}
+        op = sph_operators(points, sorted(set(own.values())), h=s.h, kernel=s.kernel, box=box, parity=parity)
+        op.matrices = {t: op.matrices[own[t]] for t in targets}
+        op.offsets = {t: op.offsets[own[t]] for t in targets}
+        return op
+
+
+# ----------------------------------------------------------------------------- grid methods
+def _lattice_n(points: np.ndarray, s: BuildSettings, name: str) -> int:
+    n = s.n if s.n is not None else int(round(len(points) ** (1.0 / points.shape[1])))
+    if n ** points.shape[1] != len(points):
+        raise ValueError(f"{name} runs on the regular lattice of n^dim nodes; got {len(points)} points")
+    return n
+
+
+@dataclass(frozen=True)
+class FiniteDifferences(Method):
+    """Central finite differences on the cell-centred lattice (eqs 4-6), order 2 or 4;
+    one-sided closures of the same order at the walls, or mirror ghost nodes."""
+
+    lattice: bool = True
+
+    def _why_not(self, target, key, dim, order):
+        if target != "lap" and not (target.startswith("f") and len(target) >= 2
+                                    and all(c in AXES[:dim] for c in target[1:])):
+            return "fd gives 'lap' and single derivatives ('fx', 'fxy', ...)"
+        return None
+
+    @staticmethod
+    def stencil_order(order: int, fd_order: int | None = None) -> int:
+        return fd_order if fd_order is not None else (4 if order >= 4 else 2)
+
+    def expected_order(self, target, dim, order):
+        return float(self.stencil_order(order))
+
+    def _build(self, points, targets, s):
+        import time
+
+        from .grid import fd_operators
+
+        t0 = time.perf_counter()
+        n = _lattice_n(points, s, self.name)
+        parity = s.boundary.parity.rules if s.boundary is not None else None
+        ops = fd_operators(n, points.shape[1], targets, order=self.stencil_order(s.order, s.fd_order),
+                           closure="mirror" if s.boundary is not None else "one-sided", parity=parity)
+        return Operator(self.name, points.shape[1], 1, {t: A for t, (A, c) in ops.items()},
+                        {t: c for t, (A, c) in ops.items()},
+                        timings={"neighbors": 0.0, "weights": time.perf_counter() - t0})
+
+
+@dataclass(frozen=True)
+class IDO(Method):
+    """IDO on the cell-centred lattice (eqs 17-20; Aoki 1997 in 2-D): the quintic Hermite
+    scheme, 4th order, carrying f and its gradient (2-D: also f_xy)."""
+
+    lattice: bool = True
+    dims: tuple[int, ...] = (1, 2)
+
+    def moments(self, dim):
+        return ("f", "fx") if dim == 1 else ("f", "fx", "fy", "fxy")
+
+    def _why_not(self, target, key, dim, order):
+        from .grid import IDO_TARGETS
+
+        names = IDO_TARGETS[dim]
+        if key not in {canonical_target(t, dim) for t in names}:
+            return f"ido in {dim}-D gives only {', '.join(self.moments(dim) + tuple(names))}"
+        return None
+
+    def expected_order(self, target, dim, order):
+        return 4.0
+
+    def _build(self, points, targets, s):
+        import time
+
+        from .grid import IDO_TARGETS, ido_operators
+
+        t0 = time.perf_counter()
+        dim = points.shape[1]
+        n = _lattice_n(points, s, self.name)
+        by_key = {canonical_target(t, dim): t for t in IDO_TARGETS[dim]}
+        names = {t: by_key[canonical_target(t, dim)] for t in targets}
+        parity = s.boundary.parity.rules if s.boundary is not None else None
+        ops = ido_operators(n, dim, sorted(set(names.values())),
+                            closure="mirror" if s.boundary is not None else "one-sided", parity=parity)
+        return Operator(self.name, dim, self.n_moments(dim), {t: ops[names[t]][0] for t in targets},
+                        {t: ops[names[t]][1] for t in targets},
+                        timings={"neighbors": 0.0, "weights": time.perf_counter() - t0})
+
+
+# ----------------------------------------------------------------------------- registry
+METHODS: dict[str, Method] = {}
+"""Registered methods by name, in registration order (the Table 1 order)."""
+
+
+def register_method(method: Method) -> Method:
+    """Add ``method`` to :data:`METHODS` (re-registering the same name replaces it only
+    if it is the same kind of method)."""
+    old = METHODS.get(method.name)
+    if old is not None and type(old) is not type(method):
+        raise ValueError(f"method {method.name!r} is already registered as a {type(old).__name__}")
+    METHODS[method.name] = method
+    return method
+
+
+def get_method(name: str) -> Method:
+    """The registered method ``name``; ``KeyError`` with a did-you-mean otherwise."""
+    try:
+        return METHODS[name]
+    except KeyError:
+        close = difflib.get_close_matches(name, list(METHODS), n=1)
+        hint = f"; did you mean {close[0]!r}?" if close else ""
+        raise KeyError(f"unknown method {name!r}{hint} registered: {', '.join(METHODS)}") from None
+
+
+for _m in (
+    FiniteDifferences("fd", "finite differences", "A-a: regular grid, values"),
+    IDO("ido", "IDO (interpolated differential operator)", "A-b: regular grid, values and gradients"),
+    LeastSquares("lsq", "least squares (LSQ-FD, LSQ-SPH)", "B-a / C-a: least squares, values",
+                 min_order=1, sampling="value"),
+    LeastSquares("mado", "multi-moment least squares (MADO, IDO-SPH)",
+                 "B-b / C-b: least squares, values and gradients", min_order=2, sampling="value+gradient",
+                 data="values and gradients"),
+    ClassicSPH("sph", "classic SPH", "baseline: kernel sums"),
+):
+    register_method(_m)

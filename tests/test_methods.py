@@ -1,0 +1,120 @@
+"""The method registry: what each method says it can give is what its build does.
+
+Parametrized over :data:`mmsph_core.methods.METHODS`, so a newly registered method is
+covered by these tests without writing any.
+"""
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from mmsph_core import jitter, lattice
+from mmsph_core.fields import Polynomial
+from mmsph_core.methods import METHODS, BuildSettings, diffusion_target, get_method
+from mmsph_core.walls import Mirror
+
+TARGETS = ["f", "fx", "fy", "fz", "fxx", "fyy", "fxy", "fyx", "fxxx", "fxyy", "fxxy", "lap", "lap_x",
+           "lap_y", "lap_xy", "fxxxy", "fq", "lap_q", "grad"]
+N_SIDE = {1: 24, 2: 12, 3: 7}
+
+
+def _points(method, dim):
+    n = N_SIDE[dim]
+    pts = lattice(n, dim)
+    return pts if method.lattice else jitter(pts, 0.2, 1.0 / n, np.random.default_rng(1)), n
+
+
+def _settings(n, order):
+    return BuildSettings(order=order, radius=3.9 / n, h=1.3 / n, n=n)
+
+
+CASES = [(name, dim, order, t) for name, dim, order, t in
+         itertools.product(METHODS, (1, 2, 3), (2, 3, 5), TARGETS)]
+
+
+@pytest.mark.parametrize("name, dim, order, target", CASES,
+                         ids=[f"{m}-{d}d-p{p}-{t}" for m, d, p, t in CASES])
+def test_why_not_agrees_with_build(name, dim, order, target):
+    """Every (method, target, dim, order): if the registry allows it, build gives a finite
+    operator of the declared shape; if not, build refuses with the same reason."""
+    method = METHODS[name]
+    why = method.why_not(target, dim, order)
+    if dim not in method.dims:
+        assert why is not None
+        return
+    pts, n = _points(method, dim)
+    if why is not None:
+        with pytest.raises(ValueError) as e:
+            method.build(pts, [target], _settings(n, order))
+        assert why in str(e.value)
+        return
+    op = method.build(pts, [target], _settings(n, order))
+    assert op.method == name and op.n_moments == method.n_moments(dim) and op.targets == (target,)
+    field = Polynomial(dim, 2, np.random.default_rng(0))
+    data = np.array([field.target(pts, m) for m in method.moments(dim)])
+    got = op.apply(target, data)
+    assert got.shape == (len(pts),) and np.all(np.isfinite(got))
+
+
+@pytest.mark.parametrize("name", list(METHODS))
+def test_moments_are_exact_and_quadratics_are_reproduced_where_the_method_is_consistent(name):
+    """A target that is one of the method's moments is its data exactly; on a quadratic the
+    consistent methods (all but classic SPH) give exact second derivatives."""
+    method = METHODS[name]
+    pts, n = _points(method, 2)
+    field = Polynomial(2, 2, np.random.default_rng(3))
+    data = np.array([field.target(pts, m) for m in method.moments(2)])
+    targets = [t for t in ("f", "fx", "lap", "fxx") if method.why_not(t, 2, 5) is None]
+    op = method.build(pts, targets, _settings(n, 5))
+    for k, m in enumerate(method.moments(2)):
+        if m in targets and name != "sph":
+            np.testing.assert_array_equal(op.apply(m, data), data[k])
+    if name != "sph":
+        for t in ("lap", "fxx"):
+            np.testing.assert_allclose(op.apply(t, data), field.target(pts, t), rtol=1e-8, atol=1e-8)
+
+
+def test_ido_gives_its_moments_and_refuses_what_the_core_cannot_build():
+    ido = get_method("ido")
+    assert ido.why_not("fx", 2, 5) is None  # IDO carries f_x: the issue's crashing spec
+    assert ido.why_not("lap_xy", 2, 5) is None and ido.why_not("fxxxy", 2, 5) is None
+    assert "gives only" in ido.why_not("fxxxx", 2, 5)
+    assert "1-D, 2-D" in ido.why_not("lap", 3, 5)
+
+
+def test_least_squares_order_limits_and_expected_orders():
+    lsq, mado = get_method("lsq"), get_method("mado")
+    assert "needs 3" in mado.why_not("lap_x", 2, 2)
+    assert mado.why_not("lap_x", 2, 3) is None
+    assert "needs order >= 2" in mado.why_not("lap", 2, 1)
+    assert lsq.expected_order("fxx", 2, 5) == 4.0 and mado.expected_order("lap_x", 2, 5) == 3.0
+    assert get_method("fd").expected_order("lap", 2, 5) == 4.0
+    assert get_method("fd").expected_order("lap", 2, 3) == 2.0
+
+
+def test_diffusion_targets_follow_the_moments():
+    assert get_method("mado").diffusion_targets(2) == ("lap", "lap_x", "lap_y")
+    assert get_method("ido").diffusion_targets(2) == ("lap", "lap_x", "lap_y", "lap_xy")
+    assert get_method("lsq").diffusion_targets(3) == ("lap",)
+    assert diffusion_target("fxy", 2) == "lap_xy"
+
+
+def test_unknown_method_names_a_close_one():
+    with pytest.raises(KeyError, match="did you mean 'mado'"):
+        get_method("madoo")
+
+
+@pytest.mark.parametrize("name", [m for m in METHODS if 2 in METHODS[m].dims])
+def test_mirror_walls_give_affine_operators_with_the_wall_values(name):
+    """With mirror walls (Dirichlet plates at y = 0, 1, even side walls) a linear field with
+    the walls' values, T = 1 − y, has zero Laplacian for every consistent method."""
+    method = METHODS[name]
+    pts, n = _points(method, 2)
+    mirror = Mirror.unit(2, {"x-": "even", "x+": "even", "y-": ("odd", 1.0), "y+": ("odd", 0.0)})
+    op = method.build(pts, ["lap"], _settings(n, 5).with_(boundary=mirror))
+    T = 1.0 - pts[:, 1]
+    grads = {"f": T, "fx": np.zeros(len(pts)), "fy": -np.ones(len(pts)), "fxy": np.zeros(len(pts))}
+    data = np.array([grads[m] for m in method.moments(2)])
+    np.testing.assert_allclose(op.apply("lap", data), 0.0, atol=1e-8)
