@@ -47,8 +47,10 @@ factorisation of ``BᵀB``) lose ``κ₂(B)²·ε``.
 
 Speed. Targets are solved in chunks (``chunk``; by default about :data:`CHUNK_ROWS` sample
 rows per chunk, see :func:`_chunk_size`) in order of their
-neighbour count (little zero padding), on :data:`WORKERS` threads (numpy's LAPACK, matmul
-and the compiled kernels release the GIL; the result does not depend on the thread count).
+neighbour count (little zero padding), on :func:`mmsph_core.threads.workers` threads (numpy's
+LAPACK, matmul and the compiled kernels release the GIL; the result does not depend on the
+thread count); while they run, the BLAS library's own threads are held at one
+(:func:`mmsph_core.threads.single_blas`), so there is one thread pool per process.
 With numba installed (optional; ``MMX_NUMBA=0`` or :data:`ACCEL` turns it off), compiled
 kernels build the design matrices and do all the work after the QR; systems of at most
 :data:`LANES_MAX_ROWS` sample rows skip LAPACK altogether: one kernel (``lanes``) takes 8
@@ -76,6 +78,7 @@ from functools import lru_cache
 import numpy as np
 import scipy.sparse as sp
 
+from . import threads
 from .basis import monomial_recurrence, monomial_table, multi_indices, n_monomials, parse_target
 from .neighbors import Box, KNearest, Neighborhood, Parity, check_points, find_neighbors, flip_axes
 from .weights import weight as get_weight
@@ -86,9 +89,11 @@ SAMPLINGS = ("value", "value+gradient")
 FALLBACKS = ("enlarge", "error")
 SOLVERS = ("qr", "cholesky")
 
-# Threads over chunks (numpy's batched LAPACK, matmul and elementwise loops release the GIL).
-# None: the environment variable MMX_WORKERS, else the CPUs this process may use (at most 4).
-# Results do not depend on it (every chunk is solved alone, in the same order).
+# Threads over chunks (numpy's batched LAPACK, matmul, elementwise loops and the compiled
+# kernels release the GIL). None: mmsph_core.threads.workers() decides (MMX_WORKERS, 1 in a
+# Dask worker, else the cores available to this process); BLAS is held at one thread while
+# the pool runs (mmsph_core.threads.single_blas). Results do not depend on it (every chunk
+# is solved alone, in the same order).
 WORKERS: int | None = None
 # Solve targets in order of their neighbour count, so a chunk pads few slots (results agree
 # with the unsorted order to rounding).
@@ -620,6 +625,15 @@ def fit(points: np.ndarray, targets, order: int, sampling: str = "value", radius
     -------
     Operator
     """
+    # mmx's pool owns the cores while it runs: the BLAS library's threads (LAPACK's QR) stay
+    # at one, also with a single thread (see mmsph_core.threads)
+    with threads.single_blas():
+        return _fit(points, targets, order, sampling, radius, k, weight, target_points, box, parity, fallback,
+                    solver, cond_max, grow, max_grow, chunk, neighborhood, method, exact_cond)
+
+
+def _fit(points, targets, order, sampling, radius, k, weight, target_points, box, parity, fallback, solver,
+         cond_max, grow, max_grow, chunk, neighborhood, method, exact_cond) -> Operator:
     pts = check_points(points, "points")
     n_src, dim = pts.shape
     targets = tuple(dict.fromkeys(targets))
@@ -961,13 +975,6 @@ def _chunks(counts, chunk):
 
 
 def _workers() -> int:
-    if WORKERS is not None:
-        return max(1, int(WORKERS))
-    env = os.environ.get("MMX_WORKERS", "").strip()
-    if env:
-        return max(1, int(env))
-    try:
-        n = len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - not on Linux
-        n = os.cpu_count() or 1
-    return max(1, min(n, 4))
+    """Threads of the pool: :data:`WORKERS` if set, else :func:`mmsph_core.threads.workers`
+    (``MMX_WORKERS``, 1 in a Dask worker, else the cores available to this process)."""
+    return threads.workers()

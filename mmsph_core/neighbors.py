@@ -18,6 +18,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
+from . import threads
+
 __all__ = ["Box", "Parity", "Neighborhood", "KNearest", "find_neighbors", "WALLS", "check_points"]
 
 WALLS = ("x-", "x+", "y-", "y+", "z-", "z+")
@@ -259,17 +261,19 @@ def _images(sources: np.ndarray, box: Box, reach: float):
     return np.concatenate(pos), np.concatenate(idx), np.concatenate(flips)
 
 
-def _knn_lists(src, tgt, tree, kk, exclude_self, target_ids, spare: int = 2, workers: int = -1):
+def _knn_lists(src, tgt, tree, kk, exclude_self, target_ids, spare: int = 2, workers: int | None = None):
     """The lists of the k-nearest query from one parallel ``query`` (no images), or None.
 
     Same result as the general path (radius 1.0001 × the k-th distance, ties included,
-    each list in source order), from a ``kk + spare`` nearest query run on every core
-    instead of a ball query per target. The few targets with more than ``spare`` ties at
-    their radius get a ball query of their own; if they are many (a lattice), None: the
-    general path answers.
+    each list in source order), from a ``kk + spare`` nearest query on ``workers`` threads
+    (default: :func:`mmsph_core.threads.workers`) instead of a ball query per target. The
+    few targets with more than ``spare`` ties at their radius get a ball query of their
+    own; if they are many (a lattice), None: the general path answers.
     """
     n_t, n_src = len(tgt), len(src)
     kq = min(kk + spare, n_src)
+    if workers is None:
+        workers = threads.workers()
     dist, idx = tree.query(tgt, k=kq, workers=workers)
     dist = dist.reshape(n_t, -1)
     idx = idx.reshape(n_t, -1)

@@ -485,10 +485,12 @@ def dask_client(workers: int | None = None, scheduler: str | None = None, *,
 
     * ``workers=K``: a :class:`distributed.LocalCluster` of K worker processes with one
       thread each (they inherit this process's environment, so ``MMX_EXTRA_SCENES``
-      applies to them);
+      applies to them), each computing on one thread: their environment sets one mmx
+      thread (``MMX_WORKERS=1``) and one BLAS / OpenMP thread per process;
     * ``scheduler=ADDRESS``: a running scheduler (``dask scheduler`` + ``dask worker``,
       dask-jobqueue, ...). Its workers must have mmx installed (``pip install``) and the
-      same ``MMX_EXTRA_SCENES`` as this process.
+      same ``MMX_EXTRA_SCENES`` as this process. Inside a Dask worker mmx uses one thread
+      per task unless the worker's environment sets ``MMX_WORKERS``.
 
     Raises :class:`ClusterError` if the cluster cannot be started or the scheduler is not
     reachable within ``timeout`` seconds (default :data:`CONNECT_TIMEOUT`), ValueError
@@ -518,8 +520,11 @@ def dask_client(workers: int | None = None, scheduler: str | None = None, *,
         try:
             # silence_logs: the workers' own error logs would repeat, with tracebacks,
             # what run_sweep reports per failed case
+            # one thread per worker process, and inside it one mmx thread and one BLAS
+            # thread: the worker processes are the pool that owns the cores (mmsph_core.threads)
+            one = {"MMX_WORKERS": "1", "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
             cluster = LocalCluster(n_workers=workers, processes=True, threads_per_worker=1,
-                                   dashboard_address=None, silence_logs=logging.CRITICAL)
+                                   dashboard_address=None, silence_logs=logging.CRITICAL, env=one)
             client = Client(cluster, set_as_default=False)
         except Exception as e:
             if cluster is not None:
