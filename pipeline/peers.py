@@ -4,9 +4,11 @@ pycompadre (Sandia's GMLS toolkit) computes the Laplacian and f_xx of point data
 Taylor polynomial of the same order, the same weight and, when given them, the same
 neighbour lists as mmx's ``lsq``, so errors match by construction and only the time
 differs. It has no f_xx target: f_xx is the x² coefficient of the reconstructed
-polynomial (``keep_coefficients``), ``f_xx = c[:, 3] / re²`` (its basis is
-``(x/re)^a (y/re)^b / (a! b!)``; :func:`gmls_operator` checks that layout on a quadratic
-before first use and refuses to run if it differs).
+polynomial (``keep_coefficients``), ``f_xx = c[:, 1 + d] / re²`` in d dimensions (its
+basis is ``(x/re)^a (y/re)^b (z/re)^c / (a! b! c!)`` ordered by degree, the constant
+first, then the d linear terms, then x² first among the quadratic ones: column 3 in 2-D,
+4 in 3-D; :func:`warm_up` checks that layout and the Laplacian on a quadratic before
+first use in each dimension and refuses to run if either differs). Works in 2-D and 3-D.
 
 Not part of ``mmsph_core`` (which depends on numpy and scipy only).
 """
@@ -16,14 +18,15 @@ import time
 
 import numpy as np
 
-__all__ = ["PeerUnavailable", "have_pycompadre", "PYCOMPADRE_TARGETS", "PYCOMPADRE_HINT", "GMLSOperator",
-           "gmls_build", "gmls_lists", "gmls_operator"]
+__all__ = ["PeerUnavailable", "have_pycompadre", "PYCOMPADRE_TARGETS", "PYCOMPADRE_HINT", "PYCOMPADRE_DIMS",
+           "GMLSOperator", "fxx_column", "gmls_build", "gmls_lists", "gmls_operator", "warm_up"]
 
 PYCOMPADRE_TARGETS = ("fxx", "lap")
+PYCOMPADRE_DIMS = (2, 3)
 PYCOMPADRE_HINT = "install the optional peer with `pip install -e '.[peers]'` (builds pycompadre with cmake, ~2 min)"
 
 _KOKKOS = None  # pycompadre's Kokkos runtime: initialised once per process, kept alive
-_LAYOUT_OK = False
+_LAYOUT_OK: set = set()  # (order, dim) checked
 
 
 class PeerUnavailable(RuntimeError):
@@ -93,22 +96,52 @@ def gmls_build(pts: np.ndarray, re, order: int, lists: np.ndarray | None = None,
     return g, h, time.perf_counter() - t0
 
 
-def _check_layout(order: int) -> None:
-    """f_xx of 1.5 x² + x y must be 3 at interior points (coefficient layout as assumed)."""
-    global _LAYOUT_OK
-    if _LAYOUT_OK:
+def fxx_column(dim: int) -> int:
+    """Column of the x² coefficient in pycompadre's ScalarTaylorPolynomial coefficients: after
+    the constant and the ``dim`` linear terms."""
+    return 1 + dim
+
+
+# layout-check clouds per dimension: points per side and the window in spacings (interior
+# points exist and order 5 is well posed there)
+_CHECK_CLOUD = {2: (16, 3.9), 3: (8, 2.9)}
+
+
+def _check_layout(order: int, dim: int = 2) -> None:
+    """On a jittered cloud, f_xx of ``1.5 x² + x y (+ y z)`` must be 3 and its Laplacian
+    ``3 (+ 0)`` at interior points (coefficient layout and target as assumed)."""
+    if (order, dim) in _LAYOUT_OK:
         return
+    if dim not in _CHECK_CLOUD:
+        raise ValueError(f"the pycompadre peer is wired for dim in {PYCOMPADRE_DIMS}, not {dim}")
     from mmsph_core import Box, find_neighbors, jitter, lattice
-    wp = jitter(lattice(16, 2), 0.2, 1 / 16, np.random.default_rng(0))
-    wre = 3.9 / 16
+    n, sup = _CHECK_CLOUD[dim]
+    wp = jitter(lattice(n, dim), 0.2, 1 / n, np.random.default_rng(0))
+    wre = sup / n
     g, h, _ = gmls_build(wp, wre, order, gmls_lists(find_neighbors(wp, radius=wre)))
-    c = h.getPolynomialCoefficients(1.5 * wp[:, 0] ** 2 + wp[:, 0] * wp[:, 1])
-    inner = Box.unit(2).distance_to_wall(wp) > wre
-    ok = np.allclose((c[:, 3] / h.getWindowSizes() ** 2)[inner], 3.0, rtol=1e-6)
-    del g, h, c
-    if not ok:
-        raise RuntimeError("unexpected pycompadre coefficient layout (f_xx is not c[:, 3] / re^2)")
-    _LAYOUT_OK = True
+    f = 1.5 * wp[:, 0] ** 2 + wp[:, 0] * wp[:, 1] + (wp[:, 1] * wp[:, 2] if dim == 3 else 0.0)
+    op = GMLSOperator(g, h, PYCOMPADRE_TARGETS, {})
+    inner = Box.unit(dim).distance_to_wall(wp) > wre
+    ok_fxx = np.allclose(op.apply("fxx", f)[inner], 3.0, rtol=1e-6)
+    ok_lap = np.allclose(op.apply("lap", f)[inner], 3.0, rtol=1e-6)
+    del g, h, op
+    if not ok_fxx:
+        raise RuntimeError(f"unexpected pycompadre coefficient layout in {dim}-D "
+                           f"(f_xx is not c[:, {fxx_column(dim)}] / re^2)")
+    if not ok_lap:
+        raise RuntimeError(f"pycompadre's Laplacian target is not exact on a quadratic in {dim}-D")
+    _LAYOUT_OK.add((order, dim))
+
+
+def warm_up(order: int, dim: int) -> float:
+    """Start Kokkos and check the layout at this order and dimension (once per process);
+    returns the seconds it took (0.0 when done before). Call it before timing anything."""
+    if _KOKKOS is not None and (order, dim) in _LAYOUT_OK:
+        return 0.0
+    t0 = time.perf_counter()
+    _pc()
+    _check_layout(order, dim)
+    return time.perf_counter() - t0
 
 
 class GMLSOperator:
@@ -117,19 +150,23 @@ class GMLSOperator:
     n_moments = 1
     diagnostics = None
 
-    def __init__(self, gmls, helper, targets, timings):
+    def __init__(self, gmls, helper, targets, timings, dim=None):
         self._g, self._h = gmls, helper
         self.targets = tuple(targets)
         self.timings = timings
         self.method = "pycompadre"
+        self.dim = int(dim) if dim is not None else int(np.asarray(helper.getTargetSites()).shape[1])
 
     def apply(self, target: str, moments: np.ndarray) -> np.ndarray:
         pc = _pc()
         f = np.asarray(moments)[0] if np.ndim(moments) == 2 else np.asarray(moments)
+        # pycompadre reads the buffer as contiguous doubles: a strided view would be misread
+        f = np.ascontiguousarray(f, dtype=np.float64)
         if target == "lap":
             return np.asarray(self._h.applyStencil(f, pc.TargetOperation.LaplacianOfScalarPointEvaluation))
         if target == "fxx":
-            return np.asarray(self._h.getPolynomialCoefficients(f))[:, 3] / self._h.getWindowSizes() ** 2
+            c = np.asarray(self._h.getPolynomialCoefficients(f))
+            return c[:, fxx_column(self.dim)] / self._h.getWindowSizes() ** 2
         raise KeyError(f"pycompadre peer gives only {PYCOMPADRE_TARGETS}, not {target!r}")
 
 
@@ -139,11 +176,11 @@ def gmls_operator(pts: np.ndarray, targets, order: int, re, nb) -> GMLSOperator:
     bad = [t for t in targets if t not in PYCOMPADRE_TARGETS]
     if bad:
         raise ValueError(f"pycompadre peer gives only {PYCOMPADRE_TARGETS}, not {bad}")
-    if pts.shape[1] != 2:
-        raise ValueError("the pycompadre peer is wired for 2-D points only")
-    _check_layout(order)
+    if pts.shape[1] not in PYCOMPADRE_DIMS:
+        raise ValueError(f"the pycompadre peer is wired for dim in {PYCOMPADRE_DIMS}, not {pts.shape[1]}")
+    warm_up(order, pts.shape[1])
     t0 = time.perf_counter()
     lists = gmls_lists(nb)
     t_lists = time.perf_counter() - t0
     g, h, t_build = gmls_build(pts, re, order, lists)
-    return GMLSOperator(g, h, targets, {"neighbors": t_lists, "weights": t_build})
+    return GMLSOperator(g, h, targets, {"neighbors": t_lists, "weights": t_build}, dim=pts.shape[1])

@@ -168,8 +168,8 @@ class Derivatives(Scene):
             return "method 'ido' exists in 1-D and 2-D only"
         if case["method"] == "mado" and case["order"] < 2:
             return "method 'mado' needs order >= 2 (orders 0 and 1 are its data)"
-        if case["method"] == "pycompadre" and case["dim"] != 2:
-            return "the pycompadre peer is wired for dim = 2 only"
+        if case["method"] == "pycompadre" and case["dim"] not in peers.PYCOMPADRE_DIMS:
+            return "the pycompadre peer is wired for dim = 2 and 3 only"
         if case["method"] == "pycompadre" and case["order"] < 2:
             return "the pycompadre peer needs order >= 2"
         if case["method"] == "pycompadre" and case["weight"] != "quadratic":
