@@ -56,7 +56,8 @@ kernels build the design matrices and do all the work after the QR; systems of a
 :data:`LANES_MAX_ROWS` sample rows skip LAPACK altogether: one kernel (``lanes``) takes 8
 targets side by side, one per SIMD lane, from design through Householder QR (the same
 reflectors as LAPACK's ``geqr2``), condition estimate and stencils, all in cache. numba,
-lane and numpy paths agree to rounding (tests). With ``k`` (and no mirror images, no
+lane and numpy paths agree to rounding (tests). :func:`compile_kernels` compiles (or loads
+from numba's cache) every kernel before anything is timed. With ``k`` (and no mirror images, no
 given lists) the search runs inside the chunk loop too (:class:`~.neighbors.KNearest`):
 each thread searches the targets of its chunk, so the lists of all targets never exist
 at once.
@@ -70,6 +71,7 @@ of just those targets by ``grow`` until their system is well conditioned, at mos
 from __future__ import annotations
 
 import os
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -83,7 +85,8 @@ from .basis import monomial_recurrence, monomial_table, multi_indices, n_monomia
 from .neighbors import Box, KNearest, Neighborhood, Parity, check_points, find_neighbors, flip_axes
 from .weights import weight as get_weight
 
-__all__ = ["FitError", "FitDiagnostics", "Operator", "fit", "SAMPLINGS", "FALLBACKS", "SOLVERS"]
+__all__ = ["FitError", "FitDiagnostics", "Operator", "fit", "compile_kernels", "SAMPLINGS", "FALLBACKS",
+           "SOLVERS"]
 
 SAMPLINGS = ("value", "value+gradient")
 FALLBACKS = ("enlarge", "error")
@@ -430,9 +433,9 @@ def _design(offsets, radius, counts, dim, order, lo, samplings, wfun, accel):
     if accel:
         parent, axis, power = monomial_recurrence(dim, order)
         Bt = np.zeros((nc, M, m))
-        _kernels().design(np.ascontiguousarray(offsets), starts, np.ascontiguousarray(counts), inv_r, swf,
-                          parent, axis, 1.0 / np.maximum(power, 1), n_full - M,
-                          _gmap_arrays(dim, order, lo, L), kmax, Bt)
+        _kernels().design(*_kernel_arrays(offsets, starts, counts, inv_r, swf),
+                          parent, axis, 1.0 / np.maximum(power, 1), int(n_full - M),
+                          _gmap_arrays(dim, order, lo, L), int(kmax), Bt)
         return Bt, sw, npos, kmax
     if not full:
         s = []
@@ -449,6 +452,16 @@ def _design(offsets, radius, counts, dim, order, lo, samplings, wfun, accel):
     for li, (dst, src) in enumerate(_gradient_map(dim, order, lo)[: L - 1], start=1):
         Bt[:, dst, li * kmax:(li + 1) * kmax] = V[:, src, :]
     return Bt, sw, npos, kmax
+
+
+def _kernel_arrays(offsets, starts, counts, inv_r, swf):
+    """A chunk's per-entry arrays in the one layout the compiled kernels are compiled for
+    (C-contiguous float64 and int64, whatever the neighbour lists hold), so that
+    :func:`compile_kernels` covers every call and no fit compiles anything."""
+    f8, i8 = np.float64, np.int64
+    return (np.ascontiguousarray(offsets, dtype=f8), np.ascontiguousarray(starts, dtype=i8),
+            np.ascontiguousarray(counts, dtype=i8), np.ascontiguousarray(inv_r, dtype=f8),
+            np.ascontiguousarray(swf, dtype=f8))
 
 
 @lru_cache(maxsize=None)
@@ -479,9 +492,9 @@ def _solve_lanes(offsets, radius, counts, dim, order, lo, samplings, wfun, C, li
     parent, axis, power = monomial_recurrence(dim, order)
     coef = np.zeros((nc, T, L, kmax))
     est, change = np.empty(nc), np.empty(nc)
-    _kernels().lanes(np.ascontiguousarray(offsets), starts, np.ascontiguousarray(counts), inv_r, swf,
-                     parent, axis, 1.0 / np.maximum(power, 1), n_full - M, _gmap_arrays(dim, order, lo, L),
-                     kmax, M, np.ascontiguousarray(C), COND_STEPS, coef, est, change)
+    _kernels().lanes(*_kernel_arrays(offsets, starts, counts, inv_r, swf),
+                     parent, axis, 1.0 / np.maximum(power, 1), int(n_full - M), _gmap_arrays(dim, order, lo, L),
+                     int(kmax), int(M), np.ascontiguousarray(C, dtype=np.float64), int(COND_STEPS), coef, est, change)
 
     def lower(u):
         u = np.flatnonzero(u)
@@ -495,7 +508,8 @@ def _solve_lanes(offsets, radius, counts, dim, order, lo, samplings, wfun, C, li
     return coef, cond, npos
 
 
-def _solve_chunk(offsets, radius, counts, alphas, samplings, wfun, C0, solver, limit=1e15, accel=None):
+def _solve_chunk(offsets, radius, counts, alphas, samplings, wfun, C0, solver, limit=1e15, accel=None,
+                 lanes_max_rows=None):
     """Batched weighted least squares for one chunk of targets.
 
     Returns the stencil coefficients (nc, T, L, kmax) over the samples, the condition
@@ -512,7 +526,8 @@ def _solve_chunk(offsets, radius, counts, alphas, samplings, wfun, C0, solver, l
     T = C0.shape[1]
     # per-target scaling back from u_alpha = re^|alpha| D^alpha f
     C = C0[None, :, :] * radius[:, None, None] ** -deg[None, :, None].astype(float)
-    if accel and solver == "qr" and L * (int(counts.max()) if nc else 0) <= LANES_MAX_ROWS:
+    lanes_max_rows = LANES_MAX_ROWS if lanes_max_rows is None else lanes_max_rows
+    if accel and solver == "qr" and L * (int(counts.max()) if nc else 0) <= lanes_max_rows:
         return _solve_lanes(offsets, radius, counts, dim, order, lo, samplings, wfun, C, limit)
     Bt, sw, npos, kmax = _design(offsets, radius, counts, dim, order, lo, samplings, wfun, accel)
     m = Bt.shape[2]
@@ -522,7 +537,8 @@ def _solve_chunk(offsets, radius, counts, alphas, samplings, wfun, C0, solver, l
             h, tau = _householder(Bt, inplace=True)
             x = np.empty((nc, T, m))
             est, change = np.empty(nc), np.empty(nc)
-            _kernels().post_qr(h, tau, np.ascontiguousarray(C), COND_STEPS, x, est, change)
+            _kernels().post_qr(np.ascontiguousarray(h), np.ascontiguousarray(tau), np.ascontiguousarray(C, dtype=np.float64),
+                               int(COND_STEPS), x, est, change)
             cond = _settle(lambda u: _lower(h[u]), est, change, good, min(limit, 1e15))
             x[~np.isfinite(cond)] = 0.0
         else:
@@ -580,6 +596,46 @@ def _kernels():
 
     from . import _lsq_kernels as K
     return SimpleNamespace(design=K.design, post_qr=K.post_qr, lanes=K.lanes)
+
+
+_COMPILE_LOCK = threading.Lock()
+_COMPILED = False  # the compiled kernels are loaded in this process
+_WARM = False  # threadpoolctl is loaded
+
+
+def compile_kernels() -> float:
+    """Compile, or load from numba's on-disk cache, every compiled kernel for the one
+    signature the fits call it with (:func:`_kernel_arrays`); returns the seconds this took.
+
+    Call it before timing anything: afterwards no fit compiles. 0.0 when it was done before in
+    this process (or there is nothing to do: the compiled kernels are off, no numba,
+    ``MMX_NUMBA=0``, :data:`ACCEL`). It runs each kernel once on a tiny chunk of value and of
+    value+gradient systems (lane kernel, design and post-QR), through the same argument
+    preparation as :func:`fit`, and loads threadpoolctl (:func:`mmsph_core.threads.single_blas`).
+    """
+    global _COMPILED, _WARM
+    with _COMPILE_LOCK:
+        accel = _accel()
+        if _WARM and (_COMPILED or not accel):
+            return 0.0
+        t0 = time.perf_counter()
+        with threads.single_blas():
+            if accel and not _COMPILED:
+                rng = np.random.default_rng(0)
+                dim, order, nc, kk = 2, 2, 3, 9
+                counts = np.full(nc, kk, np.int64)
+                offsets = rng.uniform(-0.5, 0.5, (nc * kk, dim))
+                radius = np.ones(nc)
+                wfun = get_weight("quadratic")
+                for smps in ([-1], [-1, 0, 1]):
+                    alphas = multi_indices(dim, order, 1 if len(smps) == 1 else 2)
+                    C0 = np.eye(len(alphas))[:, :1]
+                    for rows in (10**9, 0):  # the lane kernel; design + LAPACK QR + post_qr
+                        _solve_chunk(offsets, radius, counts, alphas, smps, wfun, C0, "qr", accel=True,
+                                     lanes_max_rows=rows)
+                _COMPILED = True
+        _WARM = True
+        return time.perf_counter() - t0
 
 
 def fit(points: np.ndarray, targets, order: int, sampling: str = "value", radius=None, k: int | None = None,

@@ -145,3 +145,4 @@ def test_pycompadre_peer_in_3d_is_exact_on_polynomials():
     pc = run_case("derivatives", {**case, "method": "pycompadre"})
     assert float(pc.err_fxx) < 1e-8 and float(pc.err_lap) < 1e-8
     assert peers.fxx_column(3) == 4 and peers.fxx_column(2) == 3
+    assert "time_compile" in pc.attrs

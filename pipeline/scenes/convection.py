@@ -48,6 +48,7 @@ import xarray as xr
 
 from mmsph_core.diagnostics import roughness
 from mmsph_core.integrators import INTEGRATORS, integrator
+from mmsph_core.lsq import compile_kernels
 from mmsph_core.scenes.convection import GridModel, ParticleModel, SimulationError, initial_points, simulate
 from mmsph_core.scenes.reference import ConvectionReference
 from mmsph_core.weights import KERNELS, WEIGHTS
@@ -144,7 +145,7 @@ class Convection(Scene):
         "time_remesh": VarMeta("s", "wall time of remeshing", timing=True),
         "time_solve": VarMeta("s", "wall time of time stepping less operator builds and advection", timing=True),
         "time_output": VarMeta("s", "wall time of measuring outputs (reference, Nusselt, errors)", timing=True),
-        "time_total": VarMeta("s", "wall time of the case (reference solution excluded)", timing=True),
+        "time_total": VarMeta("s", "wall time of the case (reference solution and the one-off compilation, case attribute time_compile, excluded)", timing=True),
         "time_run": VarMeta("s", "wall time of the simulation alone: time_total less time_output", timing=True),
         "px": VarMeta("1", "particle x coordinate"),
         "pz": VarMeta("1", "particle z coordinate (vertical)"),
@@ -192,6 +193,10 @@ class Convection(Scene):
         if ref is None:
             cache.clear()
             ref = cache[("ref", U)] = ConvectionReference(U)
+        # every method fits least squares (the Nusselt numbers; remeshing, the particle
+        # operators): compiling or loading the kernels is a one-off cost of the process,
+        # done before the timers and recorded apart (attribute time_compile)
+        t_compile = compile_kernels()
         t_start = time.perf_counter()  # the reference is not part of a method's cost
         grid = method in ("fd", "ido")
         if grid:
@@ -272,6 +277,7 @@ class Convection(Scene):
         ds = xr.Dataset(data, coords={"time": ("time", np.array(times)), "particle": ("particle", np.arange(N))})
         ds.attrs["diagnostic"] = diagnostic or "none"
         ds.attrs["moving"] = int(moving)
+        ds.attrs["time_compile"] = float(t_compile)
         return ds
 
 

@@ -38,7 +38,7 @@ from mmsph_core.basis import parse_target
 from mmsph_core.diagnostics import rel_l2
 from mmsph_core.fields import make_field
 from mmsph_core.grid import fd_operators, ido_operators
-from mmsph_core.lsq import Operator
+from mmsph_core.lsq import Operator, compile_kernels
 from mmsph_core.neighbors import find_neighbors
 from mmsph_core.sph import NotAvailable, SPH_TARGETS, sph_operators
 from mmsph_core.weights import KERNELS, WEIGHTS
@@ -97,17 +97,18 @@ def unavailable(method: str, target: str, dim: int, order: int) -> str | None:
     return None
 
 
-_WARM: set = set()
-
-
-def _warm_up(method: str, dim: int) -> None:
-    """Load compiled kernels (numba's cache) once per process before anything is timed."""
-    key = ("lsq" if method in ("lsq", "pycompadre") else method, dim)
-    if method not in ("lsq", "mado", "pycompadre") or key in _WARM:
-        return
-    pts = lattice(6, dim)
-    fit(pts, ["fx"], 2, "value" if key[0] == "lsq" else "value+gradient", radius=3.5 / 6)
-    _WARM.add(key)
+def _warm_up(method: str, dim: int, order: int) -> float:
+    """One-off work before any timer starts: compile (or load from numba's cache) every
+    least-squares kernel for lsq and mado (:func:`mmsph_core.lsq.compile_kernels`), start
+    pycompadre and check its layout for the peer (:func:`pipeline.peers.warm_up`). Returns
+    the seconds this took, 0.0 when it was done before in this process (the case attribute
+    ``time_compile``)."""
+    seconds = 0.0
+    if method in ("lsq", "mado"):
+        seconds += compile_kernels()
+    if method == "pycompadre" and order >= 2 and dim in peers.PYCOMPADRE_DIMS:
+        seconds += peers.warm_up(order, dim)
+    return seconds
 
 
 @register_scene
@@ -147,7 +148,7 @@ class Derivatives(Scene):
         "time_neighbors": VarMeta("s", "wall time of the neighbour search (0 if reused from the previous case)", timing=True),
         "time_weights": VarMeta("s", "wall time of building the stencils (assembly and solve)", timing=True),
         "time_apply": VarMeta("s", "wall time of applying the operators", timing=True),
-        "time_total": VarMeta("s", "wall time of the case", timing=True),
+        "time_total": VarMeta("s", "wall time of the case, after the one-off compilation of the process (case attribute time_compile)", timing=True),
         "time_build": VarMeta("s", "wall time of building the operators as if alone: neighbour search (even when reused from the previous case) and stencils", timing=True),
         "mem_build_mb": VarMeta("MiB", "peak resident memory of building the operators above the case's start (Linux VmHWM; NaN elsewhere)", timing=True),
     }
@@ -222,8 +223,11 @@ class Derivatives(Scene):
 
     # ---------------------------------------------------------------- run
     def run(self, case, cache):
-        t_start = time.perf_counter()
         dim, n, method = case["dim"], case["n"], case["method"]
+        # compilation and the peer's start-up are one-off costs of the process, not of the
+        # case: done before the first timer, recorded apart (attribute time_compile)
+        t_compile = _warm_up(method, dim, case["order"])
+        t_start = time.perf_counter()
         dx = 1.0 / n
         grid = method in GRID_METHODS
         noise = 0.0 if grid else case["noise"]
@@ -289,6 +293,7 @@ class Derivatives(Scene):
             "mem_build_mb": mem.extra_mb,
         })
         ds = xr.Dataset({k: ((), v) for k, v in data.items()})
+        ds.attrs["time_compile"] = float(t_compile)
         for t in targets:
             why = unavailable(method, t, dim, case["order"])
             if why:
@@ -298,7 +303,6 @@ class Derivatives(Scene):
 
     def _build(self, method, pts, targets, case, re, dx, cache) -> Operator:
         dim, n = case["dim"], case["n"]
-        _warm_up(method, dim)
         if method in ("lsq", "mado", "pycompadre"):
             # lsq and mado on the same cloud and radius (or k) share one neighbour search
             k = case["k"]

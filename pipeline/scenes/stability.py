@@ -52,6 +52,7 @@ import xarray as xr
 
 from mmsph_core import FitError, fit
 from mmsph_core.diagnostics import rel_l2
+from mmsph_core.lsq import compile_kernels
 from mmsph_core.neighbors import Box, Parity
 from mmsph_core.points import POINT_SETS, point_set
 from mmsph_core.sph import sph_operators
@@ -158,7 +159,7 @@ class Stability(Scene):
         "dt_meas": VarMeta("1", "largest Heun step found stable by bisection (400 steps, growth <= 10x)"),
         "dt_pred_dx2": VarMeta("1", "dt_pred / dx^2"),
         "dt_meas_dx2": VarMeta("1", "dt_meas / dx^2"),
-        "time_total": VarMeta("s", "wall time of the case", timing=True),
+        "time_total": VarMeta("s", "wall time of the case, after the one-off compilation of the process (case attribute time_compile)", timing=True),
     }
 
     def is_fast(self, case):
@@ -198,6 +199,9 @@ class Stability(Scene):
         return op, M, c
 
     def run(self, case, cache):
+        # compiling or loading the least-squares kernels is a one-off cost of the process:
+        # before the timer, recorded apart (attribute time_compile)
+        t_compile = compile_kernels() if case["method"] in ("lsq", "mado") else 0.0
         t0 = time.perf_counter()
         rng = np.random.default_rng(case["seed"])
         pts = point_set(case["points"], case["n"], case["noise"], rng)
@@ -250,6 +254,7 @@ class Stability(Scene):
         ds["fit_failed"].attrs.update(reason=message, error_type=kind)
         ds.attrs["fit_error"] = message
         ds.attrs["spectrum"] = spectrum
+        ds.attrs["time_compile"] = float(t_compile)
         return ds
 
 
