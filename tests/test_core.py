@@ -55,15 +55,14 @@ def test_parse_target():
 
 # ---------------------------------------------------------------- exactness
 CASES = [(1, 16, 3.6), (2, 10, 3.6), (3, 6, 3.2)]
+# 3-D at order 5 has a test of its own (test_exact_in_3d_at_order_5_on_one_and_two_threads)
+EXACT = [(dim, n, support, order) for dim, n, support in CASES for order in (2, 3, 4, 5) if (dim, order) != (3, 5)]
 
 
 @pytest.mark.parametrize("method", ["lsq", "mado"])
-@pytest.mark.parametrize("dim,n,support", CASES)
-@pytest.mark.parametrize("order", [2, 3, 4, 5])
+@pytest.mark.parametrize("dim,n,support,order", EXACT)
 def test_exact_on_polynomials_up_to_order(method, dim, n, support, order):
     """Order-p lsq and mado reproduce every derivative of degree-p polynomials, and not p+1."""
-    if dim == 3 and order == 5:
-        pytest.skip("3-D order 5 needs a larger cloud; order 2-4 cover 3-D")
     pts, dx = cloud(n, dim, seed=order)
     targets = target_names(dim, order) + ["lap"]
     if order >= 3:
@@ -81,6 +80,39 @@ def test_exact_on_polynomials_up_to_order(method, dim, n, support, order):
         got = op.apply(t, beyond.moments(pts, op.n_moments))
         worst_beyond = max(worst_beyond, np.max(np.abs(got - ref)) / max(1.0, np.max(np.abs(ref))))
     assert worst_beyond > 1e-6, "not exact for degree p+1 is part of the promise"
+
+
+@pytest.mark.parametrize("method", ["lsq", "mado"])
+def test_exact_in_3d_at_order_5_on_one_and_two_threads(monkeypatch, method):
+    """3-D, p = 5 (55 lsq / 52 mado unknowns) on 343 jittered points: every derivative of
+    order <= 5, the Laplacian and its gradient are exact on a random quintic and not on a
+    sextic; one thread and two give the same operators, bit for bit."""
+    import mmsph_core.lsq as lsq
+    n = 7
+    pts, dx = cloud(n, 3, noise=0.3, seed=5)
+    targets = target_names(3, 5) + ["lap", "lap_x"]
+    ops = {}
+    for workers in (2, 1):
+        monkeypatch.setattr(lsq, "WORKERS", workers)
+        ops[workers] = fit(pts, targets, 5, SAMPLINGS[method], radius=3.6 * dx, chunk=37)
+    for t in targets:
+        A, B = ops[1].matrices[t], ops[2].matrices[t]
+        assert np.array_equal(A.indptr, B.indptr) and np.array_equal(A.indices, B.indices), t
+        assert np.array_equal(A.data, B.data), t
+    np.testing.assert_array_equal(ops[1].diagnostics.cond, ops[2].diagnostics.cond)
+    op = ops[2]
+    assert op.diagnostics.max_cond <= 1e10
+    rng = np.random.default_rng(15)
+    exact, beyond = RandomPolynomial(3, 5, rng), RandomPolynomial(3, 6, rng)
+    worst_beyond = 0.0
+    for t in targets:
+        ref = exact.target(pts, t)
+        got = op.apply(t, exact.moments(pts, op.n_moments))
+        assert np.max(np.abs(got - ref)) <= 1e-9 * max(1.0, np.max(np.abs(ref))), t
+        ref = beyond.target(pts, t)
+        got = op.apply(t, beyond.moments(pts, op.n_moments))
+        worst_beyond = max(worst_beyond, np.max(np.abs(got - ref)) / max(1.0, np.max(np.abs(ref))))
+    assert worst_beyond > 1e-3, "not exact for degree 6 is part of the promise"
 
 
 @pytest.mark.parametrize("method", ["lsq", "mado"])
