@@ -3,6 +3,8 @@
 Usage::
 
     python -m pipeline.bench derivatives [--n 320] [--repeats 5] [--out results/bench/bench_peer.csv]
+    python -m pipeline.bench derivatives3d [--n 24,40] [--orders 4,5] [--repeats 3] [--out results/bench/bench_3d.csv]
+    python -m pipeline.bench pair [--spec experiments/bench_3d.toml] [--copies 2] [--repeats 5] [--checkout DIR]
     python -m pipeline.bench core [--n 320] [--repeats 3] [--out results/bench/bench_core.csv]
     python -m pipeline.bench reach [--target 1e-8] [--out results/bench/bench_reach.csv]
     python -m pipeline.bench profile [--cases derivatives-lsq,...] [--label COMMIT] [--out results/bench/bench_profile.csv]
@@ -57,17 +59,17 @@ KNN_EPS = 1.22
 
 
 # ----------------------------------------------------------------------------- helpers
-def points(n: int, noise: float = NOISE, seed: int = 0) -> np.ndarray:
+def points(n: int, noise: float = NOISE, seed: int = 0, dim: int = 2) -> np.ndarray:
     from mmsph_core import jitter, lattice
-    return jitter(lattice(n, 2), noise, 1.0 / n, np.random.default_rng(seed))
+    return jitter(lattice(n, dim), noise, 1.0 / n, np.random.default_rng(seed))
 
 
 def sinsin(pts):
-    x, y = pts.T
-    f = np.sin(PI * x) * np.sin(PI * y)
-    fx = PI * np.cos(PI * x) * np.sin(PI * y)
-    fy = PI * np.sin(PI * x) * np.cos(PI * y)
-    return np.array([f, fx, fy]), -PI**2 * f, -2 * PI**2 * f
+    """``f = Π_k sin πx_k`` (2-D: eq 37): the moments ``[f, ∇f]``, f_xx and the Laplacian."""
+    s, c = np.sin(PI * pts.T), np.cos(PI * pts.T)
+    f = np.prod(s, axis=0)
+    grad = [PI * c[k] * np.prod(np.delete(s, k, axis=0), axis=0) for k in range(pts.shape[1])]
+    return np.array([f, *grad]), -PI**2 * f, -pts.shape[1] * PI**2 * f
 
 
 def _peak_mb() -> float:
@@ -78,27 +80,36 @@ def _errors(pts, re, fxx, lap):
     from mmsph_core import Box
     from mmsph_core.diagnostics import rel_l2
     _, fxx_ex, lap_ex = sinsin(pts)
-    inner = Box.unit(2).distance_to_wall(pts) > re
+    inner = Box.unit(pts.shape[1]).distance_to_wall(pts) > re
     return {"err_fxx": rel_l2(fxx, fxx_ex), "err_fxx_interior": rel_l2(fxx[inner], fxx_ex[inner]),
             "err_lap": rel_l2(lap, lap_ex), "err_lap_interior": rel_l2(lap[inner], lap_ex[inner])}
 
 
 # ----------------------------------------------------------------------------- one measurement
+def _load() -> list[float]:
+    return [round(v, 2) for v in os.getloadavg()]
+
+
 def _mmx(spec):
     from mmsph_core import fit, find_neighbors
-    from mmsph_core import lsq
+    from mmsph_core import lsq, threads
     if spec.get("workers"):
         lsq.WORKERS = int(spec["workers"])
     if "numba" in spec:
         lsq.ACCEL = bool(spec["numba"])
-    n = spec["n"]
-    pts = points(n, spec.get("noise", NOISE))
+    n, dim = spec["n"], spec.get("dim", 2)
+    load0 = _load()
+    pts = points(n, spec.get("noise", NOISE), dim=dim)
     re = spec.get("support", SUPPORT) / n
+    inner_re = spec.get("interior", SUPPORT) / n  # the _interior errors: farther than this from every wall
     sampling = "value" if spec["method"] == "lsq" else "value+gradient"
     targets = spec.get("targets", ["fxx", "lap"])
     order = spec.get("order", ORDER)
     t0 = time.perf_counter()
-    fit(points(12), targets, order, sampling, radius=spec.get("support", SUPPORT) / 12, solver=spec.get("solver", "qr"))
+    t_compile = lsq.compile_kernels()  # numba: compile or load from the cache, before any timer
+    if dim == 2:
+        fit(points(12), targets, order, sampling, radius=spec.get("support", SUPPORT) / 12,
+            solver=spec.get("solver", "qr"))
     warm = time.perf_counter() - t0
     from pipeline.memory import resident_mb  # here, not at the top: `profile` runs on older checkouts
     base = resident_mb()
@@ -115,28 +126,30 @@ def _mmx(spec):
                  **extra)
     t2 = time.perf_counter()
     out = {"time": t2 - t0, "time_neighbors": (t1 - t0) + op.timings["neighbors"], "time_weights": op.timings["weights"],
-           "time_warmup": warm, "rss_base_mb": base, "peak_rss_mb": _peak_mb(),
+           "time_warmup": warm, "time_compile": t_compile, "rss_base_mb": base, "peak_rss_mb": _peak_mb(),
            "n_points": len(pts), "radius": float(np.median(op.diagnostics.radius)), "mean_neighbors": float(op.diagnostics.n_neighbors.mean()),
            "max_cond": op.diagnostics.max_cond, "n_fallback": op.diagnostics.n_fallback,
-           "workers": lsq._workers(), "numba": bool(lsq._accel())}
+           "workers": lsq._workers(), "numba": bool(lsq._accel()), "blas_threads_outside": threads.blas_threads(),
+           "loadavg_start": load0, "loadavg_end": _load()}
     if "fxx" in op.matrices and "lap" in op.matrices:
         mom, _, _ = sinsin(pts)
-        out.update(_errors(pts, re, op.apply("fxx", mom[: op.n_moments]), op.apply("lap", mom[: op.n_moments])))
+        out.update(_errors(pts, inner_re, op.apply("fxx", mom[: op.n_moments]), op.apply("lap", mom[: op.n_moments])))
     return out
 
 
 def _pycompadre(spec):
-    from mmsph_core import find_neighbors
+    from mmsph_core import find_neighbors, threads
     from pipeline import peers
-    peers._pc()  # Kokkos up before timing anything
-    n = spec["n"]
+    n, dim = spec["n"], spec.get("dim", 2)
     order = spec.get("order", ORDER)
     knn = spec["method"] == "pycompadre_knn"
-    pts = points(n, spec.get("noise", NOISE))
+    load0 = _load()
+    pts = points(n, spec.get("noise", NOISE), dim=dim)
     re = spec.get("support", SUPPORT) / n
-    # warm-up and a check of the coefficient layout on a quadratic
+    inner_re = spec.get("interior", SUPPORT) / n
+    # warm-up (Kokkos up) and a check of the coefficient layout on a quadratic, before any timer
     t0 = time.perf_counter()
-    peers._check_layout(order)
+    peers.warm_up(order, dim)
     warm = time.perf_counter() - t0
     lists = None
     t_lists = 0.0
@@ -146,8 +159,8 @@ def _pycompadre(spec):
         t_lists = time.perf_counter() - t0
     from pipeline.memory import resident_mb  # here, not at the top: `profile` runs on older checkouts
     base = resident_mb()
-    g, h, t_build = peers.gmls_build(pts, re, order, lists, KNN_EPS if knn else None)
-    op = peers.GMLSOperator(g, h, ("fxx", "lap"), {})
+    g, h, t_build = peers.gmls_build(pts, re, order, lists, spec.get("knn_eps", KNN_EPS) if knn else None)
+    op = peers.GMLSOperator(g, h, ("fxx", "lap"), {}, dim=dim)
     mom, _, _ = sinsin(pts)
     lap = op.apply("lap", mom[0])
     fxx = op.apply("fxx", mom[0])
@@ -155,10 +168,12 @@ def _pycompadre(spec):
     nl = h.getNeighborLists()
     mean_nb = nl.getTotalNeighborsOverAllLists() / len(pts) - 1  # without the target itself
     out = {"time": t_build, "time_neighbors": (0.0 if not knn else float("nan")), "time_weights": t_build,
-           "time_lists_outside": t_lists, "time_warmup": warm, "rss_base_mb": base, "peak_rss_mb": _peak_mb(),
-           "n_points": len(pts), "radius": float(np.median(wsz)), "mean_neighbors": float(mean_nb),
-           "workers": int(os.environ.get("OMP_NUM_THREADS", os.cpu_count() or 1))}
-    out.update(_errors(pts, re, fxx, lap))
+           "time_lists_outside": t_lists, "time_warmup": warm, "time_compile": warm, "rss_base_mb": base,
+           "peak_rss_mb": _peak_mb(), "n_points": len(pts), "radius": float(np.median(wsz)),
+           "mean_neighbors": float(mean_nb),
+           "workers": int(os.environ.get("OMP_NUM_THREADS", threads.available_cores())),
+           "loadavg_start": load0, "loadavg_end": _load()}
+    out.update(_errors(pts, inner_re, fxx, lap))
     del g, h, nl, op
     return out
 
@@ -279,6 +294,162 @@ def cmd_derivatives(args):
               f"{r['peak_rss_mb_median']:8.0f} {r['err_fxx']:10.3e} {r['err_fxx_interior']:11.3e} {ratio:6.3f} "
               f"{ratio2:7.3f}")
     _write(rows, args.out)
+    return rows
+
+
+# 3-D: per order, the mmx runs (the k nearest, or a radius in spacings) and pycompadre with its own
+# k-nearest rule (its minimum neighbour count, the basis size, times KNN_EPS_3D per axis)
+KNN_EPS_3D = 1.6
+METHODS_3D = {
+    4: ["lsq_k70", "lsq_k141", "mado_k30", "lsq_s2.6", "mado_s2.1", "pycompadre_knn"],
+    5: ["lsq_k110", "lsq_k229", "mado_k30", "lsq_s3.0", "mado_s2.1", "pycompadre_knn"],
+}
+# pycompadre's peak memory grows with points × neighbours × basis size: at 13,824 points it
+# took 1.5 GB (p = 4, 140 neighbours) and 3.2 GB (p = 5, 206); at 64,000 points p = 5 would
+# need about 15 GB, so by default the peer runs up to these sizes (--peer-max-points)
+PEER_MAX_POINTS = {4: 64_000, 5: 14_000}
+
+
+def cmd_derivatives3d(args):
+    """3-D build benchmark: lsq and mado at orders 4 and 5 on ``jitter(lattice(n, 3), 0.2)``
+    with the k nearest (``lsq_k70``) and with a radius (``lsq_s2.6``: re = 2.6 dx), against
+    pycompadre's GMLS with its own k-nearest search (``pycompadre_knn``). Targets f_xx and
+    the Laplacian of ``f = sin πx sin πy sin πz``; errors over all points and over the points
+    farther than 3.9 dx from every wall. Each measurement is a fresh process; the methods
+    alternate (order rotated every repeat); medians over the repeats."""
+    from pipeline.peers import have_pycompadre
+    peer = have_pycompadre()
+    if not peer:
+        print("pycompadre is not installed (pip install pycompadre, or the 'peers' extra): "
+              "the peer is skipped, only mmx is measured.")
+    ns = [int(v) for v in str(args.n).split(",") if v]
+    rows = []
+    for n in ns:
+        for order in [int(v) for v in args.orders.split(",") if v]:
+            labels = [m for m in (args.methods.split(",") if args.methods else METHODS_3D[order]) if m]
+            cap = args.peer_max_points or PEER_MAX_POINTS.get(order, 64_000)
+            if peer and n**3 > cap and any(m.startswith("pycompadre") for m in labels):
+                print(f"n={n} p={order}: pycompadre skipped ({n**3} points > {cap}, its memory; --peer-max-points)")
+            if not peer or n**3 > cap:
+                labels = [m for m in labels if not m.startswith("pycompadre")]
+            recs = {m: [] for m in labels}
+            for r in range(args.repeats):
+                seq = labels[r % len(labels):] + labels[: r % len(labels)]
+                for m in seq:
+                    spec = {**_spec_of(m, n), "dim": 3, "order": order, "interior": SUPPORT,
+                            "knn_eps": KNN_EPS_3D}
+                    rec = measure(spec)
+                    recs[m].append(rec)
+                    print(f"  n={n} p={order} repeat {r + 1}/{args.repeats} {m:15s} {rec['time']:7.3f} s  "
+                          f"err_lap {rec['err_lap']:.2e} (interior {rec['err_lap_interior']:.2e})  "
+                          f"nbrs {rec['mean_neighbors']:.1f}  peak {rec['peak_rss_mb']:.0f} MB  "
+                          f"load {rec['loadavg_start'][0]:.2f}", flush=True)
+            pc_time = _median(recs["pycompadre_knn"], "time") if "pycompadre_knn" in recs else float("nan")
+            for m in labels:
+                rs = recs[m]
+                rows.append({
+                    "method": m, "dim": 3, "n": n, "n_points": rs[0]["n_points"], "order": order, "noise": NOISE,
+                    "mean_neighbors": rs[0]["mean_neighbors"], "radius_median": rs[0]["radius"],
+                    "repeats": len(rs), "time_median": _median(rs, "time"),
+                    "time_min": min(x["time"] for x in rs), "time_max": max(x["time"] for x in rs),
+                    "time_neighbors_median": _median(rs, "time_neighbors"),
+                    "time_weights_median": _median(rs, "time_weights"),
+                    "time_compile_median": _median(rs, "time_compile"),
+                    "peak_rss_mb_median": _median(rs, "peak_rss_mb"), "rss_base_mb": _median(rs, "rss_base_mb"),
+                    "ratio_to_pycompadre_knn": _median(rs, "time") / pc_time,
+                    **{k: rs[0][k] for k in ("err_lap", "err_lap_interior", "err_fxx", "err_fxx_interior")},
+                    "max_cond": rs[0].get("max_cond", float("nan")), "n_fallback": rs[0].get("n_fallback", 0),
+                    "workers": rs[0].get("workers"),
+                    "loadavg_1min_median": float(np.median([x["loadavg_start"][0] for x in rs])),
+                    "loadavg_1min_max": float(max(max(x["loadavg_start"][0], x["loadavg_end"][0]) for x in rs)),
+                    "label": args.label,
+                })
+    print(f"\n{'n':>3s} {'p':>2s} {'method':15s} {'nbrs':>6s} {'time s':>8s} {'min-max':>15s} {'peak MB':>8s} "
+          f"{'err_lap':>9s} {'interior':>9s} {'/pc_knn':>7s} {'load':>5s}")
+    for r in rows:
+        print(f"{r['n']:3d} {r['order']:2d} {r['method']:15s} {r['mean_neighbors']:6.1f} {r['time_median']:8.3f} "
+              f"{r['time_min']:7.2f}-{r['time_max']:<7.2f} {r['peak_rss_mb_median']:8.0f} {r['err_lap']:9.2e} "
+              f"{r['err_lap_interior']:9.2e} {r['ratio_to_pycompadre_knn']:7.3f} {r['loadavg_1min_median']:5.2f}")
+    _write(rows, args.out)
+    return rows
+
+
+def _run_copies(cmd, copies, env, out_dirs):
+    """Start ``copies`` processes of ``cmd + [--out dir]`` at once; seconds each took, and the
+    wall time until the last finished."""
+    t0 = time.perf_counter()
+    procs = []
+    for d in out_dirs[:copies]:
+        procs.append((subprocess.Popen(cmd + ["--out", d], env=env, stdout=subprocess.DEVNULL,
+                                       stderr=subprocess.PIPE, text=True), time.perf_counter()))
+    took = []
+    for proc, start in procs:
+        _, err = proc.communicate()
+        took.append(time.perf_counter() - start)
+        if proc.returncode != 0:
+            raise RuntimeError(f"{' '.join(cmd)} failed (exit {proc.returncode}):\n{err[-3000:]}")
+    return took, time.perf_counter() - t0
+
+
+def cmd_pair(args):
+    """Copies of one sweep at the same time, with and without ``OPENBLAS_NUM_THREADS=1`` set by
+    hand, alternating; the wall time until both finished. ``--checkout DIR`` runs another
+    checkout of mmx (e.g. the code before a change, ``git archive COMMIT | tar -x -C DIR``)."""
+    import shutil
+    import tempfile
+    spec = str(Path(args.spec).resolve())
+    root = str(Path(args.checkout).resolve()) if args.checkout else str(Path(__file__).resolve().parents[1])
+    cmd = [sys.executable, "-m", "pipeline.cli", "sweep", spec]
+    base = {k: v for k, v in os.environ.items()
+            if k not in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "MMX_WORKERS")}
+    base["PYTHONPATH"] = root
+    variants = {"default": dict(base), "openblas1": {**base, "OPENBLAS_NUM_THREADS": "1"}}
+    rows = []
+    tmp = Path(tempfile.mkdtemp(prefix="mmx_pair_"))
+    try:
+        for r in range(args.repeats):
+            names = list(variants) if r % 2 == 0 else list(variants)[::-1]
+            for name in names:
+                dirs = [str(tmp / f"{name}_{r}_{i}") for i in range(args.copies)]
+                load0 = _load()
+                took, wall = _run_copies(cmd, args.copies, variants[name], dirs)
+                load1 = _load()
+                times = {}
+                try:  # per-case time_total of the first copy (the summary of this checkout's format)
+                    import xarray as xr
+                    with xr.open_dataset(Path(dirs[0]) / "summary.nc") as ds:
+                        for m in ds["method"].values:
+                            times[f"time_total_{m}"] = float(ds["time_total"].sel(method=m))
+                            times[f"time_build_{m}"] = float(ds["time_build"].sel(method=m))
+                except Exception:  # noqa: BLE001 - informative only
+                    pass
+                rows.append({"label": args.label, "checkout": root, "variant": name, "repeat": r,
+                             "copies": args.copies, "wall_s": wall, "each_s": " ".join(f"{t:.2f}" for t in took),
+                             "loadavg_start": load0[0], "loadavg_end": load1[0], **times})
+                print(f"  repeat {r + 1}/{args.repeats} {name:9s} {args.copies} copies: {wall:7.2f} s "
+                      f"(each {' '.join(f'{t:.1f}' for t in took)})  load {load0[0]:.2f} -> {load1[0]:.2f}", flush=True)
+                for d in dirs:
+                    shutil.rmtree(d, ignore_errors=True)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    med = {v: float(np.median([x["wall_s"] for x in rows if x["variant"] == v])) for v in variants}
+    print(f"median wall time of {args.copies} copies: default {med['default']:.2f} s, "
+          f"OPENBLAS_NUM_THREADS=1 {med['openblas1']:.2f} s, ratio {med['default'] / med['openblas1']:.2f} "
+          f"(target <= 1.5)")
+    for x in rows:
+        x["median_wall_default_s"], x["median_wall_openblas1_s"] = med["default"], med["openblas1"]
+        x["ratio_default_to_openblas1"] = med["default"] / med["openblas1"]
+    if args.out:
+        out = Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        new = not out.exists()
+        keys = list(dict.fromkeys(k for x in rows for k in x))
+        with open(out, "a", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=keys, extrasaction="ignore")
+            if new:
+                w.writeheader()
+            w.writerows(rows)
+        print(f"appended to {out}")
     return rows
 
 
@@ -520,6 +691,23 @@ def main(argv=None):
     p.add_argument("--methods", default="", help="instead: exactly these labels, comma separated "
                    "(lsq, mado, lsq_s3.0, lsq_k27, lsq_k27_lists, pycompadre, pycompadre_knn)")
     p.add_argument("--out", default="results/bench/bench_peer.csv")
+    p = sub.add_parser("derivatives3d", help="3-D lsq/mado at p = 4 and 5 against pycompadre, k nearest and radius")
+    p.add_argument("--n", default="24,40", help="points per side, comma separated (n = 40: 64,000 points)")
+    p.add_argument("--peer-max-points", type=int, default=0,
+                   help="run pycompadre only up to this many points (default per order: PEER_MAX_POINTS)")
+    p.add_argument("--orders", default="4,5")
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--methods", default="", help="instead of the defaults per order: these labels, comma "
+                   "separated (lsq_k70: the 70 nearest; mado_s1.9: radius 1.9 dx; pycompadre_knn)")
+    p.add_argument("--label", default="", help="written to the CSV (e.g. 'alone', 'two copies')")
+    p.add_argument("--out", default="results/bench/bench_3d.csv")
+    p = sub.add_parser("pair", help="copies of a sweep at once, with and without OPENBLAS_NUM_THREADS=1 by hand")
+    p.add_argument("--spec", default="experiments/bench_3d.toml")
+    p.add_argument("--copies", type=int, default=2)
+    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--checkout", default="", help="run the mmx of this folder (default: this checkout)")
+    p.add_argument("--label", default="", help="written to the CSV (e.g. a commit)")
+    p.add_argument("--out", default="results/bench/bench_pair.csv", help="appended to")
     p = sub.add_parser("core", help="build times of the lsq/mado operators, targets, QR vs Cholesky")
     p.add_argument("--n", type=int, default=320)
     p.add_argument("--repeats", type=int, default=3)
@@ -543,7 +731,8 @@ def main(argv=None):
     if args.cmd == "_one":
         print(json.dumps(_one(json.loads(args.spec))), flush=True)
         return 0
-    {"derivatives": cmd_derivatives, "core": cmd_core, "reach": cmd_reach, "profile": cmd_profile}[args.cmd](args)
+    {"derivatives": cmd_derivatives, "derivatives3d": cmd_derivatives3d, "pair": cmd_pair, "core": cmd_core,
+     "reach": cmd_reach, "profile": cmd_profile}[args.cmd](args)
     return 0
 
 
