@@ -5,6 +5,7 @@ Usage::
     python -m pipeline.bench derivatives [--n 320] [--repeats 5] [--out results/bench/bench_peer.csv]
     python -m pipeline.bench derivatives3d [--n 24,40] [--orders 4,5] [--repeats 3] [--out results/bench/bench_3d.csv]
     python -m pipeline.bench pair [--spec experiments/bench_3d.toml] [--copies 2] [--repeats 5] [--checkout DIR]
+    python -m pipeline.bench warm [--repeats 3] [--checkout DIR]
     python -m pipeline.bench core [--n 320] [--repeats 3] [--out results/bench/bench_core.csv]
     python -m pipeline.bench reach [--target 1e-8] [--out results/bench/bench_reach.csv]
     python -m pipeline.bench profile [--cases derivatives-lsq,...] [--label COMMIT] [--out results/bench/bench_profile.csv]
@@ -374,13 +375,14 @@ def cmd_derivatives3d(args):
     return rows
 
 
-def _run_copies(cmd, copies, env, out_dirs):
-    """Start ``copies`` processes of ``cmd + [--out dir]`` at once; seconds each took, and the
-    wall time until the last finished."""
+def _run_copies(cmd, copies, env, out_dirs, cwd):
+    """Start ``copies`` processes of ``cmd + [--out dir]`` at once (in ``cwd``: ``python -m``
+    puts the working folder first on the path); seconds each took, and the wall time until
+    the last finished."""
     t0 = time.perf_counter()
     procs = []
     for d in out_dirs[:copies]:
-        procs.append((subprocess.Popen(cmd + ["--out", d], env=env, stdout=subprocess.DEVNULL,
+        procs.append((subprocess.Popen(cmd + ["--out", d], env=env, cwd=cwd, stdout=subprocess.DEVNULL,
                                        stderr=subprocess.PIPE, text=True), time.perf_counter()))
     took = []
     for proc, start in procs:
@@ -389,6 +391,14 @@ def _run_copies(cmd, copies, env, out_dirs):
         if proc.returncode != 0:
             raise RuntimeError(f"{' '.join(cmd)} failed (exit {proc.returncode}):\n{err[-3000:]}")
     return took, time.perf_counter() - t0
+
+
+def _commit(root) -> str:
+    try:
+        return subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"], capture_output=True,
+                              text=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return ""
 
 
 def cmd_pair(args):
@@ -412,18 +422,18 @@ def cmd_pair(args):
             for name in names:
                 dirs = [str(tmp / f"{name}_{r}_{i}") for i in range(args.copies)]
                 load0 = _load()
-                took, wall = _run_copies(cmd, args.copies, variants[name], dirs)
+                took, wall = _run_copies(cmd, args.copies, variants[name], dirs, root)
                 load1 = _load()
                 times = {}
                 try:  # per-case time_total of the first copy (the summary of this checkout's format)
                     import xarray as xr
                     with xr.open_dataset(Path(dirs[0]) / "summary.nc") as ds:
                         for m in ds["method"].values:
-                            times[f"time_total_{m}"] = float(ds["time_total"].sel(method=m))
-                            times[f"time_build_{m}"] = float(ds["time_build"].sel(method=m))
+                            times[f"time_total_{m}"] = float(ds["time_total"].sel({"method": m}))
+                            times[f"time_build_{m}"] = float(ds["time_build"].sel({"method": m}))
                 except Exception:  # noqa: BLE001 - informative only
                     pass
-                rows.append({"label": args.label, "checkout": root, "variant": name, "repeat": r,
+                rows.append({"label": args.label, "checkout": root, "commit": _commit(root), "variant": name, "repeat": r,
                              "copies": args.copies, "wall_s": wall, "each_s": " ".join(f"{t:.2f}" for t in took),
                              "loadavg_start": load0[0], "loadavg_end": load1[0], **times})
                 print(f"  repeat {r + 1}/{args.repeats} {name:9s} {args.copies} copies: {wall:7.2f} s "
@@ -439,6 +449,75 @@ def cmd_pair(args):
     for x in rows:
         x["median_wall_default_s"], x["median_wall_openblas1_s"] = med["default"], med["openblas1"]
         x["ratio_default_to_openblas1"] = med["default"] / med["openblas1"]
+    if args.out:
+        out = Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        new = not out.exists()
+        keys = list(dict.fromkeys(k for x in rows for k in x))
+        with open(out, "a", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=keys, extrasaction="ignore")
+            if new:
+                w.writeheader()
+            w.writerows(rows)
+        print(f"appended to {out}")
+    return rows
+
+
+# the same case twice in one fresh process: the first pays the one-off compilation (time_compile
+# after this change), the second is warm; runs on older checkouts too (run_case only)
+WARM_CASES = {
+    "3d-mado-p3-n8": {"method": "mado", "dim": 3, "n": 8, "order": 3},
+    "3d-lsq-p5-n12": {"method": "lsq", "dim": 3, "n": 12, "order": 5},
+    "2d-lsq-p5-n20": {"method": "lsq", "dim": 2, "n": 20, "order": 5},
+}
+_WARM_SCRIPT = """
+import json, sys, time
+t0 = time.perf_counter()
+from pipeline.runner import run_case
+from pipeline.scenes import SCENES
+t_import = time.perf_counter() - t0
+case = {k: p.default for k, p in SCENES["derivatives"].params.items()}
+case.update(json.loads(sys.argv[1]))
+out = {"time_import": t_import}
+for i in (1, 2):
+    t0 = time.perf_counter()
+    ds = run_case("derivatives", case)
+    out[f"wall_{i}"] = time.perf_counter() - t0
+    for k in ("time_build", "time_total", "time_weights", "time_neighbors"):
+        out[f"{k}_{i}"] = float(ds[k])
+    out[f"time_compile_{i}"] = float(ds.attrs.get("time_compile", float("nan")))
+    out["err_lap"] = float(ds["err_lap"])
+print(json.dumps(out))
+"""
+
+
+def cmd_warm(args):
+    """Each case of :data:`WARM_CASES` twice in one fresh process (``run_case``), ``--repeats``
+    processes alternating over the cases: time_build / time_total of the first and the second
+    call, and the case attribute time_compile (NaN before it existed)."""
+    root = str(Path(args.checkout).resolve()) if args.checkout else str(Path(__file__).resolve().parents[1])
+    env = {**os.environ, "PYTHONPATH": root}
+    rows = []
+    names = [c for c in args.cases.split(",") if c]
+    for r in range(args.repeats):
+        for name in names:
+            load0 = _load()
+            proc = subprocess.run([sys.executable, "-c", _WARM_SCRIPT, json.dumps(WARM_CASES[name])], cwd=root,
+                                  env=env, capture_output=True, text=True)
+            line = [x for x in proc.stdout.splitlines() if x.startswith("{")]
+            if proc.returncode != 0 or not line:
+                raise RuntimeError(f"warm case {name} failed:\n{proc.stderr[-3000:]}")
+            rec = {"label": args.label, "checkout": root, "case": name, "repeat": r, **json.loads(line[-1]),
+                   "loadavg_start": load0[0], "loadavg_end": _load()[0]}
+            rows.append(rec)
+            print(f"  {name:15s} first: build {rec['time_build_1']:7.3f} s total {rec['time_total_1']:7.3f} s "
+                  f"compile {rec['time_compile_1']:.3f} s | second: build {rec['time_build_2']:7.3f} s total "
+                  f"{rec['time_total_2']:7.3f} s compile {rec['time_compile_2']:.3f} s  load {load0[0]:.2f}", flush=True)
+    for name in names:
+        rs = [x for x in rows if x["case"] == name]
+        print(f"{name:15s} medians: first build {_median(rs, 'time_build_1'):.3f} total {_median(rs, 'time_total_1'):.3f} "
+              f"(compile {_median(rs, 'time_compile_1'):.3f}); second build {_median(rs, 'time_build_2'):.3f} "
+              f"total {_median(rs, 'time_total_2'):.3f}")
     if args.out:
         out = Path(args.out)
         out.parent.mkdir(parents=True, exist_ok=True)
@@ -708,6 +787,12 @@ def main(argv=None):
     p.add_argument("--checkout", default="", help="run the mmx of this folder (default: this checkout)")
     p.add_argument("--label", default="", help="written to the CSV (e.g. a commit)")
     p.add_argument("--out", default="results/bench/bench_pair.csv", help="appended to")
+    p = sub.add_parser("warm", help="the same case twice in one fresh process: first (compiling) and warm times")
+    p.add_argument("--cases", default=",".join(WARM_CASES))
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--checkout", default="", help="run the mmx of this folder (default: this checkout)")
+    p.add_argument("--label", default="")
+    p.add_argument("--out", default="results/bench/bench_warm.csv", help="appended to")
     p = sub.add_parser("core", help="build times of the lsq/mado operators, targets, QR vs Cholesky")
     p.add_argument("--n", type=int, default=320)
     p.add_argument("--repeats", type=int, default=3)
@@ -731,8 +816,8 @@ def main(argv=None):
     if args.cmd == "_one":
         print(json.dumps(_one(json.loads(args.spec))), flush=True)
         return 0
-    {"derivatives": cmd_derivatives, "derivatives3d": cmd_derivatives3d, "pair": cmd_pair, "core": cmd_core,
-     "reach": cmd_reach, "profile": cmd_profile}[args.cmd](args)
+    {"derivatives": cmd_derivatives, "derivatives3d": cmd_derivatives3d, "pair": cmd_pair, "warm": cmd_warm,
+     "core": cmd_core, "reach": cmd_reach, "profile": cmd_profile}[args.cmd](args)
     return 0
 
 
