@@ -56,11 +56,11 @@ kernels build the design matrices and do all the work after the QR; systems of a
 :data:`LANES_MAX_ROWS` sample rows skip LAPACK altogether: one kernel (``lanes``) takes 8
 targets side by side, one per SIMD lane, from design through Householder QR (the same
 reflectors as LAPACK's ``geqr2``), condition estimate and stencils, all in cache. numba,
-lane and numpy paths agree to rounding (tests). :func:`compile_kernels` compiles (or loads
-from numba's cache) every kernel before anything is timed. With ``k`` (and no mirror images, no
-given lists) the search runs inside the chunk loop too (:class:`~.neighbors.KNearest`):
-each thread searches the targets of its chunk, so the lists of all targets never exist
-at once.
+lane and numpy paths agree to rounding (tests). :func:`compile_kernels` compiles (or
+loads from numba's cache) every kernel before anything is timed. With ``k`` (and no mirror
+images, no given lists) the search runs inside the chunk loop too
+(:class:`~.neighbors.KNearest`): each thread searches the targets of its chunk, so the
+lists of all targets never exist at once.
 
 Bad neighbourhoods. A target whose system is rank deficient or has ``κ₂(B) > cond_max``
 (too few neighbours, points on a line, duplicates) never yields a stencil silently:
@@ -537,8 +537,8 @@ def _solve_chunk(offsets, radius, counts, alphas, samplings, wfun, C0, solver, l
             h, tau = _householder(Bt, inplace=True)
             x = np.empty((nc, T, m))
             est, change = np.empty(nc), np.empty(nc)
-            _kernels().post_qr(np.ascontiguousarray(h), np.ascontiguousarray(tau), np.ascontiguousarray(C, dtype=np.float64),
-                               int(COND_STEPS), x, est, change)
+            _kernels().post_qr(np.ascontiguousarray(h), np.ascontiguousarray(tau),
+                               np.ascontiguousarray(C, dtype=np.float64), int(COND_STEPS), x, est, change)
             cond = _settle(lambda u: _lower(h[u]), est, change, good, min(limit, 1e15))
             x[~np.isfinite(cond)] = 0.0
         else:
