@@ -47,17 +47,20 @@ factorisation of ``BᵀB``) lose ``κ₂(B)²·ε``.
 
 Speed. Targets are solved in chunks (``chunk``; by default about :data:`CHUNK_ROWS` sample
 rows per chunk, see :func:`_chunk_size`) in order of their
-neighbour count (little zero padding), on :data:`WORKERS` threads (numpy's LAPACK, matmul
-and the compiled kernels release the GIL; the result does not depend on the thread count).
+neighbour count (little zero padding), on :func:`mmsph_core.threads.workers` threads (numpy's
+LAPACK, matmul and the compiled kernels release the GIL; the result does not depend on the
+thread count); while they run, the BLAS library's own threads are held at one
+(:func:`mmsph_core.threads.single_blas`), so there is one thread pool per process.
 With numba installed (optional; ``MMX_NUMBA=0`` or :data:`ACCEL` turns it off), compiled
 kernels build the design matrices and do all the work after the QR; systems of at most
 :data:`LANES_MAX_ROWS` sample rows skip LAPACK altogether: one kernel (``lanes``) takes 8
 targets side by side, one per SIMD lane, from design through Householder QR (the same
 reflectors as LAPACK's ``geqr2``), condition estimate and stencils, all in cache. numba,
-lane and numpy paths agree to rounding (tests). With ``k`` (and no mirror images, no
-given lists) the search runs inside the chunk loop too (:class:`~.neighbors.KNearest`):
-each thread searches the targets of its chunk, so the lists of all targets never exist
-at once.
+lane and numpy paths agree to rounding (tests). :func:`compile_kernels` compiles (or
+loads from numba's cache) every kernel before anything is timed. With ``k`` (and no mirror
+images, no given lists) the search runs inside the chunk loop too
+(:class:`~.neighbors.KNearest`): each thread searches the targets of its chunk, so the
+lists of all targets never exist at once.
 
 Bad neighbourhoods. A target whose system is rank deficient or has ``κ₂(B) > cond_max``
 (too few neighbours, points on a line, duplicates) never yields a stencil silently:
@@ -68,6 +71,7 @@ of just those targets by ``grow`` until their system is well conditioned, at mos
 from __future__ import annotations
 
 import os
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -76,19 +80,23 @@ from functools import lru_cache
 import numpy as np
 import scipy.sparse as sp
 
+from . import threads
 from .basis import monomial_recurrence, monomial_table, multi_indices, n_monomials, parse_target
 from .neighbors import Box, KNearest, Neighborhood, Parity, check_points, find_neighbors, flip_axes
 from .weights import weight as get_weight
 
-__all__ = ["FitError", "FitDiagnostics", "Operator", "fit", "SAMPLINGS", "FALLBACKS", "SOLVERS"]
+__all__ = ["FitError", "FitDiagnostics", "Operator", "fit", "compile_kernels", "SAMPLINGS", "FALLBACKS",
+           "SOLVERS"]
 
 SAMPLINGS = ("value", "value+gradient")
 FALLBACKS = ("enlarge", "error")
 SOLVERS = ("qr", "cholesky")
 
-# Threads over chunks (numpy's batched LAPACK, matmul and elementwise loops release the GIL).
-# None: the environment variable MMX_WORKERS, else the CPUs this process may use (at most 4).
-# Results do not depend on it (every chunk is solved alone, in the same order).
+# Threads over chunks (numpy's batched LAPACK, matmul, elementwise loops and the compiled
+# kernels release the GIL). None: mmsph_core.threads.workers() decides (MMX_WORKERS, 1 in a
+# Dask worker, else the cores available to this process); BLAS is held at one thread while
+# the pool runs (mmsph_core.threads.single_blas). Results do not depend on it (every chunk
+# is solved alone, in the same order).
 WORKERS: int | None = None
 # Solve targets in order of their neighbour count, so a chunk pads few slots (results agree
 # with the unsorted order to rounding).
@@ -425,9 +433,9 @@ def _design(offsets, radius, counts, dim, order, lo, samplings, wfun, accel):
     if accel:
         parent, axis, power = monomial_recurrence(dim, order)
         Bt = np.zeros((nc, M, m))
-        _kernels().design(np.ascontiguousarray(offsets), starts, np.ascontiguousarray(counts), inv_r, swf,
-                          parent, axis, 1.0 / np.maximum(power, 1), n_full - M,
-                          _gmap_arrays(dim, order, lo, L), kmax, Bt)
+        _kernels().design(*_kernel_arrays(offsets, starts, counts, inv_r, swf),
+                          parent, axis, 1.0 / np.maximum(power, 1), int(n_full - M),
+                          _gmap_arrays(dim, order, lo, L), int(kmax), Bt)
         return Bt, sw, npos, kmax
     if not full:
         s = []
@@ -444,6 +452,16 @@ def _design(offsets, radius, counts, dim, order, lo, samplings, wfun, accel):
     for li, (dst, src) in enumerate(_gradient_map(dim, order, lo)[: L - 1], start=1):
         Bt[:, dst, li * kmax:(li + 1) * kmax] = V[:, src, :]
     return Bt, sw, npos, kmax
+
+
+def _kernel_arrays(offsets, starts, counts, inv_r, swf):
+    """A chunk's per-entry arrays in the one layout the compiled kernels are compiled for
+    (C-contiguous float64 and int64, whatever the neighbour lists hold), so that
+    :func:`compile_kernels` covers every call and no fit compiles anything."""
+    f8, i8 = np.float64, np.int64
+    return (np.ascontiguousarray(offsets, dtype=f8), np.ascontiguousarray(starts, dtype=i8),
+            np.ascontiguousarray(counts, dtype=i8), np.ascontiguousarray(inv_r, dtype=f8),
+            np.ascontiguousarray(swf, dtype=f8))
 
 
 @lru_cache(maxsize=None)
@@ -474,9 +492,9 @@ def _solve_lanes(offsets, radius, counts, dim, order, lo, samplings, wfun, C, li
     parent, axis, power = monomial_recurrence(dim, order)
     coef = np.zeros((nc, T, L, kmax))
     est, change = np.empty(nc), np.empty(nc)
-    _kernels().lanes(np.ascontiguousarray(offsets), starts, np.ascontiguousarray(counts), inv_r, swf,
-                     parent, axis, 1.0 / np.maximum(power, 1), n_full - M, _gmap_arrays(dim, order, lo, L),
-                     kmax, M, np.ascontiguousarray(C), COND_STEPS, coef, est, change)
+    _kernels().lanes(*_kernel_arrays(offsets, starts, counts, inv_r, swf),
+                     parent, axis, 1.0 / np.maximum(power, 1), int(n_full - M), _gmap_arrays(dim, order, lo, L),
+                     int(kmax), int(M), np.ascontiguousarray(C, dtype=np.float64), int(COND_STEPS), coef, est, change)
 
     def lower(u):
         u = np.flatnonzero(u)
@@ -490,7 +508,8 @@ def _solve_lanes(offsets, radius, counts, dim, order, lo, samplings, wfun, C, li
     return coef, cond, npos
 
 
-def _solve_chunk(offsets, radius, counts, alphas, samplings, wfun, C0, solver, limit=1e15, accel=None):
+def _solve_chunk(offsets, radius, counts, alphas, samplings, wfun, C0, solver, limit=1e15, accel=None,
+                 lanes_max_rows=None):
     """Batched weighted least squares for one chunk of targets.
 
     Returns the stencil coefficients (nc, T, L, kmax) over the samples, the condition
@@ -507,7 +526,8 @@ def _solve_chunk(offsets, radius, counts, alphas, samplings, wfun, C0, solver, l
     T = C0.shape[1]
     # per-target scaling back from u_alpha = re^|alpha| D^alpha f
     C = C0[None, :, :] * radius[:, None, None] ** -deg[None, :, None].astype(float)
-    if accel and solver == "qr" and L * (int(counts.max()) if nc else 0) <= LANES_MAX_ROWS:
+    lanes_max_rows = LANES_MAX_ROWS if lanes_max_rows is None else lanes_max_rows
+    if accel and solver == "qr" and L * (int(counts.max()) if nc else 0) <= lanes_max_rows:
         return _solve_lanes(offsets, radius, counts, dim, order, lo, samplings, wfun, C, limit)
     Bt, sw, npos, kmax = _design(offsets, radius, counts, dim, order, lo, samplings, wfun, accel)
     m = Bt.shape[2]
@@ -517,7 +537,8 @@ def _solve_chunk(offsets, radius, counts, alphas, samplings, wfun, C0, solver, l
             h, tau = _householder(Bt, inplace=True)
             x = np.empty((nc, T, m))
             est, change = np.empty(nc), np.empty(nc)
-            _kernels().post_qr(h, tau, np.ascontiguousarray(C), COND_STEPS, x, est, change)
+            _kernels().post_qr(np.ascontiguousarray(h), np.ascontiguousarray(tau),
+                               np.ascontiguousarray(C, dtype=np.float64), int(COND_STEPS), x, est, change)
             cond = _settle(lambda u: _lower(h[u]), est, change, good, min(limit, 1e15))
             x[~np.isfinite(cond)] = 0.0
         else:
@@ -568,341 +589,53 @@ def _accel() -> bool:
 def _kernels():
     """The numba kernels (compiled on first use, cached on disk), or None without numba."""
     try:
-        import numba
+        import numba  # noqa: F401
     except ImportError:
         return None
     from types import SimpleNamespace
 
-    # reassociation lets LLVM vectorise the dot products; no "nnan"/"ninf": the
-    # kernels test for non-finite pivots
-    jit = numba.njit(nogil=True, cache=True, fastmath={"reassoc", "contract", "nsz", "arcp"})
+    from . import _lsq_kernels as K
+    return SimpleNamespace(design=K.design, post_qr=K.post_qr, lanes=K.lanes)
 
-    @jit
-    def monomials(offs, e, inv_r, sw_e, parent, axis, inv_power, s, mono):
-        # √w · s^α/α! of neighbour entry e (s = offset / re), every α up to the order
-        for k in range(offs.shape[1]):
-            s[k] = offs[e, k] * inv_r
-        mono[0] = sw_e
-        for r in range(1, parent.shape[0]):
-            mono[r] = mono[parent[r]] * (s[axis[r]] * inv_power[r])
 
-    @jit
-    def design(offs, starts, counts, inv_r, sw, parent, axis, inv_power, first, gmap, kmax, Bt):
-        nc = counts.shape[0]
-        d = offs.shape[1]
-        n_full = parent.shape[0]
-        M = Bt.shape[1]
-        mono = np.empty(n_full)
-        s = np.empty(d)
-        for c in range(nc):
-            for q in range(counts[c]):
-                e = starts[c] + q
-                monomials(offs, e, inv_r[c], sw[e], parent, axis, inv_power, s, mono)
-                for i in range(M):
-                    Bt[c, i, q] = mono[first + i]
-                for g in range(gmap.shape[0]):
-                    col = (g + 1) * kmax + q
-                    for t in range(gmap.shape[2]):
-                        dst = gmap[g, 0, t]
-                        if dst < 0:
-                            break
-                        Bt[c, dst, col] = mono[gmap[g, 1, t]]
+_COMPILE_LOCK = threading.Lock()
+_COMPILED = False  # the compiled kernels are loaded in this process
+_WARM = False  # threadpoolctl is loaded
 
-    @jit
-    def _power(A, n, steps, x, y):
-        # ‖A‖₂ of a lower triangular A by power iteration on AᵀA, from A's row of largest norm
-        best, bi = -1.0, 0
-        for i in range(n):
-            acc = 0.0
-            for j in range(i + 1):
-                acc += A[i, j] * A[i, j]
-            if acc > best:
-                best, bi = acc, i
-        for j in range(n):
-            x[j] = A[bi, j] if j <= bi else 0.0
-        lam, prev = 0.0, 0.0
-        for _ in range(steps):
-            nrm = 0.0
-            for j in range(n):
-                nrm += x[j] * x[j]
-            inv = 1.0 / np.sqrt(nrm)
-            prev = lam
-            lam = 0.0
-            for i in range(n):
-                acc = 0.0
-                for j in range(i + 1):
-                    acc += A[i, j] * x[j]
-                y[i] = acc * inv
-                lam += y[i] * y[i]
-            for j in range(n):
-                x[j] = 0.0
-            for i in range(n):
-                yi = y[i]
-                for j in range(i + 1):
-                    x[j] += A[i, j] * yi
-        return np.sqrt(lam), abs(lam - prev) / lam
 
-    @jit
-    def post_qr(h, tau, C, steps, x, est, change):
-        nc, M, m = h.shape
-        T = C.shape[2]
-        Lc = np.zeros((M, M))
-        Li = np.zeros((M, M))
-        v1 = np.empty(M)
-        v2 = np.empty(M)
-        for c in range(nc):
-            ok = True
-            for i in range(M):
-                dgi = h[c, i, i]
-                if dgi == 0.0 or not np.isfinite(dgi):
-                    ok = False
-                for j in range(i + 1):
-                    Lc[i, j] = h[c, i, j]
-            if not ok:
-                est[c] = np.inf
-                change[c] = 0.0
-                for t in range(T):
-                    for i in range(m):
-                        x[c, t, i] = 0.0
-                continue
-            # L⁻¹ row by row: Li[i, :] = (e_i − Σ_{j<i} L[i, j] Li[j, :]) / L[i, i]
-            for i in range(M):
-                for k in range(M):
-                    Li[i, k] = 0.0
-                for j in range(i):
-                    a = Lc[i, j]
-                    for k in range(j + 1):
-                        Li[i, k] -= a * Li[j, k]
-                inv = 1.0 / Lc[i, i]
-                for k in range(i):
-                    Li[i, k] *= inv
-                Li[i, i] = inv
-            n1, c1 = _power(Lc, M, steps, v1, v2)
-            n2, c2 = _power(Li, M, steps, v1, v2)
-            est[c] = n1 * n2
-            change[c] = max(c1, c2)
-            for t in range(T):
-                xt = x[c, t]
-                # Rᵀ y = C by substitution, then Q [y; 0] by the reflectors (last first)
-                for i in range(M):
-                    acc = C[c, i, t]
-                    for j in range(i):
-                        acc -= Lc[i, j] * xt[j]
-                    xt[i] = acc / Lc[i, i]
-                for i in range(M, m):
-                    xt[i] = 0.0
-                for j in range(M - 1, -1, -1):
-                    hj = h[c, j]
-                    acc = xt[j]
-                    for i in range(j + 1, m):
-                        acc += hj[i] * xt[i]
-                    acc *= tau[c, j]
-                    xt[j] -= acc
-                    for i in range(j + 1, m):
-                        xt[i] -= acc * hj[i]
+def compile_kernels() -> float:
+    """Compile, or load from numba's on-disk cache, every compiled kernel for the one
+    signature the fits call it with (:func:`_kernel_arrays`); returns the seconds this took.
 
-    @jit
-    def lanes(offs, starts, counts, inv_r, sw, parent, axis, inv_power, first, gmap, kmax, M, C, steps, coef, est, change):
-        # design, QR, condition estimate and stencils of W targets at a time, each in one lane
-        # of the last axis (loops over it are the SIMD ones); the arithmetic per target is that
-        # of design + LAPACK geqr2 + post_qr. Lanes past the chunk's end stay zero and unused.
-        W = 8  # = LANES
-        nc = counts.shape[0]
-        d = offs.shape[1]
-        n_full = parent.shape[0]
-        L = gmap.shape[0] + 1
-        T = C.shape[2]
-        mmax = max(L * kmax, M)
-        H = np.zeros((M, mmax, W))
-        tau = np.zeros((M, W))
-        mono = np.empty(n_full)
-        s = np.empty(d)
-        Lc = np.zeros((M, M, W))
-        Li = np.zeros((M, M, W))
-        vx = np.zeros((M, W))
-        vy = np.zeros((M, W))
-        xt = np.zeros((mmax, W))
-        acc = np.zeros(W)
-        lam = np.zeros(W)
-        prev = np.zeros(W)
-        nrm = np.zeros(W)
-        norms = np.zeros((2, W))
-        chg = np.zeros((2, W))
-        ok = np.zeros(W, np.bool_)
-        for g0 in range(0, nc, W):
-            nw = min(W, nc - g0)
-            kg = 0
-            for w in range(nw):
-                kg = max(kg, counts[g0 + w])
-            mm = max(L * kg, M)
-            for i in range(M):
-                for q in range(mm):
-                    for w in range(W):
-                        H[i, q, w] = 0.0
-            for w in range(nw):
-                c = g0 + w
-                for q in range(counts[c]):
-                    e = starts[c] + q
-                    monomials(offs, e, inv_r[c], sw[e], parent, axis, inv_power, s, mono)
-                    for i in range(M):
-                        H[i, q, w] = mono[first + i]
-                    for g in range(gmap.shape[0]):
-                        col = (g + 1) * kg + q
-                        for t in range(gmap.shape[2]):
-                            dst = gmap[g, 0, t]
-                            if dst < 0:
-                                break
-                            H[dst, col, w] = mono[gmap[g, 1, t]]
-            # Householder QR of every lane's B = H[:, :, w]ᵀ (as LAPACK geqr2), lanes side by side
-            for j in range(min(M, mm)):
-                for w in range(W):
-                    acc[w] = 0.0
-                for i in range(j + 1, mm):
-                    for w in range(W):
-                        acc[w] += H[j, i, w] * H[j, i, w]
-                for w in range(W):
-                    alpha = H[j, j, w]
-                    xn = acc[w]
-                    beta = -np.copysign(np.sqrt(alpha * alpha + xn), alpha)
-                    nz = xn != 0.0
-                    tau[j, w] = (beta - alpha) / beta if nz else 0.0
-                    nrm[w] = 1.0 / (alpha - beta) if nz else 1.0
-                    H[j, j, w] = beta if nz else alpha
-                for i in range(j + 1, mm):
-                    for w in range(W):
-                        H[j, i, w] *= nrm[w]
-                for k in range(j + 1, M):
-                    for w in range(W):
-                        acc[w] = H[k, j, w]
-                    for i in range(j + 1, mm):
-                        for w in range(W):
-                            acc[w] += H[j, i, w] * H[k, i, w]
-                    for w in range(W):
-                        acc[w] *= tau[j, w]
-                        H[k, j, w] -= acc[w]
-                    for i in range(j + 1, mm):
-                        for w in range(W):
-                            H[k, i, w] -= acc[w] * H[j, i, w]
-            for w in range(W):
-                ok[w] = w < nw
-            for i in range(M):
-                for w in range(W):
-                    dgi = H[i, i, w]
-                    if dgi == 0.0 or not np.isfinite(dgi):
-                        ok[w] = False
-                for j in range(i + 1):
-                    for w in range(W):
-                        Lc[i, j, w] = H[i, j, w]
-            for w in range(W):  # failed lanes get an identity so that the arithmetic stays finite
-                if not ok[w]:
-                    for i in range(M):
-                        for j in range(i + 1):
-                            Lc[i, j, w] = 1.0 if i == j else 0.0
-            # L⁻¹ row by row
-            for i in range(M):
-                for k in range(i + 1):
-                    for w in range(W):
-                        Li[i, k, w] = 0.0
-                for j in range(i):
-                    for k in range(j + 1):
-                        for w in range(W):
-                            Li[i, k, w] -= Lc[i, j, w] * Li[j, k, w]
-                for w in range(W):
-                    nrm[w] = 1.0 / Lc[i, i, w]
-                for k in range(i):
-                    for w in range(W):
-                        Li[i, k, w] *= nrm[w]
-                for w in range(W):
-                    Li[i, i, w] = nrm[w]
-            # ‖L‖₂ and ‖L⁻¹‖₂ by power iteration on AᵀA from A's row of largest norm
-            for which in range(2):
-                A = Lc if which == 0 else Li
-                for w in range(W):
-                    best, bi = -1.0, 0
-                    for i in range(M):
-                        a2 = 0.0
-                        for j in range(i + 1):
-                            a2 += A[i, j, w] * A[i, j, w]
-                        if a2 > best:
-                            best, bi = a2, i
-                    for j in range(M):
-                        vx[j, w] = A[bi, j, w] if j <= bi else 0.0
-                    lam[w] = 0.0
-                    prev[w] = 0.0
-                for _ in range(steps):
-                    for w in range(W):
-                        nrm[w] = 0.0
-                    for j in range(M):
-                        for w in range(W):
-                            nrm[w] += vx[j, w] * vx[j, w]
-                    for w in range(W):
-                        nrm[w] = 1.0 / np.sqrt(nrm[w])
-                        prev[w] = lam[w]
-                        lam[w] = 0.0
-                    for i in range(M):
-                        for w in range(W):
-                            acc[w] = 0.0
-                        for j in range(i + 1):
-                            for w in range(W):
-                                acc[w] += A[i, j, w] * vx[j, w]
-                        for w in range(W):
-                            vy[i, w] = acc[w] * nrm[w]
-                            lam[w] += vy[i, w] * vy[i, w]
-                    for j in range(M):
-                        for w in range(W):
-                            vx[j, w] = 0.0
-                    for i in range(M):
-                        for j in range(i + 1):
-                            for w in range(W):
-                                vx[j, w] += A[i, j, w] * vy[i, w]
-                for w in range(W):
-                    norms[which, w] = np.sqrt(lam[w])
-                    chg[which, w] = abs(lam[w] - prev[w]) / lam[w]
-            for w in range(nw):
-                c = g0 + w
-                if ok[w]:
-                    est[c] = norms[0, w] * norms[1, w]
-                    change[c] = max(chg[0, w], chg[1, w])
-                else:
-                    est[c] = np.inf
-                    change[c] = 0.0
-            # stencils: Rᵀ y = C by substitution, then Q [y; 0] by the reflectors (last first)
-            for t in range(T):
-                for i in range(M):
-                    for w in range(nw):
-                        acc[w] = C[g0 + w, i, t]
-                    for w in range(nw, W):
-                        acc[w] = 0.0
-                    for j in range(i):
-                        for w in range(W):
-                            acc[w] -= Lc[i, j, w] * xt[j, w]
-                    for w in range(W):
-                        xt[i, w] = acc[w] / Lc[i, i, w]
-                for i in range(M, mm):
-                    for w in range(W):
-                        xt[i, w] = 0.0
-                for j in range(M - 1, -1, -1):
-                    for w in range(W):
-                        acc[w] = xt[j, w]
-                    for i in range(j + 1, mm):
-                        for w in range(W):
-                            acc[w] += H[j, i, w] * xt[i, w]
-                    for w in range(W):
-                        acc[w] *= tau[j, w]
-                        xt[j, w] -= acc[w]
-                    for i in range(j + 1, mm):
-                        for w in range(W):
-                            xt[i, w] -= acc[w] * H[j, i, w]
-                for w in range(nw):
-                    c = g0 + w
-                    if not ok[w]:
-                        continue
-                    cnt = counts[c]
-                    for l in range(L):
-                        for q in range(cnt):
-                            coef[c, t, l, q] = xt[l * kg + q, w] * sw[starts[c] + q]
-
-    return SimpleNamespace(design=design, post_qr=post_qr, lanes=lanes)
+    Call it before timing anything: afterwards no fit compiles. 0.0 when it was done before in
+    this process (or there is nothing to do: the compiled kernels are off, no numba,
+    ``MMX_NUMBA=0``, :data:`ACCEL`). It runs each kernel once on a tiny chunk of value and of
+    value+gradient systems (lane kernel, design and post-QR), through the same argument
+    preparation as :func:`fit`, and loads threadpoolctl (:func:`mmsph_core.threads.single_blas`).
+    """
+    global _COMPILED, _WARM
+    with _COMPILE_LOCK:
+        accel = _accel()
+        if _WARM and (_COMPILED or not accel):
+            return 0.0
+        t0 = time.perf_counter()
+        with threads.single_blas():
+            if accel and not _COMPILED:
+                rng = np.random.default_rng(0)
+                dim, order, nc, kk = 2, 2, 3, 9
+                counts = np.full(nc, kk, np.int64)
+                offsets = rng.uniform(-0.5, 0.5, (nc * kk, dim))
+                radius = np.ones(nc)
+                wfun = get_weight("quadratic")
+                for smps in ([-1], [-1, 0, 1]):
+                    alphas = multi_indices(dim, order, 1 if len(smps) == 1 else 2)
+                    C0 = np.eye(len(alphas))[:, :1]
+                    for rows in (10**9, 0):  # the lane kernel; design + LAPACK QR + post_qr
+                        _solve_chunk(offsets, radius, counts, alphas, smps, wfun, C0, "qr", accel=True,
+                                     lanes_max_rows=rows)
+                _COMPILED = True
+        _WARM = True
+        return time.perf_counter() - t0
 
 
 def fit(points: np.ndarray, targets, order: int, sampling: str = "value", radius=None, k: int | None = None,
@@ -948,6 +681,15 @@ def fit(points: np.ndarray, targets, order: int, sampling: str = "value", radius
     -------
     Operator
     """
+    # mmx's pool owns the cores while it runs: the BLAS library's threads (LAPACK's QR) stay
+    # at one, also with a single thread (see mmsph_core.threads)
+    with threads.single_blas():
+        return _fit(points, targets, order, sampling, radius, k, weight, target_points, box, parity, fallback,
+                    solver, cond_max, grow, max_grow, chunk, neighborhood, method, exact_cond)
+
+
+def _fit(points, targets, order, sampling, radius, k, weight, target_points, box, parity, fallback, solver,
+         cond_max, grow, max_grow, chunk, neighborhood, method, exact_cond) -> Operator:
     pts = check_points(points, "points")
     n_src, dim = pts.shape
     targets = tuple(dict.fromkeys(targets))
@@ -1289,13 +1031,6 @@ def _chunks(counts, chunk):
 
 
 def _workers() -> int:
-    if WORKERS is not None:
-        return max(1, int(WORKERS))
-    env = os.environ.get("MMX_WORKERS", "").strip()
-    if env:
-        return max(1, int(env))
-    try:
-        n = len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - not on Linux
-        n = os.cpu_count() or 1
-    return max(1, min(n, 4))
+    """Threads of the pool: :data:`WORKERS` if set, else :func:`mmsph_core.threads.workers`
+    (``MMX_WORKERS``, 1 in a Dask worker, else the cores available to this process)."""
+    return threads.workers()

@@ -478,5 +478,3 @@ def run_sweep(spec: Spec, out: str | Path | None = None, *,
     except KeyboardInterrupt:
         raise interrupted() from None
     return SweepResult(summary, out_dir, summary_path, computed, reused, messages)
-
-

@@ -27,7 +27,8 @@ class VarMeta:
 
 
 VARIABLES: dict[str, VarMeta] = {
-    "time_total": VarMeta("s", "wall time of the case", timing=True),
+    "time_total": VarMeta("s", "wall time of the case, after the one-off compilation of the process "
+                                 "(case attribute time_compile)", timing=True),
     "n_particles": VarMeta("1", "number of particles N"),
     "n_fallback": VarMeta("1", "particles whose support radius was enlarged"),
     "min_neighbors": VarMeta("1", "smallest neighbour count of a particle"),

@@ -38,7 +38,7 @@ from mmsph_core.basis import parse_target
 from mmsph_core.diagnostics import rel_l2
 from mmsph_core.fields import make_field
 from mmsph_core.grid import fd_operators, ido_operators
-from mmsph_core.lsq import Operator
+from mmsph_core.lsq import Operator, compile_kernels
 from mmsph_core.neighbors import find_neighbors
 from mmsph_core.sph import NotAvailable, SPH_TARGETS, sph_operators
 from mmsph_core.weights import KERNELS, WEIGHTS
@@ -98,17 +98,18 @@ def unavailable(method: str, target: str, dim: int, order: int) -> str | None:
     return None
 
 
-_WARM: set = set()
-
-
-def _warm_up(method: str, dim: int) -> None:
-    """Load compiled kernels (numba's cache) once per process before anything is timed."""
-    key = ("lsq" if method in ("lsq", "pycompadre") else method, dim)
-    if method not in ("lsq", "mado", "pycompadre") or key in _WARM:
-        return
-    pts = lattice(6, dim)
-    fit(pts, ["fx"], 2, "value" if key[0] == "lsq" else "value+gradient", radius=3.5 / 6)
-    _WARM.add(key)
+def _warm_up(method: str, dim: int, order: int) -> float:
+    """One-off work before any timer starts: compile (or load from numba's cache) every
+    least-squares kernel for lsq and mado (:func:`mmsph_core.lsq.compile_kernels`), start
+    pycompadre and check its layout for the peer (:func:`pipeline.peers.warm_up`). Returns
+    the seconds this took, 0.0 when it was done before in this process (the case attribute
+    ``time_compile``)."""
+    seconds = 0.0
+    if method in ("lsq", "mado"):
+        seconds += compile_kernels()
+    if method == "pycompadre" and order >= 2 and dim in peers.PYCOMPADRE_DIMS:
+        seconds += peers.warm_up(order, dim)
+    return seconds
 
 
 @register_scene
@@ -166,8 +167,8 @@ class Derivatives(Scene):
             return "method 'ido' exists in 1-D and 2-D only"
         if case["method"] == "mado" and case["order"] < 2:
             return "method 'mado' needs order >= 2 (orders 0 and 1 are its data)"
-        if case["method"] == "pycompadre" and case["dim"] != 2:
-            return "the pycompadre peer is wired for dim = 2 only"
+        if case["method"] == "pycompadre" and case["dim"] not in peers.PYCOMPADRE_DIMS:
+            return "the pycompadre peer is wired for dim = 2 and 3 only"
         if case["method"] == "pycompadre" and case["order"] < 2:
             return "the pycompadre peer needs order >= 2"
         if case["method"] == "pycompadre" and case["weight"] != "quadratic":
@@ -246,8 +247,11 @@ class Derivatives(Scene):
 
     # ---------------------------------------------------------------- run
     def run(self, case, cache):
-        t_start = time.perf_counter()
         dim, n, method = case["dim"], case["n"], case["method"]
+        # compilation and the peer's start-up are one-off costs of the process, not of the
+        # case: done before the first timer, recorded apart (attribute time_compile)
+        t_compile = _warm_up(method, dim, case["order"])
+        t_start = time.perf_counter()
         dx = 1.0 / n
         grid = method in GRID_METHODS
         noise = 0.0 if grid else case["noise"]
@@ -313,6 +317,7 @@ class Derivatives(Scene):
             "mem_build_mb": mem.extra_mb,
         })
         ds = xr.Dataset({k: ((), v) for k, v in data.items()})
+        ds.attrs["time_compile"] = float(t_compile)
         for t in targets:
             why = unavailable(method, t, dim, case["order"])
             if why:
@@ -322,7 +327,6 @@ class Derivatives(Scene):
 
     def _build(self, method, pts, targets, case, re, dx, cache) -> Operator:
         dim, n = case["dim"], case["n"]
-        _warm_up(method, dim)
         if method in ("lsq", "mado", "pycompadre"):
             # lsq and mado on the same cloud and radius (or k) share one neighbour search
             k = case["k"]

@@ -52,6 +52,7 @@ import xarray as xr
 
 from mmsph_core import FitError, fit
 from mmsph_core.diagnostics import rel_l2
+from mmsph_core.lsq import compile_kernels
 from mmsph_core.neighbors import Box, Parity
 from mmsph_core.points import POINT_SETS, point_set
 from mmsph_core.sph import sph_operators
@@ -196,6 +197,9 @@ class Stability(Scene):
         return op, M, c
 
     def run(self, case, cache):
+        # compiling or loading the least-squares kernels is a one-off cost of the process:
+        # before the timer, recorded apart (attribute time_compile)
+        t_compile = compile_kernels() if case["method"] in ("lsq", "mado") else 0.0
         t0 = time.perf_counter()
         rng = np.random.default_rng(case["seed"])
         pts = point_set(case["points"], case["n"], case["noise"], rng)
@@ -248,6 +252,7 @@ class Stability(Scene):
         ds["fit_failed"].attrs.update(reason=message, error_type=kind)
         ds.attrs["fit_error"] = message
         ds.attrs["spectrum"] = spectrum
+        ds.attrs["time_compile"] = float(t_compile)
         return ds
 
 
