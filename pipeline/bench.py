@@ -473,8 +473,12 @@ WARM_CASES = {
 _WARM_SCRIPT = """
 import json, sys, time
 t0 = time.perf_counter()
-from pipeline.runner import run_case
-from pipeline.scenes import SCENES
+try:
+    from pipeline.cases import run_case
+    from pipeline.registry import SCENES
+except ImportError:  # a checkout from before the pipeline's split by role
+    from pipeline.runner import run_case
+    from pipeline.scenes import SCENES
 t_import = time.perf_counter() - t0
 case = {k: p.default for k, p in SCENES["derivatives"].params.items()}
 case.update(json.loads(sys.argv[1]))

@@ -8,8 +8,8 @@ import pytest
 
 import mmsph_core.lsq as lsq
 from mmsph_core import Box, Parity, fit, jitter, lattice, threads
-from pipeline.runner import run_case
-from pipeline.scenes import SCENES
+from pipeline.cases import run_case
+from pipeline.registry import SCENES
 
 HAVE_NUMBA = lsq._kernels() is not None
 
@@ -143,7 +143,7 @@ def test_fit_holds_blas_at_one_thread_on_its_pool(monkeypatch, workers):
 
 def test_dask_local_worker_uses_one_mmx_and_one_blas_thread():
     pytest.importorskip("distributed")
-    from pipeline.runner import dask_client
+    from pipeline.distributed import dask_client
 
     def probe():
         from mmsph_core import lsq as lsq_, threads as th
