@@ -38,11 +38,12 @@ from typing import Iterable, Mapping
 import numpy as np
 import scipy.sparse as sp
 
+from .walls import WALLS, Parity
+
 __all__ = ["fd_weights", "fd_operators", "ido_operators", "IDO_TARGETS", "WALLS", "AXES",
            "FD_CLOSURES", "IDO_CLOSURES"]
 
 AXES = "xyz"
-WALLS = ("x-", "x+", "y-", "y+", "z-", "z+")
 FD_CLOSURES = ("one-sided", "mirror")
 IDO_CLOSURES = ("mirror", "one-sided")
 
@@ -140,46 +141,23 @@ def _as_targets(targets) -> list[str]:
     return out
 
 
-def _normalise_rule(wall: str, rule):
-    if isinstance(rule, str):
-        if rule == "even":
-            return ("even", 0.0)
-        if rule == "odd":
-            raise ValueError(f"wall {wall!r}: an odd rule needs a wall value, use ('odd', g)")
-    elif isinstance(rule, (tuple, list)) and len(rule) == 2 and rule[0] in ("odd", "even"):
-        g = float(rule[1])
-        if not np.isfinite(g):
-            raise ValueError(f"wall {wall!r}: wall value must be finite, got {rule[1]!r}")
-        if rule[0] == "even":
-            if g != 0.0:
-                raise ValueError(f"wall {wall!r}: an even rule takes no wall value, got {rule!r}")
-            return ("even", 0.0)
-        return ("odd", g)
-    raise ValueError(f"wall {wall!r}: rule must be 'even' or ('odd', g), got {rule!r}")
-
-
-def _check_parity(parity: Mapping | None, dim: int, required: bool) -> dict:
-    """Return ``{wall: (type, g)}`` for the walls of a ``dim``-box (empty if not required)."""
+def _check_parity(parity, dim: int, required: bool) -> dict:
+    """``{wall: (type, g)}`` for the walls of a ``dim``-box from a :class:`~.walls.Parity`
+    or a ``{wall: rule}`` mapping (empty if none is given and none is required); the rules
+    are checked by :class:`~.walls.Parity`, the one model of walls of every method."""
     walls = WALLS[: 2 * dim]
     if parity is None:
         if required:
             raise ValueError(f"mirror closure needs parity for every wall {walls}; "
                              f"missing wall {walls[0]!r}")
         return {}
-    if not isinstance(parity, Mapping):
-        raise ValueError(f"parity must be a mapping wall -> rule, got {type(parity).__name__}")
-    for w in parity:
+    rules = Parity.of(parity).rules
+    for w in rules:
         if w not in walls:
             raise ValueError(f"unknown wall {w!r} for dim={dim}; walls are {walls}")
-    out = {}
-    for w in walls:
-        if w not in parity:
-            if required:
-                raise ValueError(f"mirror closure needs parity for every wall {walls}; "
-                                 f"missing wall {w!r}")
-            continue
-        out[w] = _normalise_rule(w, parity[w])
-    return out
+    if required:
+        Parity(rules).require(dim)
+    return {w: ("even", 0.0) if r == "even" else r for w, r in rules.items()}
 
 
 def _derived_rule(rule, q_normal: int, q_total: int):

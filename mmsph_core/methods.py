@@ -25,7 +25,7 @@ themselves the same way (``pipeline.peers`` registers ``pycompadre``).
 from __future__ import annotations
 
 import difflib
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -104,15 +104,31 @@ class BuildSettings:
 
 @dataclass(frozen=True)
 class Method:
-    """One method (see the module docstring). Subclasses set the attributes and implement
-    :meth:`_targets` (what the method can give), :meth:`_build` and, where it has one,
-    :meth:`expected_order`."""
+    """One method (see the module docstring). Subclasses implement :meth:`_why_not` (what
+    the method cannot give beyond its dimensions and minimal order), :meth:`_build` and,
+    where it has one, :meth:`expected_order`.
+
+    Attributes:
+        name: registry key (the ``method`` of a spec).
+        title: what it is, in words.
+        table_cell: its place in the paper's Table 1.
+        dims: space dimensions it exists in.
+        lattice: it runs on the regular lattice only (noise is not applied to its points).
+        walls: it can take mirror walls (:class:`~mmsph_core.walls.Mirror`).
+        consistent: exact on polynomials up to its order (classic SPH is not).
+        uses_neighbors: it fits on neighbour lists (a scene may share one search between
+            the methods of a cloud: ``BuildSettings.neighborhood``).
+        min_order: smallest Taylor order it accepts.
+        data: what its moments are, in words.
+    """
 
     name: str
     title: str
     table_cell: str
     dims: tuple[int, ...] = (1, 2, 3)
     lattice: bool = False
+    walls: bool = True
+    consistent: bool = True
     uses_neighbors: bool = False
     min_order: int = 0
     data: str = "values"
@@ -153,8 +169,17 @@ class Method:
         """Theoretical convergence order of ``target`` in the spacing (None if unknown)."""
         return None
 
+    def unavailable(self) -> str | None:
+        """Why this machine cannot run the method (an optional package missing), or None."""
+        return None
+
+    def settings_problem(self, settings: "BuildSettings") -> str | None:
+        """Why the method cannot build with these settings (e.g. a weight it does not
+        have), or None."""
+        return None
+
     # ---------------------------------------------------------------- building
-    def warm_up(self) -> float:
+    def warm_up(self, dim: int, order: int) -> float:
         """Compile or load whatever the method's builds use before anything is timed;
         returns the seconds it took (0 when there is nothing to do or it was done)."""
         return 0.0
@@ -227,10 +252,10 @@ class LeastSquares(Method):
             return None
         return float(order + 1 - deg)
 
-    def warm_up(self):
-        from . import lsq
+    def warm_up(self, dim, order):
+        from .lsq import compile_kernels
 
-        return lsq.compile_kernels() if hasattr(lsq, "compile_kernels") else 0.0
+        return compile_kernels()
 
     def _build(self, points, targets, s):
         from .lsq import fit
@@ -397,6 +422,6 @@ for _m in (
     LeastSquares("mado", "multi-moment least squares (MADO, IDO-SPH)",
                  "B-b / C-b: least squares, values and gradients", min_order=2, sampling="value+gradient",
                  data="values and gradients"),
-    ClassicSPH("sph", "classic SPH", "baseline: kernel sums"),
+    ClassicSPH("sph", "classic SPH", "baseline: kernel sums", consistent=False),
 ):
     register_method(_m)

@@ -13,16 +13,17 @@ operator is assembled, by a :class:`Parity` per wall.
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
+
+from .walls import WALLS, Box, Parity
 
 from . import threads
 
 __all__ = ["Box", "Parity", "Neighborhood", "KNearest", "find_neighbors", "WALLS", "check_points"]
 
-WALLS = ("x-", "x+", "y-", "y+", "z-", "z+")
 
 
 def check_points(points: np.ndarray, what: str = "points") -> np.ndarray:
@@ -39,88 +40,6 @@ def check_points(points: np.ndarray, what: str = "points") -> np.ndarray:
         first = int(np.flatnonzero(bad)[0])
         raise ValueError(f"{what} has {int(bad.sum())} non-finite coordinate rows; first is point {first}: {pts[first]}")
     return pts
-
-
-@dataclass(frozen=True)
-class Box:
-    """An axis-aligned box ``[lo_k, hi_k]`` in each dimension.
-
-    Attributes
-    ----------
-    lo, hi : tuple of float
-    """
-
-    lo: tuple[float, ...]
-    hi: tuple[float, ...]
-
-    @classmethod
-    def unit(cls, dim: int) -> "Box":
-        return cls((0.0,) * dim, (1.0,) * dim)
-
-    @property
-    def dim(self) -> int:
-        return len(self.lo)
-
-    def contains(self, points: np.ndarray, tol: float = 0.0) -> np.ndarray:
-        pts = np.asarray(points)
-        return np.all((pts >= np.asarray(self.lo) - tol) & (pts <= np.asarray(self.hi) + tol), axis=1)
-
-    def distance_to_wall(self, points: np.ndarray) -> np.ndarray:
-        """Distance of each point to the nearest wall (used to tell interior points)."""
-        pts = np.asarray(points)
-        return np.min(np.minimum(pts - np.asarray(self.lo), np.asarray(self.hi) - pts), axis=1)
-
-
-@dataclass(frozen=True)
-class Parity:
-    """Mirror rules of one field, one per wall.
-
-    ``rules[wall]`` is ``"even"`` (image value = f: ∂f/∂n = 0 on the wall) or
-    ``("odd", g)`` (image value = 2g − f: f = g on the wall). The image of a gradient
-    component is the derivative of the image field: across a wall normal to axis k the
-    k-th component changes sign relative to the value rule, the others follow it.
-
-    Images across several walls (edges, corners) apply the rules axis by axis in axis
-    order; that is well defined when Dirichlet walls of different values do not meet.
-    """
-
-    rules: dict = field(default_factory=dict)
-
-    def __post_init__(self):
-        for wall, rule in self.rules.items():
-            if wall not in WALLS:
-                raise ValueError(f"unknown wall {wall!r}; walls are {WALLS}")
-            if rule == "even":
-                continue
-            if (isinstance(rule, (tuple, list)) and len(rule) == 2 and rule[0] == "odd"
-                    and np.isfinite(float(rule[1]))):
-                continue
-            raise ValueError(f"wall {wall!r}: rule must be 'even' or ('odd', value), got {rule!r}")
-
-    def rule(self, axis: int, side: int):
-        wall = "xyz"[axis] + ("-" if side == 0 else "+")
-        try:
-            return self.rules[wall]
-        except KeyError:
-            raise ValueError(f"mirror boundary needs a rule for wall {wall!r}; given: {sorted(self.rules)}") from None
-
-    def image_map(self, flips: np.ndarray, dim: int) -> tuple[np.ndarray, np.ndarray]:
-        """Sign σ and constant κ of the image value ``σ f_j + κ`` for each flip mask."""
-        flips = np.asarray(flips)
-        sigma = np.ones(flips.shape)
-        kappa = np.zeros(flips.shape)
-        for k in range(dim):
-            for side in (0, 1):
-                sel = (flips >> (2 * k + side)) & 1 == 1
-                if not sel.any():
-                    continue
-                r = self.rule(k, side)
-                if r != "even":
-                    g = float(r[1])
-                    # f -> 2g - f applied to (sigma f + kappa)
-                    kappa = np.where(sel, 2 * g - kappa, kappa)
-                    sigma = np.where(sel, -sigma, sigma)
-        return sigma, kappa
 
 
 def flip_axes(flips: np.ndarray, dim: int) -> np.ndarray:

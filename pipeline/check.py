@@ -16,8 +16,8 @@ machine lacks): a check that compared nothing is not a pass, and ``mmx check`` e
 Comparison: integer and boolean values and text exactly; other numbers with
 ``|new - stored| <= atol + rtol * |stored|`` using the tolerance the scene gives for that
 stored row (:meth:`pipeline.scene.Scene.tolerance`: the scene's ``rtol``/``atol``, default
-rtol = 1e-6, atol = 0, widened by the derivatives scene where the row's recorded
-condition number says rounding alone can move its errors further); NaN equals NaN.
+rtol = 1e-6, atol = 0, widened by the derivatives scene to the rounding floor each row records for its errors,
+``round_<t>``); NaN equals NaN.
 Timing columns are never compared.
 """
 from __future__ import annotations
@@ -64,7 +64,8 @@ class TableCheck:
         n_rows, n_checked: rows in the table / rows recomputed.
         subset: ``"all"``, ``"fast"`` or ``"cheapest"`` (no fast row: the cheapest one).
         seconds: wall time of the recomputation.
-        widened: rows compared with a tolerance wider than the scene's (label: rtol).
+        widened: values compared with a tolerance other than the scene's (``"row: column"``:
+            (rtol, atol)).
         skipped: rows this machine cannot recompute (an optional package missing), with why.
         ignored: timing columns not compared.
         problems: reasons the table could not be checked at all (spec missing/changed...).
@@ -79,7 +80,7 @@ class TableCheck:
     n_checked: int = 0
     subset: str = "fast"
     seconds: float = 0.0
-    widened: dict[str, float] = field(default_factory=dict)
+    widened: dict[str, tuple[float, float]] = field(default_factory=dict)
     skipped: list[str] = field(default_factory=list)
     ignored: list[str] = field(default_factory=list)
     problems: list[str] = field(default_factory=list)
@@ -239,15 +240,16 @@ def _check_table(path: Path, all_cases: bool, res: TableCheck) -> TableCheck:
         res.n_checked += 1
         values = flat_values(ds)
         scalars = set(values)
-        rtol, atol = scene.tolerance(dict(zip(value_cols, row[len(keys):])))
-        if (rtol, atol) != (res.rtol, res.atol):
-            res.widened[label] = rtol
-        for col, stored in zip(value_cols, row[len(keys):]):
+        stored_row = dict(zip(value_cols, row[len(keys):]))
+        for col, stored in stored_row.items():
             if col in res.ignored:
                 continue
             if col not in scalars:
                 res.mismatches.append(Mismatch(label, col, stored, "(not produced)"))
                 continue
+            rtol, atol = scene.tolerance(stored_row, col)
+            if (rtol, atol) != (res.rtol, res.atol):
+                res.widened[f"{label}: {col}"] = (rtol, atol)
             why = _compare(stored, values[col], rtol, atol)
             if why:
                 res.mismatches.append(Mismatch(label, col, stored, fmt_value(values[col]),
@@ -299,8 +301,9 @@ def format_report(report: CheckReport, max_lines: int = 50) -> str:
                      f"({which_text[t.subset]}) in {t.seconds:.1f} s{', ' + tol if tol else ''}"
                      f"{'; timing columns not compared: ' + ', '.join(t.ignored) if t.ignored else ''}")
         if t.widened:
-            lines.append(f"  rows compared with a tolerance widened by their condition number: "
-                         + "; ".join(f"{k}: rtol = {v:.2g}" for k, v in t.widened.items()))
+            atols = [a for _, a in t.widened.values()]
+            lines.append(f"  {len(t.widened)} value(s) compared with a tolerance set by their row's recorded "
+                         f"rounding floor (atol {min(atols):.2g} ... {max(atols):.2g})")
         if t.skipped:
             lines.append(f"  {len(t.skipped)} row(s) not recomputable here: {t.skipped[0]}"
                          + (" ..." if len(t.skipped) > 1 else ""))

@@ -371,9 +371,9 @@ def check_cmd(
     By default only the fast subset is recomputed: the cases the scene declares cheap
     (Scene.is_fast, e.g. n <= 80 for the derivatives scene) or, in a table without one,
     its cheapest case, so every table is guarded; --all recomputes every row. Numbers
-    are compared with the scene's relative tolerance (printed; default rtol = 1e-6,
-    widened for rows whose recorded condition number says rounding alone can move them
-    further), integers and text exactly; timing columns are never compared. Each table
+    are compared with the scene's relative tolerance (printed; default rtol = 1e-6; an
+    error of the derivatives scene also within its row's recorded rounding floor
+    round_<t>), integers and text exactly; timing columns are never compared. Each table
     is OK, FAILED or NOT VERIFIED (nothing recomputed). Exit code 1 and a diff unless
     every table is OK.
     """

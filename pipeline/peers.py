@@ -15,10 +15,15 @@ Not part of ``mmsph_core`` (which depends on numpy and scipy only).
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["PeerUnavailable", "have_pycompadre", "PYCOMPADRE_TARGETS", "PYCOMPADRE_HINT", "PYCOMPADRE_DIMS",
+from mmsph_core.basis import parse_target
+from mmsph_core.methods import Method, canonical_target, register_method
+from mmsph_core.operator import Operator
+
+__all__ = ["PeerUnavailable", "have_pycompadre", "Pycompadre", "PYCOMPADRE_TARGETS", "PYCOMPADRE_HINT", "PYCOMPADRE_DIMS",
            "GMLSOperator", "fxx_column", "gmls_build", "gmls_lists", "gmls_operator", "warm_up"]
 
 PYCOMPADRE_TARGETS = ("fxx", "lap")
@@ -144,24 +149,30 @@ def warm_up(order: int, dim: int) -> float:
     return time.perf_counter() - t0
 
 
-class GMLSOperator:
-    """pycompadre's stencils behind the part of :class:`mmsph_core.lsq.Operator` the scenes use."""
-
-    n_moments = 1
-    diagnostics = None
+class GMLSOperator(Operator):
+    """pycompadre's stencils as an :class:`mmsph_core.operator.Operator`: they live in
+    pycompadre (no sparse matrices on mmx's side, ``matrices`` is empty), :meth:`apply`
+    hands the values to pycompadre's own stencil application."""
 
     def __init__(self, gmls, helper, targets, timings, dim=None):
         self._g, self._h = gmls, helper
-        self.targets = tuple(targets)
-        self.timings = timings
-        self.method = "pycompadre"
-        self.dim = int(dim) if dim is not None else int(np.asarray(helper.getTargetSites()).shape[1])
+        dim = int(dim) if dim is not None else int(np.asarray(helper.getTargetSites()).shape[1])
+        super().__init__(method="pycompadre", dim=dim, n_moments=1, matrices={}, offsets={}, timings=timings)
+        self._targets = tuple(targets)
+
+    @property
+    def targets(self) -> tuple[str, ...]:
+        return self._targets
 
     def apply(self, target: str, moments: np.ndarray) -> np.ndarray:
         pc = _pc()
-        f = np.asarray(moments)[0] if np.ndim(moments) == 2 else np.asarray(moments)
+        m = np.asarray(moments, dtype=np.float64)
+        if m.ndim == 2 and m.shape[0] == 1:
+            m = m[0]
+        if m.ndim != 1:
+            raise ValueError(f"the pycompadre operator takes values of shape (N,) or (1, N); got shape {m.shape}")
         # pycompadre reads the buffer as contiguous doubles: a strided view would be misread
-        f = np.ascontiguousarray(f, dtype=np.float64)
+        f = np.ascontiguousarray(m)
         if target == "lap":
             return np.asarray(self._h.applyStencil(f, pc.TargetOperation.LaplacianOfScalarPointEvaluation))
         if target == "fxx":
@@ -184,3 +195,64 @@ def gmls_operator(pts: np.ndarray, targets, order: int, re, nb) -> GMLSOperator:
     t_lists = time.perf_counter() - t0
     g, h, t_build = gmls_build(pts, re, order, lists)
     return GMLSOperator(g, h, targets, {"neighbors": t_lists, "weights": t_build}, dim=pts.shape[1])
+
+
+@dataclass(frozen=True)
+class Pycompadre(Method):
+    """The pycompadre peer as a method: GMLS with a scalar Taylor basis and point samples,
+    the same order, weight and neighbour lists as ``lsq`` (so errors agree by construction
+    and only the time differs). Needs the optional package; 2-D and 3-D; f_xx and the
+    Laplacian only; the quadratic weight only."""
+
+    uses_neighbors: bool = True
+    walls: bool = False
+    dims: tuple[int, ...] = PYCOMPADRE_DIMS
+    min_order: int = 2
+
+    def unavailable(self):
+        return None if have_pycompadre() else f"pycompadre is not installed ({PYCOMPADRE_HINT})"
+
+    def settings_problem(self, settings):
+        if settings.weight != "quadratic":
+            return "the pycompadre peer is wired for the quadratic weight only"
+        return None
+
+    def why_not(self, target, dim, order):
+        # not even its own data: the peer's operators are pycompadre's targets only
+        if dim not in self.dims:
+            return f"the pycompadre peer is wired for dim = {' and '.join(map(str, self.dims))} only"
+        if order < self.min_order:
+            return f"the pycompadre peer needs order >= {self.min_order}"
+        try:
+            key = canonical_target(target, dim)
+        except ValueError as e:
+            return str(e)
+        if key not in {canonical_target(t, dim) for t in PYCOMPADRE_TARGETS}:
+            return f"the pycompadre peer gives only {', '.join(PYCOMPADRE_TARGETS)}"
+        deg = max(sum(a) for a, _ in key)
+        if deg > order:
+            return f"pycompadre of order {order} gives derivatives up to order {order}; {target} needs {deg}"
+        return None
+
+    def expected_order(self, target, dim, order):
+        return float(order + 1 - max(sum(a) for a in parse_target(target, dim)))
+
+    def warm_up(self, dim, order):
+        return warm_up(order, dim) if order >= 2 and dim in PYCOMPADRE_DIMS and have_pycompadre() else 0.0
+
+    def build(self, points, targets, settings):
+        if settings.boundary is not None:
+            raise ValueError("the pycompadre peer is not wired for mirror walls")
+        for t in targets:
+            why = self.why_not(t, points.shape[1], settings.order)
+            if why:
+                raise ValueError(f"pycompadre cannot give {t!r}: {why}")
+        nb = settings.neighborhood
+        if nb is None:
+            from mmsph_core.neighbors import find_neighbors
+
+            nb = find_neighbors(points, k=settings.k) if settings.k else find_neighbors(points, radius=settings.radius)
+        return gmls_operator(points, list(targets), settings.order, nb.radius, nb)
+
+
+register_method(Pycompadre("pycompadre", "pycompadre GMLS (the peer of the benchmarks)", "peer: B-a"))

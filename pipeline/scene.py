@@ -245,11 +245,11 @@ class Scene:
         has no fast case, so that every table is guarded by at least one row."""
         return 1.0
 
-    def tolerance(self, row: dict[str, str]) -> tuple[float, float]:
-        """``(rtol, atol)`` with which ``mmx check`` compares a stored row (``{column:
-        stored text}``). Default: the scene's :attr:`rtol` and :attr:`atol` for every row; a
-        scene may widen it for rows whose own recorded diagnostics (a condition number,
-        say) bound how far rounding alone can move them."""
+    def tolerance(self, row: dict[str, str], column: str) -> tuple[float, float]:
+        """``(rtol, atol)`` with which ``mmx check`` compares the stored value of ``column``
+        in ``row`` (``{column: stored text}``). Default: the scene's :attr:`rtol` and
+        :attr:`atol`; a scene may widen it where the row's own recorded diagnostics (a
+        rounding floor, say) bound how far rounding alone can move the value."""
         return self.rtol, self.atol
 
     def expected_order(self, case: dict[str, Any], variable: str) -> float | None:

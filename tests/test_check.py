@@ -74,18 +74,33 @@ def test_row_tolerance_of_the_scene_is_used(tmp_path, monkeypatch):
     assert not check_table(table).ok
     # a scene that says this row may move by 1e-3 (e.g. from its recorded conditioning)
     monkeypatch.setattr(type(SCENES["toy"]), "tolerance",
-                        lambda self, row: (1e-3, 0.0) if row["err_u"] == "0.12501" else (self.rtol, self.atol),
+                        lambda self, row, col: ((1e-3, 0.0) if col == "err_u" and row["err_u"] == "0.12501"
+                                                else (self.rtol, self.atol)),
                         raising=False)
     res = check_table(table)
     assert res.ok, res.mismatches
-    assert list(res.widened.values()) == [1e-3]
+    assert list(res.widened.values()) == [(1e-3, 0.0)]
 
 
-def test_derivatives_tolerance_follows_the_recorded_condition_number():
+def test_derivatives_errors_are_compared_within_their_recorded_rounding_floor():
     scene = SCENES["derivatives"]
-    assert scene.tolerance({"max_cond": "12.0"}) == (scene.rtol, scene.atol)
-    assert scene.tolerance({"max_cond": "nan"}) == (scene.rtol, scene.atol)
-    assert scene.tolerance({}) == (scene.rtol, scene.atol)
-    wide = scene.tolerance({"max_cond": "1e10"})[0]
-    assert scene.rtol < wide <= 1e-3
-    assert scene.tolerance({"max_cond": "1e9"})[0] == pytest.approx(wide / 10)
+    row = {"round_fxx": "2e-13", "err_fxx": "1.3e-08", "max_cond": "1e7", "round_lap": "nan"}
+    assert scene.tolerance(row, "err_fxx") == (scene.rtol, scene.ROUNDING_FACTOR * 2e-13)
+    assert scene.tolerance(row, "err_fxx_interior") == (scene.rtol, scene.ROUNDING_FACTOR * 2e-13)
+    assert scene.tolerance(row, "err_lap") == (scene.rtol, scene.atol)  # no floor recorded
+    assert scene.tolerance(row, "max_cond") == (scene.rtol, scene.atol)
+    assert scene.tolerance({}, "err_fxx") == (scene.rtol, scene.atol)
+    assert scene.ROUNDING_FACTOR == 1.0  # measured: the spread across code paths used <= 8.5 % of it
+
+
+def test_rounding_floor_is_u_times_the_magnitude_of_the_terms():
+    import numpy as np
+    import scipy.sparse as sp
+
+    from mmsph_core.diagnostics import rounding_floor
+
+    A = sp.csr_matrix(np.array([[1.0, -1.0], [2.0, 0.0]]))
+    m = np.array([3.0, 3.0])  # row 1 cancels: its terms' magnitude is 6, its value 0
+    exact = np.array([0.0, 6.0])
+    rms_terms = np.sqrt((6.0**2 + 6.0**2) / 2)
+    assert rounding_floor(A, m, exact) == pytest.approx(2.0**-53 * rms_terms / np.sqrt(18.0))

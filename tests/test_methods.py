@@ -13,7 +13,7 @@ import pytest
 from mmsph_core import jitter, lattice
 from mmsph_core.fields import Polynomial
 from mmsph_core.methods import METHODS, BuildSettings, diffusion_target, get_method
-from mmsph_core.walls import Mirror
+from mmsph_core.walls import Box, Mirror
 
 TARGETS = ["f", "fx", "fy", "fz", "fxx", "fyy", "fxy", "fyx", "fxxx", "fxyy", "fxxy", "lap", "lap_x",
            "lap_y", "lap_xy", "fxxxy", "fq", "lap_q", "grad"]
@@ -30,38 +30,41 @@ def _settings(n, order):
     return BuildSettings(order=order, radius=3.9 / n, h=1.3 / n, n=n)
 
 
-CASES = [(name, dim, order, t) for name, dim, order, t in
-         itertools.product(METHODS, (1, 2, 3), (2, 3, 5), TARGETS)]
+CASES = list(itertools.product(METHODS, (1, 2, 3), (2, 3, 5)))
 
 
-@pytest.mark.parametrize("name, dim, order, target", CASES,
-                         ids=[f"{m}-{d}d-p{p}-{t}" for m, d, p, t in CASES])
-def test_why_not_agrees_with_build(name, dim, order, target):
-    """Every (method, target, dim, order): if the registry allows it, build gives a finite
-    operator of the declared shape; if not, build refuses with the same reason."""
+@pytest.mark.parametrize("name, dim, order", CASES, ids=[f"{m}-{d}d-p{p}" for m, d, p in CASES])
+def test_why_not_agrees_with_build(name, dim, order):
+    """Every (method, target, dim, order): the targets the registry allows build together
+    into finite operators of the declared shape; each one it refuses is refused by build
+    with the same reason."""
     method = METHODS[name]
-    why = method.why_not(target, dim, order)
     if dim not in method.dims:
-        assert why is not None
+        assert all(method.why_not(t, dim, order) for t in TARGETS)
         return
     pts, n = _points(method, dim)
-    if why is not None:
+    why = {t: method.why_not(t, dim, order) for t in TARGETS}
+    for t in [t for t, w in why.items() if w]:
         with pytest.raises(ValueError) as e:
-            method.build(pts, [target], _settings(n, order))
-        assert why in str(e.value)
+            method.build(pts, [t], _settings(n, order))
+        assert why[t] in str(e.value)
+    ok = [t for t, w in why.items() if w is None]
+    if not ok:
         return
-    op = method.build(pts, [target], _settings(n, order))
-    assert op.method == name and op.n_moments == method.n_moments(dim) and op.targets == (target,)
+    op = method.build(pts, ok, _settings(n, order))
+    assert op.method == name and op.n_moments == method.n_moments(dim) and op.targets == tuple(ok)
     field = Polynomial(dim, 2, np.random.default_rng(0))
     data = np.array([field.target(pts, m) for m in method.moments(dim)])
-    got = op.apply(target, data)
-    assert got.shape == (len(pts),) and np.all(np.isfinite(got))
+    for t in ok:
+        got = op.apply(t, data)
+        assert got.shape == (len(pts),) and np.all(np.isfinite(got)), t
 
 
 @pytest.mark.parametrize("name", list(METHODS))
 def test_moments_are_exact_and_quadratics_are_reproduced_where_the_method_is_consistent(name):
     """A target that is one of the method's moments is its data exactly; on a quadratic the
-    consistent methods (all but classic SPH) give exact second derivatives."""
+    consistent methods (all but classic SPH) give exact second derivatives (at the interior
+    points: the pycompadre peer has no boundary fallback and loses digits at the walls)."""
     method = METHODS[name]
     pts, n = _points(method, 2)
     field = Polynomial(2, 2, np.random.default_rng(3))
@@ -69,11 +72,12 @@ def test_moments_are_exact_and_quadratics_are_reproduced_where_the_method_is_con
     targets = [t for t in ("f", "fx", "lap", "fxx") if method.why_not(t, 2, 5) is None]
     op = method.build(pts, targets, _settings(n, 5))
     for k, m in enumerate(method.moments(2)):
-        if m in targets and name != "sph":
+        if m in targets and method.consistent:
             np.testing.assert_array_equal(op.apply(m, data), data[k])
-    if name != "sph":
+    if method.consistent:
+        inner = Box.unit(2).distance_to_wall(pts) > 3.9 / n
         for t in ("lap", "fxx"):
-            np.testing.assert_allclose(op.apply(t, data), field.target(pts, t), rtol=1e-8, atol=1e-8)
+            np.testing.assert_allclose(op.apply(t, data)[inner], field.target(pts, t)[inner], rtol=1e-8, atol=1e-8)
 
 
 def test_ido_gives_its_moments_and_refuses_what_the_core_cannot_build():
@@ -106,10 +110,11 @@ def test_unknown_method_names_a_close_one():
         get_method("madoo")
 
 
-@pytest.mark.parametrize("name", [m for m in METHODS if 2 in METHODS[m].dims])
+@pytest.mark.parametrize("name", [m for m in METHODS if 2 in METHODS[m].dims and METHODS[m].walls])
 def test_mirror_walls_give_affine_operators_with_the_wall_values(name):
-    """With mirror walls (Dirichlet plates at y = 0, 1, even side walls) a linear field with
-    the walls' values, T = 1 − y, has zero Laplacian for every consistent method."""
+    """With mirror walls (Dirichlet plates at y = 0, 1, even side walls) the operators are
+    affine (the plates' values enter the offsets), and a linear field with the walls'
+    values, T = 1 − y, has zero Laplacian for every consistent method."""
     method = METHODS[name]
     pts, n = _points(method, 2)
     mirror = Mirror.unit(2, {"x-": "even", "x+": "even", "y-": ("odd", 1.0), "y+": ("odd", 0.0)})
@@ -117,4 +122,6 @@ def test_mirror_walls_give_affine_operators_with_the_wall_values(name):
     T = 1.0 - pts[:, 1]
     grads = {"f": T, "fx": np.zeros(len(pts)), "fy": -np.ones(len(pts)), "fxy": np.zeros(len(pts))}
     data = np.array([grads[m] for m in method.moments(2)])
-    np.testing.assert_allclose(op.apply("lap", data), 0.0, atol=1e-8)
+    assert np.abs(op.offsets["lap"]).max() > 0
+    if method.consistent:
+        np.testing.assert_allclose(op.apply("lap", data), 0.0, atol=1e-8)

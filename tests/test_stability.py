@@ -48,7 +48,7 @@ def test_point_sets_stay_in_the_box(kind):
     assert np.all((p >= 0) & (p <= 1))
 
 
-@pytest.mark.parametrize("method, order, why", [("lsq", 1, "order 2"), ("mado", 1, "order >= 2"),
+@pytest.mark.parametrize("method, order, why", [("lsq", 1, "lap needs 2"), ("mado", 1, "order >= 2"),
                                                 ("mado", 2, "lap_x")])
 def test_an_order_that_cannot_give_the_operator_is_recorded_not_raised(method, order, why):
     ds = run_case("stability", _case(method=method, order=order, n=8))
@@ -83,7 +83,8 @@ def test_low_orders_are_a_warning_not_a_spec_error(tmp_path):
     f.write_text('name = "s"\nscene = "stability"\n[sweep]\nmethod = ["lsq", "mado"]\norder = [1, 2, 5]\n')
     spec = load_spec(f)
     text = " ".join(SCENES["stability"].warnings(spec))
-    assert "lsq needs order >= 2: order 1 " in text and "mado needs order >= 3" in text and "order 1, 2 " in text
+    assert "lsq cannot build its diffusion operator at order 1 (" in text and "lap needs 2" in text
+    assert "mado cannot build its diffusion operator at order 1, 2 (" in text and "lap_x needs 3" in text
 
 
 def test_spectrum_limit_skips_only_the_spectrum():

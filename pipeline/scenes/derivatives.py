@@ -33,24 +33,18 @@ import time
 import numpy as np
 import xarray as xr
 
-from mmsph_core import Box, FitError, fit, jitter, lattice
+from mmsph_core import Box, FitError, jitter, lattice
 from mmsph_core.basis import parse_target
-from mmsph_core.diagnostics import rel_l2
+from mmsph_core.diagnostics import rel_l2, rounding_floor
 from mmsph_core.fields import make_field
-from mmsph_core.grid import fd_operators, ido_operators
-from mmsph_core.lsq import Operator, compile_kernels
+from mmsph_core.methods import METHODS, BuildSettings, get_method
 from mmsph_core.neighbors import find_neighbors
-from mmsph_core.sph import NotAvailable, SPH_TARGETS, sph_operators
+from mmsph_core.operator import Operator
 from mmsph_core.weights import KERNELS, WEIGHTS
-from pipeline import peers
+from pipeline import peers  # noqa: F401  (registers the pycompadre peer among the methods)
 from pipeline.memory import PeakMemory
 from pipeline.scene import Param, Scene, at_least, between, greater_than, param_table, register_scene
 from pipeline.variables import VarMeta
-
-METHODS = ("fd", "ido", "lsq", "mado", "sph", "pycompadre")
-GRID_METHODS = ("fd", "ido")
-IDO_TARGETS = {1: ("f", "fx", "fxx", "fxxx", "lap", "lap_x"),
-               2: ("f", "fx", "fy", "fxx", "fyy", "lap", "fxxx", "fyyy", "fxyy", "fxxy", "lap_x", "lap_y")}
 
 
 def _check_function(v):
@@ -80,36 +74,11 @@ def _check_targets(v):
 _check_targets.allowed = "names such as 'fx', 'fxx', 'fxy', 'lap', 'lap_x'"  # type: ignore[attr-defined]
 
 
-def unavailable(method: str, target: str, dim: int, order: int) -> str | None:
-    """Why ``method`` cannot give ``target`` (None if it can)."""
-    try:
-        alpha = parse_target(target, dim)
-    except ValueError as e:
-        return str(e)
-    deg = max(sum(a) for a in alpha)
-    if method == "pycompadre" and target not in peers.PYCOMPADRE_TARGETS:
-        return f"the pycompadre peer gives only {', '.join(peers.PYCOMPADRE_TARGETS)}"
-    if method == "sph" and target not in SPH_TARGETS(dim):
-        return f"classic SPH gives only {', '.join(SPH_TARGETS(dim))}"
-    if method == "ido" and target not in IDO_TARGETS.get(dim, ()):
-        return f"ido in {dim}-D gives only {', '.join(IDO_TARGETS.get(dim, ())) or 'nothing (1-D and 2-D only)'}"
-    if method in ("lsq", "mado", "pycompadre") and deg > order:
-        return f"{method} of order {order} gives derivatives up to order {order}, {target} needs {deg}"
-    return None
-
-
-def _warm_up(method: str, dim: int, order: int) -> float:
-    """One-off work before any timer starts: compile (or load from numba's cache) every
-    least-squares kernel for lsq and mado (:func:`mmsph_core.lsq.compile_kernels`), start
-    pycompadre and check its layout for the peer (:func:`pipeline.peers.warm_up`). Returns
-    the seconds this took, 0.0 when it was done before in this process (the case attribute
-    ``time_compile``)."""
-    seconds = 0.0
-    if method in ("lsq", "mado"):
-        seconds += compile_kernels()
-    if method == "pycompadre" and order >= 2 and dim in peers.PYCOMPADRE_DIMS:
-        seconds += peers.warm_up(order, dim)
-    return seconds
+def settings(case, dx: float) -> BuildSettings:
+    """What a case asks of its method's build (every method reads what it needs)."""
+    return BuildSettings(order=case["order"], radius=case["support"] * case["h"] * dx, k=case["k"] or None,
+                         weight=case["weight"], fallback=case["fallback"], solver=case["solver"],
+                         h=case["h"] * dx, kernel=case["kernel"], n=case["n"])
 
 
 @register_scene
@@ -117,7 +86,7 @@ class Derivatives(Scene):
     name = "derivatives"
     version = "1"
     params = param_table(
-        Param("method", str, default="lsq", choices=METHODS, doc="derivative operator (Table 1)"),
+        Param("method", str, default="lsq", choices=tuple(METHODS), doc="derivative operator (Table 1; peers: pycompadre)"),
         Param("n", int, default=40, check=at_least(2), doc="particles per side (N = n**dim)", units="1"),
         Param("h", float, default=1.3, check=greater_than(0), doc="smoothing length in particle spacings", units="1"),
         Param("noise", float, default=0.2, check=between(0.0, 0.5), doc="jitter amplitude as a fraction of the spacing", units="1"),
@@ -156,6 +125,9 @@ class Derivatives(Scene):
         return VarMeta("1", f"relative L2 error (eq 38) of {target} over {where}")
 
     def meta(self, var):
+        if var.startswith("round_"):
+            return VarMeta("1", f"rounding floor of err_{var[6:]}: u RMS_i(sum_j |A_ij m_j|) / RMS(exact), how far "
+                                "floating-point rounding alone can move that error (mmx check's absolute tolerance)")
         if var.startswith("err_"):
             body = var[4:]
             interior = body.endswith("_interior")
@@ -163,40 +135,37 @@ class Derivatives(Scene):
         return super().meta(var)
 
     def check_case(self, case):
-        if case["method"] == "ido" and case["dim"] == 3:
-            return "method 'ido' exists in 1-D and 2-D only"
-        if case["method"] == "mado" and case["order"] < 2:
-            return "method 'mado' needs order >= 2 (orders 0 and 1 are its data)"
-        if case["method"] == "pycompadre" and case["dim"] not in peers.PYCOMPADRE_DIMS:
-            return "the pycompadre peer is wired for dim = 2 and 3 only"
-        if case["method"] == "pycompadre" and case["order"] < 2:
-            return "the pycompadre peer needs order >= 2"
-        if case["method"] == "pycompadre" and case["weight"] != "quadratic":
-            return "the pycompadre peer is wired for the quadratic weight only"
-        return None
+        method = get_method(case["method"])
+        if case["dim"] not in method.dims:
+            return f"method {method.name!r} exists in {', '.join(f'{d}-D' for d in method.dims)} only"
+        if case["order"] < method.min_order:
+            return f"method {method.name!r} needs order >= {method.min_order}"
+        return method.settings_problem(settings(case, 1.0 / case["n"]))
 
     def unavailable_value(self, key, value):
-        if key == "method" and value == "pycompadre" and not peers.have_pycompadre():
-            return f"pycompadre is not installed ({peers.PYCOMPADRE_HINT})"
+        if key == "method":
+            return get_method(value).unavailable()
         return None
 
     def warnings(self, spec):
         out = []
-        methods = spec.sweep.get("method", [spec.params.get("method", "lsq")])
-        cases = spec.cases()
         seen = set()
-        for case in cases:
-            p = case.params if hasattr(case, "params") else case
+        for case in spec.cases():
+            p = case.params
             for t in p["targets"]:
-                why = unavailable(p["method"], t, p["dim"], p["order"])
+                why = get_method(p["method"]).why_not(t, p["dim"], p["order"])
                 key = (p["method"], t, why)
                 if why and key not in seen:
                     seen.add(key)
                     out.append(f"{p['method']} cannot give {t} ({why}): err_{t} will be NaN for method={p['method']}")
-        if "pycompadre" in methods and (why := self.unavailable_value("method", "pycompadre")):
-            out.append(f"{why}: the cases with method=pycompadre will be skipped")
-        if any(m in GRID_METHODS for m in methods):
-            out.append("fd and ido run on the unperturbed lattice: noise is not applied to them (noise_applied = 0)")
+        methods = [get_method(m) for m in spec.values("method")]
+        for m in methods:
+            if (why := m.unavailable()):
+                out.append(f"{why}: the cases with method={m.name} will be skipped")
+        lattice_only = [m.name for m in methods if m.lattice]
+        if lattice_only:
+            out.append(f"{' and '.join(lattice_only)} run{'s' if len(lattice_only) == 1 else ''} on the unperturbed "
+                       "lattice: noise is not applied (noise_applied = 0)")
         return out
 
     def is_fast(self, case):
@@ -205,56 +174,53 @@ class Derivatives(Scene):
     def cost(self, case):
         return float(case["n"] ** case["dim"])
 
-    #: rows whose worst point has condition number κ₂ may move by up to this many units of
-    #: u·κ₂ (u = 2**-53) between code paths and machines (see :meth:`tolerance`)
-    COND_TOLERANCE_FACTOR = 100.0
+    #: ``mmx check`` accepts err_<t> within this many rounding floors round_<t> (see :meth:`tolerance`)
+    ROUNDING_FACTOR = 1.0
 
-    def tolerance(self, row):
-        """``rtol = max(1e-6, COND_TOLERANCE_FACTOR · u · max_cond)`` for a stored row.
+    def tolerance(self, row, column):
+        """``(rtol, atol)`` for one stored value: the scene's rtol (1e-6), and for an error
+        ``err_<t>`` or ``err_<t>_interior`` an absolute tolerance of
+        ``ROUNDING_FACTOR · round_<t>``, the row's recorded rounding floor.
 
-        An error sum dominated by a few ill-conditioned points (lsq's enlarged boundary
-        points at n = 320, κ₂ up to 1e10) moves with the rounding of those points'
-        stencils, which the QR solve bounds by about u·κ₂ relative; the order of the
-        floating-point operations differs between the compiled kernels, the LAPACK path
-        and CPUs with other vector widths. The factor was measured: across those code paths
-        the relative spread of every err_* value of fig1a, fig1b and methods stayed below
-        that bound (README, "Stored tables and their tolerances").
-        """
-        try:
-            cond = float(row.get("max_cond", "nan"))
-        except ValueError:
-            cond = float("nan")
-        if not np.isfinite(cond):
-            return self.rtol, self.atol
-        return max(self.rtol, self.COND_TOLERANCE_FACTOR * 2.0**-53 * cond), self.atol
+        An error sum is known only to within its rounding floor
+        (:func:`mmsph_core.diagnostics.rounding_floor`, about u·Σ|a_ij f_j| relative to the
+        exact values): the stencil coefficients of a second derivative grow like 1/re² ∝ n²
+        while the error falls like n⁻⁴, so at n = 320 the last five digits of err_fxx are
+        rounding, and they differ between the compiled kernels, the LAPACK path, chunk
+        sizes and CPUs. The floor is a bound, and measured as one: across those code paths
+        (compiled lanes, LAPACK, numpy, one thread, small chunks) the spread of every err_*
+        of fig1a, fig1b and methods used at most 8.5 % of ``1e-6 |err| + round_<t>``, so the
+        factor is 1 (results/README.md, "Stored tables and their tolerances")."""
+        rtol, atol = self.rtol, self.atol
+        if column.startswith("err_"):
+            target = column[4:].removesuffix("_interior")
+            try:
+                floor = float(row.get(f"round_{target}", "nan"))
+            except ValueError:
+                floor = float("nan")
+            if np.isfinite(floor):
+                atol = max(atol, self.ROUNDING_FACTOR * floor)
+        return rtol, atol
 
     def expected_order(self, case, variable):
-        m, p = case["method"], case["order"]
         if not variable.startswith("err_"):
             return None
         t = variable[4:].removesuffix("_interior")
         try:
-            deg = max(sum(a) for a in parse_target(t, case["dim"]))
+            return get_method(case["method"]).expected_order(t, case["dim"], case["order"])
         except ValueError:
             return None
-        if m in ("lsq", "mado"):
-            return p + 1 - deg
-        if m == "fd":
-            return 4 if p >= 4 else 2
-        if m == "ido":
-            return 4
-        return None
 
     # ---------------------------------------------------------------- run
     def run(self, case, cache):
-        dim, n, method = case["dim"], case["n"], case["method"]
+        dim, n = case["dim"], case["n"]
+        method = get_method(case["method"])
         # compilation and the peer's start-up are one-off costs of the process, not of the
         # case: done before the first timer, recorded apart (attribute time_compile)
-        t_compile = _warm_up(method, dim, case["order"])
+        t_compile = method.warm_up(dim, case["order"])
         t_start = time.perf_counter()
         dx = 1.0 / n
-        grid = method in GRID_METHODS
-        noise = 0.0 if grid else case["noise"]
+        noise = 0.0 if method.lattice else case["noise"]
         key = (dim, n, noise, case["seed"])
         if cache.get("points_key") != key:
             pts = lattice(n, dim)
@@ -266,7 +232,8 @@ class Derivatives(Scene):
         field = make_field(case["function"], dim, case["seed"])
         re = case["support"] * case["h"] * dx
         targets = list(case["targets"])
-        possible = [t for t in targets if unavailable(method, t, dim, case["order"]) is None]
+        why_not = {t: method.why_not(t, dim, case["order"]) for t in targets}
+        possible = [t for t in targets if why_not[t] is None]
         timings = {"neighbors": 0.0, "weights": 0.0}
         op: Operator | None = None
         failed = 0
@@ -274,16 +241,14 @@ class Derivatives(Scene):
         if possible:
             try:
                 with mem:
-                    op = self._build(method, pts, possible, case, re, dx, cache)
+                    op = self._build(method, pts, possible, case, dx, cache)
                 timings.update(op.timings)
             except FitError:
                 failed = 1
         t0 = time.perf_counter()
         results = {}
         if op is not None:
-            moments = field.moments(pts, op.n_moments) if op.n_moments <= 1 + dim else None
-            if method == "ido" and dim == 2:
-                moments = np.concatenate([field.moments(pts, 3), [field.derivative(pts, (1, 1))]])
+            moments = np.array([field.target(pts, m) for m in method.moments(dim)])
             for t in possible:
                 results[t] = op.apply(t, moments)
         t_apply = time.perf_counter() - t0
@@ -296,9 +261,12 @@ class Derivatives(Scene):
                 got = results[t]
                 data[f"err_{t}"] = rel_l2(got, exact)
                 data[f"err_{t}_interior"] = rel_l2(got[interior], exact[interior]) if interior.any() else np.nan
+                A = op.matrices.get(t)
+                data[f"round_{t}"] = rounding_floor(A, moments, exact) if A is not None else np.nan
             else:
                 data[f"err_{t}"] = np.nan
                 data[f"err_{t}_interior"] = np.nan
+                data[f"round_{t}"] = np.nan
         d = op.diagnostics if op is not None else None
         data.update({
             "n_particles": len(pts),
@@ -319,49 +287,27 @@ class Derivatives(Scene):
         ds = xr.Dataset({k: ((), v) for k, v in data.items()})
         ds.attrs["time_compile"] = float(t_compile)
         for t in targets:
-            why = unavailable(method, t, dim, case["order"])
-            if why:
-                ds[f"err_{t}"].attrs["comment"] = f"NaN: {why}"
-                ds[f"err_{t}_interior"].attrs["comment"] = f"NaN: {why}"
+            if why_not[t]:
+                ds[f"err_{t}"].attrs["comment"] = f"NaN: {why_not[t]}"
+                ds[f"err_{t}_interior"].attrs["comment"] = f"NaN: {why_not[t]}"
         return ds
 
-    def _build(self, method, pts, targets, case, re, dx, cache) -> Operator:
-        dim, n = case["dim"], case["n"]
-        if method in ("lsq", "mado", "pycompadre"):
-            # lsq and mado on the same cloud and radius (or k) share one neighbour search
-            k = case["k"]
-            nb_key = ("nb", re) if k == 0 else ("nb_k", k)
-            t_nb = 0.0
-            if nb_key not in cache:
-                t0 = time.perf_counter()
-                nb = find_neighbors(pts, radius=re) if k == 0 else find_neighbors(pts, k=k)
-                t_nb = time.perf_counter() - t0
-                cache[nb_key] = nb
-                cache[("nb_seconds",) + nb_key] = t_nb
-            search = cache[("nb_seconds",) + nb_key]  # what the search cost whoever paid it
-            if method == "pycompadre":
-                # the peer on the same points, order, weight and neighbour lists as lsq
-                op = peers.gmls_operator(pts, targets, case["order"], cache[nb_key].radius, cache[nb_key])
-                op.timings["neighbors"] += t_nb
-                op.timings["search"] = search
-                return op
-            op = fit(pts, targets, case["order"], "value" if method == "lsq" else "value+gradient",
-                     weight=case["weight"], fallback=case["fallback"], solver=case["solver"],
-                     neighborhood=cache[nb_key], method=method)
-            op.timings["search"] = search + op.timings["neighbors"]  # own re-queries included
-            op.timings["neighbors"] += t_nb  # plus any re-queries of enlarged points inside fit
-            return op
-        if method == "sph":
-            return sph_operators(pts, targets, h=case["h"] * dx, kernel=case["kernel"])
-        t0 = time.perf_counter()
-        if method == "fd":
-            ops = fd_operators(n, dim, targets, order=4 if case["order"] >= 4 else 2, closure="one-sided")
-            n_mom = 1
-        else:
-            ops = ido_operators(n, dim, targets, closure="one-sided")
-            n_mom = 2 if dim == 1 else 4
-        return Operator(method=method, dim=dim, n_moments=n_mom,
-                        matrices={t: A for t, (A, c) in ops.items()},
-                        offsets={t: c for t, (A, c) in ops.items()},
-                        timings={"neighbors": 0.0, "weights": time.perf_counter() - t0})
-
+    def _build(self, method, pts, targets, case, dx, cache) -> Operator:
+        s = settings(case, dx)
+        if not method.uses_neighbors:
+            return method.build(pts, targets, s)
+        # methods that fit on neighbour lists share one search per cloud and radius (or k)
+        k = case["k"]
+        nb_key = ("nb", s.radius) if k == 0 else ("nb_k", k)
+        t_nb = 0.0
+        if nb_key not in cache:
+            t0 = time.perf_counter()
+            nb = find_neighbors(pts, radius=s.radius) if k == 0 else find_neighbors(pts, k=k)
+            t_nb = time.perf_counter() - t0
+            cache[nb_key] = nb
+            cache[("nb_seconds",) + nb_key] = t_nb
+        search = cache[("nb_seconds",) + nb_key]  # what the search cost whoever paid it
+        op = method.build(pts, targets, s.with_(neighborhood=cache[nb_key]))
+        op.timings["search"] = search + op.timings["neighbors"]  # own re-queries included
+        op.timings["neighbors"] += t_nb  # plus any re-queries of enlarged points inside the fit
+        return op

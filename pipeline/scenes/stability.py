@@ -46,20 +46,20 @@ import time
 
 import numpy as np
 import scipy.linalg as sla
-import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 import xarray as xr
 
-from mmsph_core import FitError, fit
 from mmsph_core.diagnostics import rel_l2
-from mmsph_core.lsq import compile_kernels
-from mmsph_core.neighbors import Box, Parity
+from mmsph_core.methods import METHODS, BuildSettings, get_method
+from mmsph_core.operator import FitError
 from mmsph_core.points import POINT_SETS, point_set
-from mmsph_core.sph import sph_operators
+from mmsph_core.walls import Box, Mirror, Parity
 from mmsph_core.weights import KERNELS, WEIGHTS
 from pipeline.scene import Param, Scene, at_least, between, greater_than, param_table, register_scene
 from pipeline.variables import VarMeta
 
+#: the methods that run on scattered points with mirror walls
+STRESS_METHODS = tuple(name for name, m in METHODS.items() if not m.lattice and m.walls and 2 in m.dims)
 BOX = Box.unit(2)
 PARITY = Parity({"x-": "even", "x+": "even", "y-": ("odd", 1.0), "y+": ("odd", 0.0)})
 HOMOGENEOUS = Parity({"x-": "even", "x+": "even", "y-": ("odd", 0.0), "y+": ("odd", 0.0)})
@@ -127,7 +127,7 @@ class Stability(Scene):
     name = "stability"
     version = "1"
     params = param_table(
-        Param("method", str, default="lsq", choices=("lsq", "mado", "sph"), doc="operator"),
+        Param("method", str, default="lsq", choices=STRESS_METHODS, doc="operator"),
         Param("points", str, default="jitter", choices=POINT_SETS, doc="stress point set"),
         Param("n", int, default=20, check=at_least(3), doc="points per side", units="1"),
         Param("h", float, default=1.3, check=greater_than(0), doc="smoothing length in spacings", units="1"),
@@ -168,38 +168,35 @@ class Stability(Scene):
 
     def warnings(self, spec):
         out = []
-        for m in spec.values("method"):
-            if m == "sph":
-                continue
-            low = [o for o in spec.values("order") if o < (3 if m == "mado" else 2)]
+        for name in spec.values("method"):
+            m = get_method(name)
+            why = {o: next((w for t in m.diffusion_targets(2) if (w := m.why_not(t, 2, o))), None)
+                   for o in spec.values("order")}
+            low = [o for o, w in why.items() if w]
             if low:
-                need = ("order >= 3 (its block operator needs the third derivatives of lap_x, lap_y)"
-                        if m == "mado" else "order >= 2")
-                out.append(f"{m} needs {need}: order {', '.join(map(str, low))} will record fit_failed = 1 "
-                           "and NaN measures, with the fit's error text")
+                out.append(f"{name} cannot build its diffusion operator at order {', '.join(map(str, low))} "
+                           f"({why[low[-1]]}): those cases record fit_failed = 1 and NaN measures, with the "
+                           "fit's error text")
         return out
 
     def _build(self, case, pts, parity):
+        """The method's diffusion operator with the mirror walls ``parity``: ``(op, M, c)``
+        with ``d(moments)/dt = M moments + c`` (for mado the block of ``(∇²T, ∂_x∇²T, ∂_y∇²T)``
+        on ``(T, T_x, T_y)``)."""
+        method = get_method(case["method"])
         dx = 1.0 / case["n"]
-        if case["method"] == "sph":
-            op = sph_operators(pts, ["lap"], h=case["h"] * dx, kernel=case["kernel"], box=BOX, parity=parity)
-            return op, op.matrices["lap"], op.offsets["lap"]
-        multi = case["method"] == "mado"
-        targets = ["lap", "lap_x", "lap_y"] if multi else ["lap"]
-        op = fit(pts, targets, case["order"], "value+gradient" if multi else "value",
-                 radius=case["support"] * case["h"] * dx, weight=case["weight"], box=BOX, parity=parity,
-                 fallback=case["fallback"], cond_max=case["cond_max"], method=case["method"])
-        if multi:
-            M = sp.vstack([op.matrices[t] for t in targets]).tocsr()
-            c = np.concatenate([op.offsets[t] for t in targets])
-        else:
-            M, c = op.matrices["lap"], op.offsets["lap"]
-        return op, M, c
+        settings = BuildSettings(order=case["order"], radius=case["support"] * case["h"] * dx, weight=case["weight"],
+                                 fallback=case["fallback"], cond_max=case["cond_max"], h=case["h"] * dx,
+                                 kernel=case["kernel"], boundary=Mirror(BOX, parity))
+        targets = method.diffusion_targets(2)
+        op = method.build(pts, targets, settings)
+        block = op.block(targets)
+        return op, block.A, block.c
 
     def run(self, case, cache):
         # compiling or loading the least-squares kernels is a one-off cost of the process:
         # before the timer, recorded apart (attribute time_compile)
-        t_compile = compile_kernels() if case["method"] in ("lsq", "mado") else 0.0
+        t_compile = get_method(case["method"]).warm_up(2, case["order"])
         t0 = time.perf_counter()
         rng = np.random.default_rng(case["seed"])
         pts = point_set(case["points"], case["n"], case["noise"], rng)
