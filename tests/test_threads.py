@@ -214,16 +214,18 @@ def _timer_log(monkeypatch, module, log):
 
 @pytest.mark.parametrize("method", ["lsq", "mado", "fd"])
 def test_derivatives_scene_warms_up_before_its_first_timer(monkeypatch, method):
+    from mmsph_core.methods import get_method
     from pipeline.scenes import derivatives
     log = []
-    real = derivatives._warm_up
+    cls = type(get_method(method))
+    real = cls.warm_up
 
-    def warm(*args):
+    def warm(self, *args):
         log.append("warm")
-        real(*args)
+        real(self, *args)
         return 0.25
 
-    monkeypatch.setattr(derivatives, "_warm_up", warm)
+    monkeypatch.setattr(cls, "warm_up", warm)
     _timer_log(monkeypatch, derivatives, log)
     ds = run_case("derivatives", {**defaults("derivatives"), "method": method, "n": 10, "order": 4})
     assert log[0] == "warm" and log.count("warm") == 1 and "timer" in log[1:]
@@ -240,8 +242,8 @@ def test_derivatives_case_records_time_compile():
 
 @pytest.mark.skipif(not HAVE_NUMBA, reason="numba is not installed")
 def test_derivatives_warm_up_leaves_every_kernel_compiled():
-    from pipeline.scenes import derivatives
-    derivatives._warm_up("lsq", 3, 5)
+    from mmsph_core.methods import get_method
+    get_method("lsq").warm_up(3, 5)
     K = lsq._kernels()
     assert all(len(getattr(K, name).signatures) >= 1 for name in ("design", "post_qr", "lanes"))
 
@@ -252,15 +254,18 @@ def test_derivatives_warm_up_leaves_every_kernel_compiled():
 ])
 def test_other_scenes_compile_before_their_first_timer(monkeypatch, scene, params):
     import importlib
+    from mmsph_core.methods import LeastSquares
     mod = importlib.import_module(f"pipeline.scenes.{scene}")
     log = []
 
-    def warm():
+    def warm(*args):
         log.append("warm")
         lsq.compile_kernels()
         return 0.5
 
-    monkeypatch.setattr(mod, "compile_kernels", warm)
+    if hasattr(mod, "compile_kernels"):
+        monkeypatch.setattr(mod, "compile_kernels", warm)
+    monkeypatch.setattr(LeastSquares, "warm_up", warm)
     _timer_log(monkeypatch, mod, log)
     ds = run_case(scene, {**defaults(scene), **params})
     assert log[0] == "warm" and "timer" in log[1:]
