@@ -19,9 +19,12 @@ Why these values:
 * ``stability``, rtol 1e-5: the largest real eigenvalue comes from ARPACK (``eigs``,
   ``tol=1e-8``, a random start vector) and the step limits from a bisection on 400
   explicit steps: iterative results, reproducible to well below 1e-5 but not to 1e-13.
-* ``atol`` 0 everywhere: a value's own size sets its tolerance (the stored values range
+* ``atol`` 0 as the scene default: a value's own size sets its tolerance (the stored values range
   from 1e-13, errors, to 1e10, condition numbers; a fixed atol would switch the check
-  off for the small ones).
+  off for the small ones). Two per-value exceptions, each derived from what the row
+  records: a derivative error within its rounding floor ``round_<t>``
+  (``Derivatives.tolerance``, tests/test_check.py), and a largest eigenvalue that is zero
+  in exact arithmetic within ``1e-9·|λ|max`` (``Stability.tolerance``, below).
 """
 from __future__ import annotations
 
@@ -78,3 +81,24 @@ def test_compare_special_values():
     assert _compare("3", 3, 1e-6, 0.0) is None  # integers exactly
     assert _compare("3", 4, 0.5, 0.0) is not None  # whatever the tolerance
     assert _compare("true", True, 1e-6, 0.0) is None
+
+
+def test_stability_compares_a_zero_eigenvalue_within_the_spectrum_size():
+    """``max_real_eig`` of a spectrum whose top eigenvalue is 0 in exact arithmetic (SPH's
+    constant mode) is rounding, ±1e-13·|λ|max; it is compared within 1e-9·|λ|max, the
+    threshold below which :func:`predicted_dt` calls a real part zero. Elsewhere, and
+    where the row recorded an unstable spectrum (dt_pred 0), the check stays relative."""
+    from pipeline.scenes.stability import predicted_dt
+    import numpy as np
+
+    scene = SCENES["stability"]
+    assert scene.EIG_ZERO == 1e-9
+    row = {"max_real_eig": "1.6107073784257128e-13", "dt_pred": "0.0007420821143498801"}
+    rtol, atol = scene.tolerance(row, "max_real_eig")
+    assert rtol == scene.rtol and atol == pytest.approx(1e-9 * 2 / 7.420821143498801e-4)
+    assert _compare(row["max_real_eig"], 2.659789095722865e-13, rtol, atol) is None  # measured rerun
+    assert _compare(row["max_real_eig"], 1e-3, rtol, atol) is not None  # a real positive eigenvalue
+    assert scene.tolerance({"max_real_eig": "5.0", "dt_pred": "0.0"}, "max_real_eig") == (scene.rtol, scene.atol)
+    assert scene.tolerance(row, "err_lap") == (scene.rtol, scene.atol)
+    # the same threshold as predicted_dt: a spectrum {-2700, +2e-7} is stable there, {-2700, +3e-6} not
+    assert predicted_dt(np.array([-2700.0, 2e-7])) > 0 and predicted_dt(np.array([-2700.0, 3e-6])) == 0

@@ -39,6 +39,8 @@ def test_why_not_agrees_with_build(name, dim, order):
     into finite operators of the declared shape; each one it refuses is refused by build
     with the same reason."""
     method = METHODS[name]
+    if method.unavailable():
+        pytest.skip(method.unavailable())
     if dim not in method.dims:
         assert all(method.why_not(t, dim, order) for t in TARGETS)
         return
@@ -66,6 +68,8 @@ def test_moments_are_exact_and_quadratics_are_reproduced_where_the_method_is_con
     consistent methods (all but classic SPH) give exact second derivatives (at the interior
     points: the pycompadre peer has no boundary fallback and loses digits at the walls)."""
     method = METHODS[name]
+    if method.unavailable():
+        pytest.skip(method.unavailable())
     pts, n = _points(method, 2)
     field = Polynomial(2, 2, np.random.default_rng(3))
     data = np.array([field.target(pts, m) for m in method.moments(2)])

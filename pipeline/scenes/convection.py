@@ -49,13 +49,14 @@ import xarray as xr
 from mmsph_core.diagnostics import roughness
 from mmsph_core.integrators import INTEGRATORS, integrator
 from mmsph_core.lsq import compile_kernels
-from mmsph_core.scenes.convection import GridModel, ParticleModel, SimulationError, initial_points, simulate
+from mmsph_core.methods import get_method
+from mmsph_core.scenes.convection import MODELS, GridModel, ParticleModel, SimulationError, initial_points, simulate
 from mmsph_core.scenes.reference import ConvectionReference
 from mmsph_core.weights import KERNELS, WEIGHTS
 from pipeline.scene import Param, Scene, at_least, between, greater_than, param_table, register_scene
 from pipeline.variables import VarMeta
 
-METHODS = ("fd", "ido", "lsq", "mado", "sph")
+METHODS = MODELS  # the methods the core's convection models implement (all registered methods)
 
 
 def _check_times(v):
@@ -158,8 +159,9 @@ class Convection(Scene):
     }
 
     def check_case(self, case):
-        if case["method"] == "mado" and case["order"] < 3:
-            return ("method 'mado' (IDO-SPH) evolves T_x and T_z with the gradient of the Laplacian, a third "
+        m = get_method(case["method"])
+        if not m.lattice and m.n_moments(2) > 1 and case["order"] < 3:
+            return (f"method {m.name!r} evolves the gradient moments with the gradient of the Laplacian, a third "
                     "derivative: it needs order >= 3")
         return None
 
@@ -167,12 +169,12 @@ class Convection(Scene):
         out = []
         for case in spec.cases():
             p = case.params if hasattr(case, "params") else case
-            if p["method"] in ("fd", "ido") and p["noise"] > 0:
+            if get_method(p["method"]).lattice and p["noise"] > 0:
                 out.append("fd and ido run on the regular lattice: noise is ignored for them")
                 break
         for case in spec.cases():
             p = case.params if hasattr(case, "params") else case
-            if p["moving"] and p["remesh"] == 0 and p["method"] in ("lsq", "mado", "sph") and p["peclet"] > 0:
+            if p["moving"] and p["remesh"] == 0 and not get_method(p["method"]).lattice and p["peclet"] > 0:
                 out.append("moving particles without remeshing: the stencils degrade as the flow strains the cloud;"
                            " expect a blow-up after a few strain times")
                 break
@@ -205,7 +207,7 @@ class Convection(Scene):
         # done before the timers and recorded apart (attribute time_compile)
         t_compile = compile_kernels()
         t_start = time.perf_counter()  # the reference is not part of a method's cost
-        grid = method in ("fd", "ido")
+        grid = get_method(method).lattice
         if grid:
             model = GridModel(method, n, U, radius=re, order=case["order"], fd_order=case["fd_order"])
             moving = False

@@ -190,7 +190,7 @@ class Derivatives(Scene):
         sizes and CPUs. The floor is a bound, and measured as one: across those code paths
         (compiled lanes, LAPACK, numpy, one thread, small chunks) the spread of every err_*
         of fig1a, fig1b and methods used at most 8.5 % of ``1e-6 |err| + round_<t>``, so the
-        factor is 1 (results/README.md, "Stored tables and their tolerances")."""
+        factor is 1 (README.md, "How the stored tables are checked")."""
         rtol, atol = self.rtol, self.atol
         if column.startswith("err_"):
             target = column[4:].removesuffix("_interior")

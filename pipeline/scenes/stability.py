@@ -147,6 +147,27 @@ class Stability(Scene):
     )
     share_keys = ("points", "n", "noise", "seed")
     rtol = 1e-5
+    #: ``max_real_eig`` is compared within this fraction of the spectrum's size (see :meth:`tolerance`)
+    EIG_ZERO = 1e-9
+
+    def tolerance(self, row, column):
+        """``(rtol, atol)`` for one stored value: the scene's rtol (1e-5), and for
+        ``max_real_eig`` an absolute tolerance of ``EIG_ZERO · |λ|_max``. An eigenvalue that
+        is zero in exact arithmetic (the constant mode of SPH's Laplacian) comes out of
+        LAPACK as ±1e-13·|λ|_max, different between runs; :func:`predicted_dt` already
+        treats real parts below ``1e-9 |λ|_max`` as zero. ``|λ|_max`` is taken from the
+        row's ``dt_pred`` (Heun's real-axis limit ``2 / |λ|_max``); where that is 0 (an
+        unstable spectrum) or missing, the comparison stays relative."""
+        rtol, atol = self.rtol, self.atol
+        if column == "max_real_eig":
+            try:
+                dt_pred = float(row.get("dt_pred", "nan"))
+            except ValueError:
+                dt_pred = float("nan")
+            if np.isfinite(dt_pred) and dt_pred > 0:
+                atol = max(atol, self.EIG_ZERO * 2.0 / dt_pred)
+        return rtol, atol
+
     conventions = __doc__.split("then measure")[0].strip()
     variables = {
         "err_lap": VarMeta("1", "relative L2 error of the Laplacian over all points"),
