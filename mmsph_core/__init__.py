@@ -5,15 +5,17 @@ MMX_NUMBA=0 to use the numpy path); no I/O. See the paper restatement (PAPER.md)
 quoted in the docstrings.
 """
 from .basis import multi_indices, parse_target, target_names
-from .lsq import FitDiagnostics, FitError, Operator, fit
-from .neighbors import Box, Neighborhood, Parity, find_neighbors
+from .lsq import Fallback, FitOptions, Nearest, Radius, fit
+from .neighbors import Neighborhood, find_neighbors
+from .operator import FitDiagnostics, FitError, Operator
+from .walls import Box, Mirror, Parity
 from .points import jitter, lattice, spacing
 from .weights import KERNELS, WEIGHTS, kernel, weight
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "Box", "FitDiagnostics", "FitError", "KERNELS", "Neighborhood", "Operator", "Parity", "WEIGHTS",
-    "find_neighbors", "fit", "jitter", "kernel", "lattice", "multi_indices", "parse_target", "spacing",
+    "Box", "Fallback", "FitDiagnostics", "FitError", "FitOptions", "KERNELS", "Mirror", "Nearest", "Neighborhood",
+    "Operator", "Parity", "Radius", "WEIGHTS", "find_neighbors", "fit", "jitter", "kernel", "lattice", "multi_indices", "parse_target", "spacing",
     "target_names", "weight",
 ]

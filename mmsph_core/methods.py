@@ -258,21 +258,19 @@ class LeastSquares(Method):
         return compile_kernels()
 
     def _build(self, points, targets, s):
-        from .lsq import fit
+        from .lsq import Fallback, FitOptions, Nearest, Radius, fit
 
-        box, parity = (s.boundary.box, s.boundary.parity) if s.boundary is not None else (None, None)
-        kw: dict[str, Any] = {}
         if s.neighborhood is not None:
-            kw["neighborhood"] = s.neighborhood
+            neighbors = s.neighborhood
         elif s.k:
-            kw["k"] = s.k
+            neighbors = Nearest(s.k)
         else:
             if s.radius is None:
                 raise ValueError(f"{self.name} needs a support radius or k")
-            kw["radius"] = s.radius
-        return fit(points, targets, s.order, self.sampling, weight=s.weight, box=box, parity=parity,
-                   fallback=s.fallback, solver=s.solver, cond_max=s.cond_max, exact_cond=s.exact_cond,
-                   method=self.name, **kw)
+            neighbors = Radius(s.radius)
+        return fit(points, targets, s.order, self.sampling, neighbors=neighbors, weight=s.weight,
+                   boundary=s.boundary, fallback=Fallback(s.fallback, cond_max=s.cond_max),
+                   options=FitOptions(solver=s.solver, exact_cond=s.exact_cond), method=self.name)
 
 
 # ----------------------------------------------------------------------------- classic SPH

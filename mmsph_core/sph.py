@@ -23,7 +23,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .basis import parse_target
-from .lsq import FitDiagnostics, FitError, Operator
+from .operator import FitDiagnostics, FitError, Operator
 from .neighbors import Box, Parity, check_points, find_neighbors
 from .weights import kernel as get_kernel
 

@@ -16,7 +16,7 @@ The rules, in one place:
   ``cpu.cfs_period_us``; a quota of 1.5 CPUs counts as 2), never ``os.cpu_count()``
   (the whole machine).
 * **How many threads mmx uses** (:func:`workers`), first that applies: an explicit
-  setting (``mmsph_core.lsq.WORKERS``, kept for now), the environment variable
+  setting (``override``: a fit's ``FitOptions(workers=...)``), the environment variable
   ``MMX_WORKERS``, 1 inside a Dask worker (Dask's worker threads already are the pool:
   one task per thread), else :func:`available_cores`.
 * **BLAS threads** (:func:`single_blas`): while mmx's pool runs (every ``fit``, also with
@@ -149,11 +149,8 @@ def _env_workers() -> int | None:
 
 
 def workers(override: int | None = None) -> int:
-    """Threads of mmx's pool: ``override``, else the module global ``mmsph_core.lsq.WORKERS``
-    (kept for now), else ``MMX_WORKERS``, else 1 in a Dask worker, else :func:`available_cores`."""
-    if override is None:
-        from . import lsq  # at call time: lsq imports this module
-        override = lsq.WORKERS
+    """Threads of mmx's pool: ``override`` (a fit's ``FitOptions.workers``), else ``MMX_WORKERS``,
+    else 1 in a Dask worker, else :func:`available_cores`."""
     if override is not None:
         return max(1, int(override))
     env = _env_workers()

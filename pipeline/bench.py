@@ -92,45 +92,43 @@ def _load() -> list[float]:
 
 
 def _mmx(spec):
-    from mmsph_core import fit, find_neighbors
+    from mmsph_core import Nearest, fit, find_neighbors
     from mmsph_core import lsq, threads
-    if spec.get("workers"):
-        lsq.WORKERS = int(spec["workers"])
-    if "numba" in spec:
-        lsq.ACCEL = bool(spec["numba"])
+    options = lsq.FitOptions(solver=spec.get("solver", "qr"),
+                             workers=int(spec["workers"]) if spec.get("workers") else None,
+                             compiled=bool(spec["numba"]) if "numba" in spec else None,
+                             chunk=int(spec["chunk"]) if spec.get("chunk") else None)
     n, dim = spec["n"], spec.get("dim", 2)
     load0 = _load()
     pts = points(n, spec.get("noise", NOISE), dim=dim)
     re = spec.get("support", SUPPORT) / n
     inner_re = spec.get("interior", SUPPORT) / n  # the _interior errors: farther than this from every wall
-    sampling = "value" if spec["method"] == "lsq" else "value+gradient"
+    sampling = spec["method"]  # "lsq" or "mado", the aliases of the samplings
     targets = spec.get("targets", ["fxx", "lap"])
     order = spec.get("order", ORDER)
     t0 = time.perf_counter()
-    t_compile = lsq.compile_kernels()  # numba: compile or load from the cache, before any timer
+    t_compile = lsq.compile_kernels(options)  # numba: compile or load from the cache, before any timer
     if dim == 2:
-        fit(points(12), targets, order, sampling, radius=spec.get("support", SUPPORT) / 12,
-            solver=spec.get("solver", "qr"))
+        fit(points(12), targets, order, sampling, neighbors=spec.get("support", SUPPORT) / 12,
+            options=lsq.FitOptions(solver=options.solver, workers=options.workers, compiled=options.compiled))
     warm = time.perf_counter() - t0
     from pipeline.memory import resident_mb  # here, not at the top: `profile` runs on older checkouts
     base = resident_mb()
-    extra = {"chunk": spec["chunk"]} if spec.get("chunk") else {}
     t0 = time.perf_counter()
     if spec.get("k") and not spec.get("prebuilt"):
-        # k nearest: fit searches chunk by chunk on its threads (the default of fit(k=...))
+        # k nearest: fit searches chunk by chunk on its threads (the default of fit(neighbors=Nearest(k)))
         t1 = t0
-        op = fit(pts, targets, order, sampling, k=spec["k"], solver=spec.get("solver", "qr"), **extra)
+        op = fit(pts, targets, order, sampling, neighbors=Nearest(spec["k"]), options=options)
     else:
         nb = find_neighbors(pts, k=spec["k"]) if spec.get("k") else find_neighbors(pts, radius=re)
         t1 = time.perf_counter()
-        op = fit(pts, targets, order, sampling, radius=nb.radius, neighborhood=nb, solver=spec.get("solver", "qr"),
-                 **extra)
+        op = fit(pts, targets, order, sampling, neighbors=nb, options=options)
     t2 = time.perf_counter()
     out = {"time": t2 - t0, "time_neighbors": (t1 - t0) + op.timings["neighbors"], "time_weights": op.timings["weights"],
            "time_warmup": warm, "time_compile": t_compile, "rss_base_mb": base, "peak_rss_mb": _peak_mb(),
            "n_points": len(pts), "radius": float(np.median(op.diagnostics.radius)), "mean_neighbors": float(op.diagnostics.n_neighbors.mean()),
            "max_cond": op.diagnostics.max_cond, "n_fallback": op.diagnostics.n_fallback,
-           "workers": lsq._workers(), "numba": bool(lsq._accel()), "blas_threads_outside": threads.blas_threads(),
+           "workers": threads.workers(options.workers), "numba": lsq.use_compiled(options), "blas_threads_outside": threads.blas_threads(),
            "loadavg_start": load0, "loadavg_end": _load()}
     if "fxx" in op.matrices and "lap" in op.matrices:
         mom, _, _ = sinsin(pts)
@@ -538,7 +536,7 @@ def cmd_warm(args):
 
 def _qr_vs_cholesky(repeats):
     """Order 6 on a tight stencil (κ₂ ~ 1e6-1e8): fxx of a degree-6 random polynomial."""
-    from mmsph_core import fit, jitter, lattice
+    from mmsph_core import Fallback, FitOptions, fit, jitter, lattice
     from mmsph_core.fields import Polynomial
     n = 20
     pts = jitter(lattice(n, 2), 0.3, 1.0 / n, np.random.default_rng(0))
@@ -549,7 +547,8 @@ def _qr_vs_cholesky(repeats):
         times, op = [], None
         for _ in range(repeats):
             t0 = time.perf_counter()
-            op = fit(pts, ["fxx"], 6, radius=5.0 / n, solver=solver, cond_max=1e12)
+            op = fit(pts, ["fxx"], 6, neighbors=5.0 / n, fallback=Fallback(cond_max=1e12),
+                     options=FitOptions(solver=solver))
             times.append(time.perf_counter() - t0)
         err = float(np.max(np.abs(op.apply("fxx", P(pts)) - ref)) / np.abs(ref).max())
         rows.append({"what": f"solver_{solver}", "n_points": len(pts), "order": 6, "radius_spacings": 5.0,
@@ -563,10 +562,11 @@ def _qr_vs_cholesky(repeats):
 def cmd_core(args):
     rows = []
     # first call in a fresh process: numba compile (no cache) / cache load
-    from mmsph_core import lsq
-    if lsq._kernels() is not None:
-        cache_dir = Path(lsq.__file__).parent / "__pycache__"
-        stale = list(cache_dir.glob("lsq._kernels*")) if cache_dir.exists() else []
+    from mmsph_core.lsq import compiled
+    have_numba = compiled.kernels() is not None
+    if have_numba:
+        cache_dir = Path(compiled.__file__).parent / "__pycache__"  # numba's cache of mmsph_core/lsq/kernels.py
+        stale = list(cache_dir.glob("kernels.*.nb*")) if cache_dir.exists() else []
         for f in stale if args.recompile else []:
             f.unlink()
         rec = measure({"method": "lsq", "n": 12})
@@ -574,7 +574,7 @@ def cmd_core(args):
                      "time_median": rec["time_warmup"]})
         print(f"numba first call ({'compile' if args.recompile else 'from cache'}): {rec['time_warmup']:.2f} s")
     for method in ("lsq", "mado"):
-        for numba_ in ([True, False] if lsq._kernels() is not None else [False]):
+        for numba_ in ([True, False] if have_numba else [False]):
             recs = [measure({"method": method, "n": args.n, "numba": numba_}) for _ in range(args.repeats)]
             row = {"what": f"build_{method}" + ("" if numba_ else "_numpy"), "n_points": recs[0]["n_points"],
                    "time_median": _median(recs, "time"), "time_neighbors_median": _median(recs, "time_neighbors"),
@@ -622,14 +622,13 @@ def cmd_reach(args):
     ``fallback="enlarge"``), the fastest that reaches the target. The winners are then re-timed
     alternately in fresh subprocesses (``--repeats``; total = neighbours + weights).
     """
-    from mmsph_core import FitError, fit
+    from mmsph_core import Fallback, FitError, fit
     from mmsph_core.diagnostics import rel_l2
     rows, first = [], {}
     ns = [int(v) for v in args.ns.split(",")]
     sup_of = {"mado": [float(v) for v in args.mado_supports.split(",")],
               "lsq": [float(v) for v in args.lsq_supports.split(",")]}
     for method in ("mado", "lsq"):
-        sampling = "value" if method == "lsq" else "value+gradient"
         for n in ns:
             pts = points(n)
             mom, fxx_ex, _ = sinsin(pts)
@@ -637,8 +636,8 @@ def cmd_reach(args):
             for sup in sup_of[method]:
                 t0 = time.perf_counter()
                 try:
-                    op = fit(pts, ["fxx"], ORDER, sampling, radius=sup / n,
-                             fallback="error" if method == "mado" else "enlarge")
+                    op = fit(pts, ["fxx"], ORDER, method, neighbors=sup / n,
+                             fallback=Fallback("error" if method == "mado" else "enlarge"))
                 except FitError:
                     rows.append({"method": method, "n": n, "support": sup, "well_conditioned": False})
                     continue
@@ -686,10 +685,10 @@ PROFILE_CASES = {
 # (file suffix, function name) of the functions whose inclusive time makes each category
 _CATEGORIES = {
     "neighbours": [("neighbors.py", "find_neighbors")],
-    "stencils": [("lsq.py", "fit"), ("sph.py", "sph_operators"), ("grid.py", "fd_operators"), ("grid.py", "ido_operators")],
+    "stencils": [("lsq.py", "fit"), ("lsq/driver.py", "fit"), ("sph.py", "sph_operators"), ("grid.py", "fd_operators"), ("grid.py", "ido_operators")],
     "assembly": [("convection.py", "_assemble")],
     "solve": [("integrators.py", "solve")],
-    "apply": [("lsq.py", "apply")],
+    "apply": [("lsq.py", "apply"), ("operator.py", "apply")],
     "advect": [("convection.py", "advect")],
     "io": [("store.py", "write_atomic")],
 }

@@ -118,7 +118,7 @@ def test_derivatives_scene_on_the_k_nearest():
         ds = run_case("derivatives", {**case, "method": method})
         assert float(ds.mean_neighbors) == pytest.approx(20, abs=0.5)
         pts = jitter(lattice(20, 2), 0.2, 1 / 20, np.random.default_rng(0))
-        op = fit(pts, ["fxx"], 4, sampling, neighborhood=find_neighbors(pts, k=20))
+        op = fit(pts, ["fxx"], 4, sampling, neighbors=find_neighbors(pts, k=20))
         assert float(ds.max_cond) == pytest.approx(op.diagnostics.max_cond, rel=1e-9)
         poly = run_case("derivatives", {**case, "method": method, "function": "poly:4"})
         assert float(poly.err_fxx) < 1e-9 and float(poly.err_lap) < 1e-9

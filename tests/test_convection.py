@@ -201,16 +201,16 @@ def test_remesh_interpolation_does_not_amplify():
     # value-sampled order-5 interpolation from a cloud strained for two steps at U = 400 back to
     # the lattice: with the operators' cond limit (1e6) its spectral radius is 2.5 (SPH blew up
     # at t = 0.006); the remeshing's own limit (1e5) enlarges the bad targets
-    from mmsph_core import fit
-    from mmsph_core.scenes.convection import BOX, PARITY_T
+    from mmsph_core import Fallback, fit
+    from mmsph_core.scenes.convection import MIRROR_T
     n = 16
     x0 = initial_points(n, 0.0, 0)
     x1, _ = advect(x0, 0.0, 5e-4, 400.0)
     m = ParticleModel("sph", x0, 400.0, radius=3.9 / n, h=1.3 / n, order=5)
     rho = {}
     for limit in (1e6, m.remesh_cond_max):
-        R = fit(x1, ["f"], 5, "value", radius=3.9 / n, target_points=x0, box=BOX, parity=PARITY_T,
-                cond_max=limit).matrices["f"].toarray()
+        R = fit(x1, ["f"], 5, "value", neighbors=3.9 / n, boundary=MIRROR_T,
+                fallback=Fallback(cond_max=limit), target_points=x0).matrices["f"].toarray()
         rho[limit] = np.abs(np.linalg.eigvals(R)).max()
     assert rho[1e6] > 2
     assert rho[m.remesh_cond_max] < 1 + 1e-6, rho

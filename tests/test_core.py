@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 from scipy import integrate
 
-from mmsph_core import Box, FitError, Parity, fit, find_neighbors, jitter, lattice, multi_indices
+from mmsph_core import (Box, Fallback, FitError, FitOptions, Mirror, Parity, find_neighbors, fit, jitter, lattice,
+                        multi_indices)
 from mmsph_core.basis import gradient_rows, n_monomials, parse_target, target_names, value_rows
 from mmsph_core.grid import fd_operators
 from mmsph_core.sph import NotAvailable, sph_operators
@@ -13,7 +14,6 @@ from mmsph_core.weights import KERNELS, WEIGHTS
 
 from polys import RandomPolynomial, rel_l2
 
-SAMPLINGS = {"lsq": "value", "mado": "value+gradient"}
 PI = np.pi
 
 
@@ -67,7 +67,7 @@ def test_exact_on_polynomials_up_to_order(method, dim, n, support, order):
     targets = target_names(dim, order) + ["lap"]
     if order >= 3:
         targets.append("lap_x")
-    op = fit(pts, targets, order, SAMPLINGS[method], radius=(support + 0.45 * order) * dx)
+    op = fit(pts, targets, order, method, neighbors=(support + 0.45 * order) * dx)
     rng = np.random.default_rng(10 + order)
     exact = RandomPolynomial(dim, order, rng)
     beyond = RandomPolynomial(dim, order + 1, rng)
@@ -83,18 +83,16 @@ def test_exact_on_polynomials_up_to_order(method, dim, n, support, order):
 
 
 @pytest.mark.parametrize("method", ["lsq", "mado"])
-def test_exact_in_3d_at_order_5_on_one_and_two_threads(monkeypatch, method):
+def test_exact_in_3d_at_order_5_on_one_and_two_threads(method):
     """3-D, p = 5 (55 lsq / 52 mado unknowns) on 343 jittered points: every derivative of
     order <= 5, the Laplacian and its gradient are exact on a random quintic and not on a
     sextic; one thread and two give the same operators, bit for bit."""
-    import mmsph_core.lsq as lsq
     n = 7
     pts, dx = cloud(n, 3, noise=0.3, seed=5)
     targets = target_names(3, 5) + ["lap", "lap_x"]
     ops = {}
     for workers in (2, 1):
-        monkeypatch.setattr(lsq, "WORKERS", workers)
-        ops[workers] = fit(pts, targets, 5, SAMPLINGS[method], radius=3.6 * dx, chunk=37)
+        ops[workers] = fit(pts, targets, 5, method, neighbors=3.6 * dx, options=FitOptions(chunk=37, workers=workers))
     for t in targets:
         A, B = ops[1].matrices[t], ops[2].matrices[t]
         assert np.array_equal(A.indptr, B.indptr) and np.array_equal(A.indices, B.indices), t
@@ -122,7 +120,7 @@ def test_exact_with_mirror_images_and_off_cloud_targets(method):
     P = RandomPolynomial(2, 3, rng)
     # targets that are not sources: unanchored fit, includes the wall itself
     tp = np.c_[np.linspace(0, 1, 9), np.zeros(9)]
-    op = fit(pts, ["f", "fy", "fxy", "lap"], 3, SAMPLINGS[method], radius=4.5 * dx, target_points=tp)
+    op = fit(pts, ["f", "fy", "fxy", "lap"], 3, method, neighbors=4.5 * dx, target_points=tp)
     for t in op.targets:
         np.testing.assert_allclose(op.apply(t, P.moments(pts, op.n_moments)), P.target(tp, t), atol=1e-9)
 
@@ -134,7 +132,7 @@ def sinsin_case(n, method, noise=0.2, seed=0, h=1.3, support=3.0):
     f = np.sin(PI * x) * np.sin(PI * y)
     mom = np.array([f, PI * np.cos(PI * x) * np.sin(PI * y), PI * np.sin(PI * x) * np.cos(PI * y)])
     re = support * h * dx
-    op = fit(pts, ["fxx"], 5, SAMPLINGS[method], radius=re)
+    op = fit(pts, ["fxx"], 5, method, neighbors=re)
     got = op.apply("fxx", mom[: op.n_moments])
     interior = Box.unit(2).distance_to_wall(pts) > re
     return rel_l2(got[interior], -PI**2 * f[interior]), op
@@ -176,10 +174,10 @@ def test_classic_sph_laplacian_stalls_on_jittered_points():
 def test_mado_needs_fewer_neighbors():
     """At a radius where plain lsq of order 5 cannot fit, mado still can (paper Fig. 1b)."""
     pts, dx = cloud(20, 2, noise=0.2)
-    op = fit(pts, ["fxx"], 5, "value+gradient", radius=2.3 * dx, fallback="error")
+    op = fit(pts, ["fxx"], 5, "value+gradient", neighbors=2.3 * dx, fallback=Fallback("error"))
     assert op.diagnostics.min_neighbors < 20
     with pytest.raises(FitError):
-        fit(pts, ["fxx"], 5, "value", radius=2.3 * dx, fallback="error")
+        fit(pts, ["fxx"], 5, "value", neighbors=2.3 * dx, fallback=Fallback("error"))
 
 
 # ---------------------------------------------------------------- mirror walls
@@ -193,7 +191,7 @@ def test_mirror_walls_keep_full_order_at_the_walls(method):
         x, y = pts.T
         mom = np.array([1 - y + np.cos(PI * x) * np.sin(PI * y), -PI * np.sin(PI * x) * np.sin(PI * y),
                         -1 + PI * np.cos(PI * x) * np.cos(PI * y)])
-        op = fit(pts, ["lap"], 5, SAMPLINGS[method], radius=3.9 * dx, box=Box.unit(2), parity=par)
+        op = fit(pts, ["lap"], 5, method, neighbors=3.9 * dx, boundary=Mirror(Box.unit(2), par))
         lap = -2 * PI**2 * np.cos(PI * x) * np.sin(PI * y)
         errs.append(np.max(np.abs(op.apply("lap", mom[: op.n_moments]) - lap)) / np.max(np.abs(lap)))
     assert np.log2(errs[0] / errs[1]) > 3.7, errs
@@ -258,16 +256,16 @@ def test_sph_on_lattice_reproduces_quadratic_laplacian():
 def test_collinear_points_are_detected():
     pts = np.c_[np.linspace(0, 1, 30), np.zeros(30)]
     with pytest.raises(FitError, match=r"30 of 30 points .* first: point 0 .* neighbour"):
-        fit(pts, ["fxx"], 2, radius=0.2, fallback="error")
+        fit(pts, ["fxx"], 2, neighbors=0.2, fallback=Fallback("error"))
     with pytest.raises(FitError, match="even after enlarging"):
-        fit(pts, ["fxx"], 2, radius=0.2, fallback="enlarge")
+        fit(pts, ["fxx"], 2, neighbors=0.2, fallback=Fallback("enlarge"))
 
 
 def test_too_few_neighbors_enlarge_only_those_points():
     pts, dx = cloud(16, 2, noise=0.2)
     with pytest.raises(FitError, match="neighbour"):
-        fit(pts, ["lap"], 5, radius=3.0 * dx, fallback="error")
-    op = fit(pts, ["lap"], 5, radius=3.0 * dx, fallback="enlarge")
+        fit(pts, ["lap"], 5, neighbors=3.0 * dx, fallback=Fallback("error"))
+    op = fit(pts, ["lap"], 5, neighbors=3.0 * dx, fallback=Fallback("enlarge"))
     d = op.diagnostics
     assert 0 < d.n_fallback < len(pts)
     assert np.all(d.radius_factor[~d.enlarged] == 1.0)
@@ -279,12 +277,12 @@ def test_too_few_neighbors_enlarge_only_those_points():
 def test_duplicate_points_are_survived_or_reported():
     pts, dx = cloud(12, 2, noise=0.2)
     dup = np.concatenate([pts, pts[:10]])  # ten exact duplicates
-    op = fit(dup, ["fxx"], 3, radius=3.5 * dx)
+    op = fit(dup, ["fxx"], 3, neighbors=3.5 * dx)
     P = RandomPolynomial(2, 3, np.random.default_rng(1))
     np.testing.assert_allclose(op.apply("fxx", P(dup)), P.target(dup, "fxx"), atol=1e-8 * 50)
     # all points at one place: no answer is possible
     with pytest.raises(FitError, match="degenerate"):
-        fit(np.zeros((10, 2)) + 0.5, ["fxx"], 2, radius=0.1, max_grow=2)
+        fit(np.zeros((10, 2)) + 0.5, ["fxx"], 2, neighbors=0.1, fallback=Fallback(max_grow=2))
 
 
 def test_nan_input_is_rejected():
@@ -292,34 +290,34 @@ def test_nan_input_is_rejected():
     bad = pts.copy()
     bad[3, 1] = np.nan
     with pytest.raises(ValueError, match="non-finite.*point 3"):
-        fit(bad, ["fxx"], 2, radius=3 * dx)
-    op = fit(pts, ["fxx"], 2, radius=3 * dx)
+        fit(bad, ["fxx"], 2, neighbors=3 * dx)
+    op = fit(pts, ["fxx"], 2, neighbors=3 * dx)
     f = np.ones(len(pts))
     f[5] = np.inf
     with pytest.raises(ValueError, match="non-finite input.*point 5"):
         op.apply("fxx", f)
-    with pytest.raises(ValueError, match="expects"):
+    with pytest.raises(ValueError, match="takes moments of shape"):
         op.apply("fxx", np.ones(3))
 
 
 def test_bad_arguments_are_named():
     pts, dx = cloud(8, 2)
     with pytest.raises(ValueError, match="order"):
-        fit(pts, ["fxx"], 0, radius=3 * dx)
+        fit(pts, ["fxx"], 0, neighbors=3 * dx)
     with pytest.raises(ValueError, match="needs derivatives of order 3"):
-        fit(pts, ["fxxx"], 2, radius=3 * dx)
+        fit(pts, ["fxxx"], 2, neighbors=3 * dx)
     with pytest.raises(ValueError, match="weight"):
-        fit(pts, ["fxx"], 2, radius=3 * dx, weight="cosine")
-    with pytest.raises(ValueError, match="fallback"):
-        fit(pts, ["fxx"], 2, radius=3 * dx, fallback="ignore")
+        fit(pts, ["fxx"], 2, neighbors=3 * dx, weight="cosine")
+    with pytest.raises(ValueError, match=r"Fallback\(policy='ignore'\): unknown policy"):
+        fit(pts, ["fxx"], 2, neighbors=3 * dx, fallback=Fallback("ignore"))
     with pytest.raises(ValueError, match="empty"):
-        fit(np.zeros((0, 2)), ["fxx"], 2, radius=0.1)
+        fit(np.zeros((0, 2)), ["fxx"], 2, neighbors=0.1)
 
 
 @pytest.mark.parametrize("name", sorted(WEIGHTS))
 def test_every_weight_gives_an_exact_fit(name):
     pts, dx = cloud(14, 2)
-    op = fit(pts, ["lap"], 4, radius=4.2 * dx, weight=name)
+    op = fit(pts, ["lap"], 4, neighbors=4.2 * dx, weight=name)
     P = RandomPolynomial(2, 4, np.random.default_rng(2))
     ref = P.target(pts, "lap")
     assert np.max(np.abs(op.apply("lap", P(pts)) - ref)) < 1e-9 * np.abs(ref).max()
@@ -332,7 +330,8 @@ def test_qr_is_more_accurate_than_normal_equations_when_ill_conditioned():
     ref = P.target(pts, "fxx")
     e = {}
     for solver in ("qr", "cholesky"):
-        op = fit(pts, ["fxx"], 6, radius=5.0 * dx, solver=solver, cond_max=1e12)
+        op = fit(pts, ["fxx"], 6, neighbors=5.0 * dx, fallback=Fallback(cond_max=1e12),
+                 options=FitOptions(solver=solver))
         e[solver] = np.max(np.abs(op.apply("fxx", P(pts)) - ref)) / np.abs(ref).max()
     assert e["qr"] < 1e-9
     assert e["qr"] < e["cholesky"]
@@ -343,9 +342,8 @@ def test_lists_longer_than_the_radius_give_the_same_matrices_without_stored_zero
     from mmsph_core.neighbors import find_neighbors
     pts = jitter(lattice(12, 2), 0.2, 1 / 12, np.random.default_rng(3))
     re = 3.9 / 12
-    plain = fit(pts, ["lap", "fx"], 4, sampling, radius=re)
-    wide = fit(pts, ["lap", "fx"], 4, sampling, radius=re,
-               neighborhood=find_neighbors(pts, radius=1.5 * re).with_radius(re))
+    plain = fit(pts, ["lap", "fx"], 4, sampling, neighbors=re)
+    wide = fit(pts, ["lap", "fx"], 4, sampling, neighbors=find_neighbors(pts, radius=1.5 * re).with_radius(re))
     for t in ("lap", "fx"):
         A, B = plain.matrices[t], wide.matrices[t]
         assert A.nnz == B.nnz
@@ -365,8 +363,8 @@ def test_points_outside_the_box_are_refused_with_mirror_images():
     p = jitter(lattice(8, 2), 0.2, 1 / 8, np.random.default_rng(0))
     p[3] = [1.2, 0.5]
     with pytest.raises(ValueError, match="1 sources lie outside the box.*point 3"):
-        fit(p, ["lap"], 3, radius=0.4, box=BOX, parity=PARITY_T)
-    fit(p, ["lap"], 3, radius=0.4)  # no walls, no images: allowed
+        fit(p, ["lap"], 3, neighbors=0.4, boundary=Mirror(BOX, PARITY_T))
+    fit(p, ["lap"], 3, neighbors=0.4)  # no walls, no images: allowed
 
 
 @pytest.mark.parametrize("noise", [0.0, 0.2])  # the lattice has many ties at the k-th distance

@@ -29,16 +29,15 @@ from math import factorial
 import numpy as np
 import pytest
 
-import mmsph_core.lsq as lsq
-from mmsph_core import fit, jitter, lattice
+from mmsph_core import Fallback, FitOptions, fit, jitter, lattice
+from mmsph_core.lsq.compiled import kernels
 
-HAVE_NUMBA = lsq._kernels() is not None
+HAVE_NUMBA = kernels() is not None
 
 N = 12
 DX = 1.0 / N
 ORDER = 4
 RADIUS = {"lsq": 4.0 * DX, "mado": 3.0 * DX}
-SAMPLING = {"lsq": "value", "mado": "value+gradient"}
 # target points: interior, next to a wall, in a corner (one-sided neighbourhoods)
 TARGETS = (N * N // 2 + N // 2, 3 * N + 1, 0, N * N - 2)
 
@@ -116,21 +115,21 @@ if HAVE_NUMBA:
     PATHS += ["compiled", "lanes"]
 
 
-def library(monkeypatch, path, pts, method):
+def library(path, pts, method):
     # numpy: MMX_NUMBA=0 path; compiled: numba design + LAPACK QR + compiled post-QR;
     # lanes: the all-in-one numba kernel (forced for every system size)
-    monkeypatch.setattr(lsq, "ACCEL", path in ("compiled", "lanes"))
-    monkeypatch.setattr(lsq, "LANES_MAX_ROWS", 10**6 if path == "lanes" else 0)
-    return fit(pts, ["fxx", "lap"], ORDER, SAMPLING[method], radius=RADIUS[method], weight="quadratic",
-               solver="cholesky" if path == "numpy-cholesky" else "qr", fallback="error")
+    options = FitOptions(solver="cholesky" if path == "numpy-cholesky" else "qr",
+                         compiled=path in ("compiled", "lanes"), lanes_max_rows=10**6 if path == "lanes" else 0)
+    return fit(pts, ["fxx", "lap"], ORDER, method, neighbors=RADIUS[method], weight="quadratic",
+               fallback=Fallback("error"), options=options)
 
 
 @pytest.mark.parametrize("path", PATHS)
 @pytest.mark.parametrize("method", ["lsq", "mado"])
-def test_stencils_equal_the_dense_weighted_least_squares_solution(monkeypatch, method, path):
+def test_stencils_equal_the_dense_weighted_least_squares_solution(method, path):
     pts = points()
     mom = field(pts)
-    op = library(monkeypatch, path, pts, method)
+    op = library(path, pts, method)
     got_fxx = op.apply("fxx", mom[: op.n_moments])
     got_lap = op.apply("lap", mom[: op.n_moments])
     for i in TARGETS:

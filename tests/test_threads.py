@@ -7,11 +7,13 @@ import numpy as np
 import pytest
 
 import mmsph_core.lsq as lsq
-from mmsph_core import Box, Parity, fit, jitter, lattice, threads
+from mmsph_core import Box, FitOptions, Mirror, Nearest, Parity, fit, jitter, lattice, threads
+from mmsph_core.lsq import driver
+from mmsph_core.lsq.compiled import kernels
 from pipeline.cases import run_case
 from pipeline.registry import SCENES
 
-HAVE_NUMBA = lsq._kernels() is not None
+HAVE_NUMBA = kernels() is not None
 
 
 def defaults(scene):
@@ -59,16 +61,14 @@ def test_available_cores_takes_affinity_and_quota(monkeypatch):
 
 def test_workers_rules(monkeypatch):
     monkeypatch.setattr(threads, "available_cores", lambda: 3)
-    monkeypatch.setattr(lsq, "WORKERS", None)
     monkeypatch.delenv("MMX_WORKERS", raising=False)
-    assert threads.workers() == 3 and lsq._workers() == 3
+    assert threads.workers() == 3 and threads.workers(None) == 3
     monkeypatch.setattr(threads, "in_dask_worker", lambda: True)
     assert threads.workers() == 1  # Dask's threads are the pool
     monkeypatch.setenv("MMX_WORKERS", "2")
     assert threads.workers() == 2  # the environment wins over the Dask default
-    monkeypatch.setattr(lsq, "WORKERS", 5)
-    assert threads.workers() == 5 and lsq._workers() == 5  # the module global (kept for now) wins
-    monkeypatch.setattr(lsq, "WORKERS", None)
+    assert threads.workers(5) == 5  # an explicit setting (a fit's FitOptions.workers) wins
+    assert threads.workers() == 2
     monkeypatch.setenv("MMX_WORKERS", "two")
     with pytest.raises(ValueError, match="MMX_WORKERS"):
         threads.workers()
@@ -127,16 +127,15 @@ def test_fit_holds_blas_at_one_thread_on_its_pool(monkeypatch, workers):
     if threads.blas_threads() is None:
         pytest.skip("no BLAS library found by threadpoolctl")
     seen = []
-    real = lsq._solve_chunk
+    real = driver.solve_chunk
 
     def spy(*args, **kwargs):
         seen.append((threading.get_ident(), threads.blas_threads()))
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(lsq, "WORKERS", workers)
-    monkeypatch.setattr(lsq, "_solve_chunk", spy)
+    monkeypatch.setattr(driver, "solve_chunk", spy)
     pts = jitter(lattice(14, 2), 0.2, 1 / 14, np.random.default_rng(0))
-    fit(pts, ["lap"], 5, "value+gradient", radius=3.9 / 14, chunk=20)
+    fit(pts, ["lap"], 5, "value+gradient", neighbors=3.9 / 14, options=FitOptions(chunk=20, workers=workers))
     assert len(seen) > 2 and {b for _, b in seen} == {1}
     assert len({t for t, _ in seen}) <= workers
 
@@ -146,10 +145,10 @@ def test_dask_local_worker_uses_one_mmx_and_one_blas_thread():
     from pipeline.distributed import dask_client
 
     def probe():
-        from mmsph_core import lsq as lsq_, threads as th
+        from mmsph_core import threads as th
         with th.single_blas():
             inside = th.blas_threads()
-        return lsq_._workers(), th.blas_threads(), inside
+        return th.workers(), th.blas_threads(), inside
 
     with dask_client(workers=1) as client:
         got = client.submit(probe, pure=False).result(timeout=120)
@@ -161,19 +160,19 @@ def test_results_do_not_depend_on_blas_threads(monkeypatch):
     # the pool's arithmetic is serial per chunk: with or without the BLAS limit, same bits
     pts = jitter(lattice(16, 2), 0.3, 1 / 16, np.random.default_rng(1))
     odd = Parity({w: ("odd", 0.5) for w in ("x-", "x+", "y-", "y+")})
-    monkeypatch.setattr(lsq, "LANES_MAX_ROWS", 0)  # everything through LAPACK's QR
-    a = fit(pts, ["lap", "fxx"], 5, "value", radius=3.9 / 16, box=Box.unit(2), parity=odd, chunk=29)
+    lapack = FitOptions(chunk=29, lanes_max_rows=0)  # everything through LAPACK's QR
+    a = fit(pts, ["lap", "fxx"], 5, "value", neighbors=3.9 / 16, boundary=Mirror(Box.unit(2), odd), options=lapack)
     monkeypatch.setattr(threads, "_blas_limiter", lambda: None)
-    b = fit(pts, ["lap", "fxx"], 5, "value", radius=3.9 / 16, box=Box.unit(2), parity=odd, chunk=29)
+    b = fit(pts, ["lap", "fxx"], 5, "value", neighbors=3.9 / 16, boundary=Mirror(Box.unit(2), odd), options=lapack)
     for t in a.matrices:
         assert np.array_equal(a.matrices[t].data, b.matrices[t].data)
 
 
 # ---------------------------------------------------------------- compile once, before the timers
 @pytest.mark.skipif(not HAVE_NUMBA, reason="numba is not installed")
-def test_compile_kernels_covers_every_signature_the_fits_use(monkeypatch):
+def test_compile_kernels_covers_every_signature_the_fits_use():
     lsq.compile_kernels()
-    K = lsq._kernels()
+    K = kernels()
     names = ("design", "post_qr", "lanes")
     before = {name: list(getattr(K, name).signatures) for name in names}
     assert all(len(sig) >= 1 for sig in before.values()), before
@@ -185,13 +184,14 @@ def test_compile_kernels_covers_every_signature_the_fits_use(monkeypatch):
     p3 = jitter(lattice(6, 3), 0.3, 1 / 6, np.random.default_rng(0))
     for sampling in ("value", "value+gradient"):
         for rows in (64, 0):
-            monkeypatch.setattr(lsq, "LANES_MAX_ROWS", rows)
-            fit(p2, ["lap", "fxx"], 5, sampling, radius=3.6 / 12, chunk=31)
-            fit(p2, ["lap"], 4, sampling, radius=2.2 / 12, chunk=31, box=Box.unit(2), parity=odd)
-            fit(p2, ["fxx"], 3, sampling, k=14, chunk=17)
-            fit(p2, ["fy"], 3, sampling, radius=3.5 / 12, target_points=np.c_[np.linspace(0, 1, 7), np.ones(7)])
-            fit(p3, ["lap", "fz"], 3, sampling, k=20, chunk=23)
-            fit(p3, ["lap"], 4, sampling, radius=3.4 / 6, chunk=23)
+            o = {chunk: FitOptions(chunk=chunk, lanes_max_rows=rows) for chunk in (17, 23, 31)}
+            fit(p2, ["lap", "fxx"], 5, sampling, neighbors=3.6 / 12, options=o[31])
+            fit(p2, ["lap"], 4, sampling, neighbors=2.2 / 12, boundary=Mirror(Box.unit(2), odd), options=o[31])
+            fit(p2, ["fxx"], 3, sampling, neighbors=Nearest(14), options=o[17])
+            fit(p2, ["fy"], 3, sampling, neighbors=3.5 / 12, target_points=np.c_[np.linspace(0, 1, 7), np.ones(7)],
+                options=FitOptions(lanes_max_rows=rows))
+            fit(p3, ["lap", "fz"], 3, sampling, neighbors=Nearest(20), options=o[23])
+            fit(p3, ["lap"], 4, sampling, neighbors=3.4 / 6, options=o[23])
     after = {name: list(getattr(K, name).signatures) for name in names}
     assert after == before
 
@@ -244,7 +244,7 @@ def test_derivatives_case_records_time_compile():
 def test_derivatives_warm_up_leaves_every_kernel_compiled():
     from mmsph_core.methods import get_method
     get_method("lsq").warm_up(3, 5)
-    K = lsq._kernels()
+    K = kernels()
     assert all(len(getattr(K, name).signatures) >= 1 for name in ("design", "post_qr", "lanes"))
 
 

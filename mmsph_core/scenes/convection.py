@@ -29,10 +29,11 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..grid import fd_operators, ido_operators
-from ..lsq import fit
-from ..neighbors import Box, Parity, find_neighbors
+from ..lsq import Fallback, FitOptions, Radius, fit
+from ..neighbors import find_neighbors
 from ..points import jitter, lattice
 from ..sph import sph_operators
+from ..walls import Box, Mirror, Parity
 from .reference import velocity, velocity_gradient
 
 __all__ = ["T_BOTTOM", "T_TOP", "PARITY_T", "BOX", "advect", "ParticleModel", "GridModel", "MODELS", "simulate", "initial_points",
@@ -41,6 +42,7 @@ __all__ = ["T_BOTTOM", "T_TOP", "PARITY_T", "BOX", "advect", "ParticleModel", "G
 T_BOTTOM, T_TOP = 1.0, 0.0
 BOX = Box.unit(2)
 PARITY_T = Parity({"x-": "even", "x+": "even", "y-": ("odd", T_BOTTOM), "y+": ("odd", T_TOP)})
+MIRROR_T = Mirror(BOX, PARITY_T)  # the particles' mirror walls
 GRID_PARITY = {"x-": "even", "x+": "even", "y-": ("odd", T_BOTTOM), "y+": ("odd", T_TOP)}
 
 
@@ -126,8 +128,8 @@ class _Model:
         wall = np.concatenate([np.c_[xs, np.ones(n_wall)], np.c_[xs, np.zeros(n_wall)]])
         multi = self.n_moments >= 3
         op = fit(pts, ["fy"], max(self.order, 2), "value+gradient" if multi else "value",
-                 radius=self.radius, weight=self.weight, target_points=wall, box=BOX, parity=PARITY_T)
-        g = op.apply("fy", y[: (3 if multi else 1) * len(pts)])
+                 neighbors=Radius(self.radius), weight=self.weight, target_points=wall, boundary=MIRROR_T)
+        g = op.apply("fy", y[: (3 if multi else 1) * len(pts)].reshape(op.n_moments, -1))
         return float(-g[:n_wall].mean()), float(-g[n_wall:].mean())
 
     #: |T − ½| beyond this is a blow-up: the exact T stays in [0, 1] (maximum principle)
@@ -245,12 +247,13 @@ class ParticleModel(_Model):
             op = hit[2]
             self.n_reused += 1
         else:
-            op = fit(src, targets, max(self.order, 2), "value+gradient" if multi else "value", radius=self.radius,
-                     weight=self.weight, target_points=dst, box=BOX, parity=PARITY_T,
-                     cond_max=self.remesh_cond_max, exact_cond=False)
+            op = fit(src, targets, max(self.order, 2), "value+gradient" if multi else "value",
+                     neighbors=Radius(self.radius), weight=self.weight, target_points=dst, boundary=MIRROR_T,
+                     fallback=Fallback(cond_max=self.remesh_cond_max), options=FitOptions(exact_cond=False))
             if tag is not None:
                 self._phase_store(("interp", tag), (src.copy(), dst.copy(), op))
-        return np.concatenate([op.apply(k, y) for k in targets])
+        mom = np.reshape(y, (op.n_moments, -1))
+        return np.concatenate([op.apply(k, mom) for k in targets])
 
     def _phase_key(self, t):
         return round(t - self._last_remesh, 12)
@@ -348,10 +351,10 @@ class ParticleModel(_Model):
         if self.method == "sph":
             return sph_operators(pts, [t for t in targets if t in ("lap", "fx", "fy")], h=self.h,
                                  kernel=self.kernel, box=BOX, parity=PARITY_T)
-        sampling = "value+gradient" if self.method == "mado" else "value"
-        nb = self._neighborhood(pts)
-        return fit(pts, targets, self.order, sampling, radius=self.radius, weight=self.weight, box=BOX,
-                   parity=PARITY_T, neighborhood=nb, method=self.method, cond_max=self.cond_max, exact_cond=False)
+        nb = self._neighborhood(pts)  # None without a skin: a plain radius search
+        return fit(pts, targets, self.order, self.method, neighbors=Radius(self.radius) if nb is None else nb,
+                   weight=self.weight, boundary=MIRROR_T, fallback=Fallback(cond_max=self.cond_max),
+                   options=FitOptions(exact_cond=False), method=self.method)
 
     def _targets(self):
         if self.method == "mado":
@@ -422,7 +425,7 @@ class ParticleModel(_Model):
         """∇²T at the particles at time t (uses the operator of that time)."""
         self.operator(t)
         op = self._cache[t][3] if t in self._cache else next(iter(self._cache.values()))[3]
-        return op.apply("lap", y[: self.n_moments * len(self.positions(t))])
+        return op.apply("lap", y[: self.n_moments * len(self.positions(t))].reshape(op.n_moments, -1))
 
     def point_diagnostics(self, i):
         op = getattr(self, "_last_op", None)
