@@ -1,4 +1,4 @@
-"""The compiled (numba) kernels of :mod:`mmsph_core.lsq`; imported only when numba is installed.
+"""The compiled (numba) kernels of :mod:`mmsph_core.lsq`; loaded by :func:`.compiled.kernels` only when numba is installed.
 
 Module-level functions, so that numba's on-disk cache (``cache=True``) is found again by the
 next process: a kernel that captures another dispatcher as a closure variable gets a new
