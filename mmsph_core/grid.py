@@ -14,8 +14,10 @@ Conventions (shared with :mod:`mmsph_core.points`):
 * Wall parity (mirror closure): a mapping ``{wall: rule}`` with walls ``"x-", "x+",
   "y-", "y+", "z-", "z+"`` and rule ``"even"`` (ghost value = value, i.e. ``df/dn = 0``)
   or ``("odd", g)`` (ghost value = ``2 g - f``, i.e. Dirichlet ``f = g`` on the wall).
-* Every operator is affine, ``result = A @ f + c``; each builder returns ``(A, c)`` with a
-  CSR matrix ``A`` and a dense vector ``c`` (zeros for the one-sided closure).
+* Every operator is affine, ``result = A @ f + c``: the builders return an
+  :class:`~mmsph_core.operator.Operator` (as every builder of the core does); ``op[t]`` is an
+  :class:`~mmsph_core.operator.Affine` that unpacks as ``A, c = op[t]``, with a CSR matrix
+  ``A`` and a dense vector ``c`` (zeros for the one-sided closure).
 
 Parity of derivatives (used for mixed derivatives and for the IDO derivative moments):
 if ``f`` has rule ``r`` on a wall normal to axis ``k``, then a derivative of ``f`` taken
@@ -39,6 +41,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .walls import WALLS, Parity
+from .operator import Operator
 
 __all__ = ["fd_weights", "fd_operators", "ido_operators", "IDO_TARGETS", "WALLS", "AXES",
            "FD_CLOSURES", "IDO_CLOSURES"]
@@ -51,6 +54,11 @@ IDO_CLOSURES = ("mirror", "one-sided")
 # --------------------------------------------------------------------------------------
 # Fornberg weights
 # --------------------------------------------------------------------------------------
+def _operator(method: str, dim: int, n_moments: int, pairs: dict) -> Operator:
+    return Operator(method=method, dim=dim, n_moments=n_moments, matrices={t: A for t, (A, _) in pairs.items()},
+                    offsets={t: c for t, (_, c) in pairs.items()})
+
+
 def fd_weights(x0: float, xs, m: int) -> np.ndarray:
     """Finite-difference weights of the ``m``-th derivative at ``x0`` (Fornberg 1988).
 
@@ -258,7 +266,7 @@ def _fd_1d(n: int, m: int, order: int, closure: str, rules, dx: float):
 
 def fd_operators(n: int, dim: int, targets: Iterable[str], order: int = 2,
                  closure: str = "one-sided", parity: Mapping | None = None,
-                 lo: float = 0.0, hi: float = 1.0) -> dict:
+                 lo: float = 0.0, hi: float = 1.0) -> Operator:
     """Finite-difference operators on the cell-centred lattice (paper eqs 4-6).
 
     Interior stencils are central (Fornberg weights on ``i-r..i+r``):
@@ -306,9 +314,10 @@ def fd_operators(n: int, dim: int, targets: Iterable[str], order: int = 2,
 
     Returns
     -------
-    dict
-        ``{target: (A, c)}`` with ``A`` a CSR matrix of shape ``(n**dim, n**dim)`` and
-        ``c`` of shape ``(n**dim,)``; the derivative is ``A @ f + c``.
+    Operator
+        method ``"fd"``, one moment; ``A, c = op[target]`` with ``A`` a CSR matrix of shape
+        ``(n**dim, n**dim)`` and ``c`` of shape ``(n**dim,)``; the derivative is
+        ``A @ f + c`` (``op.apply(target, f)``).
     """
     if dim not in (1, 2, 3):
         raise ValueError(f"dim must be 1, 2 or 3, got {dim!r}")
@@ -378,7 +387,7 @@ def fd_operators(n: int, dim: int, targets: Iterable[str], order: int = 2,
         A = A.tocsr()
         A.eliminate_zeros()
         out[t] = (A, c)
-    return out
+    return _operator("fd", dim, 1, out)
 
 
 # --------------------------------------------------------------------------------------
@@ -478,7 +487,7 @@ IDO_TARGETS = {
 
 
 def ido_operators(n: int, dim: int, targets: Iterable[str], closure: str = "mirror",
-                  parity: Mapping | None = None, lo: float = 0.0, hi: float = 1.0) -> dict:
+                  parity: Mapping | None = None, lo: float = 0.0, hi: float = 1.0) -> Operator:
     """IDO operators on the cell-centred lattice (paper eqs 17-20; Aoki 1997 in 2-D).
 
     The moments are prognostic: in 1-D ``u = [f_0..f_{n-1}, fx_0..fx_{n-1}]`` (length
@@ -537,9 +546,10 @@ def ido_operators(n: int, dim: int, targets: Iterable[str], closure: str = "mirr
 
     Returns
     -------
-    dict
-        ``{target: (A, c)}``; ``A`` is CSR of shape ``(N, m N)`` with ``m = 2`` (1-D) or
-        4 (2-D), ``c`` has shape ``(N,)``; the derivative is ``A @ u + c``.
+    Operator
+        method ``"ido"`` with ``m = 2`` (1-D) or 4 (2-D) moments; ``A, c = op[target]``,
+        ``A`` CSR of shape ``(N, m N)``, ``c`` of shape ``(N,)``; the derivative is
+        ``A @ u + c`` (``op.apply(target, u.reshape(m, N))``).
     """
     if dim not in (1, 2):
         raise ValueError(f"dim must be 1 or 2 for IDO, got {dim!r}")
@@ -592,4 +602,4 @@ def ido_operators(n: int, dim: int, targets: Iterable[str], closure: str = "mirr
         A = A.tocsr()
         A.eliminate_zeros()
         out[t] = (A, c)
-    return out
+    return _operator("ido", dim, nmom, out)

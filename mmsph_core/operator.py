@@ -165,6 +165,15 @@ class Affine:
         """The same map without its constant part (``c = 0``)."""
         return Affine(self.A, np.zeros(self.shape[0]))
 
+    # ---------------------------------------------------------------- as a pair
+    def __iter__(self):
+        """``A, c = term``: a map unpacks into its matrix and its constant."""
+        return iter((self.A, self.c))
+
+    def __getitem__(self, k: int):
+        """``term[0]`` is ``A``, ``term[1]`` is ``c`` (the pair the grid builders used to return)."""
+        return (self.A, self.c)[k]
+
     def __call__(self, y: np.ndarray) -> np.ndarray:
         y = np.asarray(y, dtype=float)
         if y.shape != (self.shape[1],):
@@ -243,6 +252,27 @@ class Operator:
             bad = int(np.flatnonzero(~np.isfinite(flat))[0])
             raise ValueError(f"non-finite input to {target!r}: moment {bad // n}, point {bad % n} is {flat[bad]}")
         return A @ flat + self.offsets[target]
+
+    # ---------------------------------------------------------------- as a mapping
+    def __getitem__(self, target: str) -> Affine:
+        """``op[t]`` is :meth:`term`: ``A, c = op["lap"]``."""
+        return self.term(target)
+
+    def __contains__(self, target) -> bool:
+        return target in self.matrices
+
+    def __iter__(self):
+        return iter(self.matrices)
+
+    def __len__(self) -> int:
+        return len(self.matrices)
+
+    def keys(self):
+        return self.matrices.keys()
+
+    def items(self):
+        """``(target, Affine)`` pairs, in the order the targets were requested."""
+        return ((t, self.term(t)) for t in self.matrices)
 
     # ---------------------------------------------------------------- algebra
     def term(self, target: str) -> Affine:

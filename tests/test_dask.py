@@ -169,8 +169,12 @@ def test_scheduler_sweep_matches_serial(dask_cluster, toy_spec, tmp_path):
     assert len(logged_cases(dask_cluster.log)) == 8  # computed by the workers
 
 
-def test_worker_killed_mid_case_is_retried_and_sweep_completes(dask_cluster, toy_spec,
-                                                               tmp_path):
+def test_worker_killed_mid_case_is_retried_and_sweep_completes(dask_cluster, tmp_path):
+    # 48 cases (about 6 s on two workers), so that a case is still running when the test
+    # looks, also on a loaded machine; a = 13 is the toy scene's failing value
+    values = [a for a in range(1, 26) if a != FAILING_A]
+    toy_spec = tmp_path / "toy.toml"
+    toy_spec.write_text(TOY_SPEC.replace("[1, 2, 4, 8]", str(values)))
     out = tmp_path / "dask"
     client = dask_cluster.client
     sweep = subprocess.Popen([*MMX_CMD, "sweep", str(toy_spec), "--out", str(out),
@@ -181,9 +185,14 @@ def test_worker_killed_mid_case_is_retried_and_sweep_completes(dask_cluster, toy
         while not list((out / "cases").glob("*.nc")):
             assert sweep.poll() is None and time.monotonic() < deadline, "no case finished"
             time.sleep(0.02)
-        busy = [w for w, keys in client.processing().items()
-                if any(str(k).startswith("run_case-") for k in keys)]
-        assert busy
+        # a worker busy with a case (polled: on a loaded machine the scheduler may be
+        # between two tasks at the moment the first file appears)
+        busy = []
+        while not busy:
+            assert sweep.poll() is None and time.monotonic() < deadline, "no worker seen running a case"
+            busy = [w for w, keys in client.processing().items()
+                    if any(str(k).startswith("run_case-") for k in keys)]
+            time.sleep(0.01)
         pid = client.run(os.getpid, workers=busy[:1])[busy[0]]
         os.kill(pid, signal.SIGKILL)  # the worker process dies mid-case (its nanny restarts it)
         stdout, stderr = sweep.communicate(timeout=120)
@@ -192,10 +201,10 @@ def test_worker_killed_mid_case_is_retried_and_sweep_completes(dask_cluster, toy
             sweep.kill()
             sweep.wait()
     assert sweep.returncode == 0, stderr
-    assert "(8 computed, 0 reused)" in stdout
+    assert f"({2 * len(values)} computed, 0 reused)" in stdout
     # the case the dead worker was running was started again elsewhere
     started = logged_cases(dask_cluster.log)
-    assert len(started) > 8
+    assert len(started) > 2 * len(values)
     assert {canonical_json(c) for c in started} == {
         canonical_json(c.params) for c in load_spec(toy_spec).cases()}
     serial_summary(toy_spec, tmp_path / "serial")

@@ -30,9 +30,9 @@ import scipy.sparse as sp
 
 from ..grid import fd_operators, ido_operators
 from ..lsq import Fallback, FitOptions, Radius, fit
+from ..methods import BuildSettings, get_method
 from ..neighbors import find_neighbors
 from ..points import jitter, lattice
-from ..sph import sph_operators
 from ..walls import Box, Mirror, Parity
 from .reference import velocity, velocity_gradient
 
@@ -201,15 +201,17 @@ class ParticleModel(_Model):
                  moving=True, skin=0.0, max_cfl=0.02, remesh_every=0.0, cond_max=1e10, reuse_phases=True,
                  remesh_cond_max=1e5):
         super().__init__(peclet, radius, order, weight)
-        if method not in ("lsq", "mado", "sph"):
-            raise ValueError(f"unknown particle method {method!r}; allowed: lsq, mado, sph")
+        allowed = [m for m in MODELS if not get_method(m).lattice]
+        if method not in allowed:
+            raise ValueError(f"unknown particle method {method!r}; allowed: {', '.join(allowed)}")
         self.method = method
+        self._method = get_method(method)
         self.h = h
         self.kernel = kernel
         self.moving = bool(moving)
         self.skin = float(skin)
         self.max_cfl = max_cfl
-        self.n_moments = 3 if method == "mado" else 1
+        self.n_moments = self._method.n_moments(2)
         self.cond_max = cond_max
         self.remesh_cond_max = float(remesh_cond_max)
         self._t = 0.0
@@ -348,18 +350,20 @@ class ParticleModel(_Model):
         return self._nb.with_radius(self.radius)
 
     def _fit(self, pts, targets):
-        if self.method == "sph":
-            return sph_operators(pts, [t for t in targets if t in ("lap", "fx", "fy")], h=self.h,
-                                 kernel=self.kernel, box=BOX, parity=PARITY_T)
-        nb = self._neighborhood(pts)  # None without a skin: a plain radius search
-        return fit(pts, targets, self.order, self.method, neighbors=Radius(self.radius) if nb is None else nb,
-                   weight=self.weight, boundary=MIRROR_T, fallback=Fallback(cond_max=self.cond_max),
-                   options=FitOptions(exact_cond=False), method=self.method)
+        # None without a skin (a plain radius search) and for methods without neighbour lists
+        nb = self._neighborhood(pts) if self._method.uses_neighbors else None
+        settings = BuildSettings(order=self.order, radius=self.radius, neighborhood=nb, weight=self.weight,
+                                 cond_max=self.cond_max, exact_cond=False, h=self.h, kernel=self.kernel,
+                                 boundary=MIRROR_T)
+        return self._method.build(pts, targets, settings)
 
     def _targets(self):
-        if self.method == "mado":
-            return ["lap", "lap_x", "lap_y"] if self.moving else ["lap", "lap_x", "lap_y", "fxx", "fxy", "fyy"]
-        return ["lap"] if self.moving else ["lap", "fx", "fy"]
+        """d/dt of every moment under diffusion (``lap``; for value+gradient moments also
+        ``lap_x``, ``lap_y``), and on a fixed cloud the gradients of the moments (advection)."""
+        diffusion = list(self._method.diffusion_targets(2))
+        if self.moving:
+            return diffusion
+        return diffusion + (["fx", "fy"] if self.n_moments == 1 else ["fxx", "fxy", "fyy"])
 
     def operator(self, t: float):
         """``(M, c)`` of the semi-discrete system at time t (positions advected to t)."""
@@ -393,7 +397,7 @@ class ParticleModel(_Model):
     def _assemble(self, pts, op):
         N = len(pts)
         U = self.U
-        if self.method != "mado":
+        if self.n_moments == 1:
             M = op.matrices["lap"]
             c = op.offsets["lap"].copy()
             if not self.moving:
