@@ -1,14 +1,14 @@
 """Benchmarks of the least-squares operators: against a peer (pycompadre) and of the core build.
 
-Usage::
+Usage (``mmx bench --help``; each subcommand has ``--help``)::
 
-    python -m pipeline.bench derivatives [--n 320] [--repeats 5] [--out results/bench/bench_peer.csv]
-    python -m pipeline.bench derivatives3d [--n 24,40] [--orders 4,5] [--repeats 3] [--out results/bench/bench_3d.csv]
-    python -m pipeline.bench pair [--spec experiments/bench_3d.toml] [--copies 2] [--repeats 5] [--checkout DIR]
-    python -m pipeline.bench warm [--repeats 3] [--checkout DIR]
-    python -m pipeline.bench core [--n 320] [--repeats 3] [--out results/bench/bench_core.csv]
-    python -m pipeline.bench reach [--target 1e-8] [--out results/bench/bench_reach.csv]
-    python -m pipeline.bench profile [--cases derivatives-lsq,...] [--label COMMIT] [--out results/bench/bench_profile.csv]
+    mmx bench derivatives [--n 320] [--repeats 5] [--out results/bench/bench_peer.csv]
+    mmx bench derivatives3d [--n 24,40] [--orders 4,5] [--repeats 3] [--out results/bench/bench_3d.csv]
+    mmx bench pair [--spec experiments/bench_3d.toml] [--copies 2] [--repeats 5] [--checkout DIR]
+    mmx bench warm [--repeats 3] [--checkout DIR]
+    mmx bench core [--n 320] [--repeats 3] [--out results/bench/bench_core.csv]
+    mmx bench reach [--target 1e-8] [--out results/bench/bench_reach.csv]
+    mmx bench profile [--cases derivatives-lsq,...] [--label COMMIT] [--out results/bench/bench_profile.csv]
 
 ``derivatives``: on ``jitter(lattice(n, 2), 0.2, 1/n, default_rng(0))`` build, at Taylor order
 p = 5 with the quadratic weight ``(1 − r/re)²`` and ``re = 3.9/n`` (h = 1.3 spacings, support 3),
@@ -66,11 +66,11 @@ def points(n: int, noise: float = NOISE, seed: int = 0, dim: int = 2) -> np.ndar
 
 
 def sinsin(pts):
-    """``f = Π_k sin πx_k`` (2-D: eq 37): the moments ``[f, ∇f]``, f_xx and the Laplacian."""
-    s, c = np.sin(PI * pts.T), np.cos(PI * pts.T)
-    f = np.prod(s, axis=0)
-    grad = [PI * c[k] * np.prod(np.delete(s, k, axis=0), axis=0) for k in range(pts.shape[1])]
-    return np.array([f, *grad]), -PI**2 * f, -pts.shape[1] * PI**2 * f
+    """``f = Π_k sin πx_k`` (2-D: eq 37, :class:`mmsph_core.fields.SinSin`): the moments
+    ``[f, ∇f]``, f_xx and the Laplacian."""
+    from mmsph_core.fields import SinSin
+    field = SinSin(pts.shape[1])
+    return field.moments(pts, 1 + pts.shape[1]), field.target(pts, "fxx"), field.target(pts, "lap")
 
 
 def _peak_mb() -> float:
@@ -614,6 +614,12 @@ def cmd_core(args):
     return rows
 
 
+# how `reach` treats each method: mado at its smallest support that fits every point without
+# enlargement; lsq at every support, enlarged where it must be (its default)
+REACH_POLICY = {"mado": {"fallback": "error", "first_only": True},
+                "lsq": {"fallback": "enlarge", "first_only": False}}
+
+
 def cmd_reach(args):
     """Smallest n at which each method reaches err_fxx <= target, and the build time there.
 
@@ -637,7 +643,7 @@ def cmd_reach(args):
                 t0 = time.perf_counter()
                 try:
                     op = fit(pts, ["fxx"], ORDER, method, neighbors=sup / n,
-                             fallback=Fallback("error" if method == "mado" else "enlarge"))
+                             fallback=Fallback(REACH_POLICY[method]["fallback"]))
                 except FitError:
                     rows.append({"method": method, "n": n, "support": sup, "well_conditioned": False})
                     continue
@@ -651,7 +657,7 @@ def cmd_reach(args):
                       f"fallback {d.n_fallback}", flush=True)
                 if err <= args.target:
                     hits.append(rows[-1])
-                if method == "mado":
+                if REACH_POLICY[method]["first_only"]:
                     break  # its smallest well-conditioned support only
             if hits:
                 first[method] = min(hits, key=lambda r: r["time_inprocess"])
@@ -762,65 +768,13 @@ def cmd_profile(args):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(prog="python -m pipeline.bench", description=__doc__.split("\n\n")[0])
+    """``python -m pipeline.bench _one SPEC_JSON``: one measurement in this (fresh) process,
+    printed as JSON. The front door is ``mmx bench`` (:mod:`pipeline.cli_bench`)."""
+    ap = argparse.ArgumentParser(prog="python -m pipeline.bench", description=main.__doc__)
     sub = ap.add_subparsers(dest="cmd", required=True)
-    p = sub.add_parser("derivatives", help="mmx lsq/mado against pycompadre on the same points")
-    p.add_argument("--n", type=int, default=320)
-    p.add_argument("--repeats", type=int, default=5)
-    p.add_argument("--extra-supports", default="3.0",
-                   help="more mmx supports (in spacings, comma separated) besides 3.9, e.g. for equal error")
-    p.add_argument("--knn", default="27", help="mmx lsq with the k nearest (comma separated), like pycompadre_knn")
-    p.add_argument("--methods", default="", help="instead: exactly these labels, comma separated "
-                   "(lsq, mado, lsq_s3.0, lsq_k27, lsq_k27_lists, pycompadre, pycompadre_knn)")
-    p.add_argument("--out", default="results/bench/bench_peer.csv")
-    p = sub.add_parser("derivatives3d", help="3-D lsq/mado at p = 4 and 5 against pycompadre, k nearest and radius")
-    p.add_argument("--n", default="24,40", help="points per side, comma separated (n = 40: 64,000 points)")
-    p.add_argument("--peer-max-points", type=int, default=0,
-                   help="run pycompadre only up to this many points (default per order: PEER_MAX_POINTS)")
-    p.add_argument("--orders", default="4,5")
-    p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--methods", default="", help="instead of the defaults per order: these labels, comma "
-                   "separated (lsq_k70: the 70 nearest; mado_s1.9: radius 1.9 dx; pycompadre_knn)")
-    p.add_argument("--label", default="", help="written to the CSV (e.g. 'alone', 'two copies')")
-    p.add_argument("--out", default="results/bench/bench_3d.csv")
-    p = sub.add_parser("pair", help="copies of a sweep at once, with and without OPENBLAS_NUM_THREADS=1 by hand")
-    p.add_argument("--spec", default="experiments/bench_3d.toml")
-    p.add_argument("--copies", type=int, default=2)
-    p.add_argument("--repeats", type=int, default=5)
-    p.add_argument("--checkout", default="", help="run the mmx of this folder (default: this checkout)")
-    p.add_argument("--label", default="", help="written to the CSV (e.g. a commit)")
-    p.add_argument("--out", default="results/bench/bench_pair.csv", help="appended to")
-    p = sub.add_parser("warm", help="the same case twice in one fresh process: first (compiling) and warm times")
-    p.add_argument("--cases", default=",".join(WARM_CASES))
-    p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--checkout", default="", help="run the mmx of this folder (default: this checkout)")
-    p.add_argument("--label", default="")
-    p.add_argument("--out", default="results/bench/bench_warm.csv", help="appended to")
-    p = sub.add_parser("core", help="build times of the lsq/mado operators, targets, QR vs Cholesky")
-    p.add_argument("--n", type=int, default=320)
-    p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--recompile", action="store_true", help="drop numba's cache first (to time the compile)")
-    p.add_argument("--out", default="results/bench/bench_core.csv")
-    p = sub.add_parser("reach", help="n and support at which lsq / mado first reach an error")
-    p.add_argument("--target", type=float, default=1e-8)
-    p.add_argument("--ns", default="40,56,80,112,160,224,320,448")
-    p.add_argument("--mado-supports", default="2.0,2.2,2.4,2.6,2.8,3.0,3.3,3.6,3.9")
-    p.add_argument("--lsq-supports", default="3.0,3.3,3.6,3.9,4.2,4.6")
-    p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--out", default="results/bench/bench_reach.csv")
-    p = sub.add_parser("profile", help="where the time goes (neighbours, stencils, assembly, solve, apply, io) per scene")
-    p.add_argument("--cases", default=",".join(PROFILE_CASES))
-    p.add_argument("--label", default="current", help="code version label written to the CSV (e.g. a commit)")
-    p.add_argument("--repeats", type=int, default=1)
-    p.add_argument("--out", default="results/bench/bench_profile.csv")
-    p = sub.add_parser("_one")
-    p.add_argument("spec")
+    sub.add_parser("_one").add_argument("spec")
     args = ap.parse_args(argv)
-    if args.cmd == "_one":
-        print(json.dumps(_one(json.loads(args.spec))), flush=True)
-        return 0
-    {"derivatives": cmd_derivatives, "derivatives3d": cmd_derivatives3d, "pair": cmd_pair, "warm": cmd_warm,
-     "core": cmd_core, "reach": cmd_reach, "profile": cmd_profile}[args.cmd](args)
+    print(json.dumps(_one(json.loads(args.spec))), flush=True)
     return 0
 
 

@@ -7,7 +7,7 @@ interpreter start and, for ``--workers``, starting the local cluster), the media
 their ratio. It also checks that both give the same summary (timings aside) and
 reports how many cores are free (other work on the machine makes the ratio meaningless)::
 
-    python -m pipeline.bench_dask [--repeats 3] [--workers 2] [--n 160] [--keep DIR]
+    mmx bench dask [--repeats 3] [--workers 2] [--n 160] [--keep DIR]
 """
 from __future__ import annotations
 

@@ -39,6 +39,10 @@ app = typer.Typer(
 
 USER_ERRORS = (SpecError, OutputError, StoreError)
 
+from pipeline.cli_bench import bench_app  # noqa: E402  (after app: the sub-app of `mmx bench`)
+
+app.add_typer(bench_app, name="bench")
+
 
 def _version_callback(value: bool) -> None:
     if value:

@@ -146,3 +146,31 @@ def test_pycompadre_peer_in_3d_is_exact_on_polynomials():
     assert float(pc.err_fxx) < 1e-8 and float(pc.err_lap) < 1e-8
     assert peers.fxx_column(3) == 4 and peers.fxx_column(2) == 3
     assert "time_compile" in pc.attrs
+
+
+def test_mmx_bench_is_the_front_door(tmp_path):
+    """`mmx bench` lists every benchmark; a bad value is one line and exit 2, nothing written;
+    `python -m pipeline.bench` is only the one-measurement worker."""
+    from typer.testing import CliRunner
+
+    from pipeline.cli import app
+    runner = CliRunner()
+    res = runner.invoke(app, ["bench", "--help"])
+    assert res.exit_code == 0
+    for name in ("derivatives", "derivatives3d", "pair", "warm", "core", "reach", "profile", "dask"):
+        assert name in res.output
+    out = tmp_path / "x.csv"
+    res = runner.invoke(app, ["bench", "core", "--repeats", "0", "--out", str(out)])
+    assert res.exit_code == 2 and "--repeats" in res.output and not out.exists()
+    res = runner.invoke(app, ["bench", "derivatives3d", "--n", "2x", "--repeats", "1", "--out", str(out)])
+    assert res.exit_code == 2 and "2x" in res.output and "Traceback" not in res.output and not out.exists()
+    from pipeline import bench
+    with pytest.raises(SystemExit):
+        bench.main(["core"])  # no longer a second command line
+
+
+def test_one_measurement_in_a_fresh_process():
+    """A real (small) build measured in a fresh process, with errors on sin sin."""
+    from pipeline import bench
+    rec = bench.measure({"method": "mado", "n": 16, "order": 4})
+    assert rec["n_points"] == 256 and rec["time"] > 0 and 0 < rec["err_fxx"] < 1e-2

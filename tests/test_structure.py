@@ -159,7 +159,7 @@ def test_no_method_name_chains_in_the_pipeline():
     """What a method is (lattice, moments, targets, order) is asked of the registry."""
     hits = []
     for name, path in MODULES.items():
-        if name.startswith("pipeline") and name != "pipeline.bench":
+        if name.startswith("pipeline"):
             hits += _method_comparisons(path)
     assert not hits, "\n".join(hits)
 
