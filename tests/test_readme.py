@@ -64,3 +64,26 @@ def test_readme_xarray_example_runs_as_written(tmp_path):
                          text=True, timeout=120, env={**os.environ, "PYTHONPATH": str(ROOT)})
     assert res.returncode == 0, res.stderr
     assert 0 < float(res.stdout) < 1e-3
+
+
+def _python_blocks() -> list[str]:
+    text = (ROOT / "README.md").read_text()
+    return re.findall(r"```python\n(.*?)```", text, flags=re.S)
+
+
+def test_readme_library_examples_run_as_written(tmp_path):
+    blocks = _python_blocks()
+    assert len(blocks) >= 2
+    for code in blocks:
+        res = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True,
+                             timeout=300, env={**os.environ, "PYTHONPATH": str(ROOT)})
+        assert res.returncode == 0, res.stderr
+        assert "Traceback" not in res.stderr
+    # what the first example prints: the moments of mado, a small Laplacian error, and
+    # classic SPH refusing a third derivative with its reason
+    res = subprocess.run([sys.executable, "-c", blocks[0]], cwd=tmp_path, capture_output=True, text=True,
+                         timeout=300, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    lines = res.stdout.splitlines()
+    assert lines[0] == "('f', 'fx', 'fy')"
+    assert 0 < float(lines[1]) < 1e-4
+    assert any(line.startswith("sph classic SPH gives only") for line in lines)
