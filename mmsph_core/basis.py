@@ -14,7 +14,6 @@ from __future__ import annotations
 import itertools
 import re as _re
 from functools import lru_cache
-from math import factorial
 
 import numpy as np
 
@@ -234,11 +233,3 @@ def monomial_table(coords, order: int, lead=None, out: np.ndarray | None = None)
             scaled[key] = coords[key[0]] if key[1] == 1 else coords[key[0]] * (1.0 / key[1])
         np.multiply(out[..., parent[r], :], scaled[key], out=out[..., r, :])
     return out
-
-
-def alpha_factorial(alpha) -> int:
-    """``α! = Π α_k!``."""
-    r = 1
-    for a in alpha:
-        r *= factorial(int(a))
-    return r

@@ -229,7 +229,7 @@ def spec_from_dict(data: Any, path: str | None = None, text: str = "") -> Spec:
         if k not in TOP_LEVEL:
             hint = ""
             if isinstance(k, str) and any(k in s.params for s in SCENES.values()):
-                hint = f" Scene parameters go under [sweep] or [params]."
+                hint = " Scene parameters go under [sweep] or [params]."
             raise err(f"unknown top-level key. Allowed: {', '.join(TOP_LEVEL)}."
                       f"{_suggest(str(k), list(TOP_LEVEL))}{hint}", key=str(k))
 

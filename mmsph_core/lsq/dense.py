@@ -265,7 +265,7 @@ def exact_top(conds, rounds, alphas, smps, wfun):
         return
     top = fin & (conds >= 0.5 * conds[fin].max())
     deg = alphas.sum(axis=1)
-    order, lo, M = int(deg.max()), int(deg.min()), len(alphas)
+    order, lo = int(deg.max()), int(deg.min())
     done = np.zeros(len(conds), bool)
     for cur, pending in reversed(rounds):  # the last pass a target was solved in is its final one
         want = top[pending] & ~done[pending]

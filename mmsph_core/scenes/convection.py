@@ -30,13 +30,13 @@ import scipy.sparse as sp
 
 from ..grid import fd_operators, ido_operators
 from ..lsq import Fallback, FitOptions, Radius, fit
-from ..methods import BuildSettings, get_method
+from ..methods import METHODS, BuildSettings, get_method
 from ..neighbors import find_neighbors
 from ..points import jitter, lattice
 from ..walls import Box, Mirror, Parity
 from .reference import velocity, velocity_gradient
 
-__all__ = ["T_BOTTOM", "T_TOP", "PARITY_T", "BOX", "advect", "ParticleModel", "GridModel", "MODELS", "simulate", "initial_points",
+__all__ = ["T_BOTTOM", "T_TOP", "PARITY_T", "BOX", "advect", "ParticleModel", "GridModel", "convection_methods", "simulate", "initial_points",
            "SimulationError"]
 
 T_BOTTOM, T_TOP = 1.0, 0.0
@@ -201,7 +201,7 @@ class ParticleModel(_Model):
                  moving=True, skin=0.0, max_cfl=0.02, remesh_every=0.0, cond_max=1e10, reuse_phases=True,
                  remesh_cond_max=1e5):
         super().__init__(peclet, radius, order, weight)
-        allowed = [m for m in MODELS if not get_method(m).lattice]
+        allowed = [m for m in convection_methods() if not get_method(m).lattice]
         if method not in allowed:
             raise ValueError(f"unknown particle method {method!r}; allowed: {', '.join(allowed)}")
         self.method = method
@@ -523,7 +523,10 @@ class GridModel(_Model):
         return A @ y + c
 
 
-MODELS = ("fd", "ido", "lsq", "mado", "sph")
+def convection_methods() -> tuple[str, ...]:
+    """The registered methods the convection models can run: those that take mirror walls in
+    2-D (lattice methods on :class:`GridModel`, the others on :class:`ParticleModel`)."""
+    return tuple(name for name, m in METHODS.items() if m.walls and 2 in m.dims)
 
 
 def initial_points(n: int, noise: float, seed: int) -> np.ndarray:

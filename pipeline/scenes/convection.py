@@ -50,13 +50,13 @@ from mmsph_core.diagnostics import roughness
 from mmsph_core.integrators import INTEGRATORS, integrator
 from mmsph_core.lsq import compile_kernels
 from mmsph_core.methods import get_method
-from mmsph_core.scenes.convection import MODELS, GridModel, ParticleModel, SimulationError, initial_points, simulate
+from mmsph_core.scenes.convection import GridModel, ParticleModel, SimulationError, convection_methods, initial_points, simulate
 from mmsph_core.scenes.reference import ConvectionReference
 from mmsph_core.weights import KERNELS, WEIGHTS
 from pipeline.scene import Param, Scene, at_least, between, greater_than, param_table, register_scene
 from pipeline.variables import VarMeta
 
-METHODS = MODELS  # the methods the core's convection models implement (all registered methods)
+METHODS = convection_methods()  # from the registry: the methods with mirror walls in 2-D
 
 
 def _check_times(v):
