@@ -49,8 +49,11 @@ def run_case(scene_name: str, case: dict[str, Any]) -> xr.Dataset:
                          "worker needs mmx installed and the same MMX_EXTRA_SCENES as the "
                          "client")
     scene = SCENES[scene_name]
-    params = dict(case)
-    ds = scene.run(dict(params), _CACHES.setdefault(scene_name, {}))
+    try:
+        typed = scene.case(case)
+    except KeyError as e:
+        raise SceneError(e.args[0]) from None
+    ds = scene.run(typed, _CACHES.setdefault(scene_name, {}))
     if not isinstance(ds, xr.Dataset):
         raise SceneError(f"scene {scene_name!r}: run() returned {type(ds).__name__}, "
                          "not an xarray.Dataset")
@@ -70,7 +73,7 @@ def run_case(scene_name: str, case: dict[str, Any]) -> xr.Dataset:
         var.attrs.setdefault("units", meta.units)
         var.attrs.setdefault("long_name", meta.long_name)
     # the scene's own attributes (e.g. a blow-up diagnostic) stay; the identifying ones win
-    ds.attrs = {**ds.attrs, **case_attrs(scene_name, params, scene.version)}
+    ds.attrs = {**ds.attrs, **case_attrs(scene_name, dict(case), scene.version)}
     return ds
 
 

@@ -29,6 +29,8 @@ Example::
 """
 from __future__ import annotations
 
+import difflib
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Callable, ClassVar
 
@@ -40,7 +42,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from pipeline.spec import Spec
 
 __all__ = [
-    "REQUIRED", "Param", "VarMeta", "Scene", "SCENES", "register_scene", "param_table",
+    "REQUIRED", "Param", "Case", "VarMeta", "Scene", "SCENES", "register_scene", "param_table",
     "at_least", "greater_than", "at_most", "between",
 ]
 
@@ -171,6 +173,77 @@ def between(lo: float, hi: float, *, open_lo: bool = False,
 
 
 # ----------------------------------------------------------------------------- scene
+class Case(Mapping):
+    """The frozen, typed parameters of one case, built from a scene's :class:`Param` table.
+
+    Read as ``case["n"]`` or ``case.n``; every declared parameter is present (defaults
+    filled), nothing else is: an unknown name raises ``KeyError`` with the scene's
+    parameters and a did-you-mean, so a misspelt key in a scene fails at once instead of
+    reading a default. Values have their declared types (ints given for floats become
+    floats; lists become tuples). It cannot be changed: a scene that needs a variant builds
+    a dict (``{**case, "n": 8}``).
+    """
+
+    __slots__ = ("_scene", "_values")
+
+    def __init__(self, scene: "Scene", params: Mapping[str, Any]):
+        table = scene.params
+        unknown = sorted(set(params) - set(table))
+        if unknown:
+            raise KeyError(f"scene {scene.name!r} has no parameter(s) {unknown}; "
+                           f"its parameters: {', '.join(table)}")
+        values = {}
+        for name, p in table.items():
+            if name in params:
+                v = params[name]
+            elif p.required:
+                raise KeyError(f"scene {scene.name!r}: parameter {name!r} is required")
+            else:
+                v = p.default
+            if float in p.types and isinstance(v, int) and not isinstance(v, bool):
+                v = float(v)
+            if isinstance(v, list):
+                v = tuple(v)
+            values[name] = v
+        object.__setattr__(self, "_scene", scene.name)
+        object.__setattr__(self, "_values", values)
+
+    def __getitem__(self, name: str) -> Any:
+        try:
+            return self._values[name]
+        except KeyError:
+            near = difflib.get_close_matches(str(name), list(self._values), n=1)
+            hint = f" (did you mean {near[0]!r}?)" if near else ""
+            raise KeyError(f"case of scene {self._scene!r} has no parameter {name!r}{hint}") from None
+
+    def __getattr__(self, name: str) -> Any:
+        if name.startswith("_"):
+            raise AttributeError(name)
+        try:
+            return self[name]
+        except KeyError as e:
+            raise AttributeError(str(e)) from None
+
+    def __setattr__(self, name, value):
+        raise AttributeError(f"a case is frozen; build a new one (e.g. {{**case, {name!r}: ...}})")
+
+    def __setitem__(self, name, value):
+        raise TypeError(f"a case is frozen; build a new one (e.g. {{**case, {name!r}: ...}})")
+
+    def __iter__(self):
+        return iter(self._values)
+
+    def __len__(self) -> int:
+        return len(self._values)
+
+    def __hash__(self) -> int:
+        return hash((self._scene, tuple(self._values.items())))
+
+    def __repr__(self) -> str:
+        inner = ", ".join(f"{k}={v!r}" for k, v in self._values.items())
+        return f"Case[{self._scene}]({inner})"
+
+
 class Scene:
     """Base class of a scene; subclass, set the class attributes, decorate with
     :func:`register_scene`.
@@ -214,13 +287,18 @@ class Scene:
         """Non-fatal remarks on a valid spec, e.g. ``"sph cannot give fxx: err_fxx will be NaN"``."""
         return []
 
-    def run(self, case: dict[str, Any], cache: dict) -> xr.Dataset:
+    def case(self, params: Mapping[str, Any]) -> Case:
+        """The frozen, typed :class:`Case` of these parameters (defaults filled)."""
+        return Case(self, params)
+
+    def run(self, case: Case, cache: dict) -> xr.Dataset:
         """Compute one case.
 
         Parameters
         ----------
         case
-            The full resolved parameter set ``{param: value}`` (defaults filled).
+            The full resolved parameter set, a frozen :class:`Case` (read ``case["n"]``
+            or ``case.n``; defaults filled).
         cache
             Per-process dict the scene may use to reuse point clouds or neighbourhoods
             between consecutive cases (see ``share_keys``); the scene bounds its size.

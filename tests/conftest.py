@@ -76,7 +76,7 @@ class ToyScene(Scene):
         log = os.environ.get("MMX_TOY_LOG")
         if log:
             with open(log, "a") as f:
-                f.write(json.dumps(case, sort_keys=True) + "\n")
+                f.write(json.dumps(dict(case), sort_keys=True) + "\n")
         delay = float(os.environ.get("MMX_TOY_SLEEP", "0") or 0)
         if delay:
             time.sleep(delay)

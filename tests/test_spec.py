@@ -206,3 +206,28 @@ def test_hypothesis_strategies_cover_datetime_types():
     # the loader sees TOML's date/time types as wrong types, not crashes
     with pytest.raises(SpecError, match="params.b"):
         spec_from_dict({"name": "x", "scene": "toy", "params": {"a": 1, "b": dt.time(1, 2)}})
+
+
+def test_a_case_is_frozen_typed_and_complete():
+    from pipeline.registry import get_scene
+    from pipeline.scene import Case
+    scene = get_scene("derivatives")
+    case = scene.case({"method": "mado", "n": 8, "h": 1})
+    assert isinstance(case, Case) and set(case) == set(scene.params)
+    assert case.n == case["n"] == 8 and case["h"] == 1.0 and isinstance(case["h"], float)
+    assert isinstance(case["targets"], tuple)  # lists are frozen too
+    with pytest.raises(KeyError, match="did you mean 'order'"):
+        case["ordr"]
+    with pytest.raises(AttributeError, match="frozen"):
+        case.n = 9
+    with pytest.raises(TypeError, match="frozen"):
+        case["n"] = 9
+    assert dict({**case, "n": 9})["n"] == 9
+    with pytest.raises(KeyError, match="no parameter"):
+        scene.case({"method": "mado", "nn": 8})
+
+
+def test_run_case_refuses_a_parameter_the_scene_does_not_have():
+    from pipeline.cases import SceneError, run_case
+    with pytest.raises(SceneError, match="no parameter"):
+        run_case("derivatives", {"method": "mado", "n": 8, "typo": 1})
