@@ -13,6 +13,16 @@ refits its operators when asked for a new time. Registered in :data:`INTEGRATORS
 ``rk2`` (explicit Heun, for comparison)
     ``k1 = f(t_n, y_n)``, ``k2 = f(t_{n+1}, y_n + Δt k1)``, ``y_{n+1} = y_n + Δt (k1 + k2)/2``;
     stable only for ``Δt`` below about ``2 / |λ_max(M)|`` (∝ dx²).
+``esdirk3``, ``esdirk4`` (one-step, implicit, L-stable, stiffly accurate, embedded error estimate)
+    ESDIRK3(2)4L[2]SA and ESDIRK4(3)6L[2]SA of Kennedy & Carpenter (the implicit tableaux
+    of their ARK3(2)4L[2]SA and ARK4(3)6L[2]SA, Appl. Numer. Math. 44, 2003; reviewed in
+    NASA/TM-2016-219173): first stage explicit, every other stage solves
+    ``(I − γΔt M(t_n + c_i Δt)) Y_i = y_n + Δt Σ_{j<i} a_ij k_j + γΔt c(t_n + c_i Δt)`` with
+    one γ, so one LU of ``I − γΔt M`` serves every stage and step of a constant operator;
+    ``y_{n+1} = Y_s`` and ``k_s`` is the next step's ``k_1`` (FSAL). ``error`` (after each
+    step) is ``Δt Σ (b_j − b̂_j) k_j``, the local error estimate of the embedded method
+    (orders 2 and 3), which :class:`StepController` turns into step sizes. No history:
+    remeshing needs no interpolation of past states.
 """
 from __future__ import annotations
 
@@ -22,7 +32,8 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-__all__ = ["LinearSolveError", "System", "Integrator", "BDF2", "BackwardEuler", "Heun", "INTEGRATORS", "integrator", "IMPLICIT"]
+__all__ = ["LinearSolveError", "System", "Integrator", "BDF2", "BackwardEuler", "Heun", "ESDIRK", "ESDIRK3", "ESDIRK4",
+           "StepController", "INTEGRATORS", "integrator", "IMPLICIT", "EMBEDDED"]
 
 
 class System(Protocol):
@@ -111,6 +122,8 @@ class Integrator:
     name = ""
     implicit = True
     order = 1
+    #: order of the embedded error estimate ``error`` (0: the method has none)
+    embedded_order = 0
 
     def __init__(self, linear_solver: str = "direct", rtol: float = 1e-9):
         self.linear_solver = linear_solver
@@ -190,8 +203,171 @@ class Heun(Integrator):
         return y + 0.5 * dt * (k1 + k2)
 
 
-INTEGRATORS: dict[str, type[Integrator]] = {c.name: c for c in (BDF2, BackwardEuler, Heun)}
+class ESDIRK(Integrator):
+    """Explicit-first-stage, singly diagonally implicit Runge-Kutta method, stiffly accurate.
+
+    Subclasses give the Butcher tableau ``A`` (lower triangular, ``A[0] = 0``, every other
+    diagonal entry ``gamma``), ``b`` (= the last row of ``A``), ``b_hat`` (embedded) and
+    ``c``. After a step, ``error`` holds ``Δt Σ (b_j − b̂_j) k_j`` and ``n_stage_evals``
+    counts operator requests (stage times the system is asked for).
+    """
+
+    A: np.ndarray
+    b: np.ndarray
+    b_hat: np.ndarray
+    c: np.ndarray
+    gamma: float
+
+    def reset(self):
+        super().reset()
+        self._fsal = None  # (t_{n+1}, y_{n+1}, k_s): k_1 of the next step if it starts there
+        self.error = None
+        if not hasattr(self, "n_stage_evals"):
+            self.n_stage_evals = 0
+
+    def history(self):
+        return None  # one-step: nothing to carry over a remeshing
+
+    def set_history(self, history):
+        self._fsal = None
+
+    def step(self, system, t, dt, y):
+        A, c, g = self.A, self.c, self.gamma
+        s = len(c)
+        k = np.empty((s, len(y)))
+        f = self._fsal
+        if f is not None and f[0] == t and f[1] is y:
+            k[0] = f[2]
+        else:
+            M0, c0 = system.operator(t)
+            self.n_stage_evals += 1
+            k[0] = M0 @ y + c0
+        gdt = g * dt
+        Y = y
+        for i in range(1, s):
+            z = y + dt * (A[i, :i] @ k[:i])
+            ti = t + c[i] * dt if i < s - 1 else t + dt
+            Mi, ci = system.operator(ti)
+            self.n_stage_evals += 1
+            guess = y + (c[i] * dt) * k[i - 1]
+            Y = self._solver.solve(Mi, gdt, z + gdt * ci, x0=guess)
+            k[i] = (Y - z) / gdt
+        self.error = dt * ((self.b - self.b_hat) @ k)
+        self._fsal = (t + dt, Y, k[-1])
+        return Y
+
+
+def _frac(p, q):
+    return p / q
+
+
+class ESDIRK3(ESDIRK):
+    """ESDIRK3(2)4L[2]SA: 4 stages, order 3, stage order 2, embedded order 2.
+
+    γ ≈ 0.4358665215 (the root of 6γ³ − 18γ² + 9γ − 1 = 0 in (1/3, 1/2) that makes the
+    method L-stable), ``c = (0, 2γ, 3/5, 1)``; rational coefficients as published.
+    """
+
+    name, order, embedded_order = "esdirk3", 3, 2
+    gamma = _frac(1767732205903, 4055673282236)
+    c = np.array([0.0, 2 * gamma, 0.6, 1.0])
+    b = np.array([_frac(1471266399579, 7840856788654), _frac(-4482444167858, 7529755066697),
+                  _frac(11266239266428, 11593286722821), gamma])
+    A = np.array([
+        [0.0, 0.0, 0.0, 0.0],
+        [gamma, gamma, 0.0, 0.0],
+        [_frac(2746238789719, 10658868560708), _frac(-640167445237, 6845629431997), gamma, 0.0],
+        b,
+    ])
+    b_hat = np.array([_frac(2756255671327, 12835298489170), _frac(-10771552573575, 22201958757719),
+                      _frac(9247589265047, 10645013368117), _frac(2193209047091, 5459859503100)])
+
+
+class ESDIRK4(ESDIRK):
+    """ESDIRK4(3)6L[2]SA: 6 stages, order 4, stage order 2, embedded order 3; γ = 1/4,
+    ``c = (0, 1/2, 83/250, 31/50, 17/20, 1)``; rational coefficients as published."""
+
+    name, order, embedded_order = "esdirk4", 4, 3
+    gamma = 0.25
+    b = np.array([_frac(82889, 524892), 0.0, _frac(15625, 83664), _frac(69875, 102672), _frac(-2260, 8211), 0.25])
+    A = np.array([
+        [0.0] * 6,
+        [0.25, 0.25, 0.0, 0.0, 0.0, 0.0],
+        [_frac(8611, 62500), _frac(-1743, 31250), 0.25, 0.0, 0.0, 0.0],
+        [_frac(5012029, 34652500), _frac(-654441, 2922500), _frac(174375, 388108), 0.25, 0.0, 0.0],
+        [_frac(15267082809, 155376265600), _frac(-71443401, 120774400), _frac(730878875, 902184768),
+         _frac(2285395, 8070912), 0.25, 0.0],
+        b,
+    ])
+    c = np.array([0.0, 0.5, _frac(83, 250), _frac(31, 50), _frac(17, 20), 1.0])
+    b_hat = np.array([_frac(4586570599, 29645900160), 0.0, _frac(178811875, 945068544), _frac(814220225, 1159782912),
+                      _frac(-3700637, 11593932), _frac(61727, 225920)])
+
+
+class StepController:
+    """Step sizes from an embedded error estimate: PI control with a safety factor.
+
+    ``norm(e, y0, y1) = RMS_i(e_i / (atol + rtol max(|y0_i|, |y1_i|)))``; a step is
+    accepted when the norm is ≤ 1. After an accepted step the next step is
+    ``Δt · clip(safety · ε_n^(−β1/q) · ε_{n−1}^(β2/q), min_factor, max_factor)`` with
+    ``q = embedded order + 1`` (Gustafsson's PI controller; ``β2 = 0`` is the I
+    controller), never growing right after a rejection; a rejected step is retried from
+    the same state with ``Δt · max(min_factor, safety · ε^(−1/q))``. ``dt_min`` guards
+    against a step-size collapse.
+    """
+
+    def __init__(self, rtol: float, atol: float | None = None, order: int = 2, safety: float = 0.9,
+                 min_factor: float = 0.2, max_factor: float = 5.0, beta1: float = 0.7, beta2: float = 0.4,
+                 dt_min: float = 1e-12):
+        if not (rtol > 0 and np.isfinite(rtol)):
+            raise ValueError(f"tol must be finite and > 0, got {rtol}")
+        self.rtol = float(rtol)
+        self.atol = float(rtol if atol is None else atol)
+        self.q = int(order) + 1
+        self.safety, self.min_factor, self.max_factor = safety, min_factor, max_factor
+        self.beta1, self.beta2 = beta1, beta2
+        self.dt_min = dt_min
+        self.reset()
+
+    def reset(self):
+        self._err_prev = None
+        self._rejected = False
+        self.n_accepted = 0
+        self.n_rejected = 0
+
+    def norm(self, e, y0, y1):
+        sc = self.atol + self.rtol * np.maximum(np.abs(y0), np.abs(y1))
+        v = float(np.sqrt(np.mean((np.asarray(e) / sc) ** 2)))
+        return v if np.isfinite(v) else np.inf
+
+    def judge(self, err: float, dt: float) -> tuple[bool, float]:
+        """``(accepted, next Δt)`` after a step of length ``dt`` with error norm ``err``."""
+        q = self.q
+        if err <= 1.0:
+            e = max(err, 1e-10)
+            fac = self.safety * e ** (-self.beta1 / q)
+            if self._err_prev is not None:
+                fac *= self._err_prev ** (self.beta2 / q)
+            fac = min(self.max_factor, max(self.min_factor, fac))
+            if self._rejected:
+                fac = min(fac, 1.0)
+            self._err_prev = e
+            self._rejected = False
+            self.n_accepted += 1
+            return True, dt * fac
+        fac = self.min_factor if not np.isfinite(err) else max(self.min_factor, self.safety * err ** (-1.0 / q))
+        self._rejected = True
+        self.n_rejected += 1
+        new = dt * min(fac, 0.9)
+        if new < self.dt_min:
+            raise RuntimeError(f"step size {new:.3g} below dt_min = {self.dt_min:.3g} (error norm {err:.3g})")
+        return False, new
+
+
+INTEGRATORS: dict[str, type[Integrator]] = {c.name: c for c in (BDF2, BackwardEuler, Heun, ESDIRK3, ESDIRK4)}
 IMPLICIT = tuple(k for k, c in INTEGRATORS.items() if c.implicit)
+#: integrators with an embedded error estimate (adaptive steps)
+EMBEDDED = tuple(k for k, c in INTEGRATORS.items() if c.embedded_order > 0)
 
 
 def integrator(name: str, linear_solver: str = "direct", rtol: float = 1e-9) -> Integrator:

@@ -152,7 +152,7 @@ def test_simulate_rejects_bad_input():
         simulate(m, integrator("bdf2"), 0.0, [0.1], lambda t, y: None)
     with pytest.raises(ValueError, match="increasing"):
         simulate(m, integrator("bdf2"), 1e-3, [0.1, 0.05], lambda t, y: None)
-    assert set(INTEGRATORS) == {"bdf2", "be", "rk2"}
+    assert set(INTEGRATORS) == {"bdf2", "be", "rk2", "esdirk3", "esdirk4"}
     with pytest.raises(SimulationError):
         m2 = ParticleModel("lsq", initial_points(8, 0, 0), 10.0, radius=0.5, h=0.2, moving=False)
         y = m2.initial_state()

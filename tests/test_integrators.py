@@ -143,8 +143,11 @@ def test_order_on_variable_steps(name, solver, order, pattern):
 
 
 def test_every_registered_integrator_is_tested():
-    assert {c[0] for c in CASES} == set(INTEGRATORS)
-    assert {c[0]: c[2] for c in CASES} == {k: v.order for k, v in INTEGRATORS.items()}
+    from test_integrators_esdirk import ESDIRK_CASES  # the ESDIRK orders are tested there, on the same system
+
+    cases = CASES + ESDIRK_CASES
+    assert {c[0] for c in cases} == set(INTEGRATORS)
+    assert {c[0]: c[2] for c in cases} == {k: v.order for k, v in INTEGRATORS.items()}
 
 
 class _ScalarTV:

@@ -527,27 +527,82 @@ def initial_points(n: int, noise: float, seed: int) -> np.ndarray:
     return pts
 
 
-def simulate(model, stepper, dt: float, output_times, on_output, max_steps: int = 10_000_000):
+def simulate(model, stepper, dt: float, output_times, on_output, max_steps: int = 10_000_000, tol: float | None = None,
+             atol: float | None = None, stats: dict | None = None):
     """March ``model`` with ``stepper`` to each output time, calling ``on_output(t, y)`` there.
 
-    Between outputs the step is ``Δt_out / ceil(Δt_out / dt)`` (never above ``dt``), so
-    every output time is hit exactly. A non-finite state raises :class:`SimulationError`
-    with the time, the first bad particle and its neighbourhood diagnostics; outputs
-    already delivered stay delivered.
+    Fixed steps (``tol`` None or 0): between outputs the step is ``Δt_out / ceil(Δt_out / dt)``
+    (never above ``dt``), so every output time is hit exactly. Adaptive steps (``tol`` > 0,
+    integrators with an embedded error estimate, ``esdirk3`` and ``esdirk4``): the first
+    step is ``dt`` and every step at most ``dt``; a
+    :class:`~mmsph_core.integrators.StepController` (PI, mixed norm with ``rtol = tol``,
+    ``atol`` = ``tol`` unless given) sizes the others and rejects steps whose error norm
+    exceeds 1; the step before an output time is cut (or stretched by at most 10 %) to end
+    on it exactly. ``stats`` (a dict, optional) receives ``accepted``, ``rejected``.
+
+    A non-finite state raises :class:`SimulationError` with the time, the first bad
+    particle and its neighbourhood diagnostics; outputs already delivered stay delivered.
 
     Returns
     -------
-    int : number of steps taken
+    int : number of (accepted) steps taken
     """
     if not np.isfinite(dt) or dt <= 0:
         raise ValueError(f"dt must be finite and > 0, got {dt}")
     times = [float(t) for t in output_times]
     if any(b < a for a, b in zip(times, times[1:])) or (times and times[0] < 0):
         raise ValueError(f"output_times must be >= 0 and increasing, got {times}")
+    adaptive = tol is not None and tol > 0
+    if adaptive and getattr(stepper, "embedded_order", 0) <= 0:
+        from ..integrators import EMBEDDED
+        raise ValueError(f"adaptive steps (tol > 0) need an integrator with an error estimate; allowed: {list(EMBEDDED)},"
+                         f" got {getattr(stepper, 'name', stepper)!r}")
     y = model.initial_state()
     t = 0.0
     steps = 0
     stepper.reset()
+
+    def after_step(t, y):
+        model.check_finite(t, y)
+        if getattr(model, "needs_remesh", None) and model.needs_remesh(t):
+            history = stepper.history()
+            if history is None:  # one-step methods (and be, rk2): nothing to carry over
+                y = model.remesh(t, y)
+                stepper.set_history(None)
+            else:
+                y, history = model.remesh(t, y, history)
+                stepper.set_history(history)
+        return y
+
+    if adaptive:
+        from ..integrators import StepController
+        ctl = StepController(tol, atol, order=stepper.embedded_order)
+        h = dt
+        for t_out in times:
+            while t < t_out:
+                rest = t_out - t
+                last = h * 1.1 >= rest
+                h_try = rest if last else h
+                y_new = stepper.step(model, t, h_try, y)
+                err = ctl.norm(stepper.error, y, y_new) if np.all(np.isfinite(y_new)) else np.inf
+                try:
+                    ok, h_next = ctl.judge(err, h_try)
+                except RuntimeError as e:
+                    raise SimulationError(str(e), {"time": t}) from None
+                if ok:
+                    t = t_out if last else t + h_try
+                    y = after_step(t, y_new)
+                    steps += 1
+                    h = min(dt, max(h_next, h) if last else h_next)
+                else:
+                    h = h_next
+                if steps + ctl.n_rejected > max_steps:
+                    raise SimulationError(f"more than {max_steps} steps", {"time": t})
+            on_output(t, y)
+        if stats is not None:
+            stats.update(accepted=ctl.n_accepted, rejected=ctl.n_rejected)
+        return steps
+
     for t_out in times:
         span = t_out - t
         if span > 0:
@@ -558,11 +613,10 @@ def simulate(model, stepper, dt: float, output_times, on_output, max_steps: int 
                 y = stepper.step(model, t, t_next - t, y)
                 t = t_next
                 steps += 1
-                model.check_finite(t, y)
-                if getattr(model, "needs_remesh", None) and model.needs_remesh(t):
-                    y, history = model.remesh(t, y, stepper.history())
-                    stepper.set_history(history)
+                y = after_step(t, y)
                 if steps > max_steps:
                     raise SimulationError(f"more than {max_steps} steps", {"time": t})
         on_output(t, y)
+    if stats is not None:
+        stats.update(accepted=steps, rejected=0)
     return steps

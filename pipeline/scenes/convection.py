@@ -25,9 +25,12 @@ Conventions (also written to every summary's ``conventions`` attribute):
   same configurations again; the operators of each phase are kept and reused when the
   positions are bit-for-bit the same (results identical to rebuilding, ``n_reused``
   counts the builds saved).
-* Time stepping: ``integrator`` (bdf2, be: implicit; rk2: explicit) with step ≤ ``dt``,
-  hitting every output time exactly; implicit systems are solved directly (LU, reused)
-  for constant operators and by Jacobi-preconditioned GMRES for moving particles.
+* Time stepping: ``integrator`` (bdf2, be, esdirk3, esdirk4: implicit; rk2: explicit) with
+  step ≤ ``dt``, hitting every output time exactly; with ``tol`` > 0 (esdirk3, esdirk4
+  only) the steps are chosen by a PI controller on the embedded error estimate
+  (mixed RMS norm, rtol = atol = ``tol``), ``dt`` the first and largest; implicit systems
+  are solved directly (LU, reused) for constant operators and by Jacobi-preconditioned
+  GMRES for moving particles.
 * Outputs at each output time: ``nu_top``, ``nu_bot`` = −mean_x ∂T/∂z on each plate,
   from an unanchored order-p least-squares fit at 4n wall points (values; values and
   gradients for mado and ido); ``mean_T`` = particle mean of T (equal particle
@@ -47,7 +50,7 @@ import numpy as np
 import xarray as xr
 
 from mmsph_core.diagnostics import roughness
-from mmsph_core.integrators import INTEGRATORS, integrator
+from mmsph_core.integrators import EMBEDDED, INTEGRATORS, integrator
 from mmsph_core.lsq import compile_kernels
 from mmsph_core.scenes.convection import GridModel, ParticleModel, SimulationError, initial_points, simulate
 from mmsph_core.scenes.reference import ConvectionReference
@@ -106,6 +109,7 @@ class Convection(Scene):
         Param("fd_order", int, default=4, choices=(2, 4), doc="order of the fd stencils", units="1"),
         Param("dt", float, default=2.5e-4, check=greater_than(0), doc="largest time step", units="1"),
         Param("integrator", str, default="bdf2", choices=tuple(INTEGRATORS), doc="time integrator"),
+        Param("tol", float, default=0.0, check=at_least(0), doc="error tolerance of adaptive time steps (esdirk3, esdirk4); 0 = fixed steps <= dt", units="1"),
         Param("remesh", float, default=0.5, check=at_least(0), doc="remesh interval in strain times 1/(pi U); 0 = never", units="1"),
         Param("remesh_cond_max", float, default=1e5, check=greater_than(1), doc="condition limit of the remeshing interpolation (larger radius above it)", units="1"),
         Param("skin", float, default=0.0, check=at_least(0), doc="neighbour-list skin in spacings: lists for re + skin are reused until a particle has moved skin/2 (0 = search at every build)", units="1"),
@@ -158,6 +162,9 @@ class Convection(Scene):
     }
 
     def check_case(self, case):
+        if case.get("tol", 0.0) > 0 and case["integrator"] not in EMBEDDED:
+            return (f"tol > 0 (adaptive steps) needs an integrator with an embedded error estimate: one of "
+                    f"{', '.join(EMBEDDED)}, not {case['integrator']!r}")
         if case["method"] == "mado" and case["order"] < 3:
             return ("method 'mado' (IDO-SPH) evolves T_x and T_z with the gradient of the Laplacian, a third "
                     "derivative: it needs order >= 3")
@@ -252,8 +259,10 @@ class Convection(Scene):
             t_out[0] += time.perf_counter() - t0
 
         blew, t_blow, diagnostic, steps = 0, np.nan, "", 0
+        step_stats = {}
         try:
-            steps = simulate(model, stepper, case["dt"], times, on_output)
+            steps = simulate(model, stepper, case["dt"], times, on_output, tol=case.get("tol", 0.0) or None,
+                             stats=step_stats)
         except SimulationError as e:
             blew, t_blow, diagnostic = 1, float(e.info.get("time", np.nan)), str(e)
         nu_ref = np.array([ref.nusselt(t)[0] for t in times])
@@ -285,6 +294,8 @@ class Convection(Scene):
         ds.attrs["diagnostic"] = diagnostic or "none"
         ds.attrs["moving"] = int(moving)
         ds.attrs["time_compile"] = float(t_compile)
+        if case.get("tol", 0.0) > 0:
+            ds.attrs["n_rejected"] = int(step_stats.get("rejected", -1))
         return ds
 
 
