@@ -287,3 +287,41 @@ def test_adaptive_needs_an_embedded_integrator():
         n = simulate(sys_, integrator(name), 1e-4 if name == "rk2" else 1e-3, [0.01], lambda t, y: got.append(t),
                      tol=0.0)
         assert got == [0.01] and n == (100 if name == "rk2" else 10)
+
+
+# ------------------------------------------------------------------ the convection scene
+def _spec(extra):
+    import pipeline.scenes  # noqa: F401  (registers the scenes)
+    from pipeline.spec import parse_spec
+
+    return parse_spec(f'name = "x"\nscene = "convection"\n[params]\nn = 8\n{extra}\n')
+
+
+def test_scene_lists_the_integrators_and_rejects_unknown_ones():
+    from pipeline.spec import SpecError
+
+    with pytest.raises(SpecError) as info:
+        _spec('integrator = "rk4"')
+    msg = str(info.value)
+    assert "params.integrator" in msg and all(f"'{k}'" in msg for k in INTEGRATORS)
+    with pytest.raises(SpecError, match="esdirk3, esdirk4"):
+        _spec('integrator = "bdf2"\ntol = 1e-5')  # adaptive steps need an error estimate
+    spec = _spec('integrator = "esdirk4"\ntol = 1e-5')
+    assert [c.params["integrator"] for c in spec.cases()] == ["esdirk4"]
+    assert _spec("").fixed["integrator"] == "bdf2" and _spec("").fixed["tol"] == 0.0  # defaults unchanged
+
+
+@pytest.mark.parametrize("integ,tol", [("esdirk3", 0.0), ("esdirk3", 1e-4), ("be", 0.0)])
+def test_moving_remeshed_run_with_one_step_methods(integ, tol):
+    """IDO-SPH, moving, remeshed 4 times: one-step methods carry no history over a
+    remeshing (be crashed there before); the result agrees with bdf2's to its time error."""
+    from pipeline.cases import run_case
+    from test_convection import _case
+
+    kw = dict(method="mado", n=8, peclet=100.0, output_times=[0.004, 0.008], dt=5e-4)
+    ref = run_case("convection", _case(**kw))
+    ds = run_case("convection", _case(**kw, integrator=integ, tol=tol))
+    assert int(ds.blew_up) == 0 and int(ds.n_remesh) == int(ref.n_remesh) == 4
+    np.testing.assert_allclose(ds.err_T.values, ref.err_T.values, rtol=0.15)
+    if tol > 0:
+        assert ds.attrs["n_rejected"] >= 0
