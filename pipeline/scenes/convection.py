@@ -50,7 +50,7 @@ import numpy as np
 import xarray as xr
 
 from mmsph_core.diagnostics import roughness
-from mmsph_core.integrators import EMBEDDED, INTEGRATORS, integrator
+from mmsph_core.integrators import EMBEDDED, ESDIRK, INTEGRATORS, integrator
 from mmsph_core.lsq import compile_kernels
 from mmsph_core.scenes.convection import GridModel, ParticleModel, SimulationError, initial_points, simulate
 from mmsph_core.scenes.reference import ConvectionReference
@@ -225,6 +225,13 @@ class Convection(Scene):
                                   cond_max=case["cond_max"], reuse_phases=case["reuse"], skin=case["skin"] * dx,
                                   remesh_cond_max=case["remesh_cond_max"])
         stepper = integrator(case["integrator"], "iterative" if moving else "direct")
+        if isinstance(stepper, ESDIRK) and moving and model.remesh_every > 0 and case["reuse"]:
+            # the phases of a remesh cycle to keep: positions and operators at every stage
+            # time (s − 1 per step) of every step of a cycle; with the default 64 an esdirk3
+            # run at dt = 1.25e-4 (13 steps a cycle, 78 entries) evicted every phase before
+            # its reuse (n = 16: 2462 builds, 116 s, against 22 builds at dt = 2.5e-4)
+            cycle = int(np.ceil(model.remesh_every / case["dt"])) + 1
+            model.phase_cache_size = max(model.phase_cache_size, 2 * (len(stepper.c) - 1) * cycle + 8)
         times = [float(t) for t in case["output_times"]]
         N = n * n
         nt = len(times)
