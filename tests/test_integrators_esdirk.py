@@ -325,3 +325,34 @@ def test_moving_remeshed_run_with_one_step_methods(integ, tol):
     np.testing.assert_allclose(ds.err_T.values, ref.err_T.values, rtol=0.15)
     if tol > 0:
         assert ds.attrs["n_rejected"] >= 0
+
+
+def test_remesh_sync_makes_the_remesh_schedule_independent_of_dt():
+    """Interval 1.59e-3 (remesh = 0.5 at U = 100): without sync the remeshings happen at
+    whole steps past the interval (every 4 steps of 5e-4, 7 of 2.5e-4); with sync at
+    k · interval for every dt."""
+    from mmsph_core.scenes.convection import ParticleModel, initial_points
+
+    interval = 0.5 / (np.pi * 100.0)
+    seen = {}
+    for sync in (False, True):
+        for dt in (5e-4, 2.5e-4):
+            m = ParticleModel("lsq", initial_points(8, 0, 0), 100.0, radius=3.9 / 8, h=1.3 / 8, order=3,
+                              remesh_every=interval)
+            times = []
+            orig = m.remesh
+
+            def remesh(t, y, history=None, orig=orig, times=times):
+                times.append(t)
+                return orig(t, y, history) if history is not None else orig(t, y)
+
+            m.remesh = remesh
+            out = []
+            simulate(m, integrator("esdirk3", "iterative"), dt, [0.004, 0.008], lambda t, y: out.append(t),
+                     remesh_sync=sync)
+            assert out == [0.004, 0.008]
+            seen[sync, dt] = np.array(times)
+    np.testing.assert_allclose(seen[True, 5e-4], interval * np.arange(1, 6), rtol=1e-12)
+    np.testing.assert_array_equal(seen[True, 5e-4], seen[True, 2.5e-4])
+    np.testing.assert_allclose(seen[False, 5e-4], 2e-3 * np.arange(1, 5), rtol=1e-12)
+    np.testing.assert_allclose(seen[False, 2.5e-4], 1.75e-3 * np.arange(1, 5), rtol=1e-12)

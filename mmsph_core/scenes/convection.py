@@ -528,7 +528,7 @@ def initial_points(n: int, noise: float, seed: int) -> np.ndarray:
 
 
 def simulate(model, stepper, dt: float, output_times, on_output, max_steps: int = 10_000_000, tol: float | None = None,
-             atol: float | None = None, stats: dict | None = None):
+             atol: float | None = None, stats: dict | None = None, remesh_sync: bool = False):
     """March ``model`` with ``stepper`` to each output time, calling ``on_output(t, y)`` there.
 
     Fixed steps (``tol`` None or 0): between outputs the step is ``Δt_out / ceil(Δt_out / dt)``
@@ -539,6 +539,14 @@ def simulate(model, stepper, dt: float, output_times, on_output, max_steps: int 
     ``atol`` = ``tol`` unless given) sizes the others and rejects steps whose error norm
     exceeds 1; the step before an output time is cut (or stretched by at most 10 %) to end
     on it exactly. ``stats`` (a dict, optional) receives ``accepted``, ``rejected``.
+
+    ``remesh_sync``: the remeshing times ``k · model.remesh_every`` are hit exactly too
+    (steps end there, as at output times), so the remesh schedule, hence the phase of
+    the remesh cycle at each output time, does not depend on ``dt``. Without it a
+    remeshing happens at the end of the first step past the interval: the effective
+    interval is the interval rounded up to whole steps and changes with ``dt`` (measured:
+    IDO-SPH's err_T varies by a factor 5 within one remesh cycle, which made its err_T at
+    a fixed output time look dt-dependent).
 
     A non-finite state raises :class:`SimulationError` with the time, the first bad
     particle and its neighbourhood diagnostics; outputs already delivered stay delivered.
@@ -561,6 +569,14 @@ def simulate(model, stepper, dt: float, output_times, on_output, max_steps: int 
     t = 0.0
     steps = 0
     stepper.reset()
+    # stops: (time, is an output time); remeshing times join them with remesh_sync
+    stops = [(t_, True) for t_ in times]
+    interval = float(getattr(model, "remesh_every", 0.0) or 0.0)
+    if remesh_sync and interval > 0 and times:
+        eps = 1e-9 * interval
+        r = [k * interval for k in range(1, int(np.floor(times[-1] / interval + 1e-9)) + 1)]
+        r = [x for x in r if min(abs(x - t_) for t_ in times) > eps]
+        stops = sorted(stops + [(x, False) for x in r])
 
     def after_step(t, y):
         model.check_finite(t, y)
@@ -578,7 +594,7 @@ def simulate(model, stepper, dt: float, output_times, on_output, max_steps: int 
         from ..integrators import StepController
         ctl = StepController(tol, atol, order=stepper.embedded_order)
         h = dt
-        for t_out in times:
+        for t_out, is_output in stops:
             while t < t_out:
                 rest = t_out - t
                 last = h * 1.1 >= rest
@@ -598,12 +614,13 @@ def simulate(model, stepper, dt: float, output_times, on_output, max_steps: int 
                     h = h_next
                 if steps + ctl.n_rejected > max_steps:
                     raise SimulationError(f"more than {max_steps} steps", {"time": t})
-            on_output(t, y)
+            if is_output:
+                on_output(t, y)
         if stats is not None:
             stats.update(accepted=ctl.n_accepted, rejected=ctl.n_rejected)
         return steps
 
-    for t_out in times:
+    for t_out, is_output in stops:
         span = t_out - t
         if span > 0:
             k = int(np.ceil(span / dt - 1e-9))
@@ -616,7 +633,8 @@ def simulate(model, stepper, dt: float, output_times, on_output, max_steps: int 
                 y = after_step(t, y)
                 if steps > max_steps:
                     raise SimulationError(f"more than {max_steps} steps", {"time": t})
-        on_output(t, y)
+        if is_output:
+            on_output(t, y)
     if stats is not None:
         stats.update(accepted=steps, rejected=0)
     return steps

@@ -19,7 +19,9 @@ Conventions (also written to every summary's ``conventions`` attribute):
   classic SPH its kernel support 2 h dx.
 * ``remesh``: moving particles are put back on their initial cloud every
   ``remesh / (π U)`` time units (π U is the largest strain rate; 0 = never), the moments
-  interpolated by an order-p least-squares fit. Without it the Lagrangian stencils
+  interpolated by an order-p least-squares fit; a remeshing happens at the end of the
+  first step past the interval unless ``remesh_sync`` (then steps end on the remesh
+  times, and the schedule does not depend on ``dt``). Without remeshing the Lagrangian stencils
   degrade as the flow strains the cloud and the runs blow up (measured; see README).
 * ``reuse``: the velocity is steady, so after each remeshing the cloud passes through the
   same configurations again; the operators of each phase are kept and reused when the
@@ -111,6 +113,7 @@ class Convection(Scene):
         Param("integrator", str, default="bdf2", choices=tuple(INTEGRATORS), doc="time integrator"),
         Param("tol", float, default=0.0, check=at_least(0), doc="error tolerance of adaptive time steps (esdirk3, esdirk4); 0 = fixed steps <= dt", units="1"),
         Param("remesh", float, default=0.5, check=at_least(0), doc="remesh interval in strain times 1/(pi U); 0 = never", units="1"),
+        Param("remesh_sync", bool, default=False, doc="end steps exactly at the remesh times k * interval, so the remesh schedule does not depend on dt (false: remesh after the first step past the interval)"),
         Param("remesh_cond_max", float, default=1e5, check=greater_than(1), doc="condition limit of the remeshing interpolation (larger radius above it)", units="1"),
         Param("skin", float, default=0.0, check=at_least(0), doc="neighbour-list skin in spacings: lists for re + skin are reused until a particle has moved skin/2 (0 = search at every build)", units="1"),
         Param("reuse", bool, default=True, doc="reuse the operators of each phase of the remesh cycle (bit-identical; steady flow)"),
@@ -269,7 +272,7 @@ class Convection(Scene):
         step_stats = {}
         try:
             steps = simulate(model, stepper, case["dt"], times, on_output, tol=case.get("tol", 0.0) or None,
-                             stats=step_stats)
+                             stats=step_stats, remesh_sync=case.get("remesh_sync", False))
         except SimulationError as e:
             blew, t_blow, diagnostic = 1, float(e.info.get("time", np.nan)), str(e)
         nu_ref = np.array([ref.nusselt(t)[0] for t in times])
