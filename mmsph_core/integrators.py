@@ -73,6 +73,9 @@ class _Solver:
         self.iterations = 0
         self.n_solves = 0
         self._systems = {}  # (id(M), γ) -> (M, I − γM, its diagonal), for repeated operators
+        #: how many of those to keep (FIFO); a caller whose operators repeat in a longer
+        #: cycle (ESDIRK stages over a remesh cycle) may raise it
+        self.cache_size = 16
         self.n_fallback = 0
 
     def _direct(self, M, gamma, b):
@@ -95,7 +98,7 @@ class _Solver:
         else:
             A = (sp.identity(M.shape[0], format="csr") - gamma * M).tocsr()
             d = A.diagonal()
-            if len(self._systems) >= 16:  # operators reused by phase come back; keep a few
+            if len(self._systems) >= self.cache_size:  # operators reused by phase come back; keep a few
                 self._systems.pop(next(iter(self._systems)))
             self._systems[key] = (M, A, d)
         if np.any(d == 0) or not np.all(np.isfinite(d)):

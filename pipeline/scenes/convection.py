@@ -235,6 +235,9 @@ class Convection(Scene):
             # its reuse (n = 16: 2462 builds, 116 s, against 22 builds at dt = 2.5e-4)
             cycle = int(np.ceil(model.remesh_every / case["dt"])) + 1
             model.phase_cache_size = max(model.phase_cache_size, 2 * (len(stepper.c) - 1) * cycle + 8)
+            # and the matrices I − γΔt M of those operators (measured, n = 32, dt = 2.5e-4: one
+            # rebuild per solve with the default 16, 40 % of the solve time)
+            stepper._solver.cache_size = max(stepper._solver.cache_size, (len(stepper.c) - 1) * cycle + 4)
         times = [float(t) for t in case["output_times"]]
         N = n * n
         nt = len(times)
