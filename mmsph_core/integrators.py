@@ -224,6 +224,7 @@ class ESDIRK(Integrator):
     def reset(self):
         super().reset()
         self._fsal = None  # (t_{n+1}, y_{n+1}, k_s): k_1 of the next step if it starts there
+        self._start = None  # (t_n, y_n, k_1) of the last step: a retried (rejected) step reuses k_1
         self.error = None
         if not hasattr(self, "n_stage_evals"):
             self.n_stage_evals = 0
@@ -232,19 +233,21 @@ class ESDIRK(Integrator):
         return None  # one-step: nothing to carry over a remeshing
 
     def set_history(self, history):
-        self._fsal = None
+        self._fsal = self._start = None
 
     def step(self, system, t, dt, y):
         A, c, g = self.A, self.c, self.gamma
         s = len(c)
         k = np.empty((s, len(y)))
-        f = self._fsal
-        if f is not None and f[0] == t and f[1] is y:
-            k[0] = f[2]
+        for f in (self._fsal, self._start):  # end of the last step; start of a rejected one
+            if f is not None and f[0] == t and f[1] is y:
+                k[0] = f[2]
+                break
         else:
             M0, c0 = system.operator(t)
             self.n_stage_evals += 1
             k[0] = M0 @ y + c0
+        self._start = (t, y, k[0].copy())
         gdt = g * dt
         Y = y
         for i in range(1, s):

@@ -356,3 +356,17 @@ def test_remesh_sync_makes_the_remesh_schedule_independent_of_dt():
     np.testing.assert_array_equal(seen[True, 5e-4], seen[True, 2.5e-4])
     np.testing.assert_allclose(seen[False, 5e-4], 2e-3 * np.arange(1, 5), rtol=1e-12)
     np.testing.assert_allclose(seen[False, 2.5e-4], 1.75e-3 * np.arange(1, 5), rtol=1e-12)
+
+
+def test_a_retried_step_reuses_its_first_stage():
+    """After a rejection the step restarts from the same (t, y): k_1 is not recomputed
+    (on moving particles that would be a refit at a time the model has left)."""
+    sys_ = diffusion()
+    st = integrator("esdirk3")
+    y0 = sys_.y0
+    st.step(sys_, 0.0, 0.01, y0)
+    n = st.n_stage_evals
+    y_short = st.step(sys_, 0.0, 0.005, y0)  # the retry, shorter
+    assert st.n_stage_evals == n + 3  # three implicit stages, no explicit one
+    fresh = integrator("esdirk3").step(sys_, 0.0, 0.005, y0)
+    np.testing.assert_allclose(y_short, fresh, rtol=1e-14, atol=1e-14)
