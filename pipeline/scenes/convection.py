@@ -19,15 +19,20 @@ Conventions (also written to every summary's ``conventions`` attribute):
   classic SPH its kernel support 2 h dx.
 * ``remesh``: moving particles are put back on their initial cloud every
   ``remesh / (π U)`` time units (π U is the largest strain rate; 0 = never), the moments
-  interpolated by an order-p least-squares fit. Without it the Lagrangian stencils
+  interpolated by an order-p least-squares fit; a remeshing happens at the end of the
+  first step past the interval unless ``remesh_sync`` (then steps end on the remesh
+  times, and the schedule does not depend on ``dt``). Without remeshing the Lagrangian stencils
   degrade as the flow strains the cloud and the runs blow up (measured; see README).
 * ``reuse``: the velocity is steady, so after each remeshing the cloud passes through the
   same configurations again; the operators of each phase are kept and reused when the
   positions are bit-for-bit the same (results identical to rebuilding, ``n_reused``
   counts the builds saved).
-* Time stepping: ``integrator`` (bdf2, be: implicit; rk2: explicit) with step ≤ ``dt``,
-  hitting every output time exactly; implicit systems are solved directly (LU, reused)
-  for constant operators and by Jacobi-preconditioned GMRES for moving particles.
+* Time stepping: ``integrator`` (bdf2, be, esdirk3, esdirk4: implicit; rk2: explicit) with
+  step ≤ ``dt``, hitting every output time exactly; with ``tol`` > 0 (esdirk3, esdirk4
+  only) the steps are chosen by a PI controller on the embedded error estimate
+  (mixed RMS norm, rtol = atol = ``tol``), ``dt`` the first and largest; implicit systems
+  are solved directly (LU, reused) for constant operators and by Jacobi-preconditioned
+  GMRES for moving particles.
 * Outputs at each output time: ``nu_top``, ``nu_bot`` = −mean_x ∂T/∂z on each plate,
   from an unanchored order-p least-squares fit at 4n wall points (values; values and
   gradients for mado and ido); ``mean_T`` = particle mean of T (equal particle
@@ -47,7 +52,7 @@ import numpy as np
 import xarray as xr
 
 from mmsph_core.diagnostics import roughness
-from mmsph_core.integrators import INTEGRATORS, integrator
+from mmsph_core.integrators import EMBEDDED, ESDIRK, INTEGRATORS, integrator
 from mmsph_core.lsq import compile_kernels
 from mmsph_core.methods import get_method
 from mmsph_core.scenes.convection import GridModel, ParticleModel, SimulationError, convection_methods, initial_points, simulate
@@ -107,7 +112,9 @@ class Convection(Scene):
         Param("fd_order", int, default=4, choices=(2, 4), doc="order of the fd stencils", units="1"),
         Param("dt", float, default=2.5e-4, check=greater_than(0), doc="largest time step", units="1"),
         Param("integrator", str, default="bdf2", choices=tuple(INTEGRATORS), doc="time integrator"),
+        Param("tol", float, default=0.0, check=at_least(0), doc="error tolerance of adaptive time steps (esdirk3, esdirk4); 0 = fixed steps <= dt", units="1"),
         Param("remesh", float, default=0.5, check=at_least(0), doc="remesh interval in strain times 1/(pi U); 0 = never", units="1"),
+        Param("remesh_sync", bool, default=False, doc="end steps exactly at the remesh times k * interval, so the remesh schedule does not depend on dt (false: remesh after the first step past the interval)"),
         Param("remesh_cond_max", float, default=1e5, check=greater_than(1), doc="condition limit of the remeshing interpolation (larger radius above it)", units="1"),
         Param("skin", float, default=0.0, check=at_least(0), doc="neighbour-list skin in spacings: lists for re + skin are reused until a particle has moved skin/2 (0 = search at every build)", units="1"),
         Param("reuse", bool, default=True, doc="reuse the operators of each phase of the remesh cycle (bit-identical; steady flow)"),
@@ -159,6 +166,9 @@ class Convection(Scene):
     }
 
     def check_case(self, case):
+        if case.get("tol", 0.0) > 0 and case["integrator"] not in EMBEDDED:
+            return (f"tol > 0 (adaptive steps) needs an integrator with an embedded error estimate: one of "
+                    f"{', '.join(EMBEDDED)}, not {case['integrator']!r}")
         m = get_method(case["method"])
         if not m.lattice and m.n_moments(2) > 1 and case["order"] < 3:
             return (f"method {m.name!r} evolves the gradient moments with the gradient of the Laplacian, a third "
@@ -220,6 +230,16 @@ class Convection(Scene):
                                   cond_max=case["cond_max"], reuse_phases=case["reuse"], skin=case["skin"] * dx,
                                   remesh_cond_max=case["remesh_cond_max"])
         stepper = integrator(case["integrator"], "iterative" if moving else "direct")
+        if isinstance(stepper, ESDIRK) and moving and model.remesh_every > 0 and case["reuse"]:
+            # the phases of a remesh cycle to keep: positions and operators at every stage
+            # time (s − 1 per step) of every step of a cycle; with the default 64 an esdirk3
+            # run at dt = 1.25e-4 (13 steps a cycle, 78 entries) evicted every phase before
+            # its reuse (n = 16: 2462 builds, 116 s, against 22 builds at dt = 2.5e-4)
+            cycle = int(np.ceil(model.remesh_every / case["dt"])) + 1
+            model.phase_cache_size = max(model.phase_cache_size, 2 * (len(stepper.c) - 1) * cycle + 8)
+            # and the matrices I − γΔt M of those operators (measured, n = 32, dt = 2.5e-4: one
+            # rebuild per solve with the default 16, 40 % of the solve time)
+            stepper._solver.cache_size = max(stepper._solver.cache_size, (len(stepper.c) - 1) * cycle + 4)
         times = [float(t) for t in case["output_times"]]
         N = n * n
         nt = len(times)
@@ -254,8 +274,10 @@ class Convection(Scene):
             t_out[0] += time.perf_counter() - t0
 
         blew, t_blow, diagnostic, steps = 0, np.nan, "", 0
+        step_stats = {}
         try:
-            steps = simulate(model, stepper, case["dt"], times, on_output)
+            steps = simulate(model, stepper, case["dt"], times, on_output, tol=case.get("tol", 0.0) or None,
+                             stats=step_stats, remesh_sync=case.get("remesh_sync", False))
         except SimulationError as e:
             blew, t_blow, diagnostic = 1, float(e.info.get("time", np.nan)), str(e)
         nu_ref = np.array([ref.nusselt(t)[0] for t in times])
@@ -287,6 +309,8 @@ class Convection(Scene):
         ds.attrs["diagnostic"] = diagnostic or "none"
         ds.attrs["moving"] = int(moving)
         ds.attrs["time_compile"] = float(t_compile)
+        if case.get("tol", 0.0) > 0:
+            ds.attrs["n_rejected"] = int(step_stats.get("rejected", -1))
         return ds
 
 
