@@ -692,10 +692,10 @@ PROFILE_CASES = {
 _CATEGORIES = {
     "neighbours": [("neighbors.py", "find_neighbors")],
     "stencils": [("lsq.py", "fit"), ("lsq/driver.py", "fit"), ("sph.py", "sph_operators"), ("grid.py", "fd_operators"), ("grid.py", "ido_operators")],
-    "assembly": [("convection.py", "_assemble")],
+    "assembly": [("convection.py", "_assemble"), ("model.py", "_assemble")],
     "solve": [("integrators.py", "solve")],
     "apply": [("lsq.py", "apply"), ("operator.py", "apply")],
-    "advect": [("convection.py", "advect")],
+    "advect": [("convection.py", "advect"), ("model.py", "advect")],
     "io": [("store.py", "write_atomic")],
 }
 

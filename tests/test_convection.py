@@ -6,9 +6,9 @@ import pytest
 import scipy.sparse as sp
 
 from mmsph_core.integrators import INTEGRATORS, integrator
-from mmsph_core.scenes.convection import (GridModel, ParticleModel, SimulationError, advect, initial_points,
+from mmsph_core.convection.model import (GridModel, ParticleModel, SimulationError, advect, initial_points,
                                           simulate)
-from mmsph_core.scenes.reference import ConvectionReference
+from mmsph_core.convection.reference import ConvectionReference
 from pipeline.cases import run_case
 from pipeline.registry import SCENES
 
@@ -202,7 +202,7 @@ def test_remesh_interpolation_does_not_amplify():
     # the lattice: with the operators' cond limit (1e6) its spectral radius is 2.5 (SPH blew up
     # at t = 0.006); the remeshing's own limit (1e5) enlarges the bad targets
     from mmsph_core import Fallback, fit
-    from mmsph_core.scenes.convection import MIRROR_T
+    from mmsph_core.convection.model import MIRROR_T
     n = 16
     x0 = initial_points(n, 0.0, 0)
     x1, _ = advect(x0, 0.0, 5e-4, 400.0)

@@ -8,7 +8,7 @@
 * Convergence: halving Δt divides the error by 2^p within 15 % on a stiff diffusion
   matrix (exact solution by expm), on the time-dependent variable-step system of
   test_integrators.py, and on a fixed-grid convection operator.
-* The controller (through :func:`mmsph_core.scenes.convection.simulate`): error roughly
+* The controller (through :func:`mmsph_core.convection.model.simulate`): error roughly
   proportional to ``tol``, output times hit exactly, rejected steps retried.
 """
 from __future__ import annotations
@@ -19,7 +19,7 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 
 from mmsph_core.integrators import EMBEDDED, INTEGRATORS, StepController, integrator
-from mmsph_core.scenes.convection import GridModel, simulate
+from mmsph_core.convection.model import GridModel, simulate
 from test_integrators import PATTERNS, T_END, Y0, LinearSystem, exact, steps
 
 ESDIRK_CASES = [("esdirk3", "direct", 3), ("esdirk3", "iterative", 3), ("esdirk4", "direct", 4),
@@ -331,7 +331,7 @@ def test_remesh_sync_makes_the_remesh_schedule_independent_of_dt():
     """Interval 1.59e-3 (remesh = 0.5 at U = 100): without sync the remeshings happen at
     whole steps past the interval (every 4 steps of 5e-4, 7 of 2.5e-4); with sync at
     k · interval for every dt."""
-    from mmsph_core.scenes.convection import ParticleModel, initial_points
+    from mmsph_core.convection.model import ParticleModel, initial_points
 
     interval = 0.5 / (np.pi * 100.0)
     seen = {}

@@ -14,7 +14,7 @@ import scipy.linalg
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from mmsph_core.scenes.reference import (
+from mmsph_core.convection.reference import (
     FIELDS, ConvectionReference, _expm_march, auto_modes, galerkin_system, velocity,
     velocity_gradient)
 

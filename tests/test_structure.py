@@ -145,7 +145,10 @@ def _method_comparisons(path: Path) -> list[str]:
             continue
         for op, right in zip(node.ops, node.comparators):
             consts = []
-            for side in (node.left, right):
+            # `x == "mado"` either way round; `x in ("fd", "ido")` (not `"label" in rows`,
+            # a membership test of a collection)
+            sides = (right,) if isinstance(op, (ast.In, ast.NotIn)) else (node.left, right)
+            for side in sides:
                 if isinstance(side, ast.Constant) and isinstance(side.value, str):
                     consts.append(side.value)
                 elif isinstance(side, (ast.Tuple, ast.List, ast.Set)):
@@ -167,6 +170,7 @@ def test_no_method_name_chains_in_the_pipeline():
 def test_the_check_finds_a_method_chain(tmp_path):
     """The check above can fail."""
     bad = tmp_path / "bad.py"
-    bad.write_text('def f(case, m):\n    return case["method"] in ("fd", "ido") or m != "mado" or m == "x"\n')
+    bad.write_text('def f(case, m, rows):\n    return (case["method"] in ("fd", "ido") or m != "mado" or m == "x"'
+                   ' or "lsq" in rows)\n')
     hits = _method_comparisons(bad)
     assert len(hits) == 2, hits

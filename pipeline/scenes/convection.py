@@ -2,7 +2,7 @@
 
 One case = one method of Table 1 run from ``T = 1 − z`` to the last output time, scored
 at every output time against the Galerkin reference solution
-(:class:`mmsph_core.scenes.reference.ConvectionReference`, Nusselt numbers converged to
+(:class:`mmsph_core.convection.reference.ConvectionReference`, Nusselt numbers converged to
 ~1e-14).
 
 Conventions (also written to every summary's ``conventions`` attribute):
@@ -55,8 +55,8 @@ from mmsph_core.diagnostics import roughness
 from mmsph_core.integrators import EMBEDDED, ESDIRK, INTEGRATORS, integrator
 from mmsph_core.lsq import compile_kernels
 from mmsph_core.methods import get_method
-from mmsph_core.scenes.convection import GridModel, ParticleModel, SimulationError, convection_methods, initial_points, simulate
-from mmsph_core.scenes.reference import ConvectionReference
+from mmsph_core.convection.model import GridModel, ParticleModel, SimulationError, convection_methods, initial_points, simulate
+from mmsph_core.convection.reference import ConvectionReference
 from mmsph_core.weights import KERNELS, WEIGHTS
 from pipeline.scene import Param, Scene, at_least, between, greater_than, param_table, register_scene
 from pipeline.variables import VarMeta
