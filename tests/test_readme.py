@@ -87,3 +87,11 @@ def test_readme_library_examples_run_as_written(tmp_path):
     assert lines[0] == "('f', 'fx', 'fy')"
     assert 0 < float(lines[1]) < 1e-4
     assert any(line.startswith("sph classic SPH gives only") for line in lines)
+
+
+def test_every_file_the_readmes_link_exists():
+    for readme in (ROOT / "README.md", ROOT / "results" / "README.md"):
+        links = re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", readme.read_text())
+        assert links, readme
+        missing = [link for link in links if not link.startswith("http") and not (readme.parent / link).exists()]
+        assert not missing, (readme, missing)
