@@ -83,6 +83,9 @@ class Affine:
 
     def __post_init__(self):
         A = sp.csr_matrix(self.A)
+        if not A.has_canonical_format:  # stacked and summed blocks: one entry per position, sorted
+            A = A.copy()
+            A.sum_duplicates()
         c = np.asarray(self.c, dtype=float)
         if c.shape != (A.shape[0],):
             raise ValueError(f"offset of shape {c.shape} does not match a matrix with {A.shape[0]} rows")

@@ -32,6 +32,7 @@ from ..grid import fd_operators, ido_operators
 from ..lsq import Fallback, FitOptions, Radius, fit
 from ..methods import METHODS, BuildSettings, get_method
 from ..neighbors import find_neighbors
+from ..operator import Affine
 from ..points import jitter, lattice
 from ..walls import Box, Mirror, Parity
 from .reference import velocity, velocity_gradient
@@ -395,35 +396,29 @@ class ParticleModel(_Model):
         return M, c
 
     def _assemble(self, pts, op):
-        N = len(pts)
+        """``(M, c)`` of ``d/dt moments = M moments + c`` from the fitted operators, with the
+        :class:`~mmsph_core.operator.Affine` algebra. Moving particles carry the advection in
+        their motion: only diffusion and, for gradient moments, the velocity-gradient terms
+        of eqs 44-45 remain; on a fixed cloud the advection ``−u·∇`` of every moment is added."""
         U = self.U
+        u, w = velocity(pts, U, allow_outside=True) if not self.moving else (None, None)
         if self.n_moments == 1:
-            M = op.matrices["lap"]
-            c = op.offsets["lap"].copy()
+            rhs = op["lap"]
             if not self.moving:
-                u, w = velocity(pts, U, allow_outside=True)
-                M = M - sp.diags(u) @ op.matrices["fx"] - sp.diags(w) @ op.matrices["fy"]
-                c = c - u * op.offsets["fx"] - w * op.offsets["fy"]
-            return M.tocsr(), c
+                rhs = rhs - op["fx"].scaled(u) - op["fy"].scaled(w)
+            return rhs.A.tocsr(), rhs.c.copy()
         ux, uz, wx, wz = velocity_gradient(pts, U, allow_outside=True)
-        Z = sp.csr_matrix((N, N))
-        L, Lx, Lz = (op.matrices[k] for k in ("lap", "lap_x", "lap_y"))
-        cL, cLx, cLz = (op.offsets[k] for k in ("lap", "lap_x", "lap_y"))
-        # rows: d/dt (T, Tx, Tz); the velocity-gradient terms act on the moments (eqs 44-45)
-        G = sp.bmat([[Z, Z, Z], [Z, -sp.diags(ux), -sp.diags(wx)], [Z, -sp.diags(uz), -sp.diags(wz)]])
-        M = sp.vstack([L, Lx, Lz]) + G
-        c = np.concatenate([cL, cLx, cLz])
+        Tx, Tz = op.moment(1), op.moment(2)
+        # rows: d/dt (T, Tx, Tz); d/dt ∇T = ∇²(∇T) − (∇u)ᵀ ∇T (eqs 44-45)
+        rows = [op["lap"],
+                op["lap_x"] - Tx.scaled(ux) - Tz.scaled(wx),
+                op["lap_y"] - Tx.scaled(uz) - Tz.scaled(wz)]
         if not self.moving:
-            u, w = velocity(pts, U, allow_outside=True)
-            Du, Dw = sp.diags(u), sp.diags(w)
-            Fxx, Fxy, Fyy = (op.matrices[k] for k in ("fxx", "fxy", "fyy"))
-            cxx, cxy, cyy = (op.offsets[k] for k in ("fxx", "fxy", "fyy"))
-            top = sp.hstack([Z, Du, Dw])
-            mid = Du @ Fxx + Dw @ Fxy
-            bot = Du @ Fxy + Dw @ Fyy
-            M = M - sp.vstack([top, mid, bot])
-            c = c - np.concatenate([np.zeros(N), u * cxx + w * cxy, u * cxy + w * cyy])
-        return M.tocsr(), c
+            rows = [rows[0] - (Tx.scaled(u) + Tz.scaled(w)),
+                    rows[1] - (op["fxx"].scaled(u) + op["fxy"].scaled(w)),
+                    rows[2] - (op["fxy"].scaled(u) + op["fyy"].scaled(w))]
+        rhs = Affine.vstack(rows)
+        return rhs.A.tocsr(), rhs.c
 
     def laplacian(self, t: float, y: np.ndarray) -> np.ndarray:
         """∇²T at the particles at time t (uses the operator of that time)."""
