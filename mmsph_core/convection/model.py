@@ -35,14 +35,19 @@ from ..neighbors import find_neighbors
 from ..points import jitter, lattice
 from ..walls import Box, Mirror, Parity
 from .reference import velocity, velocity_gradient
+from .shift import fickian_shift, min_spacing, taylor_correct
 
 __all__ = ["T_BOTTOM", "T_TOP", "PARITY_T", "BOX", "advect", "ParticleModel", "GridModel", "convection_methods", "simulate", "initial_points",
-           "SimulationError"]
+           "SimulationError", "REGULARISATIONS", "initial_label", "exact_label", "label_error"]
+
+#: ways of keeping a moving cloud usable (:meth:`ParticleModel.remesh`)
+REGULARISATIONS = ("reset", "shift")
 
 T_BOTTOM, T_TOP = 1.0, 0.0
 BOX = Box.unit(2)
 PARITY_T = Parity({"x-": "even", "x+": "even", "y-": ("odd", T_BOTTOM), "y+": ("odd", T_TOP)})
 MIRROR_T = Mirror(BOX, PARITY_T)  # the particles' mirror walls
+MIRROR_EVEN = Mirror(BOX, Parity({"x-": "even", "x+": "even", "y-": "even", "y+": "even"}))  # a passive label
 GRID_PARITY = {"x-": "even", "x+": "even", "y-": ("odd", T_BOTTOM), "y+": ("odd", T_TOP)}
 
 
@@ -199,8 +204,11 @@ class ParticleModel(_Model):
 
     def __init__(self, method, points, peclet, radius, h, order=4, weight="quadratic", kernel="cubic",
                  moving=True, skin=0.0, max_cfl=0.02, remesh_every=0.0, cond_max=1e10, reuse_phases=True,
-                 remesh_cond_max=1e5):
+                 remesh_cond_max=1e5, regularise="reset", min_distance=0.0, shift_coef=0.5, shift_max=0.25,
+                 shift_sweeps=3, taylor_order=2, label=None):
         super().__init__(peclet, radius, order, weight)
+        if regularise not in REGULARISATIONS:
+            raise ValueError(f"unknown regularisation {regularise!r}; allowed: {', '.join(REGULARISATIONS)}")
         allowed = [m for m in convection_methods() if not get_method(m).lattice]
         if method not in allowed:
             raise ValueError(f"unknown particle method {method!r}; allowed: {', '.join(allowed)}")
@@ -230,6 +238,21 @@ class ParticleModel(_Model):
         self.remesh_every = float(remesh_every) if moving else 0.0
         self._last_remesh = 0.0
         self.n_remesh = 0
+        # regularisation (issue 12): reset onto the initial cloud, or shift the particles
+        self.regularise = regularise
+        self.min_distance = float(min_distance) if moving else 0.0  # adaptive trigger, fraction of dx (0: off)
+        self.dx = 1.0 / np.sqrt(len(self._x))  # mean spacing of the unit box
+        self.shift_coef = float(shift_coef)
+        self.shift_max = float(shift_max)
+        self.shift_sweeps = int(shift_sweeps)
+        self.taylor_order = int(taylor_order)
+        self.max_shift = 0.0  # largest shift applied, fraction of dx
+        self.n_triggered = 0  # regularisations triggered by the cloud quality (not the interval)
+        if regularise == "shift":
+            # a shifted cloud never comes back to a configuration seen before
+            self.reuse_phases = False
+        #: a passive material label carried by the particles (None: none)
+        self.label = None if label is None else np.asarray(label, dtype=float).copy()
 
     @property
     def n_searches(self) -> int:
@@ -238,7 +261,15 @@ class ParticleModel(_Model):
 
     # remeshing -------------------------------------------------------------
     def needs_remesh(self, t: float) -> bool:
-        return self.remesh_every > 0 and t - self._last_remesh >= self.remesh_every * (1 - 1e-9)
+        """Regularise at t? Either trigger fires: the interval (``remesh_every`` since the
+        last regularisation, 0: off) or, with ``min_distance`` > 0, the cloud quality (the
+        smallest particle distance, wall images included, below ``min_distance·dx``)."""
+        if self.remesh_every > 0 and t - self._last_remesh >= self.remesh_every * (1 - 1e-9):
+            return True
+        if self.min_distance > 0 and min_spacing(self.positions(t)) < self.min_distance * self.dx:
+            self.n_triggered += 1
+            return True
+        return False
 
     def _interpolate(self, src, y, dst, tag=None):
         multi = self.n_moments == 3
@@ -275,12 +306,23 @@ class ParticleModel(_Model):
         at ``t − dt_old`` are interpolated from the old state at the back-advected
         positions, so the multistep method continues at second order.
 
+        With ``regularise = "shift"`` the particles are shifted instead (:meth:`shift`).
+        A carried label is interpolated to the initial cloud (value fit of order 2, even
+        mirror images) and rounded at ½.
+
         Returns ``y_new`` or, with a history, ``(y_new, history_new)``.
         """
+        if self.regularise == "shift":
+            return self.shift(t, y, history)
         t0 = time.perf_counter()
         pts = self.positions(t)
         phase = self._phase_key(t)
         y_new = self._interpolate(pts, y, self._x0, tag=("now", phase))
+        if self.label is not None:
+            op = fit(pts, ["f"], 2, "value", neighbors=Radius(self.radius), weight=self.weight, target_points=self._x0,
+                     boundary=MIRROR_EVEN, fallback=Fallback(cond_max=self.remesh_cond_max),
+                     options=FitOptions(exact_cond=False))
+            self.label = (op.apply("f", self.label) >= 0.5).astype(float)
         new_history = None
         if history is not None and self._prev is not None:
             y_old, dt_old = history
@@ -290,6 +332,52 @@ class ParticleModel(_Model):
                 new_history = (self._interpolate(x_prev, y_old, back, tag=("old", phase, round(dt_old, 15))), dt_old)
         self._prev = None
         self._x = self._x0.copy()
+        self._t = t
+        self._cache = {}
+        self._nb = None
+        self._last_remesh = t
+        self.n_remesh += 1
+        self.timings["remesh"] = self.timings.get("remesh", 0.0) + time.perf_counter() - t0
+        if history is None:
+            return y_new
+        return y_new, new_history
+
+    def _taylor(self, pts, y, delta):
+        return taylor_correct(pts, y, delta, self.n_moments, order=self.order, radius=self.radius, weight=self.weight,
+                              boundary=MIRROR_T, taylor_order=self.taylor_order,
+                              fallback=Fallback(cond_max=self.remesh_cond_max))
+
+    def shift(self, t: float, y: np.ndarray, history=None):
+        """Shift the particles to even out the cloud; correct their moments by Taylor expansion.
+
+        Shift: Fickian, ``δr = −shift_coef h² ∇C`` (:func:`.shift.fickian_shift`,
+        ``shift_sweeps`` passes, ``|δr| ≤ shift_max·dx``). Moments at the new positions by
+        :func:`.shift.taylor_correct` (IDO-SPH: T to second order with the carried
+        gradient and the fitted Hessian, the gradients to first order with the Hessian;
+        value-only methods: the fitted gradient and Hessian, to ``taylor_order``). The
+        particles keep their identity (a label moves with them).
+
+        A BDF2 history ``(y_old, dt_old)`` is corrected the same way: the shifted
+        particles' positions at ``t − dt_old`` are the back-advected new positions, and
+        the old state is Taylor-expanded from the old positions to them, so the multistep
+        method continues (no restart).
+        """
+        t0 = time.perf_counter()
+        pts = self.positions(t)
+        delta = fickian_shift(pts, self.h, self.dx, coef=self.shift_coef, cap=self.shift_max,
+                              sweeps=self.shift_sweeps, kernel=self.kernel)
+        self.max_shift = max(self.max_shift, float(np.max(np.linalg.norm(delta, axis=1))) / self.dx)
+        y_new = self._taylor(pts, y, delta)
+        x_new = pts + delta
+        new_history = None
+        if history is not None and self._prev is not None:
+            y_old, dt_old = history
+            t_prev, x_prev = self._prev
+            if abs((t - dt_old) - t_prev) <= 1e-12 * max(1.0, abs(t)):
+                back, _ = advect(x_new, 0.0, -(t - t_prev), self.U, self.max_cfl)
+                new_history = (self._taylor(x_prev, y_old, back - x_prev), dt_old)
+        self._prev = None
+        self._x = x_new
         self._t = t
         self._cache = {}
         self._nb = None
@@ -535,6 +623,30 @@ def initial_points(n: int, noise: float, seed: int) -> np.ndarray:
     if noise > 0:
         pts = jitter(pts, noise, 1.0 / n, np.random.default_rng(seed))
     return pts
+
+
+def label_curve(x):
+    """The initial material interface ``z = 0.5 + 0.1 sin 2πx``."""
+    return 0.5 + 0.1 * np.sin(2 * np.pi * np.asarray(x))
+
+
+def initial_label(points: np.ndarray) -> np.ndarray:
+    """1 below the interface (``z < 0.5 + 0.1 sin 2πx``), 0 above."""
+    p = np.asarray(points, float)
+    return (p[:, 1] < label_curve(p[:, 0])).astype(float)
+
+
+def exact_label(points: np.ndarray, t: float, peclet: float, max_cfl: float = 0.002) -> np.ndarray:
+    """The exact label at ``points`` at time t: integrate ``dx/dt = −u`` back to t = 0 (the
+    flow is steady; classic RK4, ``π U Δt_sub ≤ max_cfl``) and evaluate the initial curve."""
+    back, _ = advect(np.asarray(points, float), t, 0.0, peclet, max_cfl)
+    return initial_label(back)
+
+
+def label_error(points: np.ndarray, label: np.ndarray, t: float, peclet: float) -> float:
+    """Misclassified area fraction: the fraction of particles (each of area dx² = 1/N) whose
+    carried label differs from the exact one."""
+    return float(np.mean(np.asarray(label) != exact_label(points, t, peclet)))
 
 
 def simulate(model, stepper, dt: float, output_times, on_output, max_steps: int = 10_000_000, tol: float | None = None,

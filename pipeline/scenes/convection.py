@@ -23,6 +23,24 @@ Conventions (also written to every summary's ``conventions`` attribute):
   first step past the interval unless ``remesh_sync`` (then steps end on the remesh
   times, and the schedule does not depend on ``dt``). Without remeshing the Lagrangian stencils
   degrade as the flow strains the cloud and the runs blow up (measured; see README).
+* ``regularise``: how a moving cloud is kept usable at each regularisation (issue 12):
+  ``reset`` (default) puts the particles back on their initial cloud as above;
+  ``shift`` displaces each particle by a Fickian shift ``δr = −shift_coef h² ∇C``
+  (C the cubic-kernel sum concentration with wall images, ``shift_sweeps`` passes,
+  ``|δr| ≤ shift_max·dx``, reflected at the walls) and corrects its moments by Taylor
+  expansion about the old position (mado: T to second order with the carried gradient
+  and the fitted Hessian, T_x, T_z with the Hessian; lsq, sph: the fitted gradient and
+  Hessian); the BDF2 history is corrected alike (no restart). Particles keep their
+  identity. Triggers: the interval ``remesh`` and, with ``regularise_min_distance`` > 0,
+  the cloud quality: whenever the smallest particle distance (wall images included)
+  falls below ``regularise_min_distance · dx`` after a step; either one fires.
+* ``label``: a passive material label, 1 below ``z = 0.5 + 0.1 sin 2πx`` at t = 0 and 0
+  above, carried by the moving particles without diffusion (interpolated and rounded at
+  ½ on a reset; kept on a shift). ``label_error`` = misclassified area fraction: the
+  fraction of particles (area dx² each) whose label differs from the exact one, the
+  initial label at the foot of the backward trajectory through the analytic velocity
+  (RK4); NaN without a label (or on fixed clouds and grids). ``min_spacing`` = smallest
+  particle distance (wall images included) over dx at each output time.
 * ``reuse``: the velocity is steady, so after each remeshing the cloud passes through the
   same configurations again; the operators of each phase are kept and reused when the
   positions are bit-for-bit the same (results identical to rebuilding, ``n_reused``
@@ -55,7 +73,9 @@ from mmsph_core.diagnostics import roughness
 from mmsph_core.integrators import EMBEDDED, ESDIRK, INTEGRATORS, integrator
 from mmsph_core.lsq import compile_kernels
 from mmsph_core.methods import get_method
-from mmsph_core.convection.model import GridModel, ParticleModel, SimulationError, convection_methods, initial_points, simulate
+from mmsph_core.convection.model import (REGULARISATIONS, GridModel, ParticleModel, SimulationError, convection_methods,
+                                         initial_label, initial_points, label_error, simulate)
+from mmsph_core.convection.shift import min_spacing
 from mmsph_core.convection.reference import ConvectionReference
 from mmsph_core.weights import KERNELS, WEIGHTS
 from pipeline.scene import Param, Scene, at_least, between, greater_than, param_table, register_scene
@@ -116,6 +136,12 @@ class Convection(Scene):
         Param("remesh", float, default=0.5, check=at_least(0), doc="remesh interval in strain times 1/(pi U); 0 = never", units="1"),
         Param("remesh_sync", bool, default=False, doc="end steps exactly at the remesh times k * interval, so the remesh schedule does not depend on dt (false: remesh after the first step past the interval)"),
         Param("remesh_cond_max", float, default=1e5, check=greater_than(1), doc="condition limit of the remeshing interpolation (larger radius above it)", units="1"),
+        Param("regularise", str, default="reset", choices=REGULARISATIONS, doc="regularisation of moving clouds: reset onto the initial cloud, or shift the particles (Fickian) with a Taylor correction of the moments"),
+        Param("regularise_min_distance", float, default=0.0, check=between(0.0, 1.0), doc="also regularise when the smallest particle distance falls below this fraction of dx (0 = off)", units="1"),
+        Param("shift_coef", float, default=0.5, check=greater_than(0), doc="Fickian shifting coefficient C of dr = -C h^2 grad C", units="1"),
+        Param("shift_max", float, default=0.25, check=between(0.0, 1.0), doc="cap of the shift length as a fraction of dx", units="1"),
+        Param("shift_sweeps", int, default=3, check=at_least(1), doc="Fickian passes per shift", units="1"),
+        Param("label", bool, default=False, doc="carry a passive material label (1 below z = 0.5 + 0.1 sin 2 pi x at t = 0) and measure its misclassified area"),
         Param("skin", float, default=0.0, check=at_least(0), doc="neighbour-list skin in spacings: lists for re + skin are reused until a particle has moved skin/2 (0 = search at every build)", units="1"),
         Param("reuse", bool, default=True, doc="reuse the operators of each phase of the remesh cycle (bit-identical; steady flow)"),
         Param("cond_max", float, default=1e6, check=greater_than(1), doc="largest accepted condition number of a least-squares system", units="1"),
@@ -135,6 +161,11 @@ class Convection(Scene):
         "err_T": VarMeta("1", "relative L2 error of T against the reference at the particles"),
         "err_lapT": VarMeta("1", "relative L2 error of the Laplacian of T against the reference at the particles"),
         "lapT_scatter": VarMeta("1", "particle-to-particle noise of the Laplacian of T (see conventions)"),
+        "label_error": VarMeta("1", "misclassified area fraction of the passive label (NaN without a label)"),
+        "min_spacing": VarMeta("1", "smallest particle distance (wall images included) over dx"),
+        "n_triggered": VarMeta("1", "regularisations triggered by the cloud quality (regularise_min_distance)"),
+        "max_shift": VarMeta("1", "largest particle shift over dx (regularise = shift)"),
+        "label_carried": VarMeta("1", "passive material label carried by the particles"),
         "n_steps": VarMeta("1", "time steps taken"),
         "n_refits": VarMeta("1", "operator builds"),
         "n_reused": VarMeta("1", "operator builds avoided by reusing a phase of the remesh cycle"),
@@ -228,7 +259,11 @@ class Convection(Scene):
                                   h=case["h"] * dx, order=case["order"], weight=case["weight"],
                                   kernel=case["kernel"], moving=moving, remesh_every=interval,
                                   cond_max=case["cond_max"], reuse_phases=case["reuse"], skin=case["skin"] * dx,
-                                  remesh_cond_max=case["remesh_cond_max"])
+                                  remesh_cond_max=case["remesh_cond_max"], regularise=case["regularise"],
+                                  min_distance=case["regularise_min_distance"], shift_coef=case["shift_coef"],
+                                  shift_max=case["shift_max"], shift_sweeps=case["shift_sweeps"])
+            if case["label"] and moving:
+                model.label = initial_label(model.positions(0.0))
         stepper = integrator(case["integrator"], "iterative" if moving else "direct")
         if isinstance(stepper, ESDIRK) and moving and model.remesh_every > 0 and case["reuse"]:
             # the phases of a remesh cycle to keep: positions and operators at every stage
@@ -244,8 +279,11 @@ class Convection(Scene):
         N = n * n
         nt = len(times)
         series = {k: np.full(nt, np.nan) for k in
-                  ("nu_top", "nu_bot", "mean_T", "err_T", "err_lapT", "lapT_scatter")}
+                  ("nu_top", "nu_bot", "mean_T", "err_T", "err_lapT", "lapT_scatter", "label_error", "min_spacing")}
         fields = {k: np.full((nt, N), np.nan) for k in ("px", "pz", "T", "lapT", "T_ref", "lapT_ref")}
+        carries_label = getattr(model, "label", None) is not None
+        if carries_label:
+            fields["label_carried"] = np.full((nt, N), np.nan)
         if model.n_moments >= 3:
             fields["Tx"] = np.full((nt, N), np.nan)
             fields["Tz"] = np.full((nt, N), np.nan)
@@ -265,6 +303,10 @@ class Convection(Scene):
             series["err_T"][k] = _rel(T, r["T"])
             series["err_lapT"][k] = _rel(lap, r["lapT"])
             series["lapT_scatter"][k] = lap_scatter(pts, lap, r["lapT"])
+            series["min_spacing"][k] = min_spacing(pts) * n
+            if carries_label:
+                series["label_error"][k] = label_error(pts, model.label, t, U)
+                fields["label_carried"][k] = model.label
             fields["px"][k], fields["pz"][k] = pts[:, 0], pts[:, 1]
             fields["T"][k], fields["lapT"][k] = T, lap
             fields["T_ref"][k], fields["lapT_ref"][k] = r["T"], r["lapT"]
@@ -291,6 +333,7 @@ class Convection(Scene):
             "n_particles": N, "n_steps": steps if not blew else -1, "n_refits": model.n_refits,
             "n_reused": getattr(model, "n_reused", 0),
             "n_remesh": getattr(model, "n_remesh", 0), "n_clipped": model.n_clipped,
+            "n_triggered": getattr(model, "n_triggered", 0), "max_shift": getattr(model, "max_shift", 0.0),
             "n_searches": model.n_searches,
             "n_fallback": model.n_fallback_max,
             "min_neighbors": int(model.min_neighbors) if model.min_neighbors < np.iinfo(np.int64).max else 0,

@@ -1,0 +1,149 @@
+"""Particle shifting for moving clouds (issue 12): even out the cloud, keep the particles.
+
+An alternative to resetting the particles onto their initial cloud: each particle is
+displaced by a small shift that evens out the cloud and the moments it carries are
+corrected by a Taylor expansion about its old position. The particles keep their
+identity: whatever a particle carries (a material label) moves only by the shift.
+
+* :func:`fickian_shift` — Fickian (diffusion-based) shifting of the SPH literature,
+  ``δr_i = −C h² ∇C_i`` with ``C_i = Σ_j dx² W(|x_i − x_j|, h)`` the kernel-sum
+  concentration (mirror images across the box walls included, so a wall does not look
+  like a drop in concentration), applied in ``sweeps`` passes; every pass is capped at
+  ``cap`` and so is the total displacement; particles stay in the box (reflected at walls).
+* :func:`taylor_correct` — the moments at the shifted positions:
+  value-only data ``T(x+δ) ≈ T + ∇T·δ (+ ½ δᵀHδ)`` with ∇T and H from an anchored
+  least-squares fit of the values; value+gradient data (IDO-SPH / mado)
+  ``T(x+δ) ≈ T + ∇T·δ + ½ δᵀHδ`` with the *carried* gradient and the fitted Hessian,
+  ``∇T(x+δ) ≈ ∇T + H δ``. Exact on polynomials of the correction's degree.
+* :func:`min_spacing` — the smallest distance between two particles (or a particle and a
+  wall image), the cloud quality measure of the adaptive trigger.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..lsq import FitOptions, Radius, fit
+from ..weights import kernel as sph_kernel
+
+__all__ = ["fickian_shift", "taylor_correct", "min_spacing", "reflect_into_box"]
+
+
+def _with_images(points: np.ndarray, reach: float, lo: float = 0.0, hi: float = 1.0) -> np.ndarray:
+    """The points followed by their mirror images within ``reach`` of the walls of [lo, hi]²."""
+    out = [points]
+    for k in range(points.shape[1]):
+        for wall, near in ((lo, points[:, k] - lo < reach), (hi, hi - points[:, k] < reach)):
+            p = points[near].copy()
+            p[:, k] = 2 * wall - p[:, k]
+            out.append(p)
+    # corner images (both coordinates reflected)
+    for wx in (lo, hi):
+        for wz in (lo, hi):
+            near = (np.abs(points[:, 0] - wx) < reach) & (np.abs(points[:, 1] - wz) < reach)
+            p = points[near].copy()
+            p[:, 0] = 2 * wx - p[:, 0]
+            p[:, 1] = 2 * wz - p[:, 1]
+            out.append(p)
+    return np.concatenate(out)
+
+
+def reflect_into_box(points: np.ndarray, lo: float = 0.0, hi: float = 1.0) -> np.ndarray:
+    """Reflect coordinates that left ``[lo, hi]`` back across the wall."""
+    x = np.where(points < lo, 2 * lo - points, points)
+    return np.where(x > hi, 2 * hi - x, x)
+
+
+def min_spacing(points: np.ndarray, walls: bool = True) -> float:
+    """Smallest particle-particle distance (with ``walls``: also to the wall mirror images,
+    i.e. twice the smallest wall distance)."""
+    pts = np.asarray(points, float)
+    d = cKDTree(pts).query(pts, k=2)[0][:, 1].min()
+    if walls:
+        d = min(d, 2 * float(np.min(np.minimum(pts, 1.0 - pts))))
+    return float(d)
+
+
+def fickian_shift(points: np.ndarray, h: float, dx: float, coef: float = 0.5, cap: float = 0.25,
+                  sweeps: int = 3, kernel: str = "cubic") -> np.ndarray:
+    """Displacements ``δ`` (N, 2) that even out the cloud by Fickian shifting.
+
+    Each sweep: ``δr_i = −coef h² ∇C_i``, ``∇C_i = Σ_j dx² ∂W/∂r (x_i − x_j)/r_ij`` over the
+    particles and their wall images within the kernel support 2h, the step capped at
+    ``cap·dx`` in length; positions are updated (reflected into the box) before the next
+    sweep. The total displacement is capped at ``cap·dx`` too (direction kept).
+    """
+    W = sph_kernel(kernel)
+    x0 = np.asarray(points, float)
+    x = x0.copy()
+    N = len(x)
+    vol = dx * dx
+    lim = cap * dx
+    for _ in range(int(sweeps)):
+        allp = _with_images(x, W.support * h)
+        tree = cKDTree(allp)
+        pairs = tree.query_pairs(W.support * h, output_type="ndarray")
+        pairs = pairs[pairs[:, 0] < N]  # i real (query_pairs returns i < j)
+        grad = np.zeros_like(x)
+        if len(pairs):
+            i, j = pairs[:, 0], pairs[:, 1]
+            d = x[i] - allp[j]
+            r = np.linalg.norm(d, axis=1)
+            ok = r > 0
+            i, j, d, r = i[ok], j[ok], d[ok], r[ok]
+            g = (vol * W.dr(r, h, 2) / r)[:, None] * d
+            np.add.at(grad, i, g)
+            real = j < N  # the pair's other member is a real particle: antisymmetric
+            np.add.at(grad, j[real], -g[real])
+        step = -coef * h * h * grad
+        norm = np.linalg.norm(step, axis=1)
+        big = norm > lim
+        step[big] *= (lim / norm[big])[:, None]
+        x = reflect_into_box(x + step)
+    delta = x - x0
+    norm = np.linalg.norm(delta, axis=1)
+    big = norm > lim
+    if big.any():
+        delta[big] *= (lim / norm[big])[:, None]
+        delta = reflect_into_box(x0 + delta) - x0
+    return delta
+
+
+def taylor_correct(points: np.ndarray, y: np.ndarray, delta: np.ndarray, n_moments: int, *, order: int,
+                   radius: float, weight: str = "quadratic", boundary=None, taylor_order: int = 2,
+                   fallback=None) -> np.ndarray:
+    """The moments ``y`` (stacked ``T`` or ``T, T_x, T_z``) of particles at ``points`` moved by ``delta``.
+
+    ``n_moments`` 1: ``T + ∇T·δ`` (``taylor_order`` 1) ``+ ½ δᵀHδ`` (2), ∇T and H from an
+    anchored order-``order`` least-squares fit of the values. ``n_moments`` 3 (IDO-SPH):
+    ``T + ∇T·δ`` with the carried gradient (1) ``+ ½ δᵀHδ`` with the fitted (value+gradient)
+    Hessian (2), and ``∇T + Hδ`` for the gradient moments (``taylor_order`` 2; with 1 they
+    are kept). Exact on polynomials of degree ``taylor_order``.
+    """
+    pts = np.asarray(points, float)
+    N = len(pts)
+    dxs, dzs = delta[:, 0], delta[:, 1]
+    multi = n_moments == 3
+    kw = dict(neighbors=Radius(radius), weight=weight, boundary=boundary, options=FitOptions(exact_cond=False))
+    if fallback is not None:
+        kw["fallback"] = fallback
+    if multi:
+        mom = np.reshape(y, (3, N))
+        T, Tx, Tz = mom
+        out = np.array(mom, dtype=float, copy=True)
+        out[0] = T + Tx * dxs + Tz * dzs
+        if taylor_order >= 2:
+            op = fit(pts, ["fxx", "fxy", "fyy"], max(order, 2), "value+gradient", **kw)
+            Hxx, Hxy, Hyy = (op.apply(k, mom) for k in ("fxx", "fxy", "fyy"))
+            out[0] += 0.5 * (Hxx * dxs**2 + 2 * Hxy * dxs * dzs + Hyy * dzs**2)
+            out[1] = Tx + Hxx * dxs + Hxy * dzs
+            out[2] = Tz + Hxy * dxs + Hyy * dzs
+        return out.reshape(-1)
+    T = np.asarray(y, float).reshape(N)
+    targets = ["fx", "fy"] + (["fxx", "fxy", "fyy"] if taylor_order >= 2 else [])
+    op = fit(pts, targets, max(order, taylor_order), "value", **kw)
+    d = {k: op.apply(k, T) for k in targets}
+    out = T + d["fx"] * dxs + d["fy"] * dzs
+    if taylor_order >= 2:
+        out = out + 0.5 * (d["fxx"] * dxs**2 + 2 * d["fxy"] * dxs * dzs + d["fyy"] * dzs**2)
+    return out
