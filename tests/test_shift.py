@@ -1,0 +1,174 @@
+"""Issue 12: particle shifting with a Taylor correction, the adaptive trigger, the passive label."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mmsph_core.convection.model import (ParticleModel, exact_label, initial_label, initial_points, label_error,
+                                          simulate)
+from mmsph_core.convection.shift import fickian_shift, min_spacing, taylor_correct
+from mmsph_core.integrators import integrator
+from pipeline.cases import run_case
+from test_convection import _case
+
+N_SIDE = 16
+DX = 1.0 / N_SIDE
+RADIUS = 3 * 1.3 * DX
+
+
+def _quad(p):
+    x, z = p[:, 0], p[:, 1]
+    f = 0.3 + 1.2 * x - 0.7 * z + 0.5 * x * x - 1.1 * x * z + 0.8 * z * z
+    return f, 1.2 + x - 1.1 * z, -0.7 - 1.1 * x + 1.6 * z
+
+
+def _lin(p):
+    x, z = p[:, 0], p[:, 1]
+    return 0.3 + 1.2 * x - 0.7 * z, np.full_like(x, 1.2), np.full_like(x, -0.7)
+
+
+def _shifted_cloud():
+    """A jittered cloud, strained a little by the flow, and its Fickian shift."""
+    from mmsph_core.convection.model import advect
+
+    p, _ = advect(initial_points(N_SIDE, 0.3, 7), 0.0, 1.0 / (np.pi * 100.0), 100.0)
+    delta = fickian_shift(p, 1.3 * DX, DX, cap=0.25, sweeps=3)
+    return p, delta
+
+
+def test_fickian_shift_is_capped_stays_in_the_box_and_evens_the_cloud():
+    p, delta = _shifted_cloud()
+    assert np.max(np.linalg.norm(delta, axis=1)) <= 0.25 * DX * (1 + 1e-12)
+    q = p + delta
+    assert np.all((q >= 0) & (q <= 1))
+    assert min_spacing(q) > min_spacing(p)
+    # a regular lattice is an equilibrium: no shift (wall images included)
+    assert np.max(np.abs(fickian_shift(initial_points(N_SIDE, 0.0, 0), 1.3 * DX, DX))) < 1e-14
+
+
+@pytest.mark.parametrize("taylor_order,poly", [(2, _quad), (1, _lin)])
+def test_mado_taylor_correction_is_exact_on_polynomials_of_its_degree(taylor_order, poly):
+    p, delta = _shifted_cloud()
+    assert np.max(np.linalg.norm(delta, axis=1)) > 0.1 * DX  # a real shift
+    y = np.concatenate(poly(p))
+    out = taylor_correct(p, y, delta, 3, order=5, radius=RADIUS, taylor_order=taylor_order).reshape(3, -1)
+    want = poly(p + delta)
+    for k in range(3 if taylor_order == 2 else 1):  # order 1 keeps the gradients (exact: constant)
+        np.testing.assert_allclose(out[k], want[k], rtol=0, atol=1e-10)
+    if taylor_order == 1:
+        np.testing.assert_allclose(out[1:], np.array(want[1:]), rtol=0, atol=1e-12)
+
+
+def test_mado_second_order_correction_is_not_exact_on_cubics():
+    """The test above can fail: on a cubic the correction leaves the δ³ term."""
+    p, delta = _shifted_cloud()
+    f = p[:, 0] ** 3
+    y = np.concatenate([f, 3 * p[:, 0] ** 2, np.zeros(len(p))])
+    out = taylor_correct(p, y, delta, 3, order=5, radius=RADIUS)[: len(p)]
+    err = np.abs(out - (p[:, 0] + delta[:, 0]) ** 3)
+    np.testing.assert_allclose(err, np.abs(delta[:, 0]) ** 3, rtol=1e-6, atol=1e-12)  # exactly δ³
+    assert err.max() > 1e-6
+
+
+@pytest.mark.parametrize("taylor_order,poly", [(2, _quad), (1, _lin)])
+def test_value_only_taylor_correction_is_exact_on_polynomials_of_its_degree(taylor_order, poly):
+    p, delta = _shifted_cloud()
+    T = poly(p)[0]
+    out = taylor_correct(p, T, delta, 1, order=5, radius=RADIUS, taylor_order=taylor_order)
+    np.testing.assert_allclose(out, poly(p + delta)[0], rtol=0, atol=1e-10)
+    if taylor_order == 1:  # and not on quadratics
+        out = taylor_correct(p, _quad(p)[0], delta, 1, order=5, radius=RADIUS, taylor_order=1)
+        assert np.max(np.abs(out - _quad(p + delta)[0])) > 1e-6
+
+
+def test_exact_label_at_time_zero_is_the_initial_label():
+    p = initial_points(16, 0.2, 3)
+    np.testing.assert_array_equal(exact_label(p, 0.0, 100.0), initial_label(p))
+    lab = initial_label(p)
+    assert 0.3 < lab.mean() < 0.7
+    assert label_error(p, lab, 0.0, 100.0) == 0.0
+
+
+def _label_run(**kw):
+    return run_case("convection", _case(method="mado", n=12, peclet=100.0, output_times=[0.005, 0.01], label=True,
+                                        **kw))
+
+
+def test_lagrangian_run_carries_the_label_exactly():
+    ds = _label_run(remesh=0.0)
+    assert int(ds.blew_up) == 0 and int(ds.n_remesh) == 0
+    # the carried label is the initial one; only the trajectory error (~1e-7) could misclassify
+    assert np.all(ds.label_error.values <= 1.0 / 144 + 1e-12), ds.label_error.values
+    assert np.all(ds.label_error.values == 0.0)
+
+
+def test_reset_smears_the_label_and_shift_keeps_it_better():
+    reset = _label_run(regularise="reset")
+    shift = _label_run(regularise="shift")
+    assert int(reset.n_remesh) > 0 and int(shift.n_remesh) == int(reset.n_remesh)
+    assert int(reset.blew_up) == 0 and int(shift.blew_up) == 0
+    assert reset.label_error.values[-1] > 0.01, reset.label_error.values
+    assert np.all(shift.label_error.values < reset.label_error.values), (shift.label_error.values,
+                                                                          reset.label_error.values)
+    assert float(shift.max_shift) > 0.05
+
+
+def test_a_vanishing_shift_is_the_lagrangian_run_bdf2_history_carried():
+    """Shift with a negligible coefficient: the hook, the Taylor correction and the BDF2
+    history carried over it give the purely Lagrangian run (to the tiny shift)."""
+    pts = initial_points(8, 0.1, 0)
+    out = {}
+    for name, kw in (("lagr", {}), ("shift", dict(regularise="shift", remesh_every=0.002, shift_coef=1e-9))):
+        m = ParticleModel("mado", pts, 100.0, radius=3 * 1.3 / 8, h=1.3 / 8, order=5, cond_max=1e6, **kw)
+        res = []
+        simulate(m, integrator("bdf2", "iterative"), 5e-4, [0.006], lambda t, y: res.append(y.copy()))
+        out[name] = (res[-1], m.n_remesh)
+    assert out["shift"][1] == 3 and out["lagr"][1] == 0
+    np.testing.assert_allclose(out["shift"][0], out["lagr"][0], rtol=0, atol=1e-6)
+
+
+def test_min_distance_trigger_fires_without_an_interval():
+    ds = run_case("convection", _case(method="lsq", n=12, peclet=100.0, output_times=[0.01], remesh=0.0,
+                                      regularise="shift", regularise_min_distance=0.5))
+    assert int(ds.n_remesh) > 0 and int(ds.n_triggered) == int(ds.n_remesh)
+    none = run_case("convection", _case(method="lsq", n=12, peclet=100.0, output_times=[0.01], remesh=0.0))
+    assert int(none.n_remesh) == 0 and float(ds.min_spacing[-1]) > float(none.min_spacing[-1])
+
+
+def _spec(extra):
+    import pipeline.scenes  # noqa: F401  (registers the scenes)
+    from pipeline.spec import parse_spec
+
+    return parse_spec(f'name = "x"\nscene = "convection"\n[params]\nn = 8\n{extra}\n')
+
+
+def test_unknown_regularisation_is_refused_listing_the_allowed_ones():
+    from pipeline.spec import SpecError
+
+    with pytest.raises(SpecError) as info:
+        _spec('regularise = "remesh"')
+    msg = str(info.value)
+    assert "params.regularise" in msg and "'reset'" in msg and "'shift'" in msg
+    with pytest.raises(ValueError, match="allowed: reset, shift"):
+        ParticleModel("mado", initial_points(4, 0, 0), 1.0, 0.5, 0.3, regularise="move")
+    fixed = _spec("").fixed
+    assert fixed["regularise"] == "reset" and fixed["regularise_min_distance"] == 0.0 and fixed["label"] is False
+
+
+# outputs of this default case (remesh 0.5, reset, no label) before issue 12 (commit 8e019c8)
+_BEFORE = {"mado": {"err_T": [0.0035477834747006712, 0.0338939591147753],
+                    "nu_top": [1.7336277315853073, 3.323740033094401], "T_sum": 63.85324996367996, "n_remesh": 4},
+           "lsq": {"err_T": [0.00511336605095638, 0.04000302549681037],
+                   "nu_top": [1.7244979260818432, 3.3477673947015063], "T_sum": 63.84245289093979, "n_remesh": 4}}
+
+
+@pytest.mark.parametrize("method", ["mado", "lsq"])
+def test_default_outputs_are_unchanged(method):
+    ds = run_case("convection", _case(method=method, n=8, peclet=100.0, output_times=[0.004, 0.008], dt=5e-4,
+                                      noise=0.1))
+    want = _BEFORE[method]
+    np.testing.assert_allclose(ds.err_T.values, want["err_T"], rtol=1e-12)
+    np.testing.assert_allclose(ds.nu_top.values, want["nu_top"], rtol=1e-12)
+    np.testing.assert_allclose(float(np.sum(ds["T"].values)), want["T_sum"], rtol=1e-13)
+    assert int(ds.n_remesh) == want["n_remesh"] and int(ds.n_triggered) == 0
+    assert np.all(np.isnan(ds.label_error.values))
