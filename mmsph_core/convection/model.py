@@ -35,13 +35,15 @@ from ..neighbors import find_neighbors
 from ..points import jitter, lattice
 from ..walls import Box, Mirror, Parity
 from .reference import velocity, velocity_gradient
-from .shift import fickian_shift, min_spacing, taylor_correct
+from .shift import fickian_shift, min_spacing, repulsion_shift, taylor_correct
 
 __all__ = ["T_BOTTOM", "T_TOP", "PARITY_T", "BOX", "advect", "ParticleModel", "GridModel", "convection_methods", "simulate", "initial_points",
            "SimulationError", "REGULARISATIONS", "initial_label", "exact_label", "label_error"]
 
 #: ways of keeping a moving cloud usable (:meth:`ParticleModel.remesh`)
 REGULARISATIONS = ("reset", "shift")
+#: shifting laws (:mod:`.shift`)
+SHIFT_LAWS = ("fickian", "repulsion")
 
 T_BOTTOM, T_TOP = 1.0, 0.0
 BOX = Box.unit(2)
@@ -205,7 +207,7 @@ class ParticleModel(_Model):
     def __init__(self, method, points, peclet, radius, h, order=4, weight="quadratic", kernel="cubic",
                  moving=True, skin=0.0, max_cfl=0.02, remesh_every=0.0, cond_max=1e10, reuse_phases=True,
                  remesh_cond_max=1e5, regularise="reset", min_distance=0.0, shift_coef=0.5, shift_max=0.25,
-                 shift_sweeps=3, taylor_order=2, label=None):
+                 shift_sweeps=3, taylor_order=2, label=None, shift_law="fickian"):
         super().__init__(peclet, radius, order, weight)
         if regularise not in REGULARISATIONS:
             raise ValueError(f"unknown regularisation {regularise!r}; allowed: {', '.join(REGULARISATIONS)}")
@@ -245,6 +247,9 @@ class ParticleModel(_Model):
         self.shift_coef = float(shift_coef)
         self.shift_max = float(shift_max)
         self.shift_sweeps = int(shift_sweeps)
+        if shift_law not in SHIFT_LAWS:
+            raise ValueError(f"unknown shift law {shift_law!r}; allowed: {', '.join(SHIFT_LAWS)}")
+        self.shift_law = shift_law
         self.taylor_order = int(taylor_order)
         self.max_shift = 0.0  # largest shift applied, fraction of dx
         self.n_triggered = 0  # regularisations triggered by the cloud quality (not the interval)
@@ -364,8 +369,11 @@ class ParticleModel(_Model):
         """
         t0 = time.perf_counter()
         pts = self.positions(t)
-        delta = fickian_shift(pts, self.h, self.dx, coef=self.shift_coef, cap=self.shift_max,
-                              sweeps=self.shift_sweeps, kernel=self.kernel)
+        if self.shift_law == "fickian":
+            delta = fickian_shift(pts, self.h, self.dx, coef=self.shift_coef, cap=self.shift_max,
+                                  sweeps=self.shift_sweeps, kernel=self.kernel)
+        else:
+            delta = repulsion_shift(pts, self.dx, coef=self.shift_coef, cap=self.shift_max, sweeps=self.shift_sweeps)
         self.max_shift = max(self.max_shift, float(np.max(np.linalg.norm(delta, axis=1))) / self.dx)
         y_new = self._taylor(pts, y, delta)
         x_new = pts + delta

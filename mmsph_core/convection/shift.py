@@ -26,7 +26,7 @@ from scipy.spatial import cKDTree
 from ..lsq import FitOptions, Radius, fit
 from ..weights import kernel as sph_kernel
 
-__all__ = ["fickian_shift", "taylor_correct", "min_spacing", "reflect_into_box"]
+__all__ = ["fickian_shift", "repulsion_shift", "taylor_correct", "min_spacing", "reflect_into_box"]
 
 
 def _with_images(points: np.ndarray, reach: float, lo: float = 0.0, hi: float = 1.0) -> np.ndarray:
@@ -96,6 +96,49 @@ def fickian_shift(points: np.ndarray, h: float, dx: float, coef: float = 0.5, ca
             real = j < N  # the pair's other member is a real particle: antisymmetric
             np.add.at(grad, j[real], -g[real])
         step = -coef * h * h * grad
+        norm = np.linalg.norm(step, axis=1)
+        big = norm > lim
+        step[big] *= (lim / norm[big])[:, None]
+        x = reflect_into_box(x + step)
+    delta = x - x0
+    norm = np.linalg.norm(delta, axis=1)
+    big = norm > lim
+    if big.any():
+        delta[big] *= (lim / norm[big])[:, None]
+        delta = reflect_into_box(x0 + delta) - x0
+    return delta
+
+
+def repulsion_shift(points: np.ndarray, dx: float, coef: float = 0.5, cap: float = 0.25, sweeps: int = 3,
+                    reach: float = 1.0) -> np.ndarray:
+    """Displacements ``δ`` (N, 2) that push particles closer than ``reach·dx`` apart.
+
+    Each sweep: ``δr_i = coef·dx Σ_j (1 − r_ij/r0)² (x_i − x_j)/r_ij`` over the particles and
+    wall images with ``r_ij < r0 = reach·dx`` (a soft-sphere repulsion that grows as the
+    pair closes, unlike a kernel gradient, which vanishes at r → 0), each step capped at
+    ``cap·dx``, positions reflected into the box; the total capped at ``cap·dx``. A lattice
+    of spacing dx (wall distance dx/2) is an equilibrium.
+    """
+    x0 = np.asarray(points, float)
+    x = x0.copy()
+    N = len(x)
+    r0 = reach * dx
+    lim = cap * dx
+    for _ in range(int(sweeps)):
+        allp = _with_images(x, r0)
+        pairs = cKDTree(allp).query_pairs(r0, output_type="ndarray")
+        pairs = pairs[pairs[:, 0] < N]
+        step = np.zeros_like(x)
+        if len(pairs):
+            i, j = pairs[:, 0], pairs[:, 1]
+            d = x[i] - allp[j]
+            r = np.linalg.norm(d, axis=1)
+            ok = r > 0
+            i, j, d, r = i[ok], j[ok], d[ok], r[ok]
+            g = (coef * dx * (1 - r / r0) ** 2 / r)[:, None] * d
+            np.add.at(step, i, g)
+            real = j < N
+            np.add.at(step, j[real], -g[real])
         norm = np.linalg.norm(step, axis=1)
         big = norm > lim
         step[big] *= (lim / norm[big])[:, None]

@@ -73,7 +73,7 @@ from mmsph_core.diagnostics import roughness
 from mmsph_core.integrators import EMBEDDED, ESDIRK, INTEGRATORS, integrator
 from mmsph_core.lsq import compile_kernels
 from mmsph_core.methods import get_method
-from mmsph_core.convection.model import (REGULARISATIONS, GridModel, ParticleModel, SimulationError, convection_methods,
+from mmsph_core.convection.model import (REGULARISATIONS, SHIFT_LAWS, GridModel, ParticleModel, SimulationError, convection_methods,
                                          initial_label, initial_points, label_error, simulate)
 from mmsph_core.convection.shift import min_spacing
 from mmsph_core.convection.reference import ConvectionReference
@@ -138,6 +138,7 @@ class Convection(Scene):
         Param("remesh_cond_max", float, default=1e5, check=greater_than(1), doc="condition limit of the remeshing interpolation (larger radius above it)", units="1"),
         Param("regularise", str, default="reset", choices=REGULARISATIONS, doc="regularisation of moving clouds: reset onto the initial cloud, or shift the particles (Fickian) with a Taylor correction of the moments"),
         Param("regularise_min_distance", float, default=0.0, check=between(0.0, 1.0), doc="also regularise when the smallest particle distance falls below this fraction of dx (0 = off)", units="1"),
+        Param("shift_law", str, default="fickian", choices=SHIFT_LAWS, doc="shifting law: fickian (dr = -C h^2 grad C) or repulsion (soft-sphere push of pairs closer than dx)"),
         Param("shift_coef", float, default=0.5, check=greater_than(0), doc="Fickian shifting coefficient C of dr = -C h^2 grad C", units="1"),
         Param("shift_max", float, default=0.25, check=between(0.0, 1.0), doc="cap of the shift length as a fraction of dx", units="1"),
         Param("shift_sweeps", int, default=3, check=at_least(1), doc="Fickian passes per shift", units="1"),
@@ -261,7 +262,7 @@ class Convection(Scene):
                                   cond_max=case["cond_max"], reuse_phases=case["reuse"], skin=case["skin"] * dx,
                                   remesh_cond_max=case["remesh_cond_max"], regularise=case["regularise"],
                                   min_distance=case["regularise_min_distance"], shift_coef=case["shift_coef"],
-                                  shift_max=case["shift_max"], shift_sweeps=case["shift_sweeps"])
+                                  shift_max=case["shift_max"], shift_sweeps=case["shift_sweeps"], shift_law=case["shift_law"])
             if case["label"] and moving:
                 model.label = initial_label(model.positions(0.0))
         stepper = integrator(case["integrator"], "iterative" if moving else "direct")
