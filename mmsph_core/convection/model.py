@@ -44,6 +44,9 @@ __all__ = ["T_BOTTOM", "T_TOP", "PARITY_T", "BOX", "advect", "ParticleModel", "G
 REGULARISATIONS = ("reset", "shift")
 #: shifting laws (:mod:`.shift`)
 SHIFT_LAWS = ("fickian", "repulsion")
+#: how the moments follow a shift: Taylor expansion about the old position, or the reset's
+#: unanchored least-squares interpolation evaluated at the shifted positions
+SHIFT_CORRECTIONS = ("taylor", "fit")
 
 T_BOTTOM, T_TOP = 1.0, 0.0
 BOX = Box.unit(2)
@@ -207,7 +210,7 @@ class ParticleModel(_Model):
     def __init__(self, method, points, peclet, radius, h, order=4, weight="quadratic", kernel="cubic",
                  moving=True, skin=0.0, max_cfl=0.02, remesh_every=0.0, cond_max=1e10, reuse_phases=True,
                  remesh_cond_max=1e5, regularise="reset", min_distance=0.0, shift_coef=0.5, shift_max=0.25,
-                 shift_sweeps=3, taylor_order=2, label=None, shift_law="fickian"):
+                 shift_sweeps=3, taylor_order=2, label=None, shift_law="fickian", shift_correction="taylor"):
         super().__init__(peclet, radius, order, weight)
         if regularise not in REGULARISATIONS:
             raise ValueError(f"unknown regularisation {regularise!r}; allowed: {', '.join(REGULARISATIONS)}")
@@ -250,6 +253,9 @@ class ParticleModel(_Model):
         if shift_law not in SHIFT_LAWS:
             raise ValueError(f"unknown shift law {shift_law!r}; allowed: {', '.join(SHIFT_LAWS)}")
         self.shift_law = shift_law
+        if shift_correction not in SHIFT_CORRECTIONS:
+            raise ValueError(f"unknown shift correction {shift_correction!r}; allowed: {', '.join(SHIFT_CORRECTIONS)}")
+        self.shift_correction = shift_correction
         self.taylor_order = int(taylor_order)
         self.max_shift = 0.0  # largest shift applied, fraction of dx
         self.n_triggered = 0  # regularisations triggered by the cloud quality (not the interval)
@@ -348,6 +354,8 @@ class ParticleModel(_Model):
         return y_new, new_history
 
     def _taylor(self, pts, y, delta):
+        if self.shift_correction == "fit":
+            return self._interpolate(pts, y, pts + delta, tag=None)
         return taylor_correct(pts, y, delta, self.n_moments, order=self.order, radius=self.radius, weight=self.weight,
                               boundary=MIRROR_T, taylor_order=self.taylor_order,
                               fallback=Fallback(cond_max=self.remesh_cond_max))
@@ -359,8 +367,10 @@ class ParticleModel(_Model):
         ``shift_sweeps`` passes, ``|δr| ≤ shift_max·dx``). Moments at the new positions by
         :func:`.shift.taylor_correct` (IDO-SPH: T to second order with the carried
         gradient and the fitted Hessian, the gradients to first order with the Hessian;
-        value-only methods: the fitted gradient and Hessian, to ``taylor_order``). The
-        particles keep their identity (a label moves with them).
+        value-only methods: the fitted gradient and Hessian, to ``taylor_order``); with
+        ``shift_correction = "fit"`` by the reset's unanchored interpolation evaluated at
+        the shifted positions instead. The particles keep their identity (a label moves
+        with them).
 
         A BDF2 history ``(y_old, dt_old)`` is corrected the same way: the shifted
         particles' positions at ``t − dt_old`` are the back-advected new positions, and

@@ -30,7 +30,10 @@ Conventions (also written to every summary's ``conventions`` attribute):
   ``|δr| ≤ shift_max·dx``, reflected at the walls) and corrects its moments by Taylor
   expansion about the old position (mado: T to second order with the carried gradient
   and the fitted Hessian, T_x, T_z with the Hessian; lsq, sph: the fitted gradient and
-  Hessian); the BDF2 history is corrected alike (no restart). Particles keep their
+  Hessian; ``shift_correction = "fit"``: the reset's unanchored order-p interpolation
+  evaluated at the shifted positions instead); the BDF2 history is corrected alike (no
+  restart). ``shift_law = "repulsion"``: a soft-sphere push
+  ``δr_i = shift_coef dx Σ (1 − r_ij/dx)² e_ij`` of pairs closer than dx instead. Particles keep their
   identity. Triggers: the interval ``remesh`` and, with ``regularise_min_distance`` > 0,
   the cloud quality: whenever the smallest particle distance (wall images included)
   falls below ``regularise_min_distance · dx`` after a step; either one fires.
@@ -73,8 +76,9 @@ from mmsph_core.diagnostics import roughness
 from mmsph_core.integrators import EMBEDDED, ESDIRK, INTEGRATORS, integrator
 from mmsph_core.lsq import compile_kernels
 from mmsph_core.methods import get_method
-from mmsph_core.convection.model import (REGULARISATIONS, SHIFT_LAWS, GridModel, ParticleModel, SimulationError, convection_methods,
-                                         initial_label, initial_points, label_error, simulate)
+from mmsph_core.convection.model import (REGULARISATIONS, SHIFT_CORRECTIONS, SHIFT_LAWS, GridModel, ParticleModel,
+                                         SimulationError, convection_methods, initial_label, initial_points, label_error,
+                                         simulate)
 from mmsph_core.convection.shift import min_spacing
 from mmsph_core.convection.reference import ConvectionReference
 from mmsph_core.weights import KERNELS, WEIGHTS
@@ -139,6 +143,7 @@ class Convection(Scene):
         Param("regularise", str, default="reset", choices=REGULARISATIONS, doc="regularisation of moving clouds: reset onto the initial cloud, or shift the particles (Fickian) with a Taylor correction of the moments"),
         Param("regularise_min_distance", float, default=0.0, check=between(0.0, 1.0), doc="also regularise when the smallest particle distance falls below this fraction of dx (0 = off)", units="1"),
         Param("shift_law", str, default="fickian", choices=SHIFT_LAWS, doc="shifting law: fickian (dr = -C h^2 grad C) or repulsion (soft-sphere push of pairs closer than dx)"),
+        Param("shift_correction", str, default="taylor", choices=SHIFT_CORRECTIONS, doc="moments after a shift: Taylor expansion about the old position, or the reset's unanchored least-squares fit evaluated at the shifted positions"),
         Param("shift_coef", float, default=0.5, check=greater_than(0), doc="Fickian shifting coefficient C of dr = -C h^2 grad C", units="1"),
         Param("shift_max", float, default=0.25, check=between(0.0, 1.0), doc="cap of the shift length as a fraction of dx", units="1"),
         Param("shift_sweeps", int, default=3, check=at_least(1), doc="Fickian passes per shift", units="1"),
@@ -262,7 +267,8 @@ class Convection(Scene):
                                   cond_max=case["cond_max"], reuse_phases=case["reuse"], skin=case["skin"] * dx,
                                   remesh_cond_max=case["remesh_cond_max"], regularise=case["regularise"],
                                   min_distance=case["regularise_min_distance"], shift_coef=case["shift_coef"],
-                                  shift_max=case["shift_max"], shift_sweeps=case["shift_sweeps"], shift_law=case["shift_law"])
+                                  shift_max=case["shift_max"], shift_sweeps=case["shift_sweeps"], shift_law=case["shift_law"],
+                                  shift_correction=case["shift_correction"])
             if case["label"] and moving:
                 model.label = initial_label(model.positions(0.0))
         stepper = integrator(case["integrator"], "iterative" if moving else "direct")
