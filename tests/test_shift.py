@@ -172,3 +172,30 @@ def test_default_outputs_are_unchanged(method):
     np.testing.assert_allclose(float(np.sum(ds["T"].values)), want["T_sum"], rtol=1e-13)
     assert int(ds.n_remesh) == want["n_remesh"] and int(ds.n_triggered) == 0
     assert np.all(np.isnan(ds.label_error.values))
+
+
+@pytest.mark.parametrize("correction", ["taylor", "fit"])
+@pytest.mark.parametrize("method", ["mado", "lsq"])
+def test_model_shift_keeps_the_conduction_profile_with_mirror_walls(method, correction):
+    """T = 1 − z satisfies the wall parities: both corrections are exact on it, at the walls too."""
+    p, delta = _shifted_cloud()
+    m = ParticleModel(method, p, 100.0, radius=RADIUS, h=1.3 * DX, order=5, cond_max=1e6, regularise="shift",
+                      shift_correction=correction)
+    y = m.initial_state()
+    out = m._taylor(p, y, delta)
+    q = p + delta
+    want = 1.0 - q[:, 1]
+    np.testing.assert_allclose(out[: len(p)], want, rtol=0, atol=1e-10)
+    if method == "mado":
+        np.testing.assert_allclose(out[len(p):], np.concatenate([np.zeros(len(p)), -np.ones(len(p))]), atol=1e-10)
+    with pytest.raises(ValueError, match="allowed: taylor, fit"):
+        ParticleModel(method, p, 100.0, radius=RADIUS, h=1.3 * DX, shift_correction="smooth")
+
+
+def test_no_blow_up_warning_when_the_quality_trigger_regularises():
+    from pipeline.registry import SCENES
+
+    scene = SCENES["convection"]
+    assert any("blow-up" in w for w in scene.warnings(_spec("remesh = 0.0")))
+    assert not any("blow-up" in w for w in scene.warnings(_spec('remesh = 0.0\nregularise = "shift"\n'
+                                                                 'regularise_min_distance = 0.3')))

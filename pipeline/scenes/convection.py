@@ -221,7 +221,8 @@ class Convection(Scene):
                 break
         for case in spec.cases():
             p = case.params if hasattr(case, "params") else case
-            if p["moving"] and p["remesh"] == 0 and not get_method(p["method"]).lattice and p["peclet"] > 0:
+            if (p["moving"] and p["remesh"] == 0 and p.get("regularise_min_distance", 0.0) == 0
+                    and not get_method(p["method"]).lattice and p["peclet"] > 0):
                 out.append("moving particles without remeshing: the stencils degrade as the flow strains the cloud;"
                            " expect a blow-up after a few strain times")
                 break
