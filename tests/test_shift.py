@@ -131,7 +131,8 @@ def test_min_distance_trigger_fires_without_an_interval():
     ds = run_case("convection", _case(method="lsq", n=12, peclet=100.0, output_times=[0.01], remesh=0.0,
                                       regularise="shift", regularise_min_distance=0.5))
     assert int(ds.n_remesh) > 0 and int(ds.n_triggered) == int(ds.n_remesh)
-    none = run_case("convection", _case(method="lsq", n=12, peclet=100.0, output_times=[0.01], remesh=0.0))
+    none = run_case("convection", _case(method="lsq", n=12, peclet=100.0, output_times=[0.01], remesh=0.0,
+                                        label=True))  # the label only adds the cloud outputs
     assert int(none.n_remesh) == 0 and float(ds.min_spacing[-1]) > float(none.min_spacing[-1])
 
 
@@ -170,8 +171,13 @@ def test_default_outputs_are_unchanged(method):
     np.testing.assert_allclose(ds.err_T.values, want["err_T"], rtol=1e-12)
     np.testing.assert_allclose(ds.nu_top.values, want["nu_top"], rtol=1e-12)
     np.testing.assert_allclose(float(np.sum(ds["T"].values)), want["T_sum"], rtol=1e-13)
-    assert int(ds.n_remesh) == want["n_remesh"] and int(ds.n_triggered) == 0
-    assert np.all(np.isnan(ds.label_error.values))
+    assert int(ds.n_remesh) == want["n_remesh"]
+    # a reset run without a label has the columns it had before (the stored tables' columns)
+    assert not {"n_triggered", "max_shift", "label_error", "min_spacing"} & set(ds.data_vars)
+    lab = run_case("convection", _case(method=method, n=8, peclet=100.0, output_times=[0.004], dt=5e-4,
+                                       noise=0.1, label=True))
+    assert {"n_triggered", "max_shift", "label_error", "min_spacing"} <= set(lab.data_vars)
+    assert int(lab.n_triggered) == 0 and np.isfinite(lab.label_error.values).all()
 
 
 @pytest.mark.parametrize("correction", ["taylor", "fit"])
@@ -199,3 +205,17 @@ def test_no_blow_up_warning_when_the_quality_trigger_regularises():
     assert any("blow-up" in w for w in scene.warnings(_spec("remesh = 0.0")))
     assert not any("blow-up" in w for w in scene.warnings(_spec('remesh = 0.0\nregularise = "shift"\n'
                                                                  'regularise_min_distance = 0.3')))
+
+
+def test_a_sweep_mixing_label_on_and_off_has_one_summary(tmp_path):
+    """Cases without the label have no label outputs; the summary still combines them (NaN there)."""
+    from pipeline.runner import run_sweep
+    from pipeline.spec import parse_spec
+
+    spec = parse_spec('name = "mix"\nscene = "convection"\n[sweep]\nlabel = [false, true]\n'
+                      '[params]\nmethod = "lsq"\nn = 8\noutput_times = [0.002]\ndt = 5e-4\n')
+    run_sweep(spec, tmp_path / "mix")
+    import xarray as xr
+    ds = xr.open_dataset(tmp_path / "mix" / "summary.nc")
+    lab = ds["label_error"]
+    assert np.isnan(lab.sel(label=False).values).all() and np.isfinite(lab.sel(label=True).values).all()

@@ -352,6 +352,14 @@ class Convection(Scene):
             "time_output": t_out[0], "time_total": total, "time_run": total - t_out[0],
         }
         scalars["time_solve"] = max(0.0, total - t_out[0] - sum(tm.get(k, 0.0) for k in ("neighbors", "weights", "advect", "remesh")))
+        # the cloud-quality and label outputs only where the case regularises by shifting or
+        # by cloud quality, or carries a label (skip what a case does not need; the stored
+        # tables of the reset runs keep their columns)
+        if not (carries_label or case["regularise"] != "reset" or case["regularise_min_distance"] > 0):
+            for k in ("label_error", "min_spacing"):
+                del data[k]
+            for k in ("n_triggered", "max_shift"):
+                del scalars[k]
         for k, v in scalars.items():
             data[k] = ((), v)
         for k, v in fields.items():
