@@ -302,8 +302,9 @@ def format_report(report: CheckReport, max_lines: int = 50) -> str:
                      f"{'; timing columns not compared: ' + ', '.join(t.ignored) if t.ignored else ''}")
         if t.widened:
             atols = [a for _, a in t.widened.values()]
-            lines.append(f"  {len(t.widened)} value(s) compared with a tolerance set by their row's recorded "
-                         f"rounding floor (atol {min(atols):.2g} ... {max(atols):.2g})")
+            lines.append(f"  {len(t.widened)} value(s) compared with an absolute tolerance that their row sets "
+                         f"(the scene's tolerance(): a rounding floor, the size of a spectrum; "
+                         f"atol {min(atols):.2g} ... {max(atols):.2g})")
         if t.skipped:
             lines.append(f"  {len(t.skipped)} row(s) not recomputable here: {t.skipped[0]}"
                          + (" ..." if len(t.skipped) > 1 else ""))

@@ -377,7 +377,8 @@ def check_cmd(
     its cheapest case, so every table is guarded; --all recomputes every row. Numbers
     are compared with the scene's relative tolerance (printed; default rtol = 1e-6; an
     error of the derivatives scene also within its row's recorded rounding floor
-    round_<t>), integers and text exactly; timing columns are never compared. Each table
+    round_<t>, a largest eigenvalue of the stability scene within 1e-9 of the spectrum's
+    size), integers and text exactly; timing columns are never compared. Each table
     is OK, FAILED or NOT VERIFIED (nothing recomputed). Exit code 1 and a diff unless
     every table is OK.
     """
