@@ -342,8 +342,13 @@ class ParticleModel(_Model):
             if abs((t - dt_old) - t_prev) <= 1e-12 * max(1.0, abs(t)):
                 back, _ = advect(self._x0, 0.0, -round(t - t_prev, 12), self.U, self.max_cfl)
                 new_history = (self._interpolate(x_prev, y_old, back, tag=("old", phase, round(dt_old, 15))), dt_old)
+        return self._regularised(t, self._x0.copy(), t0, y_new, history, new_history)
+
+    def _regularised(self, t, x_new, t0, y_new, history, new_history):
+        """The particles are at ``x_new`` from time ``t`` (after a reset or a shift): drop
+        what belonged to the old cloud and return what :func:`simulate` expects."""
         self._prev = None
-        self._x = self._x0.copy()
+        self._x = x_new
         self._t = t
         self._cache = {}
         self._nb = None
@@ -395,17 +400,7 @@ class ParticleModel(_Model):
             if abs((t - dt_old) - t_prev) <= 1e-12 * max(1.0, abs(t)):
                 back, _ = advect(x_new, 0.0, -(t - t_prev), self.U, self.max_cfl)
                 new_history = (self._taylor(x_prev, y_old, back - x_prev), dt_old)
-        self._prev = None
-        self._x = x_new
-        self._t = t
-        self._cache = {}
-        self._nb = None
-        self._last_remesh = t
-        self.n_remesh += 1
-        self.timings["remesh"] = self.timings.get("remesh", 0.0) + time.perf_counter() - t0
-        if history is None:
-            return y_new
-        return y_new, new_history
+        return self._regularised(t, x_new, t0, y_new, history, new_history)
 
     # positions -------------------------------------------------------------
     def positions(self, t: float) -> np.ndarray:

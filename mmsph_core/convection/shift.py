@@ -48,6 +48,22 @@ def _with_images(points: np.ndarray, reach: float, lo: float = 0.0, hi: float = 
     return np.concatenate(out)
 
 
+def _capped(step: np.ndarray, lim: float) -> np.ndarray:
+    """``step`` with every row longer than ``lim`` shortened to ``lim`` (in place)."""
+    norm = np.linalg.norm(step, axis=1)
+    big = norm > lim
+    step[big] *= (lim / norm[big])[:, None]
+    return step
+
+
+def _total(x0: np.ndarray, x: np.ndarray, lim: float) -> np.ndarray:
+    """The displacement ``x − x0`` of all passes, capped at ``lim`` and kept in the box."""
+    delta = x - x0
+    if np.any(np.linalg.norm(delta, axis=1) > lim):
+        delta = reflect_into_box(x0 + _capped(delta, lim)) - x0
+    return delta
+
+
 def reflect_into_box(points: np.ndarray, lo: float = 0.0, hi: float = 1.0) -> np.ndarray:
     """Reflect coordinates that left ``[lo, hi]`` back across the wall."""
     x = np.where(points < lo, 2 * lo - points, points)
@@ -96,17 +112,8 @@ def fickian_shift(points: np.ndarray, h: float, dx: float, coef: float = 0.5, ca
             real = j < N  # the pair's other member is a real particle: antisymmetric
             np.add.at(grad, j[real], -g[real])
         step = -coef * h * h * grad
-        norm = np.linalg.norm(step, axis=1)
-        big = norm > lim
-        step[big] *= (lim / norm[big])[:, None]
-        x = reflect_into_box(x + step)
-    delta = x - x0
-    norm = np.linalg.norm(delta, axis=1)
-    big = norm > lim
-    if big.any():
-        delta[big] *= (lim / norm[big])[:, None]
-        delta = reflect_into_box(x0 + delta) - x0
-    return delta
+        x = reflect_into_box(x + _capped(step, lim))
+    return _total(x0, x, lim)
 
 
 def repulsion_shift(points: np.ndarray, dx: float, coef: float = 0.5, cap: float = 0.25, sweeps: int = 3,
@@ -139,17 +146,8 @@ def repulsion_shift(points: np.ndarray, dx: float, coef: float = 0.5, cap: float
             np.add.at(step, i, g)
             real = j < N
             np.add.at(step, j[real], -g[real])
-        norm = np.linalg.norm(step, axis=1)
-        big = norm > lim
-        step[big] *= (lim / norm[big])[:, None]
-        x = reflect_into_box(x + step)
-    delta = x - x0
-    norm = np.linalg.norm(delta, axis=1)
-    big = norm > lim
-    if big.any():
-        delta[big] *= (lim / norm[big])[:, None]
-        delta = reflect_into_box(x0 + delta) - x0
-    return delta
+        x = reflect_into_box(x + _capped(step, lim))
+    return _total(x0, x, lim)
 
 
 def taylor_correct(points: np.ndarray, y: np.ndarray, delta: np.ndarray, n_moments: int, *, order: int,
