@@ -95,3 +95,11 @@ def test_every_file_the_readmes_link_exists():
         assert links, readme
         missing = [link for link in links if not link.startswith("http") and not (readme.parent / link).exists()]
         assert not missing, (readme, missing)
+
+
+def test_readme_off_cloud_example_agrees_with_the_exact_value(tmp_path):
+    code = _python_blocks()[1]
+    code += "\nassert np.allclose(op.apply('fxx', f), exact, rtol=1e-5), (op.apply('fxx', f), exact)\n"
+    res = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True,
+                         timeout=300, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert res.returncode == 0, res.stderr
