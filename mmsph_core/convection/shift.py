@@ -48,6 +48,27 @@ def _with_images(points: np.ndarray, reach: float, lo: float = 0.0, hi: float = 
     return np.concatenate(out)
 
 
+def _pair_sum(x: np.ndarray, reach: float, radial) -> np.ndarray:
+    """``Σ_j radial(r_ij) (x_i − x_j)/r_ij`` over the particles and wall images within
+    ``reach`` of each particle ``i`` (antisymmetric between two real particles)."""
+    N = len(x)
+    allp = _with_images(x, reach)
+    pairs = cKDTree(allp).query_pairs(reach, output_type="ndarray")
+    pairs = pairs[pairs[:, 0] < N]  # i real (query_pairs returns i < j)
+    out = np.zeros_like(x)
+    if len(pairs):
+        i, j = pairs[:, 0], pairs[:, 1]
+        d = x[i] - allp[j]
+        r = np.linalg.norm(d, axis=1)
+        ok = r > 0
+        i, j, d, r = i[ok], j[ok], d[ok], r[ok]
+        g = (radial(r) / r)[:, None] * d
+        np.add.at(out, i, g)
+        real = j < N  # the pair's other member is a real particle
+        np.add.at(out, j[real], -g[real])
+    return out
+
+
 def _capped(step: np.ndarray, lim: float) -> np.ndarray:
     """``step`` with every row longer than ``lim`` shortened to ``lim`` (in place)."""
     norm = np.linalg.norm(step, axis=1)
@@ -92,25 +113,10 @@ def fickian_shift(points: np.ndarray, h: float, dx: float, coef: float = 0.5, ca
     W = sph_kernel(kernel)
     x0 = np.asarray(points, float)
     x = x0.copy()
-    N = len(x)
     vol = dx * dx
     lim = cap * dx
     for _ in range(int(sweeps)):
-        allp = _with_images(x, W.support * h)
-        tree = cKDTree(allp)
-        pairs = tree.query_pairs(W.support * h, output_type="ndarray")
-        pairs = pairs[pairs[:, 0] < N]  # i real (query_pairs returns i < j)
-        grad = np.zeros_like(x)
-        if len(pairs):
-            i, j = pairs[:, 0], pairs[:, 1]
-            d = x[i] - allp[j]
-            r = np.linalg.norm(d, axis=1)
-            ok = r > 0
-            i, j, d, r = i[ok], j[ok], d[ok], r[ok]
-            g = (vol * W.dr(r, h, 2) / r)[:, None] * d
-            np.add.at(grad, i, g)
-            real = j < N  # the pair's other member is a real particle: antisymmetric
-            np.add.at(grad, j[real], -g[real])
+        grad = _pair_sum(x, W.support * h, lambda r: vol * W.dr(r, h, 2))
         step = -coef * h * h * grad
         x = reflect_into_box(x + _capped(step, lim))
     return _total(x0, x, lim)
@@ -128,24 +134,10 @@ def repulsion_shift(points: np.ndarray, dx: float, coef: float = 0.5, cap: float
     """
     x0 = np.asarray(points, float)
     x = x0.copy()
-    N = len(x)
     r0 = reach * dx
     lim = cap * dx
     for _ in range(int(sweeps)):
-        allp = _with_images(x, r0)
-        pairs = cKDTree(allp).query_pairs(r0, output_type="ndarray")
-        pairs = pairs[pairs[:, 0] < N]
-        step = np.zeros_like(x)
-        if len(pairs):
-            i, j = pairs[:, 0], pairs[:, 1]
-            d = x[i] - allp[j]
-            r = np.linalg.norm(d, axis=1)
-            ok = r > 0
-            i, j, d, r = i[ok], j[ok], d[ok], r[ok]
-            g = (coef * dx * (1 - r / r0) ** 2 / r)[:, None] * d
-            np.add.at(step, i, g)
-            real = j < N
-            np.add.at(step, j[real], -g[real])
+        step = _pair_sum(x, r0, lambda r: coef * dx * (1 - r / r0) ** 2)
         x = reflect_into_box(x + _capped(step, lim))
     return _total(x0, x, lim)
 
