@@ -122,18 +122,20 @@ def test_moving_particles_run_is_sound(method):
 
 
 def test_mado_moving_converges():
-    """IDO-SPH on moving (remeshed) particles: ∇²T and Nu converge at ~3rd order in n.
+    """IDO-SPH on moving (remeshed) particles: T, ∇²T and Nu converge at 3rd order or
+    better in n (measured 3.2, 3.9, 4.9 at n = 12 → 24, t = 0.004).
 
-    At t = 0.004 and dt = 2.5e-4 the T error is already at the time-step floor (~1e-4),
-    so for T only a decrease is asserted; the stored convection tables show T's order.
+    With ESDIRK3 the time error at dt = 2.5e-4 is far below the spatial one; with BDF2 it
+    is not: err_T stays at BDF2's time-step floor, about 1e-4, at both n (measured 1.02e-4
+    and 1.06e-4), which is what this test asserted before ESDIRK3 existed.
     """
     errs = {}
     for n in (12, 24):
-        ds = run_case("convection", _case(method="mado", n=n, peclet=100.0, output_times=[0.004], dt=2.5e-4))
+        ds = run_case("convection", _case(method="mado", n=n, peclet=100.0, output_times=[0.004], dt=2.5e-4,
+                                          integrator="esdirk3"))
         errs[n] = (float(ds.err_T[0]), float(ds.err_lapT[0]), float(ds.err_nu[0]))
-    assert errs[24][0] < errs[12][0], errs
-    assert np.log2(errs[12][1] / errs[24][1]) > 2.5, errs
-    assert np.log2(errs[12][2] / errs[24][2]) > 2.5, errs
+    for k in range(3):
+        assert np.log2(errs[12][k] / errs[24][k]) > 2.5, (k, errs)
 
 
 def test_blow_up_is_stopped_with_a_diagnostic_and_earlier_outputs_kept():
@@ -172,10 +174,18 @@ def test_phase_reuse_is_bit_identical_and_saves_builds():
 def test_every_phase_is_built_once_over_many_remesh_cycles():
     # remesh every 0.5/(pi U) = 1.59e-3 with dt = 2.5e-4: 7 steps per cycle, 8.6 cycles up to 0.015;
     # positions advance by rounded phase times, so every cycle repeats the first bit for bit
-    c = run_case("convection", _case(method="lsq", n=10, peclet=100.0, output_times=[0.015], dt=2.5e-4))
+    c = run_case("convection", _case(method="lsq", n=10, peclet=100.0, output_times=[0.015], dt=2.5e-4,
+                                     integrator="bdf2", remesh_sync=False))
     assert int(c.n_remesh) == 8
     assert int(c.n_refits) == 7, int(c.n_refits)
     assert int(c.n_reused) >= 7 * 7
+    # the defaults (esdirk3, steps ending on the remesh times): 7 steps a cycle, 3 operator
+    # times a step (the explicit first stage reuses the last one), 9 full cycles; the
+    # 3 steps from the last remeshing to t = 0.015 are new phases, and t = 0 is one
+    c = run_case("convection", _case(method="lsq", n=10, peclet=100.0, output_times=[0.015], dt=2.5e-4))
+    assert int(c.n_remesh) == 9 and int(c.n_steps) == 9 * 7 + 3
+    assert int(c.n_refits) == 3 * 7 + 3 * 3 + 1, int(c.n_refits)
+    assert int(c.n_reused) >= 8 * 3 * 7
 
 
 def test_skin_reuses_neighbour_lists_without_changing_the_result():

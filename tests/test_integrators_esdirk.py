@@ -308,7 +308,8 @@ def test_scene_lists_the_integrators_and_rejects_unknown_ones():
         _spec('integrator = "bdf2"\ntol = 1e-5')  # adaptive steps need an error estimate
     spec = _spec('integrator = "esdirk4"\ntol = 1e-5')
     assert [c.params["integrator"] for c in spec.cases()] == ["esdirk4"]
-    assert _spec("").fixed["integrator"] == "bdf2" and _spec("").fixed["tol"] == 0.0  # defaults unchanged
+    assert _spec("").fixed["integrator"] == "esdirk3" and _spec("").fixed["tol"] == 0.0  # chosen by measurement
+    assert _spec("").fixed["remesh_sync"] is True
 
 
 @pytest.mark.parametrize("integ,tol", [("esdirk3", 0.0), ("esdirk3", 1e-4), ("be", 0.0)])
@@ -318,8 +319,8 @@ def test_moving_remeshed_run_with_one_step_methods(integ, tol):
     from pipeline.cases import run_case
     from test_convection import _case
 
-    kw = dict(method="mado", n=8, peclet=100.0, output_times=[0.004, 0.008], dt=5e-4)
-    ref = run_case("convection", _case(**kw))
+    kw = dict(method="mado", n=8, peclet=100.0, output_times=[0.004, 0.008], dt=5e-4, h=1.3, remesh_sync=False)
+    ref = run_case("convection", _case(**kw, integrator="bdf2"))
     ds = run_case("convection", _case(**kw, integrator=integ, tol=tol))
     assert int(ds.blew_up) == 0 and int(ds.n_remesh) == int(ref.n_remesh) == 4
     np.testing.assert_allclose(ds.err_T.values, ref.err_T.values, rtol=0.15)

@@ -90,8 +90,10 @@ def test_exact_label_at_time_zero_is_the_initial_label():
 
 
 def _label_run(**kw):
+    # the paper's h = 1.3 (45 neighbours): the purely Lagrangian run survives to t = 0.01
+    # there; at mado's default 0.7 it blows up before
     return run_case("convection", _case(method="mado", n=12, peclet=100.0, output_times=[0.005, 0.01], label=True,
-                                        **kw))
+                                        h=1.3, **kw))
 
 
 def test_lagrangian_run_carries_the_label_exactly():
@@ -156,7 +158,8 @@ def test_unknown_regularisation_is_refused_listing_the_allowed_ones():
     assert fixed["regularise"] == "reset" and fixed["regularise_min_distance"] == 0.0 and fixed["label"] is False
 
 
-# outputs of this default case (remesh 0.5, reset, no label) before issue 12 (commit 8e019c8)
+# outputs of this case (remesh 0.5, reset, no label; the defaults of h, integrator and
+# remesh schedule before they were chosen by measurement) before issue 12 (commit 8e019c8)
 _BEFORE = {"mado": {"err_T": [0.0035477834747006712, 0.0338939591147753],
                     "nu_top": [1.7336277315853073, 3.323740033094401], "T_sum": 63.85324996367996, "n_remesh": 4},
            "lsq": {"err_T": [0.00511336605095638, 0.04000302549681037],
@@ -164,8 +167,9 @@ _BEFORE = {"mado": {"err_T": [0.0035477834747006712, 0.0338939591147753],
 
 
 @pytest.mark.parametrize("method", ["mado", "lsq"])
-def test_default_outputs_are_unchanged(method):
-    ds = run_case("convection", _case(method=method, n=8, peclet=100.0, output_times=[0.004, 0.008], dt=5e-4,
+def test_old_default_outputs_are_unchanged(method):
+    ds = run_case("convection", _case(method=method, n=8, peclet=100.0, output_times=[0.004, 0.008], dt=5e-4, h=1.3,
+                                      integrator="bdf2", remesh_sync=False,
                                       noise=0.1))
     want = _BEFORE[method]
     np.testing.assert_allclose(ds.err_T.values, want["err_T"], rtol=1e-12)

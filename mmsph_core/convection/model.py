@@ -189,6 +189,7 @@ class ParticleModel(_Model):
     peclet : U of eq 39
     radius : least-squares support radius ``re`` (absolute)
     h : SPH smoothing length (absolute; the kernel support is 2h)
+    shift_h : smoothing length of the shifting kernel (absolute; default ``h``)
     order : Taylor order p of the least-squares fits
     moving : True for the Lagrangian form (column C), False for the fixed cloud (column B)
     skin : extra search radius; neighbour lists are reused until some particle has moved
@@ -211,7 +212,8 @@ class ParticleModel(_Model):
     def __init__(self, method, points, peclet, radius, h, order=4, weight="quadratic", kernel="cubic",
                  moving=True, skin=0.0, max_cfl=0.02, remesh_every=0.0, cond_max=1e10, reuse_phases=True,
                  remesh_cond_max=1e5, regularise="reset", min_distance=0.0, shift_coef=0.5, shift_max=0.25,
-                 shift_sweeps=3, taylor_order=2, label=None, shift_law="fickian", shift_correction="taylor"):
+                 shift_sweeps=3, taylor_order=2, label=None, shift_law="fickian", shift_correction="taylor",
+                 shift_h=None):
         super().__init__(peclet, radius, order, weight)
         if regularise not in REGULARISATIONS:
             raise ValueError(f"unknown regularisation {regularise!r}; allowed: {', '.join(REGULARISATIONS)}")
@@ -221,6 +223,7 @@ class ParticleModel(_Model):
         self.method = method
         self._method = get_method(method)
         self.h = h
+        self.shift_h = h if shift_h is None else float(shift_h)
         self.kernel = kernel
         self.moving = bool(moving)
         self.skin = float(skin)
@@ -386,7 +389,7 @@ class ParticleModel(_Model):
         t0 = time.perf_counter()
         pts = self.positions(t)
         if self.shift_law == "fickian":
-            delta = fickian_shift(pts, self.h, self.dx, coef=self.shift_coef, cap=self.shift_max,
+            delta = fickian_shift(pts, self.shift_h, self.dx, coef=self.shift_coef, cap=self.shift_max,
                                   sweeps=self.shift_sweeps, kernel=self.kernel)
         else:
             delta = repulsion_shift(pts, self.dx, coef=self.shift_coef, cap=self.shift_max, sweeps=self.shift_sweeps)

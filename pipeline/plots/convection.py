@@ -8,6 +8,10 @@
   against N, one line per method (and other swept keys), with observed orders.
 * ``<name>_time_vs_err``: wall time against err_T at the last output time (the
   time-against-error front: which method reaches an accuracy soonest).
+* ``<name>_regularise`` (summaries with a carried label, e.g. ``experiments/regularise.toml``):
+  err_T and the misclassified label area against wall time, one line per method and
+  regularisation over n, and the label field of the finest particle cases at the last
+  output time, misclassified particles marked.
 """
 from __future__ import annotations
 
@@ -113,6 +117,74 @@ def nusselt_figure(ds: xr.Dataset):
     return fig
 
 
+def _finite_cases(ds, var):
+    return [(c, d) for c, d in _cases(ds) if np.isfinite(np.atleast_1d(d[var].values)).any()]
+
+
+def regularise_figure(ds: xr.Dataset, time_index: int = -1):
+    """Reset against shifting against the grid (module docstring): two front panels and
+    one label panel per particle case at the largest n (at most four)."""
+    last = ds.isel(time=time_index)
+    t = float(ds["time"].values[time_index])
+    seconds = "time_run" if "time_run" in ds else "time_total"
+    keys = [k for k in swept_keys(last) if k in last.dims and k != "n"]
+    label_cases = []
+    for coords, d in _cases(last, skip=("time", "particle", "n")):
+        if "n" in d.dims:
+            d = d.isel(n=-1)
+        if "label_carried" in d and np.isfinite(d["label_carried"].values).any():
+            label_cases.append((coords, d))
+    label_cases = label_cases[:4]
+    fig, axes = plt.subplots(1, 2 + len(label_cases), figsize=(5.2 * (2 + len(label_cases)), 4.6), squeeze=False)
+    axes = axes[0]
+    seen = set()
+    for k, (coords, d) in enumerate(_cases(last, skip=("time", "particle", "n"))):
+        sec = np.atleast_1d(d[seconds].values).astype(float)
+        lattice = bool(np.all(np.isnan(np.atleast_1d(d["label_error"].values)))) if "label_error" in d else True
+        name = ", ".join(f"{k_}={v}" for k_, v in coords.items()
+                         if not (lattice and k_ in ("regularise", "shift_correction", "shift_law")))
+        if name in seen:  # grid methods ignore the regularisation: draw them once
+            continue
+        seen.add(name)
+        for ax, var in zip(axes[:2], ("err_T", "label_error")):
+            if var not in d:
+                continue
+            err = np.atleast_1d(d[var].values).astype(float)
+            ok = np.isfinite(err) & np.isfinite(sec) & (err > 0) & (sec > 0)
+            if ok.any():
+                ax.plot(sec[ok], err[ok], marker="o", color=f"C{k % 10}", label=name)
+                for s_, e, v in zip(sec[ok], err[ok], np.atleast_1d(d["n"].values)[ok] if "n" in d.dims else []):
+                    ax.annotate(str(v), (s_, e), fontsize=6, xytext=(2, 2), textcoords="offset points")
+    for ax, var in zip(axes[:2], ("err_T", "misclassified label area")):
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel(f"wall time [s] ({seconds}; labels: n)")
+        ax.set_ylabel(f"{var} at t = {t:g}")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+    axes[0].set_title("temperature error against cost", fontsize=9)
+    axes[1].set_title("Lagrangian fidelity: label error against cost", fontsize=9)
+    for ax, (coords, d) in zip(axes[2:], label_cases):
+        ok = np.isfinite(d["label_carried"].values)
+        x, z = d["px"].values[ok], d["pz"].values[ok]
+        carried, exact = d["label_carried"].values[ok], d["label_exact"].values[ok]
+        ax.scatter(x, z, c=carried, s=5, cmap="coolwarm", vmin=0, vmax=1)
+        wrong = carried != exact
+        ax.plot(x[wrong], z[wrong], "k.", ms=2.5, label="misclassified")
+        ax.set_aspect("equal")
+        ax.set_xlim(0, 1)
+        ax.set_ylim(0, 1)
+        ax.set_xlabel("x")
+        ax.set_ylabel("z")
+        ax.legend(fontsize=7, loc="upper right")
+        name = ", ".join(f"{k_}={v}" for k_, v in coords.items() if k_ in keys)
+        ax.set_title(f"{name}, n={int(d['n']) if 'n' in d.coords else ''}: label at t = {t:g}, "
+                     f"misclassified {float(d['label_error']):.3f}", fontsize=8)
+    fig.suptitle(f"{ds.attrs.get('title', '')}: reset, shifting and the grid", fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
 def convection_figure_set(ds: xr.Dataset, stem: str) -> dict[str, plt.Figure]:
     """The figures of a ``convection`` summary, ``{file name: Figure}`` (module docstring)."""
     figures = {}
@@ -130,6 +202,8 @@ def convection_figure_set(ds: xr.Dataset, stem: str) -> dict[str, plt.Figure]:
             ds, "err_T", "time_run" if "time_run" in ds else "time_total", time_index=-1,
             xlabel="wall time of the simulation [s] (time_run: scoring and reference excluded)",
             title=f"{ds.attrs.get('title', '')}: err_T at t = {t_last:g} against wall time")
+    if "label_carried" in ds and "particle" in ds.dims:
+        figures[f"{stem}_regularise"] = regularise_figure(ds)
     return figures
 
 

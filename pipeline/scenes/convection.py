@@ -77,7 +77,7 @@ from mmsph_core.integrators import EMBEDDED, ESDIRK, INTEGRATORS, integrator
 from mmsph_core.lsq import compile_kernels
 from mmsph_core.methods import get_method
 from mmsph_core.convection.model import (REGULARISATIONS, SHIFT_CORRECTIONS, SHIFT_LAWS, GridModel, ParticleModel,
-                                         SimulationError, convection_methods, initial_label, initial_points, label_error,
+                                         SimulationError, convection_methods, exact_label, initial_label, initial_points,
                                          simulate)
 from mmsph_core.convection.shift import min_spacing
 from mmsph_core.convection.reference import ConvectionReference
@@ -86,6 +86,23 @@ from pipeline.scene import Param, Scene, at_least, between, greater_than, param_
 from pipeline.variables import VarMeta
 
 METHODS = convection_methods()  # from the registry: the methods with mirror walls in 2-D
+
+#: The smoothing length (in spacings) each method runs at when a spec leaves ``h = 0``,
+#: chosen by measurement (``experiments/support_h.toml``, table ``support_h``): moving
+#: IDO-SPH (mado, order 5, U = 100, t = 0.3) has err_T 2.5e-3 / 4.4e-4 at n = 16 / 32
+#: with h = 0.7 (re = 2.1 dx, 9-10 neighbours at least) against 6.9e-3 / 2.1e-3 at the
+#: paper's 1.3, in less time; below 0.65 its fits approach rank deficiency (condition
+#: 1.2e4 at h = 0.6, 5.9e5 at 0.5). lsq (values only, 21 unknowns at order 5) blows up at
+#: h = 0.8-1.0 on moving clouds and keeps 1.3; classic SPH keeps its textbook 1.3.
+DEFAULT_H = {"mado": 0.7}
+PAPER_H = 1.3
+
+
+def smoothing_length(case) -> float:
+    """The smoothing length of a case in spacings: ``case["h"]``, or the method's measured
+    default (:data:`DEFAULT_H`, else the paper's 1.3) when it is 0."""
+    h = float(case["h"])
+    return h if h > 0 else DEFAULT_H.get(case["method"], PAPER_H)
 
 
 def _check_times(v):
@@ -120,7 +137,7 @@ def _rel(a, b):
 @register_scene
 class Convection(Scene):
     name = "convection"
-    version = "2"  # 2: rounded phase times, GMRES rtol 1e-9, estimated max_cond, n_searches and skin
+    version = "3"  # 2: rounded phase times, GMRES rtol 1e-9, estimated max_cond, n_searches and skin; 3: per-method h
     params = param_table(
         Param("method", str, default="mado", choices=METHODS, doc="discretisation (Table 1)"),
         Param("n", int, default=32, check=at_least(4), doc="particles (grid nodes) per side", units="1"),
@@ -128,22 +145,23 @@ class Convection(Scene):
         Param("moving", bool, default=True, doc="Lagrangian moving particles (true) or fixed cloud (false)"),
         Param("noise", float, default=0.0, check=between(0.0, 0.5), doc="initial jitter as a fraction of the spacing", units="1"),
         Param("seed", int, default=0, check=at_least(0), doc="random seed of the jitter", units="1"),
-        Param("h", float, default=1.3, check=greater_than(0), doc="smoothing length in particle spacings", units="1"),
+        Param("h", float, default=0.0, check=at_least(0), doc="smoothing length in particle spacings; 0 = the method's measured default (mado 0.7, every other method 1.3; see DEFAULT_H)", units="1"),
         Param("support", float, default=3.0, check=greater_than(0), doc="least-squares support radius re / (h dx)", units="1"),
         Param("order", int, default=5, check=between(2, 8), doc="Taylor order p of the least-squares fits", units="1"),
         Param("weight", str, default="quadratic", choices=tuple(WEIGHTS), doc="least-squares weight function"),
         Param("kernel", str, default="cubic", choices=tuple(KERNELS), doc="classic SPH kernel"),
         Param("fd_order", int, default=4, choices=(2, 4), doc="order of the fd stencils", units="1"),
         Param("dt", float, default=2.5e-4, check=greater_than(0), doc="largest time step", units="1"),
-        Param("integrator", str, default="bdf2", choices=tuple(INTEGRATORS), doc="time integrator"),
+        Param("integrator", str, default="esdirk3", choices=tuple(INTEGRATORS), doc="time integrator (esdirk3: L-stable, 3rd order, one-step, so nothing is interpolated at a remeshing; bdf2, be and the explicit rk2 for comparison)"),
         Param("tol", float, default=0.0, check=at_least(0), doc="error tolerance of adaptive time steps (esdirk3, esdirk4); 0 = fixed steps <= dt", units="1"),
         Param("remesh", float, default=0.5, check=at_least(0), doc="remesh interval in strain times 1/(pi U); 0 = never", units="1"),
-        Param("remesh_sync", bool, default=False, doc="end steps exactly at the remesh times k * interval, so the remesh schedule does not depend on dt (false: remesh after the first step past the interval)"),
+        Param("remesh_sync", bool, default=True, doc="end steps exactly at the remesh times k * interval, so the remesh schedule does not depend on dt (false: remesh after the first step past the interval, the schedule before issue 12)"),
         Param("remesh_cond_max", float, default=1e5, check=greater_than(1), doc="condition limit of the remeshing interpolation (larger radius above it)", units="1"),
-        Param("regularise", str, default="reset", choices=REGULARISATIONS, doc="regularisation of moving clouds: reset onto the initial cloud, or shift the particles (Fickian) with a Taylor correction of the moments"),
+        Param("regularise", str, default="reset", choices=REGULARISATIONS + ("none",), doc="regularisation of moving clouds: reset onto the initial cloud, shift the particles (Fickian) with a Taylor correction of the moments, or none (purely Lagrangian, the same as remesh = 0)"),
         Param("regularise_min_distance", float, default=0.0, check=between(0.0, 1.0), doc="also regularise when the smallest particle distance falls below this fraction of dx (0 = off)", units="1"),
         Param("shift_law", str, default="fickian", choices=SHIFT_LAWS, doc="shifting law: fickian (dr = -C h^2 grad C) or repulsion (soft-sphere push of pairs closer than dx)"),
         Param("shift_correction", str, default="taylor", choices=SHIFT_CORRECTIONS, doc="moments after a shift: Taylor expansion about the old position, or the reset's unanchored least-squares fit evaluated at the shifted positions"),
+        Param("shift_h", float, default=1.3, check=greater_than(0), doc="smoothing length of the shifting kernel in particle spacings (the concentration C of the Fickian law)", units="1"),
         Param("shift_coef", float, default=0.5, check=greater_than(0), doc="Fickian shifting coefficient C of dr = -C h^2 grad C", units="1"),
         Param("shift_max", float, default=0.25, check=between(0.0, 1.0), doc="cap of the shift length as a fraction of dx", units="1"),
         Param("shift_sweeps", int, default=3, check=at_least(1), doc="Fickian passes per shift", units="1"),
@@ -172,6 +190,7 @@ class Convection(Scene):
         "n_triggered": VarMeta("1", "regularisations triggered by the cloud quality (regularise_min_distance)"),
         "max_shift": VarMeta("1", "largest particle shift over dx (regularise = shift)"),
         "label_carried": VarMeta("1", "passive material label carried by the particles"),
+        "label_exact": VarMeta("1", "exact label at the particles (initial label at the foot of the backward trajectory)"),
         "n_steps": VarMeta("1", "time steps taken"),
         "n_refits": VarMeta("1", "operator builds"),
         "n_reused": VarMeta("1", "operator builds avoided by reusing a phase of the remesh cycle"),
@@ -206,6 +225,9 @@ class Convection(Scene):
         if case.get("tol", 0.0) > 0 and case["integrator"] not in EMBEDDED:
             return (f"tol > 0 (adaptive steps) needs an integrator with an embedded error estimate: one of "
                     f"{', '.join(EMBEDDED)}, not {case['integrator']!r}")
+        if case["regularise"] == "none" and case["regularise_min_distance"] > 0:
+            return ("regularise = 'none' (purely Lagrangian) cannot have a cloud-quality trigger: set "
+                    "regularise_min_distance = 0, or regularise = 'reset' or 'shift'")
         m = get_method(case["method"])
         if not m.lattice and m.n_moments(2) > 1 and case["order"] < 3:
             return (f"method {m.name!r} evolves the gradient moments with the gradient of the Laplacian, a third "
@@ -221,7 +243,7 @@ class Convection(Scene):
                 break
         for case in spec.cases():
             p = case.params if hasattr(case, "params") else case
-            if (p["moving"] and p["remesh"] == 0 and p.get("regularise_min_distance", 0.0) == 0
+            if (p["moving"] and (p["remesh"] == 0 or p["regularise"] == "none") and p.get("regularise_min_distance", 0.0) == 0
                     and not get_method(p["method"]).lattice and p["peclet"] > 0):
                 out.append("moving particles without remeshing: the stencils degrade as the flow strains the cloud;"
                            " expect a blow-up after a few strain times")
@@ -245,7 +267,8 @@ class Convection(Scene):
     def run(self, case, cache):
         n, U, method = case["n"], float(case["peclet"]), case["method"]
         dx = 1.0 / n
-        re = case["support"] * case["h"] * dx
+        h = smoothing_length(case)
+        re = case["support"] * h * dx
         ref = cache.get(("ref", U))
         if ref is None:
             cache.clear()
@@ -261,14 +284,15 @@ class Convection(Scene):
             moving = False
         else:
             moving = bool(case["moving"])
-            interval = case["remesh"] / (np.pi * U) if (U > 0 and case["remesh"] > 0) else 0.0
+            regularised = case["regularise"] != "none"
+            interval = case["remesh"] / (np.pi * U) if (U > 0 and case["remesh"] > 0 and regularised) else 0.0
             model = ParticleModel(method, initial_points(n, case["noise"], case["seed"]), U, radius=re,
-                                  h=case["h"] * dx, order=case["order"], weight=case["weight"],
+                                  h=h * dx, order=case["order"], weight=case["weight"],
                                   kernel=case["kernel"], moving=moving, remesh_every=interval,
                                   cond_max=case["cond_max"], reuse_phases=case["reuse"], skin=case["skin"] * dx,
-                                  remesh_cond_max=case["remesh_cond_max"], regularise=case["regularise"],
+                                  remesh_cond_max=case["remesh_cond_max"], regularise=case["regularise"] if regularised else "reset",
                                   min_distance=case["regularise_min_distance"], shift_coef=case["shift_coef"],
-                                  shift_max=case["shift_max"], shift_sweeps=case["shift_sweeps"], shift_law=case["shift_law"],
+                                  shift_max=case["shift_max"], shift_sweeps=case["shift_sweeps"], shift_law=case["shift_law"], shift_h=case["shift_h"] * dx,
                                   shift_correction=case["shift_correction"])
             if case["label"] and moving:
                 model.label = initial_label(model.positions(0.0))
@@ -292,6 +316,7 @@ class Convection(Scene):
         carries_label = getattr(model, "label", None) is not None
         if carries_label:
             fields["label_carried"] = np.full((nt, N), np.nan)
+            fields["label_exact"] = np.full((nt, N), np.nan)
         if model.n_moments >= 3:
             fields["Tx"] = np.full((nt, N), np.nan)
             fields["Tz"] = np.full((nt, N), np.nan)
@@ -313,7 +338,8 @@ class Convection(Scene):
             series["lapT_scatter"][k] = lap_scatter(pts, lap, r["lapT"])
             series["min_spacing"][k] = min_spacing(pts) * n
             if carries_label:
-                series["label_error"][k] = label_error(pts, model.label, t, U)
+                fields["label_exact"][k] = exact = exact_label(pts, t, U)
+                series["label_error"][k] = float(np.mean(model.label != exact))  # misclassified area fraction
                 fields["label_carried"][k] = model.label
             fields["px"][k], fields["pz"][k] = pts[:, 0], pts[:, 1]
             fields["T"][k], fields["lapT"][k] = T, lap
@@ -355,7 +381,7 @@ class Convection(Scene):
         # the cloud-quality and label outputs only where the case regularises by shifting or
         # by cloud quality, or carries a label (skip what a case does not need; the stored
         # tables of the reset runs keep their columns)
-        if not (carries_label or case["regularise"] != "reset" or case["regularise_min_distance"] > 0):
+        if not (carries_label or case["regularise"] == "shift" or case["regularise_min_distance"] > 0):
             for k in ("label_error", "min_spacing"):
                 del data[k]
             for k in ("n_triggered", "max_shift"):
