@@ -77,12 +77,34 @@ class _Solver:
         #: cycle (ESDIRK stages over a remesh cycle) may raise it
         self.cache_size = 16
         self.n_fallback = 0
+        #: LU factors kept by the direct solver (FIFO), keyed like ``_systems``: 0 keeps only
+        #: the last one (constant operators need no more); a caller whose operators repeat
+        #: over a cycle (moving particles reset onto their initial cloud) raises it, so that
+        #: each repeated ``I − γΔt M`` is factorised once (measured, IDO-SPH n = 64: factor
+        #: 0.7 s, solve 11 ms against 26 ms for Jacobi-GMRES)
+        self.lu_cache_size = 0
+        self._lus = {}
+        self.n_factorisations = 0
 
     def _direct(self, M, gamma, b):
         key = (id(M), gamma)
         if key != self._key:
-            A = (sp.identity(M.shape[0], format="csc") - gamma * M.tocsc()).tocsc()
-            self._lu = spla.splu(A, permc_spec="COLAMD")  # measured: 0.03 s vs 5 s (MMD) for 2-D ido, n = 32
+            # the kept factors are found by γΔt to 12 digits: the steps of a remesh cycle
+            # (span / k) differ in their last bits from cycle to cycle, and the LU of
+            # I − γΔt M for a γΔt 1e-16 apart is the same to rounding (measured: 51
+            # factorisations for 16 operators with the exact key, 15 with this one)
+            near = (id(M), float(f"{gamma:.12e}"))
+            cached = self._lus.get(near)
+            if cached is not None and cached[0] is M:
+                self._lu = cached[1]
+            else:
+                A = (sp.identity(M.shape[0], format="csc") - gamma * M.tocsc()).tocsc()
+                self._lu = spla.splu(A, permc_spec="COLAMD")  # measured: 0.03 s vs 5 s (MMD) for 2-D ido, n = 32
+                self.n_factorisations += 1
+                if self.lu_cache_size > 0:
+                    if len(self._lus) >= self.lu_cache_size:
+                        self._lus.pop(next(iter(self._lus)))
+                    self._lus[near] = (M, self._lu)  # M kept alive so id() stays unique
             self._key = key
             self._M = M  # keep M alive so id() stays unique
         return self._lu.solve(b)

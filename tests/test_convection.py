@@ -230,3 +230,14 @@ def test_mado_below_order_3_is_a_spec_error():
     from pipeline.spec import SpecError, parse_spec
     with pytest.raises(SpecError, match="needs order >= 3"):
         parse_spec('name = "x"\nscene = "convection"\n[sweep]\nmethod = ["lsq", "mado"]\n[params]\norder = 2\n')
+
+
+def test_direct_and_iterative_solvers_agree_on_a_moving_cloud():
+    """linear_solver = direct (LU of every repeated phase operator kept) against the
+    default GMRES (relative residual 1e-9) on a reset IDO-SPH run."""
+    base = _case(method="mado", n=10, peclet=100.0, output_times=[0.005, 0.012], dt=5e-4)
+    a = run_case("convection", {**base, "linear_solver": "direct"})
+    b = run_case("convection", {**base, "linear_solver": "iterative"})
+    assert int(a.n_remesh) == int(b.n_remesh) > 0
+    np.testing.assert_allclose(a["T"].values, b["T"].values, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(a.err_T.values, b.err_T.values, rtol=1e-5)

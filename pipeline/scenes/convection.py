@@ -88,21 +88,42 @@ from pipeline.variables import VarMeta
 METHODS = convection_methods()  # from the registry: the methods with mirror walls in 2-D
 
 #: The smoothing length (in spacings) each method runs at when a spec leaves ``h = 0``,
-#: chosen by measurement (``experiments/support_h.toml``, table ``support_h``): moving
-#: IDO-SPH (mado, order 5, U = 100, t = 0.3) has err_T 2.5e-3 / 4.4e-4 at n = 16 / 32
-#: with h = 0.7 (re = 2.1 dx, 9-10 neighbours at least) against 6.9e-3 / 2.1e-3 at the
-#: paper's 1.3, in less time; below 0.65 its fits approach rank deficiency (condition
-#: 1.2e4 at h = 0.6, 5.9e5 at 0.5). lsq (values only, 21 unknowns at order 5) blows up at
-#: h = 0.8-1.0 on moving clouds and keeps 1.3; classic SPH keeps its textbook 1.3.
+#: chosen by measurement (``experiments/support_h.toml``, table ``support_h``): IDO-SPH
+#: (mado, order 5, U = 100, t = 0.3) on a reset or a fixed cloud has err_T 2.5e-3 /
+#: 4.4e-4 at n = 16 / 32 (moving, BDF2) with h = 0.7 (re = 2.1 dx, at least 9-10
+#: neighbours) against 6.9e-3 / 2.1e-3 at the paper's 1.3, in less time; below 0.65 its
+#: fits approach rank deficiency (condition 1.2e4 at h = 0.6, 5.9e5 at 0.5). Clouds that
+#: leave the lattice (``regularise = "shift"`` or ``"none"``) need the wide support: a
+#: shifted run blew up at h = 0.7 (n = 16, 32) and at h = 1.0 (n = 32), not at 1.3. lsq
+#: (values only, 21 unknowns at order 5) blows up at h = 0.8-1.0 on moving clouds and
+#: keeps 1.3; classic SPH keeps its textbook 1.3.
 DEFAULT_H = {"mado": 0.7}
 PAPER_H = 1.3
 
 
 def smoothing_length(case) -> float:
-    """The smoothing length of a case in spacings: ``case["h"]``, or the method's measured
-    default (:data:`DEFAULT_H`, else the paper's 1.3) when it is 0."""
+    """The smoothing length of a case in spacings: ``case["h"]``, or, when it is 0, the
+    method's measured default (:data:`DEFAULT_H`) on clouds that stay on their lattice
+    (fixed, or reset onto it) and the paper's 1.3 otherwise."""
     h = float(case["h"])
-    return h if h > 0 else DEFAULT_H.get(case["method"], PAPER_H)
+    if h > 0:
+        return h
+    lattice_like = not case["moving"] or case["regularise"] == "reset"
+    return DEFAULT_H.get(case["method"], PAPER_H) if lattice_like else PAPER_H
+
+
+def linear_solver(case, moving: bool) -> str:
+    """``"direct"`` or ``"iterative"`` for this case: ``case["linear_solver"]``, or for
+    ``auto`` a sparse LU on fixed clouds and grids (one constant operator) and
+    Jacobi-GMRES on moving clouds. Measured, IDO-SPH n = 64, reset every half strain time,
+    esdirk3, dt = 5e-4, to t = 0.03 (3 runs each, alternating, whole process): GMRES
+    7.4 s median, the LU of every phase operator kept 20.5 s (15 factorisations of 0.8 s,
+    2.0 GB against 0.65 GB), so moving clouds stay on GMRES; ``direct`` keeps the factors
+    of every repeated ``I − γΔt M`` over a remesh cycle."""
+    choice = case["linear_solver"]
+    if choice != "auto":
+        return choice
+    return "iterative" if moving else "direct"
 
 
 def _check_times(v):
@@ -145,7 +166,7 @@ class Convection(Scene):
         Param("moving", bool, default=True, doc="Lagrangian moving particles (true) or fixed cloud (false)"),
         Param("noise", float, default=0.0, check=between(0.0, 0.5), doc="initial jitter as a fraction of the spacing", units="1"),
         Param("seed", int, default=0, check=at_least(0), doc="random seed of the jitter", units="1"),
-        Param("h", float, default=0.0, check=at_least(0), doc="smoothing length in particle spacings; 0 = the method's measured default (mado 0.7, every other method 1.3; see DEFAULT_H)", units="1"),
+        Param("h", float, default=0.0, check=at_least(0), doc="smoothing length in particle spacings; 0 = the method's measured default (mado 0.7 on fixed and reset clouds, 1.3 when shifted or purely Lagrangian; every other method 1.3)", units="1"),
         Param("support", float, default=3.0, check=greater_than(0), doc="least-squares support radius re / (h dx)", units="1"),
         Param("order", int, default=5, check=between(2, 8), doc="Taylor order p of the least-squares fits", units="1"),
         Param("weight", str, default="quadratic", choices=tuple(WEIGHTS), doc="least-squares weight function"),
@@ -153,6 +174,7 @@ class Convection(Scene):
         Param("fd_order", int, default=4, choices=(2, 4), doc="order of the fd stencils", units="1"),
         Param("dt", float, default=2.5e-4, check=greater_than(0), doc="largest time step", units="1"),
         Param("integrator", str, default="esdirk3", choices=tuple(INTEGRATORS), doc="time integrator (esdirk3: L-stable, 3rd order, one-step, so nothing is interpolated at a remeshing; bdf2, be and the explicit rk2 for comparison)"),
+        Param("linear_solver", str, default="auto", choices=("auto", "direct", "iterative"), doc="solver of the implicit stages: sparse LU (the factors of each repeated operator kept) or Jacobi-preconditioned GMRES; auto: LU on fixed clouds and grids, GMRES on moving clouds (measured faster)"),
         Param("tol", float, default=0.0, check=at_least(0), doc="error tolerance of adaptive time steps (esdirk3, esdirk4); 0 = fixed steps <= dt", units="1"),
         Param("remesh", float, default=0.5, check=at_least(0), doc="remesh interval in strain times 1/(pi U); 0 = never", units="1"),
         Param("remesh_sync", bool, default=True, doc="end steps exactly at the remesh times k * interval, so the remesh schedule does not depend on dt (false: remesh after the first step past the interval, the schedule before issue 12)"),
@@ -296,7 +318,11 @@ class Convection(Scene):
                                   shift_correction=case["shift_correction"])
             if case["label"] and moving:
                 model.label = initial_label(model.positions(0.0))
-        stepper = integrator(case["integrator"], "iterative" if moving else "direct")
+        solver = linear_solver(case, moving)
+        stepper = integrator(case["integrator"], solver)
+        if moving and solver == "direct":  # the LU of every repeated phase operator is kept
+            stages = len(stepper.c) - 1 if isinstance(stepper, ESDIRK) else 1
+            stepper._solver.lu_cache_size = stages * (int(np.ceil(model.remesh_every / case["dt"])) + 1) + 4
         if isinstance(stepper, ESDIRK) and moving and model.remesh_every > 0 and case["reuse"]:
             # the phases of a remesh cycle to keep: positions and operators at every stage
             # time (s − 1 per step) of every step of a cycle; with the default 64 an esdirk3
