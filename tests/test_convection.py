@@ -163,7 +163,8 @@ def test_simulate_rejects_bad_input():
 
 
 def test_phase_reuse_is_bit_identical_and_saves_builds():
-    base = _case(method="mado", n=10, peclet=100.0, output_times=[0.005, 0.012], dt=2.5e-4)
+    base = _case(method="mado", n=10, peclet=100.0, output_times=[0.005, 0.012], dt=2.5e-4,
+                 linear_solver="iterative")  # auto would pick the LU for the reused run only
     a = run_case("convection", {**base, "reuse": False})
     b = run_case("convection", {**base, "reuse": True})
     for v in ("T", "lapT", "Tx", "Tz", "nu_top", "err_T"):

@@ -156,6 +156,18 @@ def test_unknown_regularisation_is_refused_listing_the_allowed_ones():
         ParticleModel("mado", initial_points(4, 0, 0), 1.0, 0.5, 0.3, regularise="move")
     fixed = _spec("").fixed
     assert fixed["regularise"] == "reset" and fixed["regularise_min_distance"] == 0.0 and fixed["label"] is False
+    assert "'none'" in msg
+
+
+def test_none_is_purely_lagrangian_and_refuses_a_trigger():
+    from pipeline.spec import SpecError
+
+    with pytest.raises(SpecError, match="regularise = 'none'.*regularise_min_distance = 0"):
+        _spec('regularise = "none"\nregularise_min_distance = 0.3')
+    a = run_case("convection", _case(method="mado", n=8, peclet=100.0, output_times=[0.004], regularise="none", h=1.3))
+    b = run_case("convection", _case(method="mado", n=8, peclet=100.0, output_times=[0.004], remesh=0.0, h=1.3))
+    assert int(a.n_remesh) == int(b.n_remesh) == 0
+    np.testing.assert_array_equal(a["T"].values, b["T"].values)
 
 
 # outputs of this case (remesh 0.5, reset, no label; the defaults of h, integrator and
@@ -169,7 +181,7 @@ _BEFORE = {"mado": {"err_T": [0.0035477834747006712, 0.0338939591147753],
 @pytest.mark.parametrize("method", ["mado", "lsq"])
 def test_old_default_outputs_are_unchanged(method):
     ds = run_case("convection", _case(method=method, n=8, peclet=100.0, output_times=[0.004, 0.008], dt=5e-4, h=1.3,
-                                      integrator="bdf2", remesh_sync=False,
+                                      integrator="bdf2", remesh_sync=False, linear_solver="iterative",
                                       noise=0.1))
     want = _BEFORE[method]
     np.testing.assert_allclose(ds.err_T.values, want["err_T"], rtol=1e-12)

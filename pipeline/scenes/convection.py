@@ -88,15 +88,17 @@ from pipeline.variables import VarMeta
 METHODS = convection_methods()  # from the registry: the methods with mirror walls in 2-D
 
 #: The smoothing length (in spacings) each method runs at when a spec leaves ``h = 0``,
-#: chosen by measurement (``experiments/support_h.toml``, table ``support_h``): IDO-SPH
-#: (mado, order 5, U = 100, t = 0.3) on a reset or a fixed cloud has err_T 2.5e-3 /
-#: 4.4e-4 at n = 16 / 32 (moving, BDF2) with h = 0.7 (re = 2.1 dx, at least 9-10
-#: neighbours) against 6.9e-3 / 2.1e-3 at the paper's 1.3, in less time; below 0.65 its
-#: fits approach rank deficiency (condition 1.2e4 at h = 0.6, 5.9e5 at 0.5). Clouds that
-#: leave the lattice (``regularise = "shift"`` or ``"none"``) need the wide support: a
-#: shifted run blew up at h = 0.7 (n = 16, 32) and at h = 1.0 (n = 32), not at 1.3. lsq
-#: (values only, 21 unknowns at order 5) blows up at h = 0.8-1.0 on moving clouds and
-#: keeps 1.3; classic SPH keeps its textbook 1.3.
+#: chosen by measurement (``experiments/support_h.toml``, table ``support_h``: U = 100,
+#: t = 0.3, order 5, esdirk3): moving IDO-SPH (mado, reset) has err_T 3.2e-3 / 2.7e-4 at
+#: n = 16 / 32 with h = 0.7 (re = 2.1 dx, at least 10 neighbours) against 8.0e-3 / 2.1e-3
+#: at the paper's 1.3, in 0.56 of the time; on a fixed cloud 7.7e-4 against 1.0e-2 at
+#: n = 32. h = 0.6 is more accurate still on the lattice (1.25e-4 at n = 32) but blew up
+#: from a jittered start (noise 0.2, n = 32; 0.7 did not: err_T 4.8e-4), so 0.7 is the
+#: smallest support with a margin. Clouds that leave the lattice (``regularise = "shift"``
+#: or purely Lagrangian) need the wide support: a shifted run blew up at h = 0.7 (n = 16,
+#: 32) and at 1.0 (n = 32), not at 1.3. lsq (values only, 21 unknowns at order 5) blows
+#: up at h = 0.7-1.0 on moving clouds and keeps 1.3; classic SPH keeps its textbook 1.3
+#: (1.0 is no better at n = 16 and worse in Nu).
 DEFAULT_H = {"mado": 0.7}
 PAPER_H = 1.3
 
@@ -104,26 +106,39 @@ PAPER_H = 1.3
 def smoothing_length(case) -> float:
     """The smoothing length of a case in spacings: ``case["h"]``, or, when it is 0, the
     method's measured default (:data:`DEFAULT_H`) on clouds that stay on their lattice
-    (fixed, or reset onto it) and the paper's 1.3 otherwise."""
+    (fixed, or reset onto it at an interval) and the paper's 1.3 otherwise (shifted, or
+    purely Lagrangian: ``regularise = "none"`` or ``remesh = 0``)."""
     h = float(case["h"])
     if h > 0:
         return h
-    lattice_like = not case["moving"] or case["regularise"] == "reset"
+    lattice_like = not case["moving"] or (case["regularise"] == "reset" and case["remesh"] > 0)
     return DEFAULT_H.get(case["method"], PAPER_H) if lattice_like else PAPER_H
 
 
-def linear_solver(case, moving: bool) -> str:
+#: the largest moving system (unknowns) that ``linear_solver = "auto"`` factorises
+#: directly, when its operators repeat over the remesh cycle (reset with ``reuse``).
+#: Measured (U = 100, to t = 0.05, dt = 2.5e-4, esdirk3; solve time of the LU path with
+#: the factors kept over GMRES, best of two, loaded machine): lsq n = 8 / 16 / 32 (64 /
+#: 256 / 1024 unknowns) 0.40 / 0.56 / 1.64, mado (3 unknowns a particle) 0.44 / 0.80 /
+#: 2.14, and at n = 64 (12,288 unknowns, to t = 0.03, 3 runs each) 2.8 by whole-process
+#: wall time, with 2.0 GB against 0.65 GB
+DIRECT_LIMIT = 800
+
+
+def linear_solver(case, model, moving: bool) -> str:
     """``"direct"`` or ``"iterative"`` for this case: ``case["linear_solver"]``, or for
-    ``auto`` a sparse LU on fixed clouds and grids (one constant operator) and
-    Jacobi-GMRES on moving clouds. Measured, IDO-SPH n = 64, reset every half strain time,
-    esdirk3, dt = 5e-4, to t = 0.03 (3 runs each, alternating, whole process): GMRES
-    7.4 s median, the LU of every phase operator kept 20.5 s (15 factorisations of 0.8 s,
-    2.0 GB against 0.65 GB), so moving clouds stay on GMRES; ``direct`` keeps the factors
-    of every repeated ``I − γΔt M`` over a remesh cycle."""
+    ``auto`` a sparse LU on fixed clouds and grids (one constant operator) and on small
+    moving clouds whose operators repeat over the remesh cycle (at most
+    :data:`DIRECT_LIMIT` unknowns; the factors of every repeated ``I − γΔt M`` are kept),
+    and Jacobi-GMRES on the other moving clouds."""
     choice = case["linear_solver"]
     if choice != "auto":
         return choice
-    return "iterative" if moving else "direct"
+    if not moving:
+        return "direct"
+    repeats = (case["reuse"] and model.remesh_every > 0 and model.regularise == "reset"
+               and case["regularise_min_distance"] == 0)
+    return "direct" if repeats and case["n"] ** 2 * model.n_moments <= DIRECT_LIMIT else "iterative"
 
 
 def _check_times(v):
@@ -174,7 +189,7 @@ class Convection(Scene):
         Param("fd_order", int, default=4, choices=(2, 4), doc="order of the fd stencils", units="1"),
         Param("dt", float, default=2.5e-4, check=greater_than(0), doc="largest time step", units="1"),
         Param("integrator", str, default="esdirk3", choices=tuple(INTEGRATORS), doc="time integrator (esdirk3: L-stable, 3rd order, one-step, so nothing is interpolated at a remeshing; bdf2, be and the explicit rk2 for comparison)"),
-        Param("linear_solver", str, default="auto", choices=("auto", "direct", "iterative"), doc="solver of the implicit stages: sparse LU (the factors of each repeated operator kept) or Jacobi-preconditioned GMRES; auto: LU on fixed clouds and grids, GMRES on moving clouds (measured faster)"),
+        Param("linear_solver", str, default="auto", choices=("auto", "direct", "iterative"), doc="solver of the implicit stages: sparse LU (the factors of each repeated operator kept) or Jacobi-preconditioned GMRES; auto: LU on fixed clouds, grids and small reset moving clouds (<= 800 unknowns), GMRES on larger moving clouds (measured faster there)"),
         Param("tol", float, default=0.0, check=at_least(0), doc="error tolerance of adaptive time steps (esdirk3, esdirk4); 0 = fixed steps <= dt", units="1"),
         Param("remesh", float, default=0.5, check=at_least(0), doc="remesh interval in strain times 1/(pi U); 0 = never", units="1"),
         Param("remesh_sync", bool, default=True, doc="end steps exactly at the remesh times k * interval, so the remesh schedule does not depend on dt (false: remesh after the first step past the interval, the schedule before issue 12)"),
@@ -318,7 +333,7 @@ class Convection(Scene):
                                   shift_correction=case["shift_correction"])
             if case["label"] and moving:
                 model.label = initial_label(model.positions(0.0))
-        solver = linear_solver(case, moving)
+        solver = linear_solver(case, model, moving)
         stepper = integrator(case["integrator"], solver)
         if moving and solver == "direct":  # the LU of every repeated phase operator is kept
             stages = len(stepper.c) - 1 if isinstance(stepper, ESDIRK) else 1
