@@ -175,3 +175,23 @@ def test_convection_front_title_names_err_t():
     (ax,) = figs["fakeconv_time_vs_err"].axes
     assert "err_T" in ax.get_title() and "fakeconv" in ax.get_title()
     plt.close("all")
+
+
+def test_regularise_figure_draws_fronts_and_the_label_with_misclassified_particles():
+    ds = fake_convection()
+    exact = (ds["pz"] < 0.5).astype(float)
+    carried = exact.copy()
+    carried[0, 1, -1, :5] = 1 - carried[0, 1, -1, :5]  # mado, n = 16, last time: 5 wrong
+    ds["label_exact"], ds["label_carried"] = exact, carried
+    ds["label_error"] = (carried != exact).mean("particle")
+    ds["label_error"][1] = np.nan  # sph: a grid-like case without a label error
+    figs = convection_figure_set(ds, "fakeconv")
+    fig = figs["fakeconv_regularise"]
+    visible = [ax for ax in fig.axes if ax.get_visible()]
+    assert len(visible) == 2 + 2  # two fronts, a label panel for each method at n = 16
+    front, label_front = visible[:2]
+    assert len(front.get_lines()) == 2 and len(label_front.get_lines()) == 1  # sph has no label error
+    panel = visible[2]
+    (wrong,) = [ln for ln in panel.get_lines() if ln.get_label() == "misclassified"]
+    assert len(wrong.get_xdata()) == 5 and "0.078" in panel.get_title()  # 5 of 64 particles
+    plt.close("all")

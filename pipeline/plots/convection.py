@@ -29,7 +29,7 @@ MAX_PROFILE_ROWS = 8
 
 
 def _cases(ds: xr.Dataset, skip=("time", "particle")):
-    keys = [k for k in swept_keys(ds) if k in ds.dims]
+    keys = [k for k in swept_keys(ds) if k in ds.dims and k not in skip]
     for combo in itertools.product(*(range(ds.sizes[k]) for k in keys)):
         sel = dict(zip(keys, combo))
         coords = {k: ds[k].values[i].item() for k, i in sel.items()}
@@ -128,15 +128,22 @@ def regularise_figure(ds: xr.Dataset, time_index: int = -1):
     t = float(ds["time"].values[time_index])
     seconds = "time_run" if "time_run" in ds else "time_total"
     keys = [k for k in swept_keys(last) if k in last.dims and k != "n"]
-    label_cases = []
+    label_cases = []  # the largest n at which each particle case still has a label
     for coords, d in _cases(last, skip=("time", "particle", "n")):
-        if "n" in d.dims:
-            d = d.isel(n=-1)
-        if "label_carried" in d and np.isfinite(d["label_carried"].values).any():
-            label_cases.append((coords, d))
-    label_cases = label_cases[:4]
-    fig, axes = plt.subplots(1, 2 + len(label_cases), figsize=(5.2 * (2 + len(label_cases)), 4.6), squeeze=False)
-    axes = axes[0]
+        if "label_carried" not in d:
+            continue
+        ns = range(d.sizes["n"] - 1, -1, -1) if "n" in d.dims else [None]
+        for i in ns:
+            di = d if i is None else d.isel(n=i)
+            if np.isfinite(di["label_carried"].values).any():
+                label_cases.append((coords, di))
+                break
+    label_cases = label_cases[:3]
+    ncol = max(2, len(label_cases))
+    fig, grid = plt.subplots(2, ncol, figsize=(5.0 * ncol, 9.4), squeeze=False)
+    axes = list(grid[0][:2]) + list(grid[1][:len(label_cases)])
+    for ax in list(grid[0][2:]) + list(grid[1][len(label_cases):]):
+        ax.set_visible(False)
     seen = set()
     for k, (coords, d) in enumerate(_cases(last, skip=("time", "particle", "n"))):
         sec = np.atleast_1d(d[seconds].values).astype(float)
