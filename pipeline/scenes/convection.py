@@ -98,7 +98,7 @@ METHODS = convection_methods()  # from the registry: the methods with mirror wal
 #: or purely Lagrangian) need the wide support: a shifted run blew up at h = 0.7 (n = 16,
 #: 32) and at 1.0 (n = 32), not at 1.3. lsq (values only, 21 unknowns at order 5) blows
 #: up at h = 0.7-1.0 on moving clouds and keeps 1.3; classic SPH keeps its textbook 1.3
-#: (1.0 is no better at n = 16 and worse in Nu).
+#: (1.0 is 10 % better in T at n = 16, worse at n = 32 and in Nu).
 DEFAULT_H = {"mado": 0.7}
 PAPER_H = 1.3
 
