@@ -16,7 +16,12 @@ Conventions (also written to every summary's ``conventions`` attribute):
   ``moving = false``: the same operators on the fixed cloud in Eulerian form. ``fd`` and
   ``ido`` are Eulerian on the lattice.
 * ``h`` is the smoothing length in spacings; least squares use re = support · h · dx,
-  classic SPH its kernel support 2 h dx.
+  classic SPH its kernel support 2 h dx. ``h = 0`` (default): the method's measured
+  default (:data:`DEFAULT_H`: mado 0.7 on fixed and reset clouds, 1.3 on shifted or
+  purely Lagrangian ones; every other method 1.3).
+* Time integration: ``integrator`` (default ``esdirk3``), fixed steps ≤ ``dt`` that end
+  on every output time and, with ``remesh_sync`` (default true), on every remesh time;
+  adaptive steps with ``tol > 0``.
 * ``remesh``: moving particles are put back on their initial cloud every
   ``remesh / (π U)`` time units (π U is the largest strain rate; 0 = never), the moments
   interpolated by an order-p least-squares fit; a remeshing happens at the end of the
@@ -24,7 +29,8 @@ Conventions (also written to every summary's ``conventions`` attribute):
   times, and the schedule does not depend on ``dt``). Without remeshing the Lagrangian stencils
   degrade as the flow strains the cloud and the runs blow up (measured; see README).
 * ``regularise``: how a moving cloud is kept usable at each regularisation (issue 12):
-  ``reset`` (default) puts the particles back on their initial cloud as above;
+  ``none`` never (purely Lagrangian, as ``remesh = 0``); ``reset`` (default) puts the
+  particles back on their initial cloud as above;
   ``shift`` displaces each particle by a Fickian shift ``δr = −shift_coef h² ∇C``
   (C the cubic-kernel sum concentration with wall images, ``shift_sweeps`` passes,
   ``|δr| ≤ shift_max·dx``, reflected at the walls) and corrects its moments by Taylor
