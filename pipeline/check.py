@@ -245,6 +245,8 @@ def _check_table(path: Path, all_cases: bool, res: TableCheck) -> TableCheck:
             if col in res.ignored:
                 continue
             if col not in scalars:
+                if _absent(stored):  # a variable this case skips, NaN beside the cases that have it
+                    continue
                 res.mismatches.append(Mismatch(label, col, stored, "(not produced)"))
                 continue
             rtol, atol = scene.tolerance(stored_row, col)
@@ -318,3 +320,20 @@ def format_report(report: CheckReport, max_lines: int = 50) -> str:
             lines.append(f"  ... and {len(t.mismatches) - max_lines} more mismatches")
     return "\n".join(lines)
 
+
+def _absent(stored) -> bool:
+    """True for a stored cell that holds no value (empty or NaN)."""
+    if stored is None:
+        return True
+    if isinstance(stored, str):
+        text = stored.strip().lower()
+        if text in ("", "nan"):
+            return True
+        try:
+            return bool(np.isnan(float(text)))
+        except ValueError:
+            return False
+    try:
+        return bool(np.isnan(float(stored)))
+    except (TypeError, ValueError):
+        return False

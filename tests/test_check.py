@@ -104,3 +104,13 @@ def test_rounding_floor_is_u_times_the_magnitude_of_the_terms():
     exact = np.array([0.0, 6.0])
     rms_terms = np.sqrt((6.0**2 + 6.0**2) / 2)
     assert rounding_floor(A, m, exact) == pytest.approx(2.0**-53 * rms_terms / np.sqrt(18.0))
+
+
+def test_a_cell_a_case_does_not_produce_passes_only_when_stored_empty():
+    """A grid row of a table that also holds particle rows has NaN where the particle rows
+    have e.g. min_spacing; its recomputation does not produce the variable. That is a
+    match; a stored number that is not produced any more is not."""
+    from pipeline.check import _absent
+
+    assert _absent("nan") and _absent("") and _absent(float("nan")) and _absent(None) and _absent(" NaN ")
+    assert not _absent("0.0") and not _absent(1e-3) and not _absent("abc")
