@@ -97,7 +97,7 @@ METHODS = convection_methods()  # from the registry: the methods with mirror wal
 #: chosen by measurement (``experiments/support_h.toml``, table ``support_h``: U = 100,
 #: t = 0.3, order 5, esdirk3): moving IDO-SPH (mado, reset) has err_T 3.2e-3 / 2.7e-4 at
 #: n = 16 / 32 with h = 0.7 (re = 2.1 dx, at least 10 neighbours) against 8.0e-3 / 2.1e-3
-#: at the paper's 1.3, in 0.56 of the time; on a fixed cloud 7.7e-4 against 1.0e-2 at
+#: at the paper's 1.3, in 0.45 of the time; on a fixed cloud 7.7e-4 against 1.0e-2 at
 #: n = 32. h = 0.6 is more accurate still on the lattice (1.25e-4 at n = 32) but blew up
 #: from a jittered start (noise 0.2, n = 32; 0.7 did not: err_T 4.8e-4), so 0.7 is the
 #: smallest support with a margin. Clouds that leave the lattice (``regularise = "shift"``
