@@ -441,6 +441,7 @@ class Convection(Scene):
         ds.attrs["diagnostic"] = diagnostic or "none"
         ds.attrs["moving"] = int(moving)
         ds.attrs["time_compile"] = float(t_compile)
+        ds.attrs["h_used"] = float(h)  # the smoothing length in spacings the case ran at (h = 0: the method's default)
         if case.get("tol", 0.0) > 0:
             ds.attrs["n_rejected"] = int(step_stats.get("rejected", -1))
         return ds
