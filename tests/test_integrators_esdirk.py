@@ -194,12 +194,17 @@ def test_order_on_variable_steps_time_dependent(name, solver, order, pattern):
 @pytest.mark.parametrize("name", NAMES)
 def test_order_on_fixed_grid_convection_operator(name):
     """The Eulerian fd operator of the convection scene (n = 8, U = 20): constant M, c."""
-    model = GridModel("fd", 8, 20.0, radius=0.3)
+    assert_nominal_order(name, GridModel("fd", 8, 20.0, radius=0.3), 0.02, (4, 8, 16, 32))
+
+
+def assert_nominal_order(name, model, T, Ns):
+    """The observed order of ``name`` on the constant operator of ``model`` (against expm)
+    is its nominal order within 15 % at every halving of the step."""
     M, c = model.operator(0.0)
     sys_ = Fixed(M, c)
     sys_.__init_state__(model.initial_state())
     p = INTEGRATORS[name].order
-    orders, errs = fixed_step_errors(name, sys_, 0.02, (4, 8, 16, 32))
+    orders, errs = fixed_step_errors(name, sys_, T, Ns)
     assert np.all(np.abs(orders - p) <= 0.15 * p), (orders, errs)
 
 

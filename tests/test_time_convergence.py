@@ -15,10 +15,9 @@ import numpy as np
 import pytest
 
 from mmsph_core.convection.model import ParticleModel, initial_points
-from mmsph_core.integrators import INTEGRATORS
 from pipeline.cases import run_case
 from test_convection import _case
-from test_integrators_esdirk import Fixed, fixed_step_errors
+from test_integrators_esdirk import assert_nominal_order
 
 
 @pytest.mark.parametrize("name", ["bdf2", "esdirk3", "esdirk4"])
@@ -30,12 +29,7 @@ def test_order_on_a_fixed_jittered_cloud(method, name):
     dx = 1.0 / n
     model = ParticleModel(method, initial_points(n, 0.2, 1), 20.0, radius=3 * (0.7 if method == "mado" else 1.3) * dx,
                           h=1.3 * dx, order=5, moving=False, cond_max=1e6)
-    M, c = model.operator(0.0)
-    sys_ = Fixed(M, c)
-    sys_.__init_state__(model.initial_state())
-    p = INTEGRATORS[name].order
-    orders, errs = fixed_step_errors(name, sys_, 0.01, (4, 8, 16, 32))
-    assert np.all(np.abs(orders - p) <= 0.15 * p), (orders, errs)
+    assert_nominal_order(name, model, 0.01, (4, 8, 16, 32))
 
 
 def _moving(dt, integ, n=12, t=0.01, **kw):
