@@ -80,8 +80,9 @@ class _Solver:
         #: LU factors kept by the direct solver (FIFO), keyed like ``_systems``: 0 keeps only
         #: the last one (constant operators need no more); a caller whose operators repeat
         #: over a cycle (moving particles reset onto their initial cloud) raises it, so that
-        #: each repeated ``I − γΔt M`` is factorised once (measured, IDO-SPH n = 64: factor
-        #: 0.7 s, solve 11 ms against 26 ms for Jacobi-GMRES)
+        #: each repeated ``I − γΔt M`` is factorised once (measured, reset IDO-SPH: it pays
+        #: up to ~800 unknowns; at n = 64 a factorisation takes 0.7-0.8 s and a solve 11 ms
+        #: against 26 ms for Jacobi-GMRES, and the run is 2.8× slower than with GMRES)
         self.lu_cache_size = 0
         self._lus = {}
         self.n_factorisations = 0
