@@ -139,7 +139,11 @@ def _compare(stored: str, value: object, rtol: float, atol: float) -> str | None
         value = value.item()
     new_text = fmt_value(value)
     if not isinstance(value, float):  # bool, int, text: exact
-        return None if new_text == stored else "exact comparison"
+        if new_text == stored:
+            return None
+        if isinstance(value, int) and not isinstance(value, bool) and _numeric(stored) == value:
+            return None  # an integer column that also holds NaN is written as floats ("0.0")
+        return "exact comparison"
     old = _numeric(stored)
     if old is None:
         return "stored value is not a number"

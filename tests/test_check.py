@@ -114,3 +114,14 @@ def test_a_cell_a_case_does_not_produce_passes_only_when_stored_empty():
 
     assert _absent("nan") and _absent("") and _absent(float("nan")) and _absent(None) and _absent(" NaN ")
     assert not _absent("0.0") and not _absent(1e-3) and not _absent("abc")
+
+
+def test_an_integer_stored_as_float_text_matches_exactly_and_only_exactly():
+    """An integer column with NaN in other rows is written as "0.0"; 0 recomputed matches
+    it, 1 does not, and text stays exact."""
+    from pipeline.check import _compare
+
+    assert _compare("0.0", 0, 1e-5, 0.0) is None and _compare("3", 3, 1e-5, 0.0) is None
+    assert _compare("0.0", 1, 1e-5, 0.0) == "exact comparison"
+    assert _compare("2.5", 2, 1e-5, 0.0) == "exact comparison"
+    assert _compare("mado", "lsq", 1e-5, 0.0) == "exact comparison"
