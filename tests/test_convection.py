@@ -100,6 +100,14 @@ def test_semi_discrete_steady_state_converges_to_reference(method, min_order):
 
 
 # ------------------------------------------------------------ the scene through the pipeline
+def _spec(extra):
+    """A convection spec of n = 8 with the ``[params]`` lines ``extra`` (parsed, checked)."""
+    import pipeline.scenes  # noqa: F401  (registers the scenes)
+    from pipeline.spec import parse_spec
+
+    return parse_spec(f'name = "x"\nscene = "convection"\n[params]\nn = 8\n{extra}\n')
+
+
 def _case(**kw):
     scene = SCENES["convection"]
     case = {k: p.default for k, p in scene.params.items()}

@@ -20,6 +20,7 @@ import scipy.sparse as sp
 
 from mmsph_core.integrators import EMBEDDED, INTEGRATORS, StepController, integrator
 from mmsph_core.convection.model import GridModel, simulate
+from test_convection import _spec
 from test_integrators import PATTERNS, T_END, Y0, LinearSystem, exact, steps
 
 ESDIRK_CASES = [("esdirk3", "direct", 3), ("esdirk3", "iterative", 3), ("esdirk4", "direct", 4),
@@ -295,13 +296,6 @@ def test_adaptive_needs_an_embedded_integrator():
 
 
 # ------------------------------------------------------------------ the convection scene
-def _spec(extra):
-    import pipeline.scenes  # noqa: F401  (registers the scenes)
-    from pipeline.spec import parse_spec
-
-    return parse_spec(f'name = "x"\nscene = "convection"\n[params]\nn = 8\n{extra}\n')
-
-
 def test_scene_lists_the_integrators_and_rejects_unknown_ones():
     from pipeline.spec import SpecError
 

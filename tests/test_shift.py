@@ -9,7 +9,7 @@ from mmsph_core.convection.model import (ParticleModel, exact_label, initial_lab
 from mmsph_core.convection.shift import fickian_shift, min_spacing, taylor_correct
 from mmsph_core.integrators import integrator
 from pipeline.cases import run_case
-from test_convection import _case
+from test_convection import _case, _spec
 
 N_SIDE = 16
 DX = 1.0 / N_SIDE
@@ -136,13 +136,6 @@ def test_min_distance_trigger_fires_without_an_interval():
     none = run_case("convection", _case(method="lsq", n=12, peclet=100.0, output_times=[0.01], remesh=0.0,
                                         label=True))  # the label only adds the cloud outputs
     assert int(none.n_remesh) == 0 and float(ds.min_spacing[-1]) > float(none.min_spacing[-1])
-
-
-def _spec(extra):
-    import pipeline.scenes  # noqa: F401  (registers the scenes)
-    from pipeline.spec import parse_spec
-
-    return parse_spec(f'name = "x"\nscene = "convection"\n[params]\nn = 8\n{extra}\n')
 
 
 def test_unknown_regularisation_is_refused_listing_the_allowed_ones():
