@@ -26,13 +26,14 @@ refits its operators when asked for a new time. Registered in :data:`INTEGRATORS
 """
 from __future__ import annotations
 
+from collections import OrderedDict
 from typing import Protocol
 
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-__all__ = ["LinearSolveError", "System", "Integrator", "BDF2", "BackwardEuler", "Heun", "ESDIRK", "ESDIRK3", "ESDIRK4",
+__all__ = ["SOLVERS", "LinearSolveError", "System", "Integrator", "BDF2", "BackwardEuler", "Heun", "ESDIRK", "ESDIRK3", "ESDIRK4",
            "StepController", "INTEGRATORS", "integrator", "IMPLICIT", "EMBEDDED"]
 
 
@@ -45,15 +46,24 @@ class LinearSolveError(RuntimeError):
     """The implicit system could not be solved to the requested tolerance."""
 
 
+#: the linear solvers of :class:`_Solver`
+SOLVERS = ("direct", "iterative", "repeated")
+
+
 class _Solver:
     """Solves ``(I − γ M) y = b``.
 
     ``method="direct"``: one sparse LU per distinct matrix, reused while ``M`` is the
-    same object (constant operators: fixed clouds and grids). ``method="iterative"``:
-    GMRES with a Jacobi preconditioner, warm-started from ``x0`` (operators rebuilt at
-    every step: moving particles); the system is ``I`` plus a step-sized operator, so
-    it is well conditioned and needs ~5-15 iterations. If GMRES does not converge the
-    step falls back to a direct solve (counted in ``n_fallback``).
+    same object (constant operators: fixed clouds and grids), more of them kept with
+    ``lu_cache_size``. ``method="iterative"``: GMRES with a Jacobi preconditioner,
+    warm-started from ``x0`` (operators that never come back: moving particles that
+    are shifted or never regularised); 15-40 iterations at rtol 1e-9 (the diffusion
+    number γΔt/dx² is O(1) and the gradient rows of IDO-SPH are not diagonally
+    dominant). If GMRES does not converge the step falls back to a direct solve
+    (counted in ``n_fallback``). ``method="repeated"``: GMRES for an operator at its
+    first use, and a kept LU from its second use on (operators that repeat over a
+    remesh cycle: particles reset onto their initial cloud; the one-off operators of
+    a cycle cut short by an output time are never factorised).
 
     ``rtol`` is GMRES's relative residual ``‖b − A x‖ / ‖b‖``. The default 1e-9 was
     measured against 1e-11 on IDO-SPH (n = 32, U = 100, 200 steps): the state moved by
@@ -64,8 +74,8 @@ class _Solver:
     def __init__(self, method: str = "direct", rtol: float = 1e-9):
         if not (0 < rtol < 1):
             raise ValueError(f"rtol must be in (0, 1), got {rtol}")
-        if method not in ("direct", "iterative"):
-            raise ValueError(f"unknown linear solver {method!r}; allowed: direct, iterative")
+        if method not in SOLVERS:
+            raise ValueError(f"unknown linear solver {method!r}; allowed: {', '.join(SOLVERS)}")
         self.method = method
         self.rtol = rtol
         self._key = None
@@ -77,43 +87,107 @@ class _Solver:
         #: cycle (ESDIRK stages over a remesh cycle) may raise it
         self.cache_size = 16
         self.n_fallback = 0
-        #: LU factors kept by the direct solver (FIFO), keyed like ``_systems``: 0 keeps only
-        #: the last one (constant operators need no more); a caller whose operators repeat
-        #: over a cycle (moving particles reset onto their initial cloud) raises it, so that
-        #: each repeated ``I − γΔt M`` is factorised once (measured, reset IDO-SPH: it pays
-        #: up to ~800 unknowns; at n = 64 a factorisation takes 0.7-0.8 s and a solve 11 ms
-        #: against 26 ms for Jacobi-GMRES, and the run is 2.8× slower than with GMRES)
+        #: LU factors kept by the direct solver (least recently used evicted first): 0 keeps
+        #: only the last one (constant operators need no more); a caller whose operators
+        #: repeat over a cycle (moving particles reset onto their initial cloud) raises it
+        #: to the number of distinct ``I − γΔt M`` of a cycle, so that each is factorised once
         self.lu_cache_size = 0
-        self._lus = {}
+        self._lus = OrderedDict()  # id(M) -> [M, (γ, LU), ...], least recently used first
+        if method == "repeated":
+            self.lu_cache_size = 64
+        self._seen_ops = OrderedDict()  # id(M) -> [M, γ, ...]: operators solved once ("repeated")
+        #: solves done by GMRES (all of them for "iterative"; first uses for "repeated")
+        self.n_iterative = 0
         self.n_factorisations = 0
+        #: factorisations that needed partial pivoting (the diagonal-pivot LU failed its check)
+        self.n_pivoted = 0
+
+    def _find_lu(self, M, gamma):
+        """The kept factors of ``I − γM`` for this ``M`` and a γ equal to 1e-11 relative, or None.
+
+        The steps of a remesh cycle (span / k) differ in their last bits from cycle to
+        cycle, and the LU of I − γM for a γ 1e-16 apart is the same to rounding; rounding γ
+        to 12 digits instead split some operators in two at a rounding boundary (measured,
+        n = 16, to t = 0.3: 44 keys for 22 operators, and with FIFO eviction 759
+        factorisations in 754 steps).
+        """
+        entry = self._lus.get(id(M))
+        if entry is None or entry[0] is not M:
+            return None
+        for g, lu in entry[1:]:
+            if abs(g - gamma) <= 1e-11 * abs(gamma):
+                self._lus.move_to_end(id(M))
+                return lu
+        return None
+
+    def _factorise(self, A):
+        """Sparse LU of ``A`` (CSC): a fill-reducing ordering of A + Aᵀ with diagonal pivots,
+        checked by the residual of a test solve, and COLAMD with partial pivoting if that
+        fails.
+
+        Measured (I − γΔt M, γΔt = 1.7e-4, 12,288 unknowns, IDO-SPH n = 64, h = 0.7):
+        3.5e6 nonzeros in L + U and 0.2-0.4 s to factorise, against 6.9e6 and 0.9-1.0 s
+        with COLAMD and partial pivoting, and 6-9 ms against 12-20 ms a solve; smaller or
+        equal fill for every operator of the convection scene at n = 32 and 64 (grid
+        IDO, fd, lsq, sph, mado on fixed and moving clouds). Threshold pivoting
+        (``diag_pivot_thresh = 1e-3``) instead wrecked the ordering of grid IDO at n = 64
+        (1.2e8 nonzeros, 126 s); pure diagonal pivots gave 4.3e6 and a residual of 1e-11.
+        """
+        self.n_factorisations += 1
+        try:
+            lu = spla.splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                           options=dict(SymmetricMode=True))
+            b = np.random.default_rng(0).standard_normal(A.shape[0])  # a generic vector (fixed: reproducible)
+            x = lu.solve(b)
+            res = np.linalg.norm(A @ x - b) / np.linalg.norm(b)
+            if np.isfinite(res) and res <= 1e-9:
+                return lu
+        except RuntimeError:  # a zero pivot on the diagonal
+            pass
+        self.n_pivoted += 1
+        return spla.splu(A, permc_spec="COLAMD")
 
     def _direct(self, M, gamma, b):
         key = (id(M), gamma)
         if key != self._key:
-            # the kept factors are found by γΔt to 12 digits: the steps of a remesh cycle
-            # (span / k) differ in their last bits from cycle to cycle, and the LU of
-            # I − γΔt M for a γΔt 1e-16 apart is the same to rounding (measured: 51
-            # factorisations for 16 operators with the exact key, 15 with this one)
-            near = (id(M), float(f"{gamma:.12e}"))
-            cached = self._lus.get(near)
-            if cached is not None and cached[0] is M:
-                self._lu = cached[1]
-            else:
+            lu = self._find_lu(M, gamma) if self.lu_cache_size > 0 else None
+            if lu is None:
                 A = (sp.identity(M.shape[0], format="csc") - gamma * M.tocsc()).tocsc()
-                self._lu = spla.splu(A, permc_spec="COLAMD")  # measured: 0.03 s vs 5 s (MMD) for 2-D ido, n = 32
-                self.n_factorisations += 1
+                lu = self._factorise(A)
                 if self.lu_cache_size > 0:
-                    if len(self._lus) >= self.lu_cache_size:
-                        self._lus.pop(next(iter(self._lus)))
-                    self._lus[near] = (M, self._lu)  # M kept alive so id() stays unique
+                    entry = self._lus.setdefault(id(M), [M])  # M kept alive so id() stays unique
+                    entry.append((gamma, lu))
+                    self._lus.move_to_end(id(M))
+                    while sum(len(e) - 1 for e in self._lus.values()) > self.lu_cache_size:
+                        oldest = next(iter(self._lus.values()))  # least recently used operator
+                        oldest.pop(1)
+                        if len(oldest) == 1:
+                            self._lus.pop(next(iter(self._lus)))
+            self._lu = lu
             self._key = key
             self._M = M  # keep M alive so id() stays unique
         return self._lu.solve(b)
+
+    def _seen(self, M, gamma) -> bool:
+        """Has ``I − γM`` been solved before (γ to 1e-11 relative)? Records it if not."""
+        entry = self._seen_ops.get(id(M))
+        if entry is None or entry[0] is not M:
+            entry = self._seen_ops[id(M)] = [M]
+            while len(self._seen_ops) > 2 * self.lu_cache_size + 16:
+                self._seen_ops.popitem(last=False)
+        self._seen_ops.move_to_end(id(M))
+        if any(abs(g - gamma) <= 1e-11 * abs(gamma) for g in entry[1:]):
+            return True
+        entry.append(gamma)
+        return False
 
     def solve(self, M, gamma, b, x0=None):
         self.n_solves += 1
         if self.method == "direct":
             return self._direct(M, gamma, b)
+        if self.method == "repeated" and (self._find_lu(M, gamma) is not None or self._seen(M, gamma)):
+            return self._direct(M, gamma, b)
+        self.n_iterative += 1
         key = (id(M), gamma)
         cached = self._systems.get(key)
         if cached is not None and cached[0] is M:
@@ -400,7 +474,7 @@ EMBEDDED = tuple(k for k, c in INTEGRATORS.items() if c.embedded_order > 0)
 
 
 def integrator(name: str, linear_solver: str = "direct", rtol: float = 1e-9) -> Integrator:
-    """A fresh integrator registered as ``name`` (``linear_solver``: ``direct`` or ``iterative``;
+    """A fresh integrator registered as ``name`` (``linear_solver``: one of :data:`SOLVERS`;
     ``rtol``: relative residual of the iterative solves)."""
     try:
         return INTEGRATORS[name](linear_solver, rtol)

@@ -121,22 +121,18 @@ def smoothing_length(case) -> float:
     return DEFAULT_H.get(case["method"], PAPER_H) if lattice_like else PAPER_H
 
 
-#: the largest moving system (unknowns) that ``linear_solver = "auto"`` factorises
-#: directly, when its operators repeat over the remesh cycle (reset with ``reuse``).
-#: Measured (U = 100, to t = 0.05, dt = 2.5e-4, esdirk3; solve time of the LU path with
-#: the factors kept over GMRES, best of two, loaded machine): lsq n = 8 / 16 / 32 (64 /
-#: 256 / 1024 unknowns) 0.40 / 0.56 / 1.64, mado (3 unknowns a particle) 0.44 / 0.80 /
-#: 2.14, and at n = 64 (12,288 unknowns, to t = 0.03, 3 runs each) 2.8 by whole-process
-#: wall time, with 2.0 GB against 0.65 GB
-DIRECT_LIMIT = 800
-
-
 def linear_solver(case, model, moving: bool) -> str:
-    """``"direct"`` or ``"iterative"`` for this case: ``case["linear_solver"]``, or for
-    ``auto`` a sparse LU on fixed clouds and grids (one constant operator) and on small
-    moving clouds whose operators repeat over the remesh cycle (at most
-    :data:`DIRECT_LIMIT` unknowns; the factors of every repeated ``I − γΔt M`` are kept),
-    and Jacobi-GMRES on the other moving clouds."""
+    """The :class:`~mmsph_core.integrators._Solver` method of this case:
+    ``case["linear_solver"]``, or for ``auto`` a sparse LU on fixed clouds and grids (one
+    constant operator), ``"repeated"`` on moving clouds whose operators repeat over the
+    remesh cycle (reset with ``reuse``: GMRES at an operator's first use, its LU kept from
+    the second), and Jacobi-GMRES on the other moving clouds (shifted, purely Lagrangian,
+    or regularised by cloud quality: no operator comes back).
+
+    Measured (IDO-SPH, n = 64, U = 100, to t = 0.3, esdirk4, one step a remesh cycle):
+    the LU path 17.5 s, GMRES 17.6 s to t = 0.1 alone (32 iterations a solve); at
+    n = 16 and 32 see README.
+    """
     choice = case["linear_solver"]
     if choice != "auto":
         return choice
@@ -144,7 +140,7 @@ def linear_solver(case, model, moving: bool) -> str:
         return "direct"
     repeats = (case["reuse"] and model.remesh_every > 0 and model.regularise == "reset"
                and case["regularise_min_distance"] == 0)
-    return "direct" if repeats and case["n"] ** 2 * model.n_moments <= DIRECT_LIMIT else "iterative"
+    return "repeated" if repeats else "iterative"
 
 
 def _check_times(v):
@@ -195,7 +191,7 @@ class Convection(Scene):
         Param("fd_order", int, default=4, choices=(2, 4), doc="order of the fd stencils", units="1"),
         Param("dt", float, default=2.5e-4, check=greater_than(0), doc="largest time step", units="1"),
         Param("integrator", str, default="esdirk3", choices=tuple(INTEGRATORS), doc="time integrator (esdirk3: L-stable, 3rd order, one-step, so nothing is interpolated at a remeshing; bdf2, be and the explicit rk2 for comparison)"),
-        Param("linear_solver", str, default="auto", choices=("auto", "direct", "iterative"), doc="solver of the implicit stages: sparse LU (the factors of each repeated operator kept) or Jacobi-preconditioned GMRES; auto: LU on fixed clouds, grids and small reset moving clouds (<= 800 unknowns), GMRES on larger moving clouds (measured faster there)"),
+        Param("linear_solver", str, default="auto", choices=("auto", "direct", "iterative", "repeated"), doc="solver of the implicit stages: sparse LU (the factors of each repeated operator kept), Jacobi-preconditioned GMRES, or repeated (GMRES at an operator's first use, its LU kept from the second); auto: LU on fixed clouds and grids, repeated on reset moving clouds (their operators come back every remesh cycle), GMRES on shifted or purely Lagrangian ones"),
         Param("tol", float, default=0.0, check=at_least(0), doc="error tolerance of adaptive time steps (esdirk3, esdirk4); 0 = fixed steps <= dt", units="1"),
         Param("remesh", float, default=0.5, check=at_least(0), doc="remesh interval in strain times 1/(pi U); 0 = never", units="1"),
         Param("remesh_sync", bool, default=True, doc="end steps exactly at the remesh times k * interval, so the remesh schedule does not depend on dt (false: remesh after the first step past the interval, the schedule before issue 12)"),
@@ -245,7 +241,7 @@ class Convection(Scene):
         "max_cond": VarMeta("1", "largest condition number of a least-squares system seen (power-iteration estimate, within 0.7-1x of the exact one)"),
         "blew_up": VarMeta("1", "1 if the run stopped on a non-finite or unbounded state"),
         "t_blowup": VarMeta("1", "time at which the run stopped (NaN if it did not)"),
-        "gmres_iterations": VarMeta("1", "mean GMRES iterations per implicit solve (0 for direct solves)"),
+        "gmres_iterations": VarMeta("1", "mean GMRES iterations per GMRES solve (0 if every solve was direct)"),
         "time_neighbors": VarMeta("s", "wall time of neighbour searches", timing=True),
         "time_weights": VarMeta("s", "wall time of building stencils and operators", timing=True),
         "time_advect": VarMeta("s", "wall time of moving particles", timing=True),
@@ -341,7 +337,7 @@ class Convection(Scene):
                 model.label = initial_label(model.positions(0.0))
         solver = linear_solver(case, model, moving)
         stepper = integrator(case["integrator"], solver)
-        if moving and solver == "direct":  # the LU of every repeated phase operator is kept
+        if moving and solver in ("direct", "repeated"):  # the LU of every repeated phase operator is kept
             stages = len(stepper.c) - 1 if isinstance(stepper, ESDIRK) else 1
             stepper._solver.lu_cache_size = stages * (int(np.ceil(model.remesh_every / case["dt"])) + 1) + 4
         if isinstance(stepper, ESDIRK) and moving and model.remesh_every > 0 and case["reuse"]:
@@ -419,7 +415,7 @@ class Convection(Scene):
             "n_fallback": model.n_fallback_max,
             "min_neighbors": int(model.min_neighbors) if model.min_neighbors < np.iinfo(np.int64).max else 0,
             "max_cond": float(model.max_cond), "blew_up": blew, "t_blowup": t_blow,
-            "gmres_iterations": solver.iterations / solver.n_solves if solver.method == "iterative" and solver.n_solves else 0.0,
+            "gmres_iterations": solver.iterations / solver.n_iterative if solver.n_iterative else 0.0,
             "time_neighbors": tm.get("neighbors", 0.0), "time_weights": tm.get("weights", 0.0),
             "time_advect": tm.get("advect", 0.0), "time_remesh": tm.get("remesh", 0.0),
             "time_output": t_out[0], "time_total": total, "time_run": total - t_out[0],
