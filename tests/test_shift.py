@@ -228,3 +228,53 @@ def test_a_sweep_mixing_label_on_and_off_has_one_summary(tmp_path):
     ds = xr.open_dataset(tmp_path / "mix" / "summary.nc")
     lab = ds["label_error"]
     assert np.isnan(lab.sel(label=False).values).all() and np.isfinite(lab.sel(label=True).values).all()
+
+
+def _quintic(p):
+    x, z = p[:, 0], p[:, 1]
+    f = 0.2 + x - 0.4 * z + 0.7 * x**3 * z**2 - 1.3 * x * z**4 + 0.5 * x**5
+    fx = 1 + 2.1 * x**2 * z**2 - 1.3 * z**4 + 2.5 * x**4
+    fz = -0.4 + 1.4 * x**3 * z - 5.2 * x * z**3
+    return f, fx, fz
+
+
+@pytest.mark.parametrize("scale", [1.0, 1.3 / 0.7])
+def test_reset_interpolation_is_exact_on_polynomials_of_its_order_at_any_support(scale):
+    """The reset's value+gradient fit of order 5 reproduces a quintic (and its gradient) on
+    the lattice from a strained cloud, with the operators' support and with a wider one
+    (``remesh_radius``); targets farther than the support from the walls (the mirror
+    images make a polynomial that ignores the boundary conditions inexact there)."""
+    from mmsph_core.convection.model import advect
+
+    n, dx = 16, 1.0 / 16
+    radius = 3 * 0.7 * dx
+    m = ParticleModel("mado", initial_points(n, 0.0, 0), 100.0, radius=radius, h=0.7 * dx, order=5,
+                      remesh_radius=scale * radius)
+    src, _ = advect(m.positions(0.0), 0.0, 0.5 / (np.pi * 100.0), 100.0)
+    y = np.concatenate(_quintic(src))
+    dst = initial_points(n, 0.0, 0)
+    got = m._interpolate(src, y, dst).reshape(3, -1)
+    inner = np.all((dst > 1.6 * scale * radius) & (dst < 1 - 1.6 * scale * radius), axis=1)
+    assert inner.sum() >= 16
+    for g, e in zip(got, _quintic(dst)):
+        np.testing.assert_allclose(g[inner], e[inner], rtol=0, atol=1e-9)
+
+
+def test_remesh_h_zero_is_the_operators_support_and_a_wider_one_changes_the_run():
+    base = _case(method="mado", n=10, peclet=100.0, output_times=[0.006], dt=8e-4, integrator="esdirk4")
+    a = run_case("convection", base)
+    b = run_case("convection", {**base, "remesh_h": 0.7})  # mado's default h, written out
+    c = run_case("convection", {**base, "remesh_h": 1.3})
+    assert int(a.n_remesh) > 0
+    np.testing.assert_array_equal(a["T"].values, b["T"].values)
+    assert np.max(np.abs(c["T"].values - a["T"].values)) > 1e-8
+
+
+def test_remesh_h_on_a_case_that_does_not_reset_is_a_warning():
+    from pipeline.spec import parse_spec
+    from pipeline.scenes.convection import Convection
+
+    spec = parse_spec('name = "x"\nscene = "convection"\n[sweep]\nmoving = [true, false]\n[params]\nremesh_h = 1.3\n')
+    assert any("remesh_h is used only" in w for w in Convection().warnings(spec))
+    spec = parse_spec('name = "x"\nscene = "convection"\n[params]\nremesh_h = 1.3\n')
+    assert not any("remesh_h" in w for w in Convection().warnings(spec))

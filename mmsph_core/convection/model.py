@@ -199,6 +199,12 @@ class ParticleModel(_Model):
         and reuse them when the cloud is back in exactly the same configuration (checked
         with ``array_equal``: the velocity is steady, so it is, unless the step sequence
         differs, e.g. next to an output time); results are bit-identical to rebuilding
+    remesh_radius : support radius of the remeshing interpolation (absolute; default
+        ``radius``, the operators'). Measured (IDO-SPH, h = 0.7, reset, U = 100, t = 0.3):
+        a wider fit lowers err_T at one resolution and raises it at another (the best
+        radius moves with n), while the error of the Laplacian grows with it: it cancels
+        part of the operators' error rather than interpolating better (table
+        ``remesh_support``).
     remesh_cond_max : condition limit of the remeshing interpolation (targets above it get
         a larger radius). Measured (n = 16, p = 5, value sampling, U = 400, two steps of
         strain): with the limit 1e6 of the operators, a few lattice targets near the walls
@@ -213,7 +219,7 @@ class ParticleModel(_Model):
                  moving=True, skin=0.0, max_cfl=0.02, remesh_every=0.0, cond_max=1e10, reuse_phases=True,
                  remesh_cond_max=1e5, regularise="reset", min_distance=0.0, shift_coef=0.5, shift_max=0.25,
                  shift_sweeps=3, taylor_order=2, label=None, shift_law="fickian", shift_correction="taylor",
-                 shift_h=None):
+                 shift_h=None, remesh_radius=None):
         super().__init__(peclet, radius, order, weight)
         if regularise not in REGULARISATIONS:
             raise ValueError(f"unknown regularisation {regularise!r}; allowed: {', '.join(REGULARISATIONS)}")
@@ -231,6 +237,9 @@ class ParticleModel(_Model):
         self.n_moments = self._method.n_moments(2)
         self.cond_max = cond_max
         self.remesh_cond_max = float(remesh_cond_max)
+        self.remesh_radius = float(radius if remesh_radius is None else remesh_radius)
+        if not (self.remesh_radius > 0 and np.isfinite(self.remesh_radius)):
+            raise ValueError(f"remesh_radius must be finite and > 0, got {remesh_radius}")
         self._t = 0.0
         self._x = np.array(points, dtype=float)
         self._cache = {}  # t -> (points, M, c, ops)
@@ -296,7 +305,7 @@ class ParticleModel(_Model):
             self.n_reused += 1
         else:
             op = fit(src, targets, max(self.order, 2), "value+gradient" if multi else "value",
-                     neighbors=Radius(self.radius), weight=self.weight, target_points=dst, boundary=MIRROR_T,
+                     neighbors=Radius(self.remesh_radius), weight=self.weight, target_points=dst, boundary=MIRROR_T,
                      fallback=Fallback(cond_max=self.remesh_cond_max), options=FitOptions(exact_cond=False))
             if tag is not None:
                 self._phase_store(("interp", tag), (src.copy(), dst.copy(), op))

@@ -24,7 +24,8 @@ Conventions (also written to every summary's ``conventions`` attribute):
   adaptive steps with ``tol > 0``.
 * ``remesh``: moving particles are put back on their initial cloud every
   ``remesh / (π U)`` time units (π U is the largest strain rate; 0 = never), the moments
-  interpolated by an order-p least-squares fit; a remeshing happens at the end of the
+  interpolated by an order-p least-squares fit (support radius ``support · remesh_h · dx``;
+  ``remesh_h = 0``: the operators' h); a remeshing happens at the end of the
   first step past the interval unless ``remesh_sync`` (then steps end on the remesh
   times, and the schedule does not depend on ``dt``). Without remeshing the Lagrangian stencils
   degrade as the flow strains the cloud and the runs blow up (measured; see README).
@@ -58,8 +59,10 @@ Conventions (also written to every summary's ``conventions`` attribute):
   step ≤ ``dt``, hitting every output time exactly; with ``tol`` > 0 (esdirk3, esdirk4
   only) the steps are chosen by a PI controller on the embedded error estimate
   (mixed RMS norm, rtol = atol = ``tol``), ``dt`` the first and largest; implicit systems
-  are solved directly (LU, reused) for constant operators and by Jacobi-preconditioned
-  GMRES for moving particles.
+  are solved (``linear_solver = "auto"``) by a kept sparse LU for constant operators,
+  on reset moving clouds by GMRES at an operator's first use and a kept LU from its
+  second (the operators repeat every remesh cycle), and by Jacobi-preconditioned GMRES
+  on shifted and purely Lagrangian clouds.
 * Outputs at each output time: ``nu_top``, ``nu_bot`` = −mean_x ∂T/∂z on each plate,
   from an unanchored order-p least-squares fit at 4n wall points (values; values and
   gradients for mado and ido); ``mean_T`` = particle mean of T (equal particle
@@ -195,6 +198,7 @@ class Convection(Scene):
         Param("tol", float, default=0.0, check=at_least(0), doc="error tolerance of adaptive time steps (esdirk3, esdirk4); 0 = fixed steps <= dt", units="1"),
         Param("remesh", float, default=0.5, check=at_least(0), doc="remesh interval in strain times 1/(pi U); 0 = never", units="1"),
         Param("remesh_sync", bool, default=True, doc="end steps exactly at the remesh times k * interval, so the remesh schedule does not depend on dt (false: remesh after the first step past the interval, the schedule before issue 12)"),
+        Param("remesh_h", float, default=0.0, check=at_least(0), doc="smoothing length of the reset interpolation in particle spacings (its radius is support * remesh_h * dx); 0 = the operators' h (measured, remesh_support: wider fits lower err_T at one n by cancelling part of the operator's error, at another they raise it, and err_lapT grows with them)", units="1"),
         Param("remesh_cond_max", float, default=1e5, check=greater_than(1), doc="condition limit of the remeshing interpolation (larger radius above it)", units="1"),
         Param("regularise", str, default="reset", choices=REGULARISATIONS + ("none",), doc="regularisation of moving clouds: reset onto the initial cloud, shift the particles (Fickian) with a Taylor correction of the moments, or none (purely Lagrangian, the same as remesh = 0)"),
         Param("regularise_min_distance", float, default=0.0, check=between(0.0, 1.0), doc="also regularise when the smallest particle distance falls below this fraction of dx (0 = off)", units="1"),
@@ -287,6 +291,14 @@ class Convection(Scene):
                 out.append("moving particles without remeshing: the stencils degrade as the flow strains the cloud;"
                            " expect a blow-up after a few strain times")
                 break
+        for case in spec.cases():
+            p = case.params if hasattr(case, "params") else case
+            fits = p["regularise"] == "reset" or (p["regularise"] == "shift" and p["shift_correction"] == "fit")
+            if p.get("remesh_h", 0.0) > 0 and not (p["moving"] and p["remesh"] > 0 and fits
+                                                    and not get_method(p["method"]).lattice):
+                out.append("remesh_h is used only by moving particles that are reset (or shifted with"
+                           " shift_correction = 'fit'): it is ignored for the other cases")
+                break
         return out
 
     def is_fast(self, case):
@@ -332,7 +344,8 @@ class Convection(Scene):
                                   remesh_cond_max=case["remesh_cond_max"], regularise=case["regularise"] if regularised else "reset",
                                   min_distance=case["regularise_min_distance"], shift_coef=case["shift_coef"],
                                   shift_max=case["shift_max"], shift_sweeps=case["shift_sweeps"], shift_law=case["shift_law"], shift_h=case["shift_h"] * dx,
-                                  shift_correction=case["shift_correction"])
+                                  shift_correction=case["shift_correction"],
+                                  remesh_radius=case["support"] * (case["remesh_h"] or h) * dx)
             if case["label"] and moving:
                 model.label = initial_label(model.positions(0.0))
         solver = linear_solver(case, model, moving)
