@@ -171,6 +171,8 @@ def sweep_cmd(
         s = load_spec(spec)
     except USER_ERRORS as e:
         _fail(e)
+    for w in s.scene_obj.warnings(s):  # as `mmx validate` prints them; the sweep still runs
+        typer.echo(f"warning: {w}", err=True)
     progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(),
                         MofNCompleteColumn(), TimeElapsedColumn(),
                         TextColumn("{task.fields[case]}"), console=_err_console())

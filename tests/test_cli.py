@@ -49,6 +49,14 @@ def test_validate_prints_case_count_and_warnings(tmp_path):
     assert list(tmp_path.iterdir()) == [spec]  # nothing written
 
 
+def test_sweep_prints_the_warnings_too_and_still_runs(tmp_path):
+    spec = tmp_path / "w.toml"
+    spec.write_text(TOY_SPEC + 'tags = ["u", "v"]\n')
+    res = sweep(spec, tmp_path / "out")
+    assert "warning: times cannot give v: err_v will be NaN" in res.output
+    assert (tmp_path / "out" / "summary.nc").exists()
+
+
 @pytest.mark.parametrize("case", sorted(BAD_SPECS), ids=sorted(BAD_SPECS))
 @pytest.mark.parametrize("cmd", ["validate", "sweep"])
 def test_bad_spec_exits_2_names_key_writes_nothing(cmd, case, tmp_path):
