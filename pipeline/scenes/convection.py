@@ -133,8 +133,9 @@ def linear_solver(case, model, moving: bool) -> str:
     or regularised by cloud quality: no operator comes back).
 
     Measured (IDO-SPH, n = 64, U = 100, to t = 0.3, esdirk4, one step a remesh cycle):
-    the LU path 17.5 s, GMRES 17.6 s to t = 0.1 alone (32 iterations a solve); at
-    n = 16 and 32 see README.
+    ``repeated`` 14.5 s (``time_run``, median of 3), GMRES 17.6 s to t = 0.1 alone (32
+    iterations a solve); n = 32 (esdirk3, dt = 2.5e-4): 0.93 of GMRES's wall time
+    (results/README.md).
     """
     choice = case["linear_solver"]
     if choice != "auto":
