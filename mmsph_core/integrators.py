@@ -185,7 +185,9 @@ class _Solver:
         self.n_solves += 1
         if self.method == "direct":
             return self._direct(M, gamma, b)
-        if self.method == "repeated" and (self._find_lu(M, gamma) is not None or self._seen(M, gamma)):
+        # every "repeated" solve touches the seen list, which holds more operators than the
+        # LU cache holds factors, so an operator with kept factors is always among the seen
+        if self.method == "repeated" and self._seen(M, gamma):
             return self._direct(M, gamma, b)
         self.n_iterative += 1
         key = (id(M), gamma)
