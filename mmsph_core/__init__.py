@@ -6,7 +6,7 @@ docstrings are those of ``docs/method.md`` (numbered as in the paper).
 
 Two ways in:
 
-* by method: ``get_method("mado").build(points, ["lap"], BuildSettings(order=5, radius=re))``
+* by method: ``get_method("mado").build(points, ["lap"], BuildSettings(order=5, neighbors=Radius(re)))``
   — every method of the paper's Table 1 (``METHODS``: fd, ido, lsq, mado, sph) builds an
   :class:`Operator` from the same settings, and says what it takes (``moments``), what
   it can give (``why_not``) and how fast it converges (``expected_order``);

@@ -25,20 +25,24 @@ themselves the same way (``pipeline.peers`` registers ``pycompadre``).
 from __future__ import annotations
 
 import difflib
+import numbers
 from dataclasses import dataclass, replace
-from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
 
 from .basis import parse_target
+from .lsq.options import Fallback, FitOptions, Nearest, Radius
+from .neighbors import Neighborhood, find_neighbors
 from .operator import Operator
 from .walls import Mirror
 
-__all__ = ["BuildSettings", "Method", "METHODS", "register_method", "get_method", "canonical_target",
+__all__ = ["BuildSettings", "Method", "METHODS", "PAPER_H", "register_method", "get_method", "canonical_target",
            "diffusion_target"]
 
 AXES = "xyz"
+#: the paper's smoothing length (in particle spacings): h = 1.3 of its Fig. 1a
+PAPER_H = 1.3
 
 
 def canonical_target(name: str, dim: int) -> frozenset:
@@ -58,48 +62,70 @@ def diffusion_target(moment: str, dim: int) -> str:
     return "lap" if not letters else f"lap_{letters}"
 
 
+_NEIGHBORS = "Radius(re), Nearest(k), a precomputed Neighborhood, a number re (a Radius) or None"
+
+
 @dataclass(frozen=True)
 class BuildSettings:
-    """Everything a method may need to build its operators; each method reads what it needs.
+    """Everything a method may need to build its operators, typed; each method reads what it needs.
 
     Attributes:
         order: Taylor order p of the least-squares fits (lsq ≥ 1, mado ≥ 2); for ``fd``
             the stencils are 4th order when p ≥ 4 and 2nd order otherwise unless
             ``fd_order`` says; ``ido`` and ``sph`` have no order.
-        radius: support radius ``re`` of the least-squares fits (absolute length, scalar
-            or per point); or ``k``.
-        k: the k nearest neighbours instead of a radius (least squares).
-        neighborhood: precomputed neighbour lists to reuse (least squares).
+        neighbors: how the least-squares methods find neighbours: :class:`~mmsph_core.lsq.Radius`
+            (absolute support radius ``re``, scalar or per point), :class:`~mmsph_core.lsq.Nearest`
+            (the k nearest) or a precomputed :class:`~mmsph_core.neighbors.Neighborhood`
+            to reuse; a plain number is a Radius.
         weight: least-squares weight function (:data:`mmsph_core.weights.WEIGHTS`).
-        fallback: ``"enlarge"`` or ``"error"`` for ill-conditioned least-squares systems.
-        cond_max: accepted condition number of a scaled least-squares system.
-        solver: ``"qr"`` or ``"cholesky"``.
-        exact_cond: whether the fit makes its largest condition number exact (see ``fit``).
-        h: SPH smoothing length (absolute; the kernel support is 2h).
-        kernel: SPH kernel.
+        fallback: what happens to ill-conditioned least-squares systems
+            (:class:`~mmsph_core.lsq.Fallback`: enlarge or raise, and ``cond_max``).
+        options: how a fit is computed (:class:`~mmsph_core.lsq.FitOptions`: solver,
+            threads, compiled kernels, exact condition numbers).
         boundary: mirror walls (:class:`~mmsph_core.walls.Mirror`), or None: one-sided
             neighbourhoods, one-sided grid stencils, truncated SPH kernels.
+        h: SPH smoothing length (absolute; the kernel support is 2h).
+        kernel: SPH kernel.
         n: lattice nodes per axis (grid methods; the points must be that lattice).
         fd_order: order of the FD stencils (2 or 4; None: from ``order``).
     """
 
     order: int = 5
-    radius: Any = None
-    k: int | None = None
-    neighborhood: Any = None
+    neighbors: Radius | Nearest | Neighborhood | None = None
     weight: str = "quadratic"
-    fallback: str = "enlarge"
-    cond_max: float = 1e10
-    solver: str = "qr"
-    exact_cond: bool = True
+    fallback: Fallback = Fallback()
+    options: FitOptions = FitOptions()
+    boundary: Mirror | None = None
     h: float | None = None
     kernel: str = "cubic"
-    boundary: Mirror | None = None
     n: int | None = None
     fd_order: int | None = None
 
+    def __post_init__(self):
+        nb = self.neighbors
+        if isinstance(nb, numbers.Real) and not isinstance(nb, bool):
+            object.__setattr__(self, "neighbors", Radius(float(nb)))
+        elif not (nb is None or isinstance(nb, (Radius, Nearest, Neighborhood))):
+            raise ValueError(f"BuildSettings(neighbors={nb!r}): allowed are {_NEIGHBORS}")
+        for name, kind in (("fallback", Fallback), ("options", FitOptions)):
+            if not isinstance(getattr(self, name), kind):
+                raise ValueError(f"BuildSettings({name}={getattr(self, name)!r}): must be a {kind.__name__}")
+        if self.boundary is not None and not isinstance(self.boundary, Mirror):
+            raise ValueError(f"BuildSettings(boundary={self.boundary!r}): must be a Mirror or None")
+
     def with_(self, **changes) -> "BuildSettings":
         return replace(self, **changes)
+
+    def neighborhood(self, points: np.ndarray) -> Neighborhood:
+        """The neighbour lists these settings ask for on ``points`` (searched unless given)."""
+        nb = self.neighbors
+        if isinstance(nb, Neighborhood):
+            return nb
+        if isinstance(nb, Nearest):
+            return find_neighbors(points, k=nb.k)
+        if isinstance(nb, Radius):
+            return find_neighbors(points, radius=nb.value)
+        raise ValueError(f"no neighbours given: BuildSettings(neighbors=...) takes {_NEIGHBORS}")
 
 
 @dataclass(frozen=True)
@@ -120,6 +146,12 @@ class Method:
             the methods of a cloud: ``BuildSettings.neighborhood``).
         min_order: smallest Taylor order it accepts.
         data: what its moments are, in words.
+        lattice_h: the smoothing length (in particle spacings) it runs at by default on
+            clouds that stay on or near their lattice (fixed, or reset onto it), chosen by
+            measurement in the convection scene (table ``support_h``); clouds that leave
+            the lattice use the paper's 1.3 (:data:`PAPER_H`).
+        step_cost: rough seconds per particle and implicit time step in the convection
+            scene (measured on the long runs, n = 32), for ordering and cost estimates.
     """
 
     name: str
@@ -132,6 +164,8 @@ class Method:
     uses_neighbors: bool = False
     min_order: int = 0
     data: str = "values"
+    lattice_h: float = 1.3
+    step_cost: float = 4e-6
 
     # ---------------------------------------------------------------- data
     def moments(self, dim: int) -> tuple[str, ...]:
@@ -258,19 +292,12 @@ class LeastSquares(Method):
         return compile_kernels()
 
     def _build(self, points, targets, s):
-        from .lsq import Fallback, FitOptions, Nearest, Radius, fit
+        from .lsq import fit
 
-        if s.neighborhood is not None:
-            neighbors = s.neighborhood
-        elif s.k:
-            neighbors = Nearest(s.k)
-        else:
-            if s.radius is None:
-                raise ValueError(f"{self.name} needs a support radius or k")
-            neighbors = Radius(s.radius)
-        return fit(points, targets, s.order, self.sampling, neighbors=neighbors, weight=s.weight,
-                   boundary=s.boundary, fallback=Fallback(s.fallback, cond_max=s.cond_max),
-                   options=FitOptions(solver=s.solver, exact_cond=s.exact_cond), method=self.name)
+        if s.neighbors is None:
+            raise ValueError(f"{self.name} needs neighbours: BuildSettings(neighbors=Radius(re) or Nearest(k))")
+        return fit(points, targets, s.order, self.sampling, neighbors=s.neighbors, weight=s.weight,
+                   boundary=s.boundary, fallback=s.fallback, options=s.options, method=self.name)
 
 
 # ----------------------------------------------------------------------------- classic SPH
@@ -413,13 +440,17 @@ def get_method(name: str) -> Method:
 
 
 for _m in (
-    FiniteDifferences("fd", "finite differences", "A-a: regular grid, values"),
-    IDO("ido", "IDO (interpolated differential operator)", "A-b: regular grid, values and gradients"),
+    FiniteDifferences("fd", "finite differences", "A-a: regular grid, values", step_cost=1e-7),
+    IDO("ido", "IDO (interpolated differential operator)", "A-b: regular grid, values and gradients",
+        step_cost=1e-6),
     LeastSquares("lsq", "least squares (LSQ-FD, LSQ-SPH)", "B-a / C-a: least squares, values",
-                 min_order=1, sampling="value"),
+                 min_order=1, sampling="value", step_cost=2e-6),
+    # mado's small support: U = 100, t = 0.3, order 5 (table support_h): reset IDO-SPH has
+    # err_T 3.2e-3 / 2.7e-4 at n = 16 / 32 with h = 0.7 against 8.0e-3 / 2.1e-3 at 1.3, in
+    # 0.45 of the time; 0.6 blew up from a jittered start, so 0.7 keeps a margin
     LeastSquares("mado", "multi-moment least squares (MADO, IDO-SPH)",
                  "B-b / C-b: least squares, values and gradients", min_order=2, sampling="value+gradient",
-                 data="values and gradients"),
-    ClassicSPH("sph", "classic SPH", "baseline: kernel sums", consistent=False),
+                 data="values and gradients", lattice_h=0.7, step_cost=4e-6),
+    ClassicSPH("sph", "classic SPH", "baseline: kernel sums", consistent=False, step_cost=1e-6),
 ):
     register_method(_m)

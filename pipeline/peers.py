@@ -247,11 +247,7 @@ class Pycompadre(Method):
             why = self.why_not(t, points.shape[1], settings.order)
             if why:
                 raise ValueError(f"pycompadre cannot give {t!r}: {why}")
-        nb = settings.neighborhood
-        if nb is None:
-            from mmsph_core.neighbors import find_neighbors
-
-            nb = find_neighbors(points, k=settings.k) if settings.k else find_neighbors(points, radius=settings.radius)
+        nb = settings.neighborhood(points)
         return gmls_operator(points, list(targets), settings.order, nb.radius, nb)
 
 

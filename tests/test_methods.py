@@ -10,7 +10,7 @@ import itertools
 import numpy as np
 import pytest
 
-from mmsph_core import jitter, lattice
+from mmsph_core import Radius, jitter, lattice
 from mmsph_core.fields import Polynomial
 from mmsph_core.methods import METHODS, BuildSettings, diffusion_target, get_method
 from mmsph_core.walls import Box, Mirror
@@ -27,7 +27,7 @@ def _points(method, dim):
 
 
 def _settings(n, order):
-    return BuildSettings(order=order, radius=3.9 / n, h=1.3 / n, n=n)
+    return BuildSettings(order=order, neighbors=Radius(3.9 / n), h=1.3 / n, n=n)
 
 
 CASES = list(itertools.product(METHODS, (1, 2, 3), (2, 3, 5)))

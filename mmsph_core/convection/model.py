@@ -466,8 +466,9 @@ class ParticleModel(_Model):
     def _fit(self, pts, targets):
         # None without a skin (a plain radius search) and for methods without neighbour lists
         nb = self._neighborhood(pts) if self._method.uses_neighbors else None
-        settings = BuildSettings(order=self.order, radius=self.radius, neighborhood=nb, weight=self.weight,
-                                 cond_max=self.cond_max, exact_cond=False, h=self.h, kernel=self.kernel,
+        settings = BuildSettings(order=self.order, neighbors=nb if nb is not None else Radius(self.radius),
+                                 weight=self.weight, fallback=Fallback(cond_max=self.cond_max),
+                                 options=FitOptions(exact_cond=False), h=self.h, kernel=self.kernel,
                                  boundary=MIRROR_T)
         return self._method.build(pts, targets, settings)
 

@@ -17,7 +17,7 @@ Conventions (also written to every summary's ``conventions`` attribute):
   ``ido`` are Eulerian on the lattice.
 * ``h`` is the smoothing length in spacings; least squares use re = support · h · dx,
   classic SPH its kernel support 2 h dx. ``h = 0`` (default): the method's measured
-  default (:data:`DEFAULT_H`: mado 0.7 on fixed and reset clouds, 1.3 on shifted or
+  default (the method's ``lattice_h``: mado 0.7 on fixed and reset clouds, 1.3 on shifted or
   purely Lagrangian ones; every other method 1.3).
 * Time integration: ``integrator`` (default ``esdirk3``), fixed steps ≤ ``dt`` that end
   on every output time and, with ``remesh_sync`` (default true), on every remesh time;
@@ -84,7 +84,7 @@ import xarray as xr
 from mmsph_core.diagnostics import roughness
 from mmsph_core.integrators import EMBEDDED, ESDIRK, INTEGRATORS, integrator
 from mmsph_core.lsq import compile_kernels
-from mmsph_core.methods import get_method
+from mmsph_core.methods import PAPER_H, get_method
 from mmsph_core.convection.model import (REGULARISATIONS, SHIFT_CORRECTIONS, SHIFT_LAWS, GridModel, ParticleModel,
                                          SimulationError, convection_methods, exact_label, initial_label, initial_points,
                                          simulate)
@@ -96,32 +96,21 @@ from pipeline.variables import VarMeta
 
 METHODS = convection_methods()  # from the registry: the methods with mirror walls in 2-D
 
-#: The smoothing length (in spacings) each method runs at when a spec leaves ``h = 0``,
-#: chosen by measurement (``experiments/support_h.toml``, table ``support_h``: U = 100,
-#: t = 0.3, order 5, esdirk3): moving IDO-SPH (mado, reset) has err_T 3.2e-3 / 2.7e-4 at
-#: n = 16 / 32 with h = 0.7 (re = 2.1 dx, at least 10 neighbours) against 8.0e-3 / 2.1e-3
-#: at the paper's 1.3, in 0.45 of the time; on a fixed cloud 7.7e-4 against 1.0e-2 at
-#: n = 32. h = 0.6 is more accurate still on the lattice (1.25e-4 at n = 32) but blew up
-#: from a jittered start (noise 0.2, n = 32; 0.7 did not: err_T 4.8e-4), so 0.7 is the
-#: smallest support with a margin. Clouds that leave the lattice (``regularise = "shift"``
-#: or purely Lagrangian) need the wide support: a shifted run blew up at h = 0.7 (n = 16,
-#: 32) and at 1.0 (n = 32), not at 1.3. lsq (values only, 21 unknowns at order 5) blows
-#: up at h = 0.7-1.0 on moving clouds and keeps 1.3; classic SPH keeps its textbook 1.3
-#: (1.0 is 10 % better in T at n = 16, worse at n = 32 and in Nu).
-DEFAULT_H = {"mado": 0.7}
-PAPER_H = 1.3
-
-
 def smoothing_length(case) -> float:
     """The smoothing length of a case in spacings: ``case["h"]``, or, when it is 0, the
-    method's measured default (:data:`DEFAULT_H`) on clouds that stay on their lattice
-    (fixed, or reset onto it at an interval) and the paper's 1.3 otherwise (shifted, or
-    purely Lagrangian: ``regularise = "none"`` or ``remesh = 0``)."""
+    method's measured default (:attr:`Method.lattice_h <mmsph_core.methods.Method>`: mado
+    0.7, the others 1.3) on clouds that stay on their lattice (fixed, or reset onto it at
+    an interval) and the paper's 1.3 otherwise (shifted, or purely Lagrangian:
+    ``regularise = "none"`` or ``remesh = 0``). Measured (table ``support_h``): on a fixed
+    cloud mado's err_T is 7.7e-4 at h = 0.7 against 1.0e-2 at 1.3 (n = 32); clouds that
+    leave the lattice need the wide support (a shifted run blew up at h = 0.7 at n = 16
+    and 32, and at 1.0 at n = 32, not at 1.3); lsq (21 unknowns at order 5) blows up at h =
+    0.7-1.0 on moving clouds; classic SPH keeps its textbook 1.3."""
     h = float(case["h"])
     if h > 0:
         return h
     lattice_like = not case["moving"] or (case["regularise"] == "reset" and case["remesh"] > 0)
-    return DEFAULT_H.get(case["method"], PAPER_H) if lattice_like else PAPER_H
+    return get_method(case["method"]).lattice_h if lattice_like else PAPER_H
 
 
 def linear_solver(case, model, moving: bool) -> str:
@@ -305,12 +294,9 @@ class Convection(Scene):
     def is_fast(self, case):
         return case["n"] <= 16 and max(case["output_times"]) <= 0.05
 
-    # seconds per particle and time step, roughly, from the long runs (n = 32, 20,000 steps)
-    _STEP_COST = {"fd": 1e-7, "ido": 1e-6, "lsq": 2e-6, "mado": 4e-6, "sph": 1e-6}
-
     def cost(self, case):
         steps = max(case["output_times"]) / case["dt"]
-        return case["n"] ** 2 * steps * self._STEP_COST.get(case["method"], 4e-6)
+        return case["n"] ** 2 * steps * get_method(case["method"]).step_cost
 
     def expected_order(self, case, variable):
         return None

@@ -33,12 +33,11 @@ import time
 import numpy as np
 import xarray as xr
 
-from mmsph_core import Box, FitError, jitter, lattice
+from mmsph_core import Box, Fallback, FitError, FitOptions, Nearest, Radius, jitter, lattice
 from mmsph_core.basis import parse_target
 from mmsph_core.diagnostics import rel_l2, rounding_floor
 from mmsph_core.fields import make_field
 from mmsph_core.methods import METHODS, BuildSettings, get_method
-from mmsph_core.neighbors import find_neighbors
 from mmsph_core.operator import Operator
 from mmsph_core.weights import KERNELS, WEIGHTS
 from pipeline import peers  # noqa: F401  (registers the pycompadre peer among the methods)
@@ -76,8 +75,9 @@ _check_targets.allowed = "names such as 'fx', 'fxx', 'fxy', 'lap', 'lap_x'"  # t
 
 def settings(case, dx: float) -> BuildSettings:
     """What a case asks of its method's build (every method reads what it needs)."""
-    return BuildSettings(order=case["order"], radius=case["support"] * case["h"] * dx, k=case["k"] or None,
-                         weight=case["weight"], fallback=case["fallback"], solver=case["solver"],
+    neighbors = Nearest(case["k"]) if case["k"] else Radius(case["support"] * case["h"] * dx)
+    return BuildSettings(order=case["order"], neighbors=neighbors, weight=case["weight"],
+                         fallback=Fallback(case["fallback"]), options=FitOptions(solver=case["solver"]),
                          h=case["h"] * dx, kernel=case["kernel"], n=case["n"])
 
 
@@ -297,17 +297,16 @@ class Derivatives(Scene):
         if not method.uses_neighbors:
             return method.build(pts, targets, s)
         # methods that fit on neighbour lists share one search per cloud and radius (or k)
-        k = case["k"]
-        nb_key = ("nb", s.radius) if k == 0 else ("nb_k", k)
+        nb_key = ("nb_k", case["k"]) if case["k"] else ("nb", case["support"] * case["h"] * dx)
         t_nb = 0.0
         if nb_key not in cache:
             t0 = time.perf_counter()
-            nb = find_neighbors(pts, radius=s.radius) if k == 0 else find_neighbors(pts, k=k)
+            nb = s.neighborhood(pts)
             t_nb = time.perf_counter() - t0
             cache[nb_key] = nb
             cache[("nb_seconds",) + nb_key] = t_nb
         search = cache[("nb_seconds",) + nb_key]  # what the search cost whoever paid it
-        op = method.build(pts, targets, s.with_(neighborhood=cache[nb_key]))
+        op = method.build(pts, targets, s.with_(neighbors=cache[nb_key]))
         op.timings["search"] = search + op.timings["neighbors"]  # own re-queries included
         op.timings["neighbors"] += t_nb  # plus any re-queries of enlarged points inside the fit
         return op

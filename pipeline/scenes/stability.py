@@ -51,6 +51,7 @@ import xarray as xr
 
 from mmsph_core.diagnostics import rel_l2
 from mmsph_core.methods import METHODS, BuildSettings, get_method
+from mmsph_core.lsq import Fallback, Radius
 from mmsph_core.operator import FitError
 from mmsph_core.points import POINT_SETS, point_set
 from mmsph_core.walls import Box, Mirror, Parity
@@ -206,8 +207,9 @@ class Stability(Scene):
         on ``(T, T_x, T_y)``)."""
         method = get_method(case["method"])
         dx = 1.0 / case["n"]
-        settings = BuildSettings(order=case["order"], radius=case["support"] * case["h"] * dx, weight=case["weight"],
-                                 fallback=case["fallback"], cond_max=case["cond_max"], h=case["h"] * dx,
+        settings = BuildSettings(order=case["order"], neighbors=Radius(case["support"] * case["h"] * dx),
+                                 weight=case["weight"], fallback=Fallback(case["fallback"], cond_max=case["cond_max"]),
+                                 h=case["h"] * dx,
                                  kernel=case["kernel"], boundary=Mirror(BOX, parity))
         targets = method.diffusion_targets(2)
         op = method.build(pts, targets, settings)
