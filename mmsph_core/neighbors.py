@@ -145,41 +145,6 @@ class Neighborhood:
                             np.concatenate(parts_f), radius, self.n_sources)
 
 
-def _images(sources: np.ndarray, box: Box, reach: float):
-    """Mirror images of sources within ``reach`` of a wall: positions, source index, flip mask."""
-    dim = sources.shape[1]
-    lo, hi = np.asarray(box.lo), np.asarray(box.hi)
-    near_lo = sources - lo < reach
-    near_hi = hi - sources < reach
-    pos, idx, flips = [], [], []
-    for combo in itertools.product((0, 1, 2), repeat=dim):
-        if not any(combo):
-            continue
-        mask = np.ones(len(sources), bool)
-        for k, c in enumerate(combo):
-            if c == 1:
-                mask &= near_lo[:, k]
-            elif c == 2:
-                mask &= near_hi[:, k]
-        if not mask.any():
-            continue
-        p = sources[mask].copy()
-        code = 0
-        for k, c in enumerate(combo):
-            if c == 1:
-                p[:, k] = 2 * lo[k] - p[:, k]
-                code |= 1 << (2 * k)
-            elif c == 2:
-                p[:, k] = 2 * hi[k] - p[:, k]
-                code |= 1 << (2 * k + 1)
-        pos.append(p)
-        idx.append(np.flatnonzero(mask))
-        flips.append(np.full(int(mask.sum()), code, dtype=np.int8))
-    if not pos:
-        return np.zeros((0, dim)), np.zeros(0, np.int64), np.zeros(0, np.int8)
-    return np.concatenate(pos), np.concatenate(idx), np.concatenate(flips)
-
-
 def _knn_lists(src, tgt, tree, kk, exclude_self, target_ids, spare: int = 2, workers: int | None = None):
     """The lists of the k-nearest query from one parallel ``query`` (no images), or None.
 
@@ -361,7 +326,7 @@ def find_neighbors(sources: np.ndarray, targets: np.ndarray | None = None, radiu
         raise ValueError("radius must be finite and > 0 for every target")
 
     if mirror:
-        ipos, iidx, iflip = _images(src, box, float(radius.max()))
+        ipos, iidx, iflip = box.images(src, float(radius.max()))
         ext = np.concatenate([src, ipos])
         ext_idx = np.concatenate([np.arange(len(src)), iidx])
         ext_flip = np.concatenate([np.zeros(len(src), np.int8), iflip])

@@ -14,6 +14,7 @@ resp. ``= 2g − f(x)``: an odd number of derivatives across the wall flips the 
 """
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field
 from typing import Mapping
 
@@ -52,6 +53,51 @@ class Box:
         """Distance of each point to the nearest wall (used to tell interior points)."""
         pts = np.asarray(points)
         return np.min(np.minimum(pts - np.asarray(self.lo), np.asarray(self.hi) - pts), axis=1)
+
+    def images(self, points: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Mirror images of the points within ``reach`` of a wall (edges and corners: the
+        images across several walls): ``(positions, index of the point, flip mask)``, the
+        mask with bit ``2k`` set for a reflection across the lower wall of axis k and bit
+        ``2k + 1`` across the upper."""
+        sources = np.asarray(points, dtype=float)
+        dim = sources.shape[1]
+        lo, hi = np.asarray(self.lo), np.asarray(self.hi)
+        near_lo = sources - lo < reach
+        near_hi = hi - sources < reach
+        pos, idx, flips = [], [], []
+        for combo in itertools.product((0, 1, 2), repeat=dim):
+            if not any(combo):
+                continue
+            mask = np.ones(len(sources), bool)
+            for k, c in enumerate(combo):
+                if c == 1:
+                    mask &= near_lo[:, k]
+                elif c == 2:
+                    mask &= near_hi[:, k]
+            if not mask.any():
+                continue
+            p = sources[mask].copy()
+            code = 0
+            for k, c in enumerate(combo):
+                if c == 1:
+                    p[:, k] = 2 * lo[k] - p[:, k]
+                    code |= 1 << (2 * k)
+                elif c == 2:
+                    p[:, k] = 2 * hi[k] - p[:, k]
+                    code |= 1 << (2 * k + 1)
+            pos.append(p)
+            idx.append(np.flatnonzero(mask))
+            flips.append(np.full(int(mask.sum()), code, dtype=np.int8))
+        if not pos:
+            return np.zeros((0, dim)), np.zeros(0, np.int64), np.zeros(0, np.int8)
+        return np.concatenate(pos), np.concatenate(idx), np.concatenate(flips)
+
+    def reflect(self, points: np.ndarray) -> np.ndarray:
+        """The points with every coordinate that left the box reflected back across its wall
+        (a point at most one box width outside)."""
+        lo, hi = np.asarray(self.lo), np.asarray(self.hi)
+        x = np.where(points < lo, 2 * lo - points, points)
+        return np.where(x > hi, 2 * hi - x, x)
 
 
 def _normalise(wall: str, rule):

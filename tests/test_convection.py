@@ -5,10 +5,13 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from mmsph_core.integrators import INTEGRATORS, integrator
-from mmsph_core.convection.model import (GridModel, ParticleModel, SimulationError, advect, initial_points,
-                                          simulate)
+from convection_models import grid_model, particle_model
+from mmsph_core.convection import Reset, initial_points
+from mmsph_core.convection.flow import advect
 from mmsph_core.convection.reference import ConvectionReference
+from mmsph_core.integrators import INTEGRATORS, integrator
+from mmsph_core.linsolve import JacobiGMRES, SparseLU
+from mmsph_core.march import SimulationError, simulate
 from pipeline.cases import run_case
 from pipeline.registry import SCENES
 
@@ -46,8 +49,8 @@ def test_iterative_solver_matches_direct():
     A = sp.random(200, 200, density=0.05, random_state=1) - sp.identity(200) * 20
     b = rng.normal(size=200)
     ys = []
-    for how in ("direct", "iterative"):
-        st = integrator("bdf2", how, rtol=1e-12)
+    for solver in (SparseLU(), JacobiGMRES(rtol=1e-12)):
+        st = integrator("bdf2", solver)
 
         class S:
             def operator(self, t):
@@ -76,9 +79,9 @@ def test_advection_keeps_particles_on_streamlines_and_in_the_box():
 def _steady_errors(method, n, U=10.0):
     dx = 1.0 / n
     if method in ("fd", "ido"):
-        m = GridModel(method, n, U, radius=3.9 * dx, order=5)
+        m = grid_model(method, n, U, radius=3.9 * dx, order=5)
     else:
-        m = ParticleModel(method, initial_points(n, 0.0, 0), U, radius=3.9 * dx, h=1.3 * dx, order=5, moving=False)
+        m = particle_model(method, initial_points(n, 0.0, 0), U, radius=3.9 * dx, h=1.3 * dx, order=5, moving=False)
     ref = ConvectionReference(U)
     y = m.steady_state()
     pts = m.positions(0.0)
@@ -157,14 +160,14 @@ def test_blow_up_is_stopped_with_a_diagnostic_and_earlier_outputs_kept():
 
 
 def test_simulate_rejects_bad_input():
-    m = GridModel("fd", 8, 10.0, radius=0.5)
+    m = grid_model("fd", 8, 10.0, radius=0.5)
     with pytest.raises(ValueError, match="dt"):
         simulate(m, integrator("bdf2"), 0.0, [0.1], lambda t, y: None)
     with pytest.raises(ValueError, match="increasing"):
         simulate(m, integrator("bdf2"), 1e-3, [0.1, 0.05], lambda t, y: None)
     assert set(INTEGRATORS) == {"bdf2", "be", "rk2", "esdirk3", "esdirk4"}
     with pytest.raises(SimulationError):
-        m2 = ParticleModel("lsq", initial_points(8, 0, 0), 10.0, radius=0.5, h=0.2, moving=False)
+        m2 = particle_model("lsq", initial_points(8, 0, 0), 10.0, radius=0.5, h=0.2, moving=False)
         y = m2.initial_state()
         y[3] = np.nan
         m2.check_finite(0.0, y)
@@ -175,8 +178,11 @@ def test_phase_reuse_is_bit_identical_and_saves_builds():
                  linear_solver="iterative")  # auto would pick the LU for the reused run only
     a = run_case("convection", {**base, "reuse": False})
     b = run_case("convection", {**base, "reuse": True})
-    for v in ("T", "lapT", "Tx", "Tz", "nu_top", "err_T"):
+    for v in ("px", "pz"):  # the cloud repeats bit for bit
         np.testing.assert_array_equal(a[v].values, b[v].values)
+    # the solves agree to rounding: a kept I − γΔt M serves steps whose γΔt differs in its last bits
+    for v in ("T", "lapT", "Tx", "Tz", "nu_top", "err_T"):
+        np.testing.assert_allclose(a[v].values, b[v].values, rtol=1e-12, atol=1e-12)
     assert int(b.n_reused) > 0 and int(b.n_refits) < int(a.n_refits)
 
 
@@ -206,7 +212,7 @@ def test_skin_reuses_neighbour_lists_without_changing_the_result():
 
 
 def test_bdf2_initial_guess_is_the_quadratic_through_the_last_three_states():
-    st = integrator("bdf2", "iterative")
+    st = integrator("bdf2", JacobiGMRES())
     f = lambda t: np.array([1 + 2 * t - 3 * t * t, -t * t])  # noqa: E731
     t2, t1, t0, dt = 0.0, 0.3, 0.45, 0.2  # variable steps
     st._prev2, st._prev = (f(t2), t1 - t2), (f(t1), t0 - t1)
@@ -221,18 +227,18 @@ def test_remesh_interpolation_does_not_amplify():
     # the lattice: with the operators' cond limit (1e6) its spectral radius is 2.5 (SPH blew up
     # at t = 0.006); the remeshing's own limit (1e5) enlarges the bad targets
     from mmsph_core import Fallback, fit
-    from mmsph_core.convection.model import MIRROR_T
+    from mmsph_core.convection.problem import MIRROR_T
     n = 16
     x0 = initial_points(n, 0.0, 0)
     x1, _ = advect(x0, 0.0, 5e-4, 400.0)
-    m = ParticleModel("sph", x0, 400.0, radius=3.9 / n, h=1.3 / n, order=5)
+    reset = Reset(every=1.0, radius=3.9 / n)  # the remeshing's own condition limit (default 1e5)
     rho = {}
-    for limit in (1e6, m.remesh_cond_max):
+    for limit in (1e6, reset.cond_max):
         R = fit(x1, ["f"], 5, "value", neighbors=3.9 / n, boundary=MIRROR_T,
                 fallback=Fallback(cond_max=limit), target_points=x0).matrices["f"].toarray()
         rho[limit] = np.abs(np.linalg.eigvals(R)).max()
     assert rho[1e6] > 2
-    assert rho[m.remesh_cond_max] < 1 + 1e-6, rho
+    assert rho[reset.cond_max] < 1 + 1e-6, rho
 
 
 def test_mado_below_order_3_is_a_spec_error():

@@ -359,7 +359,7 @@ def test_sph_refuses_points_without_neighbours():
 
 
 def test_points_outside_the_box_are_refused_with_mirror_images():
-    from mmsph_core.convection.model import BOX, PARITY_T
+    from mmsph_core.convection.problem import BOX, PARITY_T
     p = jitter(lattice(8, 2), 0.2, 1 / 8, np.random.default_rng(0))
     p[3] = [1.2, 0.5]
     with pytest.raises(ValueError, match="1 sources lie outside the box.*point 3"):

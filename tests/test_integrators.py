@@ -26,7 +26,15 @@ import pytest
 import scipy.linalg as sla
 import scipy.sparse as sp
 
-from mmsph_core.integrators import INTEGRATORS, integrator
+from mmsph_core.integrators import INTEGRATORS
+from mmsph_core.integrators import integrator as _integrator
+from mmsph_core.linsolve import SOLVERS, SparseLU
+
+
+def integrator(name, solver="direct", rtol=1e-9):
+    """The integrator ``name`` with a fresh solver of the registered kind ``solver`` (GMRES
+    to relative residual ``rtol``)."""
+    return _integrator(name, SparseLU() if solver == "direct" else SOLVERS[solver](rtol=rtol))
 
 T_END = 1.0
 # eigenvalues -1, -6, -25 through a non-orthogonal eigenvector basis

@@ -8,7 +8,7 @@
 * Convergence: halving Δt divides the error by 2^p within 15 % on a stiff diffusion
   matrix (exact solution by expm), on the time-dependent variable-step system of
   test_integrators.py, and on a fixed-grid convection operator.
-* The controller (through :func:`mmsph_core.convection.model.simulate`): error roughly
+* The controller (through :func:`mmsph_core.march.simulate`): error roughly
   proportional to ``tol``, output times hit exactly, rejected steps retried.
 """
 from __future__ import annotations
@@ -18,10 +18,14 @@ import pytest
 import scipy.linalg as sla
 import scipy.sparse as sp
 
-from mmsph_core.integrators import EMBEDDED, INTEGRATORS, StepController, integrator
-from mmsph_core.convection.model import GridModel, simulate
+
+from convection_models import grid_model, particle_model
+from mmsph_core.convection import initial_points
+from mmsph_core.integrators import EMBEDDED, INTEGRATORS
+from mmsph_core.linsolve import SolverTraits
+from mmsph_core.march import StepController, simulate
 from test_convection import _spec
-from test_integrators import PATTERNS, T_END, Y0, LinearSystem, exact, steps
+from test_integrators import PATTERNS, T_END, Y0, LinearSystem, exact, integrator, steps
 
 ESDIRK_CASES = [("esdirk3", "direct", 3), ("esdirk3", "iterative", 3), ("esdirk4", "direct", 4),
                 ("esdirk4", "iterative", 4)]
@@ -137,6 +141,14 @@ class Fixed:
     def check_finite(self, t, y):
         assert np.all(np.isfinite(y))
 
+    remesh_every = 0.0
+
+    def plan(self, dt, solves_per_step):
+        return SolverTraits(constant=True)
+
+    def regularise_due(self, t):
+        return False
+
 
 def diffusion(n=20):
     """Second-difference Laplacian on (0, 1), Dirichlet: eigenvalues −π² … −4(n+1)² ≈ −1760."""
@@ -195,7 +207,7 @@ def test_order_on_variable_steps_time_dependent(name, solver, order, pattern):
 @pytest.mark.parametrize("name", NAMES)
 def test_order_on_fixed_grid_convection_operator(name):
     """The Eulerian fd operator of the convection scene (n = 8, U = 20): constant M, c."""
-    assert_nominal_order(name, GridModel("fd", 8, 20.0, radius=0.3), 0.02, (4, 8, 16, 32))
+    assert_nominal_order(name, grid_model("fd", 8, 20.0, radius=0.3), 0.02, (4, 8, 16, 32))
 
 
 def assert_nominal_order(name, model, T, Ns):
@@ -215,7 +227,8 @@ def test_one_lu_serves_every_stage_of_a_constant_operator():
     y = sys_.y0
     for i in range(5):
         y = st.step(sys_, 0.01 * i, 0.01, y)
-    assert st._solver.n_solves == 5 * 5  # five implicit stages per step
+    assert st.solver.stats.n_solves == 5 * 5  # five implicit stages per step
+    assert st.solver.stats.n_factorisations == 1  # one γΔt, one constant operator: one LU
     # FSAL: the explicit first stage reuses k_s of the previous step, so the operator is
     # asked for once more per step than there are implicit stages only on the first step
     assert st.n_stage_evals == 1 + 5 * 5
@@ -311,7 +324,7 @@ def test_scene_lists_the_integrators_and_rejects_unknown_ones():
     assert _spec("").fixed["remesh_sync"] is True
 
 
-@pytest.mark.parametrize("integ,tol", [("esdirk3", 0.0), ("esdirk3", 1e-4), ("be", 0.0)])
+@pytest.mark.parametrize("integ,tol", [("esdirk3", 0.0), ("esdirk3", 1e-6), ("be", 0.0)])
 def test_moving_remeshed_run_with_one_step_methods(integ, tol):
     """IDO-SPH, moving, remeshed 4 times: one-step methods carry no history over a
     remeshing (be crashed there before); the result agrees with bdf2's to its time error."""
@@ -322,31 +335,36 @@ def test_moving_remeshed_run_with_one_step_methods(integ, tol):
     ref = run_case("convection", _case(**kw, integrator="bdf2"))
     ds = run_case("convection", _case(**kw, integrator=integ, tol=tol))
     assert int(ds.blew_up) == 0 and int(ds.n_remesh) == int(ref.n_remesh) == 4
-    np.testing.assert_allclose(ds.err_T.values, ref.err_T.values, rtol=0.15)
     if tol > 0:
-        assert ds.attrs["n_rejected"] >= 0
+        # the controller chose the steps (not the 16 fixed steps of dt; measured 44, one
+        # rejected), which made the run more accurate than bdf2 at dt (measured err_T 6.6e-3
+        # against 3.4e-2 at t = 0.008)
+        assert int(ds.n_steps) > int(ref.n_steps) == 16, (int(ds.n_steps), int(ref.n_steps))
+        assert isinstance(ds.attrs["n_rejected"], (int, np.integer)) and ds.attrs["n_rejected"] >= 0
+        assert np.all(ds.err_T.values < 0.5 * ref.err_T.values), (ds.err_T.values, ref.err_T.values)
+    else:
+        np.testing.assert_allclose(ds.err_T.values, ref.err_T.values, rtol=0.15)
+        assert "n_rejected" not in ds.attrs
 
 
 def test_remesh_sync_makes_the_remesh_schedule_independent_of_dt():
     """Interval 1.59e-3 (remesh = 0.5 at U = 100): without sync the remeshings happen at
     whole steps past the interval (every 4 steps of 5e-4, 7 of 2.5e-4); with sync at
     k · interval for every dt."""
-    from mmsph_core.convection.model import ParticleModel, initial_points
-
     interval = 0.5 / (np.pi * 100.0)
     seen = {}
     for sync in (False, True):
         for dt in (5e-4, 2.5e-4):
-            m = ParticleModel("lsq", initial_points(8, 0, 0), 100.0, radius=3.9 / 8, h=1.3 / 8, order=3,
-                              remesh_every=interval)
+            m = particle_model("lsq", initial_points(8, 0, 0), 100.0, radius=3.9 / 8, h=1.3 / 8, order=3,
+                               remesh_every=interval)
             times = []
-            orig = m.remesh
+            orig = m.regularise
 
-            def remesh(t, y, history=None, orig=orig, times=times):
+            def regularise(t, y, history, orig=orig, times=times):
                 times.append(t)
-                return orig(t, y, history) if history is not None else orig(t, y)
+                return orig(t, y, history)
 
-            m.remesh = remesh
+            m.regularise = regularise
             out = []
             simulate(m, integrator("esdirk3", "iterative"), dt, [0.004, 0.008], lambda t, y: out.append(t),
                      remesh_sync=sync)

@@ -14,9 +14,9 @@ import scipy.linalg
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from mmsph_core.convection.reference import (
-    FIELDS, ConvectionReference, _expm_march, auto_modes, galerkin_system, velocity,
-    velocity_gradient)
+from mmsph_core.convection.flow import velocity, velocity_gradient
+from mmsph_core.convection.galerkin import auto_modes, expm_march, galerkin_system
+from mmsph_core.convection.reference import FIELDS, ConvectionReference
 
 PI = np.pi
 
@@ -129,7 +129,7 @@ def test_diffusion_of_a_single_mode():
     e0 = np.zeros(m.size)
     e0[k] = 0.7
     for t in (1e-3, 0.02, 0.1):
-        e = _expm_march(L, L.diagonal().sum(), e0, t)
+        e = expm_march(L, L.diagonal().sum(), e0, t)
         assert abs(e[k] - 0.7 * math.exp(-PI ** 2 * 13 * t)) < 1e-15
         assert np.abs(np.delete(e, k)).max() == 0.0
 

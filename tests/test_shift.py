@@ -1,13 +1,17 @@
-"""Issue 12: particle shifting with a Taylor correction, the adaptive trigger, the passive label."""
+"""Particle shifting with a Taylor correction, the adaptive trigger, the passive label."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from mmsph_core.convection.model import (ParticleModel, exact_label, initial_label, initial_points, label_error,
-                                          simulate)
-from mmsph_core.convection.shift import fickian_shift, min_spacing, taylor_correct
+from convection_models import particle_model
+from mmsph_core.convection import Shift, initial_points
+from mmsph_core.convection.flow import advect
+from mmsph_core.convection.materials import exact_label, initial_label, label_error
+from mmsph_core.convection.shifting import fickian_shift, min_spacing, taylor_correct
 from mmsph_core.integrators import integrator
+from mmsph_core.linsolve import JacobiGMRES
+from mmsph_core.march import simulate
 from pipeline.cases import run_case
 from test_convection import _case, _spec
 
@@ -29,8 +33,6 @@ def _lin(p):
 
 def _shifted_cloud():
     """A jittered cloud, strained a little by the flow, and its Fickian shift."""
-    from mmsph_core.convection.model import advect
-
     p, _ = advect(initial_points(N_SIDE, 0.3, 7), 0.0, 1.0 / (np.pi * 100.0), 100.0)
     delta = fickian_shift(p, 1.3 * DX, DX, cap=0.25, sweeps=3)
     return p, delta
@@ -120,10 +122,12 @@ def test_a_vanishing_shift_is_the_lagrangian_run_bdf2_history_carried():
     history carried over it give the purely Lagrangian run (to the tiny shift)."""
     pts = initial_points(8, 0.1, 0)
     out = {}
-    for name, kw in (("lagr", {}), ("shift", dict(regularise="shift", remesh_every=0.002, shift_coef=1e-9))):
-        m = ParticleModel("mado", pts, 100.0, radius=3 * 1.3 / 8, h=1.3 / 8, order=5, cond_max=1e6, **kw)
+    shift = Shift(every=0.002, coef=1e-9, radius=3 * 1.3 / 8, h=1.3 / 8)
+    for name, regulariser in (("lagr", None), ("shift", shift)):
+        m = particle_model("mado", pts, 100.0, radius=3 * 1.3 / 8, h=1.3 / 8, order=5, cond_max=1e6,
+                           regulariser=regulariser)
         res = []
-        simulate(m, integrator("bdf2", "iterative"), 5e-4, [0.006], lambda t, y: res.append(y.copy()))
+        simulate(m, integrator("bdf2", JacobiGMRES()), 5e-4, [0.006], lambda t, y: res.append(y.copy()))
         out[name] = (res[-1], m.n_remesh)
     assert out["shift"][1] == 3 and out["lagr"][1] == 0
     np.testing.assert_allclose(out["shift"][0], out["lagr"][0], rtol=0, atol=1e-6)
@@ -145,8 +149,8 @@ def test_unknown_regularisation_is_refused_listing_the_allowed_ones():
         _spec('regularise = "remesh"')
     msg = str(info.value)
     assert "params.regularise" in msg and "'reset'" in msg and "'shift'" in msg
-    with pytest.raises(ValueError, match="allowed: reset, shift"):
-        ParticleModel("mado", initial_points(4, 0, 0), 1.0, 0.5, 0.3, regularise="move")
+    with pytest.raises(ValueError, match="allowed: fickian, repulsion"):
+        Shift(law="move")
     fixed = _spec("").fixed
     assert fixed["regularise"] == "reset" and fixed["regularise_min_distance"] == 0.0 and fixed["label"] is False
     assert "'none'" in msg
@@ -164,7 +168,7 @@ def test_none_is_purely_lagrangian_and_refuses_a_trigger():
 
 
 # outputs of this case (remesh 0.5, reset, no label; the defaults of h, integrator and
-# remesh schedule before they were chosen by measurement) before issue 12 (commit 8e019c8)
+# remesh schedule before they were chosen by measurement) before shifting was added (commit 8e019c8)
 _BEFORE = {"mado": {"err_T": [0.0035477834747006712, 0.0338939591147753],
                     "nu_top": [1.7336277315853073, 3.323740033094401], "T_sum": 63.85324996367996, "n_remesh": 4},
            "lsq": {"err_T": [0.00511336605095638, 0.04000302549681037],
@@ -194,17 +198,17 @@ def test_old_default_outputs_are_unchanged(method):
 def test_model_shift_keeps_the_conduction_profile_with_mirror_walls(method, correction):
     """T = 1 − z satisfies the wall parities: both corrections are exact on it, at the walls too."""
     p, delta = _shifted_cloud()
-    m = ParticleModel(method, p, 100.0, radius=RADIUS, h=1.3 * DX, order=5, cond_max=1e6, regularise="shift",
-                      shift_correction=correction)
+    shift = Shift(every=1.0, radius=RADIUS, h=1.3 * DX, correction=correction)
+    m = particle_model(method, p, 100.0, radius=RADIUS, h=1.3 * DX, order=5, cond_max=1e6, regulariser=shift)
     y = m.initial_state()
-    out = m._taylor(p, y, delta)
+    out = shift.moved(m, p, y, delta)
     q = p + delta
     want = 1.0 - q[:, 1]
     np.testing.assert_allclose(out[: len(p)], want, rtol=0, atol=1e-10)
     if method == "mado":
         np.testing.assert_allclose(out[len(p):], np.concatenate([np.zeros(len(p)), -np.ones(len(p))]), atol=1e-10)
     with pytest.raises(ValueError, match="allowed: taylor, fit"):
-        ParticleModel(method, p, 100.0, radius=RADIUS, h=1.3 * DX, shift_correction="smooth")
+        Shift(correction="smooth")
 
 
 def test_no_blow_up_warning_when_the_quality_trigger_regularises():
@@ -244,16 +248,13 @@ def test_reset_interpolation_is_exact_on_polynomials_of_its_order_at_any_support
     the lattice from a strained cloud, with the operators' support and with a wider one
     (``remesh_radius``); targets farther than the support from the walls (the mirror
     images make a polynomial that ignores the boundary conditions inexact there)."""
-    from mmsph_core.convection.model import advect
-
     n, dx = 16, 1.0 / 16
     radius = 3 * 0.7 * dx
-    m = ParticleModel("mado", initial_points(n, 0.0, 0), 100.0, radius=radius, h=0.7 * dx, order=5,
-                      remesh_radius=scale * radius)
+    m = particle_model("mado", initial_points(n, 0.0, 0), 100.0, radius=radius, h=0.7 * dx, order=5)
     src, _ = advect(m.positions(0.0), 0.0, 0.5 / (np.pi * 100.0), 100.0)
     y = np.concatenate(_quintic(src))
     dst = initial_points(n, 0.0, 0)
-    got = m._interpolate(src, y, dst).reshape(3, -1)
+    got = m.interpolate(src, y, dst, radius=scale * radius, cond_max=1e5).reshape(3, -1)
     inner = np.all((dst > 1.6 * scale * radius) & (dst < 1 - 1.6 * scale * radius), axis=1)
     assert inner.sum() >= 16
     for g, e in zip(got, _quintic(dst)):

@@ -1,4 +1,4 @@
-"""Temporal convergence of the convection scene's time integration (issue 12, item 2).
+"""Temporal convergence of the convection scene's time integration.
 
 * On a fixed meshfree cloud (constant operator ``M``, ``c``), measured against the exact
   solution ``expm``: halving dt divides the error by ``2^p`` within 15 % (p the
@@ -14,7 +14,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mmsph_core.convection.model import ParticleModel, initial_points
+from convection_models import particle_model
+from mmsph_core.convection import initial_points
 from pipeline.cases import run_case
 from test_convection import _case
 from test_integrators_esdirk import assert_nominal_order
@@ -27,8 +28,8 @@ def test_order_on_a_fixed_jittered_cloud(method, name):
     a fixed cloud), 0.01 time units in 4 … 32 steps against expm."""
     n = 10
     dx = 1.0 / n
-    model = ParticleModel(method, initial_points(n, 0.2, 1), 20.0, radius=3 * (0.7 if method == "mado" else 1.3) * dx,
-                          h=1.3 * dx, order=5, moving=False, cond_max=1e6)
+    model = particle_model(method, initial_points(n, 0.2, 1), 20.0, radius=3 * (0.7 if method == "mado" else 1.3) * dx,
+                           h=1.3 * dx, order=5, moving=False, cond_max=1e6)
     assert_nominal_order(name, model, 0.01, (4, 8, 16, 32))
 
 

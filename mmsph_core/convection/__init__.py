@@ -1,10 +1,20 @@
 """The kinematic thermal-convection problem of the paper's section 6, apart from any
 experiment around it.
 
-* :mod:`.model`: the semi-discrete models (``ParticleModel``: lsq, mado = IDO-SPH and
-  classic SPH on fixed or moving particles; ``GridModel``: fd and ido on the lattice), the
-  particle advection, and the time loop :func:`~.model.simulate`. A model regularises its
-  particles through a hook the loop calls (``needs_remesh(t)`` / ``remesh(t, y,
-  history)``); the loop, not the model, hands a multistep method its history.
-* :mod:`.reference`: the cellular velocity field and the Galerkin reference solution.
+* :mod:`.problem` — the box, the walls of T, the start (``T = 1 − z``), the methods that run;
+* :mod:`.flow` — the prescribed velocity (eq 39), its derivatives, particle paths;
+* :mod:`.materials` — material indicators and their exact positions;
+* :mod:`.rhs` — the semi-discrete right-hand side (Eulerian and Lagrangian forms) from
+  fitted operators, generic over a method's moments;
+* :mod:`.base`, :mod:`.particles`, :mod:`.grid_model` — the models (:class:`ParticleModel`:
+  lsq, mado = IDO-SPH and classic SPH on fixed or moving particles; :class:`GridModel`:
+  fd and ido on the lattice), marched by :func:`mmsph_core.march.simulate`;
+* :mod:`.regularise`, :mod:`.shifting` — keeping a moving cloud usable (reset, shift);
+* :mod:`.galerkin`, :mod:`.reference` — the Galerkin reference solution.
 """
+from .grid_model import GridModel
+from .particles import ParticleModel
+from .problem import convection_methods, initial_points
+from .regularise import Reset, Shift
+
+__all__ = ["GridModel", "ParticleModel", "Reset", "Shift", "convection_methods", "initial_points"]

@@ -10,34 +10,10 @@ Problem (nondimensional, diffusivity 1, box ``0 <= x <= 1``, ``0 <= z <= 1``):
   ``dT/dx = 0`` at ``x = 0, 1``;
 * initial condition (eq. 43, corrected to be linear) ``T = 1 - z``.
 
-Method
-------
-Galerkin expansion ``T = 1 - z + theta``,
-``theta = sum_{m=0}^{M-1} sum_{n=1}^{N} a_mn(t) cos(m pi x) sin(n pi z)``,
-which satisfies every boundary condition exactly. With ``C_k = cos(k pi x)`` and
-``S_k = sin(k pi z)`` (``C_{-1} = C_1``, ``S_0 = 0``) the advection of one basis function is
-exactly a combination of its four diagonal neighbours (the triads)::
-
-    u . grad(C_m S_n) = (pi U / 4) [ (m + n) C_{m-1} S_{n+1} + (m - n) C_{m-1} S_{n-1}
-                                   + (n - m) C_{m+1} S_{n+1} - (m + n) C_{m+1} S_{n-1} ]
-
-and the advection of the base state gives the forcing ``-u . grad(1 - z) = w = U C_1 S_1``.
-Dropping the modes outside the truncation (the Galerkin projection, the basis being
-orthogonal) gives ``da/dt = L a + b`` with the constant sparse matrix
-``L = -pi^2 diag(m^2 + n^2) - A`` and ``b = U e_(1,1)``. Hence, with ``a(0) = 0``,
-
-    a_s = -L^{-1} b,        a(t) = a_s + expm(t L) (0 - a_s).
-
-The steady state is one sparse LU solve (plus one step of iterative refinement); the
-transient is the action of the matrix exponential (Al-Mohy & Higham's truncated Taylor
-method, ``scipy.sparse.linalg.expm_multiply``) marched from checkpoint to checkpoint, so
-several output times cost about as much as the latest one (cost ~ ``||L||_1 t`` sparse
-products, ``||L||_1 ~ 2 pi^2 K^2``). Contour-integral / rational approximations of
-``exp`` were considered and rejected: the numerical range of ``L`` only lies inside the
-parabola ``|Im z| <= U sqrt(-Re z)`` and the spectrum really is strongly oscillatory
-(measured ``max |Im lambda| = 7.6e4`` against ``max |Re lambda| = 8.9e4`` at U = 400),
-so a contour enclosing it needs ``O(t U^2)`` complex solves; dense diagonalisation is
-ill-conditioned (``L`` is far from normal) and costs ``O((MN)^3)``.
+Method: the spectral Galerkin system ``da/dt = L a + b`` of :mod:`.galerkin` (its basis,
+the triad form of the advection, the matrix exponential, and the rule that picks the
+truncation), marched exactly from checkpoint to checkpoint; this module evaluates the
+solution and its derivatives at points, the Nusselt numbers and the mean temperature.
 
 Exact properties used
 ---------------------
@@ -51,29 +27,16 @@ Exact properties used
   on the walls, ``div u = 0``), so ``||a(t) - a_s||_2`` (weighted) never grows and
   decays at least like ``exp(-pi^2 t)``. Once it is below ``1e-18`` the transient is
   dropped and every later time returns the steady state.
-
-Mode rule (``modes=None``)
---------------------------
-``M = ceil(3.7 sqrt(U)) + 6`` cosine modes, ``N = ceil(4.0 sqrt(U)) + 6`` sine modes
-(e.g. U = 0 -> (6, 6), 10 -> (18, 19), 100 -> (43, 46), 400 -> (80, 86),
-1000 -> (124, 133)). Measured on the steady state for 1 <= U <= 2000: the last retained
-coefficients fall below ``1e-14 max|a|`` once ``M >= 3.7 sqrt(U) + 4`` and
-``N >= 4.0 sqrt(U) + 4`` (thermal layers are ``O(U^-1/2)`` thick; the z direction, with
-the plate boundary layers, needs slightly more modes; the decay is faster than
-exponential). The transient (measured at U = 100, 400, 1000 for 5e-4 <= t <= 0.06)
-never needs more than the steady state plus one mode. The
-rule is checked a posteriori: if the steady tail (:meth:`ConvectionReference.truncation_tail`)
-exceeds ``1e-13``, both counts grow by 20 % until it does not. Nusselt numbers are then
-converged to ~1e-14 relative (far better than the 1e-10 aimed at), ``T`` pointwise to
-~1e-13 and ``lapT`` to ~1e-11 relative (tested against ``1.5 M, 1.5 N``).
 """
 from __future__ import annotations
 
-from numbers import Integral, Real
+from numbers import Integral
 
 import numpy as np
-import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+
+from .flow import check_peclet, check_points, velocity, velocity_gradient
+from .galerkin import auto_modes, expm_march, galerkin_system
 
 __all__ = ["ConvectionReference", "velocity", "velocity_gradient", "galerkin_system",
            "auto_modes", "FIELDS"]
@@ -89,32 +52,6 @@ _EVAL_BLOCK = 8192    # points per block in evaluate (bounds memory to block * m
 
 
 # ----------------------------------------------------------------------------- validation
-def _check_peclet(peclet) -> float:
-    if isinstance(peclet, bool) or not isinstance(peclet, Real):
-        raise ValueError(f"peclet must be a finite real number >= 0, got {peclet!r}")
-    u = float(peclet)
-    if not np.isfinite(u) or u < 0:
-        raise ValueError(f"peclet must be a finite real number >= 0, got {peclet!r}")
-    return u
-
-
-def _check_points(points, allow_outside: bool = False) -> np.ndarray:
-    pts = np.asarray(points, dtype=float)
-    if pts.ndim != 2 or pts.shape[1] != 2:
-        raise ValueError(f"points must have shape (N, 2) with columns (x, z), got shape {pts.shape}")
-    if not np.all(np.isfinite(pts)):
-        bad = pts[~np.all(np.isfinite(pts), axis=1)][0]
-        raise ValueError(f"points must be finite, got the point {tuple(bad)}")
-    if not allow_outside:
-        out = np.any((pts < 0.0) | (pts > 1.0), axis=1)
-        if np.any(out):
-            i = int(np.flatnonzero(out)[0])
-            raise ValueError(
-                f"points must lie in the box 0 <= x <= 1, 0 <= z <= 1; point {i} is "
-                f"(x, z) = ({pts[i, 0]!r}, {pts[i, 1]!r}) ({int(out.sum())} points outside)")
-    return pts
-
-
 def _check_times(t) -> tuple[np.ndarray, bool]:
     arr = np.asarray(t, dtype=float)
     if arr.ndim > 1:
@@ -136,173 +73,6 @@ def _check_fields(fields) -> tuple[str, ...]:
     return fields
 
 
-def auto_modes(peclet: float) -> tuple[int, int]:
-    """Truncation ``(M, N)`` chosen for a Peclet number when ``modes=None``.
-
-    ``M = ceil(3.7 sqrt(U)) + 6``, ``N = ceil(4.0 sqrt(U)) + 6``: the measured counts at
-    which the steady coefficients' tail drops below ``1e-14`` of their maximum, plus two
-    (see the module docstring).
-
-    Parameters
-    ----------
-    peclet : float
-        Velocity amplitude ``U >= 0`` of eq. 39.
-
-    Returns
-    -------
-    (int, int)
-        ``M`` cosine modes (``m = 0..M-1``) in x, ``N`` sine modes (``n = 1..N``) in z.
-    """
-    r = np.sqrt(_check_peclet(peclet))
-    return int(np.ceil(3.7 * r)) + 6, int(np.ceil(4.0 * r)) + 6
-
-
-# ----------------------------------------------------------------------------- velocity
-def velocity(points: np.ndarray, peclet: float, allow_outside: bool = False
-             ) -> tuple[np.ndarray, np.ndarray]:
-    """Prescribed cellular velocity of eq. 39.
-
-    ``u = -U sin(pi x) cos(pi z)``, ``w = U cos(pi x) sin(pi z)`` with ``U = peclet``:
-    divergence-free, clockwise (rising at ``x < 1/2``), ``u = 0`` on ``x = 0, 1`` and
-    ``w = 0`` on ``z = 0, 1``, ``max |(u, w)| = U``.
-
-    Parameters
-    ----------
-    points : ndarray, shape (N, 2)
-        Columns ``(x, z)`` in the box ``[0, 1]^2``.
-    peclet : float
-        ``U >= 0``, finite.
-    allow_outside : bool, optional
-        Accept points outside the box (e.g. mirror images for wall boundary conditions).
-        The formula's extension is odd in ``u`` / even in ``w`` across ``x = 0, 1`` and even
-        in ``u`` / odd in ``w`` across ``z = 0, 1``, i.e. exactly the mirrored velocity.
-
-    Returns
-    -------
-    u, w : ndarray, shape (N,)
-
-    Raises
-    ------
-    ValueError
-        Negative or non-finite ``peclet``; points of wrong shape, non-finite or outside the box.
-    """
-    U = _check_peclet(peclet)
-    p = _check_points(points, allow_outside)
-    x, z = np.pi * p[:, 0], np.pi * p[:, 1]
-    return -U * np.sin(x) * np.cos(z), U * np.cos(x) * np.sin(z)
-
-
-def velocity_gradient(points: np.ndarray, peclet: float, allow_outside: bool = False
-                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Gradient of the velocity of eq. 39 (used by the multi-moment eqs. 44-45).
-
-    ``u_x = -pi U cos(pi x) cos(pi z)``, ``u_z = pi U sin(pi x) sin(pi z)``,
-    ``w_x = -pi U sin(pi x) sin(pi z)``, ``w_z = pi U cos(pi x) cos(pi z)``
-    (so ``u_x + w_z = 0``).
-
-    Parameters
-    ----------
-    points : ndarray, shape (N, 2)
-        Columns ``(x, z)`` in the box ``[0, 1]^2``.
-    peclet : float
-        ``U >= 0``, finite.
-    allow_outside : bool, optional
-        Accept points outside the box (see :func:`velocity`).
-
-    Returns
-    -------
-    ux, uz, wx, wz : ndarray, shape (N,)
-
-    Raises
-    ------
-    ValueError
-        Negative or non-finite ``peclet``; points of wrong shape, non-finite or outside the box.
-    """
-    U = _check_peclet(peclet)
-    p = _check_points(points, allow_outside)
-    x, z = np.pi * p[:, 0], np.pi * p[:, 1]
-    cc = np.pi * U * np.cos(x) * np.cos(z)
-    ss = np.pi * U * np.sin(x) * np.sin(z)
-    return -cc, ss, -ss, cc
-
-
-# ----------------------------------------------------------------------------- operator
-def _triads(m: np.ndarray, n: np.ndarray):
-    """Targets and coefficients (per unit ``pi U / 4``) of ``u . grad(C_m S_n)``.
-
-    Returns a list of ``(m_target, n_target, coefficient)`` arrays, one entry per
-    neighbour; ``C_{-1} = C_1`` is folded in, ``S_0 = 0`` targets are kept (callers drop
-    them with the other out-of-range targets).
-    """
-    return [(np.abs(m - 1), n + 1, (m + n).astype(float)),
-            (np.abs(m - 1), n - 1, (m - n).astype(float)),
-            (m + 1, n + 1, (n - m).astype(float)),
-            (m + 1, n - 1, -(m + n).astype(float))]
-
-
-def galerkin_system(peclet: float, M: int, N: int, reduce_symmetry: bool = True):
-    """Sparse Galerkin system ``da/dt = L a + b`` of eq. 40 in the basis ``cos(m pi x) sin(n pi z)``.
-
-    ``L = -pi^2 diag(m^2 + n^2) - A`` with ``A`` the projection of ``u . grad`` (triad
-    formula in the module docstring, velocity eq. 39) and ``b = U e_(1,1)`` the advection
-    of the base state ``1 - z`` (eq. 43); the basis satisfies the BCs of eq. 42. Modes ``0 <= m < M``, ``1 <= n <= N``; with
-    ``reduce_symmetry`` only those with ``m + n`` even (an exactly invariant subspace that
-    contains ``b`` and ``a(0) = 0``).
-
-    Parameters
-    ----------
-    peclet : float
-        ``U >= 0``.
-    M, N : int
-        Truncation, ``M >= 2``, ``N >= 1``.
-    reduce_symmetry : bool, optional
-        Keep only the ``m + n`` even modes (default) or all ``M N`` modes.
-
-    Returns
-    -------
-    L : scipy.sparse.csc_matrix, shape (K, K)
-    b : ndarray, shape (K,)
-    m, n : ndarray of int, shape (K,)
-        Wavenumbers of the unknowns, ordered by ``m`` then ``n``.
-
-    Raises
-    ------
-    ValueError
-        Negative or non-finite ``peclet``; ``M < 2`` or ``N < 1``.
-    """
-    U = _check_peclet(peclet)
-    if M < 2 or N < 1:
-        raise ValueError(f"modes need M >= 2 cosine modes and N >= 1 sine modes, got (M, N) = ({M}, {N})")
-    mm, nn = np.meshgrid(np.arange(M), np.arange(1, N + 1), indexing="ij")
-    keep = ((mm + nn) % 2 == 0) if reduce_symmetry else np.ones(mm.shape, dtype=bool)
-    m, n = mm[keep], nn[keep]
-    k = m.size
-    index = np.full((M + 1, N + 2), -1, dtype=np.int64)   # padded: out-of-range -> -1
-    index[m, n] = np.arange(k)
-    rows, cols, vals = [np.arange(k)], [np.arange(k)], [-np.pi ** 2 * (m ** 2 + n ** 2)]
-    scale = np.pi * U / 4.0
-    if U > 0:
-        for mt, nt, c in _triads(m, n):
-            tgt = index[np.minimum(mt, M), nt]          # n - 1 >= 0 and n + 1 <= N + 1 always
-            ok = (tgt >= 0) & (c != 0)
-            rows.append(tgt[ok])
-            cols.append(np.flatnonzero(ok))
-            vals.append(-scale * c[ok])
-    L = sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                      shape=(k, k))
-    L.sum_duplicates()
-    b = np.zeros(k)
-    b[index[1, 1]] = U
-    return L, b, m, n
-
-
-def _expm_march(L, traceL, e0: np.ndarray, dt: float) -> np.ndarray:
-    """``expm(dt L) e0`` (``dt`` finite, ``>= 0``)."""
-    if dt == 0.0 or not np.any(e0):
-        return e0.copy()
-    return spla.expm_multiply(L * dt, e0, traceA=traceL * dt)
-
-
 # ----------------------------------------------------------------------------- the class
 class ConvectionReference:
     """Spectral-Galerkin reference solution of kinematic thermal convection (eqs. 39-43).
@@ -311,7 +81,7 @@ class ConvectionReference:
     ``dT/dt + u . grad T = lap T`` (eq. 1/40) with the velocity of eq. 39, ``T = 1`` at
     ``z = 0``, ``T = 0`` at ``z = 1``, ``dT/dx = 0`` at ``x = 0, 1`` (eq. 42) and
     ``T(t=0) = 1 - z`` (eq. 43). The coefficients are ``a(t) = a_s + expm(t L)(-a_s)``,
-    ``a_s = -L^{-1} b`` (see the module docstring for ``L``, ``b``, the method, the
+    ``a_s = -L^{-1} b`` (see :mod:`.galerkin` for ``L``, ``b``, the method, the
     symmetry and the mode rule).
 
     Parameters
@@ -323,7 +93,7 @@ class ConvectionReference:
         sine modes ``n = 1..N`` in z), ``M >= 2``, ``N >= 1``. ``None`` (default):
         :func:`auto_modes`, ``M = ceil(3.7 sqrt(U)) + 6``, ``N = ceil(4.0 sqrt(U)) + 6``,
         enlarged by 20 % steps while the steady tail exceeds ``1e-13`` (Nusselt numbers
-        then converged to ~1e-14, see the module docstring).
+        then converged to ~1e-14, see :mod:`.galerkin`).
     reduce_symmetry : bool, optional
         Solve in the exactly invariant subspace ``m + n`` even (default, half the cost).
         ``False`` solves the full system (for checking the symmetry).
@@ -349,7 +119,7 @@ class ConvectionReference:
 
     def __init__(self, peclet: float, modes: int | tuple[int, int] | None = None,
                  reduce_symmetry: bool = True):
-        self.peclet = _check_peclet(peclet)
+        self.peclet = check_peclet(peclet)
         auto = modes is None
         if auto:
             M, N = auto_modes(self.peclet)
@@ -418,7 +188,7 @@ class ConvectionReference:
                 step, t1 = _CHUNK, t0 + _CHUNK
             else:
                 step, t1 = t - t0, t
-            e = _expm_march(self.operator, self._trace, e, step)
+            e = expm_march(self.operator, self._trace, e, step)
             t0 = t1
             self._store(t0, e)
             if t0 >= self._t_settled:
@@ -493,7 +263,7 @@ class ConvectionReference:
             non-scalar ``t``.
         """
         fields = _check_fields(fields)
-        pts = _check_points(points)
+        pts = check_points(points)
         if np.ndim(t) != 0:
             raise ValueError(f"t must be a scalar time for evaluate, got shape {np.shape(t)}")
         a = self.coefficients(t)                                  # (M, N)

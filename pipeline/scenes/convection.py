@@ -29,7 +29,7 @@ Conventions (also written to every summary's ``conventions`` attribute):
   first step past the interval unless ``remesh_sync`` (then steps end on the remesh
   times, and the schedule does not depend on ``dt``). Without remeshing the Lagrangian stencils
   degrade as the flow strains the cloud and the runs blow up (measured; see README).
-* ``regularise``: how a moving cloud is kept usable at each regularisation (issue 12):
+* ``regularise``: how a moving cloud is kept usable at each regularisation:
   ``none`` never (purely Lagrangian, as ``remesh = 0``); ``reset`` (default) puts the
   particles back on their initial cloud as above;
   ``shift`` displaces each particle by a Fickian shift ``δr = −shift_coef h² ∇C``
@@ -53,7 +53,7 @@ Conventions (also written to every summary's ``conventions`` attribute):
   particle distance (wall images included) over dx at each output time.
 * ``reuse``: the velocity is steady, so after each remeshing the cloud passes through the
   same configurations again; the operators of each phase are kept and reused when the
-  positions are bit-for-bit the same (results identical to rebuilding, ``n_reused``
+  positions are bit-for-bit the same (operators identical to rebuilding, results to rounding, ``n_reused``
   counts the builds saved).
 * Time stepping: ``integrator`` (bdf2, be, esdirk3, esdirk4: implicit; rk2: explicit) with
   step ≤ ``dt``, hitting every output time exactly; with ``tol`` > 0 (esdirk3, esdirk4
@@ -81,60 +81,17 @@ import time
 import numpy as np
 import xarray as xr
 
-from mmsph_core.diagnostics import roughness
-from mmsph_core.integrators import EMBEDDED, ESDIRK, INTEGRATORS, integrator
-from mmsph_core.lsq import compile_kernels
-from mmsph_core.methods import PAPER_H, get_method
-from mmsph_core.convection.model import (REGULARISATIONS, SHIFT_CORRECTIONS, SHIFT_LAWS, GridModel, ParticleModel,
-                                         SimulationError, convection_methods, exact_label, initial_label, initial_points,
-                                         simulate)
-from mmsph_core.convection.shift import min_spacing
-from mmsph_core.convection.reference import ConvectionReference
-from mmsph_core.weights import KERNELS, WEIGHTS
+from mmsph_core.convection import convection_methods
+from mmsph_core.convection.regularise import REGULARISATIONS, SHIFT_CORRECTIONS, SHIFT_LAWS
+from mmsph_core.integrators import EMBEDDED, INTEGRATORS
+from mmsph_core.linsolve import SOLVERS
+from mmsph_core.methods import get_method
+from pipeline.params import shared
 from pipeline.scene import Param, Scene, at_least, between, greater_than, param_table, register_scene
+from pipeline.scenes.convection_case import lap_scatter, run_convection, smoothing_length  # noqa: F401 (re-exported)
 from pipeline.variables import VarMeta
 
 METHODS = convection_methods()  # from the registry: the methods with mirror walls in 2-D
-
-def smoothing_length(case) -> float:
-    """The smoothing length of a case in spacings: ``case["h"]``, or, when it is 0, the
-    method's measured default (:attr:`Method.lattice_h <mmsph_core.methods.Method>`: mado
-    0.7, the others 1.3) on clouds that stay on their lattice (fixed, or reset onto it at
-    an interval) and the paper's 1.3 otherwise (shifted, or purely Lagrangian:
-    ``regularise = "none"`` or ``remesh = 0``). Measured (table ``support_h``): on a fixed
-    cloud mado's err_T is 7.7e-4 at h = 0.7 against 1.0e-2 at 1.3 (n = 32); clouds that
-    leave the lattice need the wide support (a shifted run blew up at h = 0.7 at n = 16
-    and 32, and at 1.0 at n = 32, not at 1.3); lsq (21 unknowns at order 5) blows up at h =
-    0.7-1.0 on moving clouds; classic SPH keeps its textbook 1.3."""
-    h = float(case["h"])
-    if h > 0:
-        return h
-    lattice_like = not case["moving"] or (case["regularise"] == "reset" and case["remesh"] > 0)
-    return get_method(case["method"]).lattice_h if lattice_like else PAPER_H
-
-
-def linear_solver(case, model, moving: bool) -> str:
-    """The :class:`~mmsph_core.integrators._Solver` method of this case:
-    ``case["linear_solver"]``, or for ``auto`` a sparse LU on fixed clouds and grids (one
-    constant operator), ``"repeated"`` on moving clouds whose operators repeat over the
-    remesh cycle (reset with ``reuse``: GMRES at an operator's first use, its LU kept from
-    the second), and Jacobi-GMRES on the other moving clouds (shifted, purely Lagrangian,
-    or regularised by cloud quality: no operator comes back).
-
-    Measured (IDO-SPH, n = 64, U = 100, to t = 0.3, esdirk4, one step a remesh cycle):
-    ``repeated`` 14.5 s (``time_run``, median of 3), GMRES 17.6 s to t = 0.1 alone (32
-    iterations a solve); n = 32 (esdirk3, dt = 2.5e-4): 0.93 of GMRES's wall time
-    (results/README.md).
-    """
-    choice = case["linear_solver"]
-    if choice != "auto":
-        return choice
-    if not moving:
-        return "direct"
-    repeats = (case["reuse"] and model.remesh_every > 0 and model.regularise == "reset"
-               and case["regularise_min_distance"] == 0)
-    return "repeated" if repeats else "iterative"
-
 
 def _check_times(v):
     if not v:
@@ -149,45 +106,29 @@ def _check_times(v):
 _check_times.allowed = "an increasing list of times >= 0"  # type: ignore[attr-defined]
 
 
-def lap_scatter(points: np.ndarray, lap: np.ndarray, lap_ref: np.ndarray) -> float:
-    """Particle-to-particle noise of ∇²T: the roughness of its error, relative to RMS(∇²T_ref).
-
-    ``RMS_i(e_i − q_i(x_i)) / RMS_i(∇²T_ref)`` with ``e = ∇²T − ∇²T_ref`` and ``q_i`` the
-    least-squares quadratic through e at the 12 nearest other particles
-    (:func:`mmsph_core.diagnostics.roughness`): a smooth error does not count, noise does.
-    """
-    rms = float(np.sqrt(np.mean(lap_ref**2)))
-    return roughness(points, lap - lap_ref, k=12, degree=2, relative=False) / rms if rms > 0 else float("nan")
-
-
-def _rel(a, b):
-    den = np.sqrt(np.mean(b**2))
-    return float(np.sqrt(np.mean((a - b) ** 2)) / den) if den > 0 else float(np.sqrt(np.mean((a - b) ** 2)))
-
-
 @register_scene
 class Convection(Scene):
     name = "convection"
     version = "3"  # 2: rounded phase times, GMRES rtol 1e-9, estimated max_cond, n_searches and skin; 3: per-method h
     params = param_table(
-        Param("method", str, default="mado", choices=METHODS, doc="discretisation (Table 1)"),
-        Param("n", int, default=32, check=at_least(4), doc="particles (grid nodes) per side", units="1"),
+        shared("method", default="mado", choices=METHODS, doc="discretisation (Table 1)"),
+        shared("n", default=32, check=at_least(4)),
         Param("peclet", float, default=100.0, check=at_least(0), doc="velocity amplitude U (Peclet number)", units="1"),
         Param("moving", bool, default=True, doc="Lagrangian moving particles (true) or fixed cloud (false)"),
-        Param("noise", float, default=0.0, check=between(0.0, 0.5), doc="initial jitter as a fraction of the spacing", units="1"),
-        Param("seed", int, default=0, check=at_least(0), doc="random seed of the jitter", units="1"),
-        Param("h", float, default=0.0, check=at_least(0), doc="smoothing length in particle spacings; 0 = the method's measured default (mado 0.7 on fixed and reset clouds, 1.3 when shifted or purely Lagrangian; every other method 1.3)", units="1"),
-        Param("support", float, default=3.0, check=greater_than(0), doc="least-squares support radius re / (h dx)", units="1"),
-        Param("order", int, default=5, check=between(2, 8), doc="Taylor order p of the least-squares fits", units="1"),
-        Param("weight", str, default="quadratic", choices=tuple(WEIGHTS), doc="least-squares weight function"),
-        Param("kernel", str, default="cubic", choices=tuple(KERNELS), doc="classic SPH kernel"),
+        shared("noise", default=0.0, doc="initial jitter as a fraction of the spacing"),
+        shared("seed"),
+        shared("h", default=0.0, check=at_least(0), doc="smoothing length in particle spacings; 0 = the method's measured default (mado 0.7 on fixed and reset clouds, 1.3 when shifted or purely Lagrangian; every other method 1.3)"),
+        shared("support"),
+        shared("order", check=between(2, 8)),
+        shared("weight"),
+        shared("kernel"),
         Param("fd_order", int, default=4, choices=(2, 4), doc="order of the fd stencils", units="1"),
         Param("dt", float, default=2.5e-4, check=greater_than(0), doc="largest time step", units="1"),
         Param("integrator", str, default="esdirk3", choices=tuple(INTEGRATORS), doc="time integrator (esdirk3: L-stable, 3rd order, one-step, so nothing is interpolated at a remeshing; bdf2, be and the explicit rk2 for comparison)"),
-        Param("linear_solver", str, default="auto", choices=("auto", "direct", "iterative", "repeated"), doc="solver of the implicit stages: sparse LU (the factors of each repeated operator kept), Jacobi-preconditioned GMRES, or repeated (GMRES at an operator's first use, its LU kept from the second); auto: LU on fixed clouds and grids, repeated on reset moving clouds (their operators come back every remesh cycle), GMRES on shifted or purely Lagrangian ones"),
+        Param("linear_solver", str, default="auto", choices=("auto",) + tuple(SOLVERS), doc="solver of the implicit stages: sparse LU (the factors of each repeated operator kept), Jacobi-preconditioned GMRES, or repeated (GMRES at an operator's first use, its LU kept from the second); auto: LU on fixed clouds and grids, repeated on reset moving clouds (their operators come back every remesh cycle), GMRES on shifted or purely Lagrangian ones"),
         Param("tol", float, default=0.0, check=at_least(0), doc="error tolerance of adaptive time steps (esdirk3, esdirk4); 0 = fixed steps <= dt", units="1"),
         Param("remesh", float, default=0.5, check=at_least(0), doc="remesh interval in strain times 1/(pi U); 0 = never", units="1"),
-        Param("remesh_sync", bool, default=True, doc="end steps exactly at the remesh times k * interval, so the remesh schedule does not depend on dt (false: remesh after the first step past the interval, the schedule before issue 12)"),
+        Param("remesh_sync", bool, default=True, doc="end steps exactly at the remesh times k * interval, so the remesh schedule does not depend on dt (false: remesh after the first step past the interval, so the schedule moves with dt)"),
         Param("remesh_h", float, default=0.0, check=at_least(0), doc="smoothing length of the reset interpolation in particle spacings (radius support * remesh_h * dx); 0 = the operators' h (table remesh_support: wider fits help err_T at one n only)", units="1"),
         Param("remesh_cond_max", float, default=1e5, check=greater_than(1), doc="condition limit of the remeshing interpolation (larger radius above it)", units="1"),
         Param("regularise", str, default="reset", choices=REGULARISATIONS + ("none",), doc="regularisation of moving clouds: reset onto the initial cloud, shift the particles (Fickian) with a Taylor correction of the moments, or none (purely Lagrangian, the same as remesh = 0)"),
@@ -200,7 +141,7 @@ class Convection(Scene):
         Param("shift_sweeps", int, default=3, check=at_least(1), doc="Fickian passes per shift", units="1"),
         Param("label", bool, default=False, doc="carry a passive material label (1 below z = 0.5 + 0.1 sin 2 pi x at t = 0) and measure its misclassified area"),
         Param("skin", float, default=0.0, check=at_least(0), doc="neighbour-list skin in spacings: lists for re + skin are reused until a particle has moved skin/2 (0 = search at every build)", units="1"),
-        Param("reuse", bool, default=True, doc="reuse the operators of each phase of the remesh cycle (bit-identical; steady flow)"),
+        Param("reuse", bool, default=True, doc="reuse the operators of each phase of the remesh cycle (the same operators; results agree to rounding; steady flow)"),
         Param("cond_max", float, default=1e6, check=greater_than(1), doc="largest accepted condition number of a least-squares system", units="1"),
         Param("output_times", list, default=[0.01, 0.05, 0.1], check=_check_times, sweepable=False, item_type=(int, float),
               doc="times at which to measure and store the particles"),
@@ -303,143 +244,4 @@ class Convection(Scene):
 
     # ---------------------------------------------------------------- run
     def run(self, case, cache):
-        n, U, method = case["n"], float(case["peclet"]), case["method"]
-        dx = 1.0 / n
-        h = smoothing_length(case)
-        re = case["support"] * h * dx
-        ref = cache.get(("ref", U))
-        if ref is None:
-            cache.clear()
-            ref = cache[("ref", U)] = ConvectionReference(U)
-        # every method fits least squares (the Nusselt numbers; remeshing, the particle
-        # operators): compiling or loading the kernels is a one-off cost of the process,
-        # done before the timers and recorded apart (attribute time_compile)
-        t_compile = compile_kernels()
-        t_start = time.perf_counter()  # the reference is not part of a method's cost
-        grid = get_method(method).lattice
-        if grid:
-            model = GridModel(method, n, U, radius=re, order=case["order"], fd_order=case["fd_order"])
-            moving = False
-        else:
-            moving = bool(case["moving"])
-            regularised = case["regularise"] != "none"
-            interval = case["remesh"] / (np.pi * U) if (U > 0 and case["remesh"] > 0 and regularised) else 0.0
-            model = ParticleModel(method, initial_points(n, case["noise"], case["seed"]), U, radius=re,
-                                  h=h * dx, order=case["order"], weight=case["weight"],
-                                  kernel=case["kernel"], moving=moving, remesh_every=interval,
-                                  cond_max=case["cond_max"], reuse_phases=case["reuse"], skin=case["skin"] * dx,
-                                  remesh_cond_max=case["remesh_cond_max"], regularise=case["regularise"] if regularised else "reset",
-                                  min_distance=case["regularise_min_distance"], shift_coef=case["shift_coef"],
-                                  shift_max=case["shift_max"], shift_sweeps=case["shift_sweeps"], shift_law=case["shift_law"], shift_h=case["shift_h"] * dx,
-                                  shift_correction=case["shift_correction"],
-                                  remesh_radius=case["support"] * (case["remesh_h"] or h) * dx)
-            if case["label"] and moving:
-                model.label = initial_label(model.positions(0.0))
-        solver = linear_solver(case, model, moving)
-        stepper = integrator(case["integrator"], solver)
-        if moving and solver in ("direct", "repeated"):  # the LU of every repeated phase operator is kept
-            stages = len(stepper.c) - 1 if isinstance(stepper, ESDIRK) else 1
-            stepper._solver.lu_cache_size = stages * (int(np.ceil(model.remesh_every / case["dt"])) + 1) + 4
-        if isinstance(stepper, ESDIRK) and moving and model.remesh_every > 0 and case["reuse"]:
-            # the phases of a remesh cycle to keep: positions and operators at every stage
-            # time (s − 1 per step) of every step of a cycle; with the default 64 an esdirk3
-            # run at dt = 1.25e-4 (13 steps a cycle, 78 entries) evicted every phase before
-            # its reuse (n = 16: 2462 builds, 116 s, against 22 builds at dt = 2.5e-4)
-            cycle = int(np.ceil(model.remesh_every / case["dt"])) + 1
-            model.phase_cache_size = max(model.phase_cache_size, 2 * (len(stepper.c) - 1) * cycle + 8)
-            # and the matrices I − γΔt M of those operators (measured, n = 32, dt = 2.5e-4: one
-            # rebuild per solve with the default 16, 40 % of the solve time)
-            stepper._solver.cache_size = max(stepper._solver.cache_size, (len(stepper.c) - 1) * cycle + 4)
-        times = [float(t) for t in case["output_times"]]
-        N = n * n
-        nt = len(times)
-        series = {k: np.full(nt, np.nan) for k in
-                  ("nu_top", "nu_bot", "mean_T", "err_T", "err_lapT", "lapT_scatter", "label_error", "min_spacing")}
-        fields = {k: np.full((nt, N), np.nan) for k in ("px", "pz", "T", "lapT", "T_ref", "lapT_ref")}
-        carries_label = getattr(model, "label", None) is not None
-        if carries_label:
-            fields["label_carried"] = np.full((nt, N), np.nan)
-            fields["label_exact"] = np.full((nt, N), np.nan)
-        if model.n_moments >= 3:
-            fields["Tx"] = np.full((nt, N), np.nan)
-            fields["Tz"] = np.full((nt, N), np.nan)
-        t_out = [0.0]
-        done = [0]
-
-        def on_output(t, y):
-            t0 = time.perf_counter()
-            k = done[0]
-            pts = model.positions(t)
-            r = ref.evaluate(pts, t, ("T", "lapT"))
-            T = y[:N]
-            lap = model.laplacian(t, y)
-            nt_, nb_ = model.nusselt(t, y, 4 * n)
-            series["nu_top"][k], series["nu_bot"][k] = nt_, nb_
-            series["mean_T"][k] = float(T.mean())
-            series["err_T"][k] = _rel(T, r["T"])
-            series["err_lapT"][k] = _rel(lap, r["lapT"])
-            series["lapT_scatter"][k] = lap_scatter(pts, lap, r["lapT"])
-            series["min_spacing"][k] = min_spacing(pts) * n
-            if carries_label:
-                fields["label_exact"][k] = exact = exact_label(pts, t, U)
-                series["label_error"][k] = float(np.mean(model.label != exact))  # misclassified area fraction
-                fields["label_carried"][k] = model.label
-            fields["px"][k], fields["pz"][k] = pts[:, 0], pts[:, 1]
-            fields["T"][k], fields["lapT"][k] = T, lap
-            fields["T_ref"][k], fields["lapT_ref"][k] = r["T"], r["lapT"]
-            if "Tx" in fields:
-                fields["Tx"][k], fields["Tz"][k] = y[N:2 * N], y[2 * N:3 * N]
-            done[0] += 1
-            t_out[0] += time.perf_counter() - t0
-
-        blew, t_blow, diagnostic, steps = 0, np.nan, "", 0
-        step_stats = {}
-        try:
-            steps = simulate(model, stepper, case["dt"], times, on_output, tol=case.get("tol", 0.0) or None,
-                             stats=step_stats, remesh_sync=case.get("remesh_sync", False))
-        except SimulationError as e:
-            blew, t_blow, diagnostic = 1, float(e.info.get("time", np.nan)), str(e)
-        nu_ref = np.array([ref.nusselt(t)[0] for t in times])
-        total = time.perf_counter() - t_start
-        tm = model.timings
-        solver = stepper._solver
-        data = {k: (("time",), v) for k, v in series.items()}
-        data["nu_ref"] = (("time",), nu_ref)
-        data["err_nu"] = (("time",), np.abs(0.5 * (series["nu_top"] + series["nu_bot"]) - nu_ref) / nu_ref)
-        scalars = {
-            "n_particles": N, "n_steps": steps if not blew else -1, "n_refits": model.n_refits,
-            "n_reused": getattr(model, "n_reused", 0),
-            "n_remesh": getattr(model, "n_remesh", 0), "n_clipped": model.n_clipped,
-            "n_triggered": getattr(model, "n_triggered", 0), "max_shift": getattr(model, "max_shift", 0.0),
-            "n_searches": model.n_searches,
-            "n_fallback": model.n_fallback_max,
-            "min_neighbors": int(model.min_neighbors) if model.min_neighbors < np.iinfo(np.int64).max else 0,
-            "max_cond": float(model.max_cond), "blew_up": blew, "t_blowup": t_blow,
-            "gmres_iterations": solver.iterations / solver.n_iterative if solver.n_iterative else 0.0,
-            "time_neighbors": tm.get("neighbors", 0.0), "time_weights": tm.get("weights", 0.0),
-            "time_advect": tm.get("advect", 0.0), "time_remesh": tm.get("remesh", 0.0),
-            "time_output": t_out[0], "time_total": total, "time_run": total - t_out[0],
-        }
-        scalars["time_solve"] = max(0.0, total - t_out[0] - sum(tm.get(k, 0.0) for k in ("neighbors", "weights", "advect", "remesh")))
-        # the cloud-quality and label outputs only where the case regularises by shifting or
-        # by cloud quality, or carries a label (skip what a case does not need; the stored
-        # tables of the reset runs keep their columns)
-        if not (carries_label or case["regularise"] == "shift" or case["regularise_min_distance"] > 0):
-            for k in ("label_error", "min_spacing"):
-                del data[k]
-            for k in ("n_triggered", "max_shift"):
-                del scalars[k]
-        for k, v in scalars.items():
-            data[k] = ((), v)
-        for k, v in fields.items():
-            data[k] = (("time", "particle"), v)
-        ds = xr.Dataset(data, coords={"time": ("time", np.array(times)), "particle": ("particle", np.arange(N))})
-        ds.attrs["diagnostic"] = diagnostic or "none"
-        ds.attrs["moving"] = int(moving)
-        ds.attrs["time_compile"] = float(t_compile)
-        ds.attrs["h_used"] = float(h)  # the smoothing length in spacings the case ran at (h = 0: the method's default)
-        if case.get("tol", 0.0) > 0:
-            ds.attrs["n_rejected"] = int(step_stats.get("rejected", -1))
-        return ds
-
-
+        return run_convection(case, cache)

@@ -33,15 +33,15 @@ import time
 import numpy as np
 import xarray as xr
 
-from mmsph_core import Box, Fallback, FitError, FitOptions, Nearest, Radius, jitter, lattice
+from mmsph_core import Box, FitError, jitter, lattice
 from mmsph_core.basis import parse_target
 from mmsph_core.diagnostics import rel_l2, rounding_floor
 from mmsph_core.fields import make_field
 from mmsph_core.methods import METHODS, BuildSettings, get_method
 from mmsph_core.operator import Operator
-from mmsph_core.weights import KERNELS, WEIGHTS
 from pipeline import peers  # noqa: F401  (registers the pycompadre peer among the methods)
 from pipeline.memory import PeakMemory
+from pipeline.params import build_settings, shared
 from pipeline.scene import Param, Scene, at_least, between, greater_than, param_table, register_scene
 from pipeline.variables import VarMeta
 
@@ -75,10 +75,7 @@ _check_targets.allowed = "names such as 'fx', 'fxx', 'fxy', 'lap', 'lap_x'"  # t
 
 def settings(case, dx: float) -> BuildSettings:
     """What a case asks of its method's build (every method reads what it needs)."""
-    neighbors = Nearest(case["k"]) if case["k"] else Radius(case["support"] * case["h"] * dx)
-    return BuildSettings(order=case["order"], neighbors=neighbors, weight=case["weight"],
-                         fallback=Fallback(case["fallback"]), options=FitOptions(solver=case["solver"]),
-                         h=case["h"] * dx, kernel=case["kernel"], n=case["n"])
+    return build_settings(case, dx)
 
 
 @register_scene
@@ -86,12 +83,12 @@ class Derivatives(Scene):
     name = "derivatives"
     version = "1"
     params = param_table(
-        Param("method", str, default="lsq", choices=tuple(METHODS), doc="derivative operator (Table 1; peers: pycompadre)"),
-        Param("n", int, default=40, check=at_least(2), doc="particles per side (N = n**dim)", units="1"),
-        Param("h", float, default=1.3, check=greater_than(0), doc="smoothing length in particle spacings", units="1"),
-        Param("noise", float, default=0.2, check=between(0.0, 0.5), doc="jitter amplitude as a fraction of the spacing", units="1"),
-        Param("order", int, default=5, check=at_least(1), doc="Taylor order p", units="1"),
-        Param("seed", int, default=0, check=at_least(0), doc="random seed of the jitter (and of poly:D)", units="1"),
+        shared("method", choices=tuple(METHODS), doc="derivative operator (Table 1; peers: pycompadre)"),
+        shared("n", doc="particles per side (N = n**dim)"),
+        shared("h"),
+        shared("noise"),
+        shared("order"),
+        shared("seed", doc="random seed of the jitter (and of poly:D)"),
         Param("dim", int, default=2, check=between(1, 3), doc="space dimension", units="1"),
         Param("function", str, default="sinsin", check=_check_function, doc="test field: \"sinsin\" = prod_k sin(pi x_k) (eq 37), or \"poly:D\" = a polynomial of "
               "total degree D in x - 0.5 (every monomial up to degree D, normal random coefficients drawn "
@@ -99,12 +96,12 @@ class Derivatives(Scene):
               "of order >= D reproduce its derivatives to round-off"),
         Param("targets", list, default=["fxx", "lap"], check=_check_targets, sweepable=False, item_type=str,
               doc="derivatives to compute and score"),
-        Param("support", float, default=3.0, check=greater_than(0), doc="least-squares support radius re / (h dx)", units="1"),
+        shared("support"),
         Param("k", int, default=0, check=at_least(0),
               doc="least squares on the k nearest neighbours instead of the radius re (0: the radius)", units="1"),
-        Param("weight", str, default="quadratic", choices=tuple(WEIGHTS), doc="least-squares weight function"),
+        shared("weight"),
         Param("fallback", str, default="enlarge", choices=("enlarge", "error"), doc="what to do with ill-conditioned neighbourhoods"),
-        Param("kernel", str, default="cubic", choices=tuple(KERNELS), doc="classic SPH kernel"),
+        shared("kernel"),
         Param("solver", str, default="qr", choices=("qr", "cholesky"), doc="least-squares solver"),
     )
     share_keys = ("dim", "n", "noise", "seed", "h", "support", "k")

@@ -50,12 +50,11 @@ import scipy.sparse.linalg as spla
 import xarray as xr
 
 from mmsph_core.diagnostics import rel_l2
-from mmsph_core.methods import METHODS, BuildSettings, get_method
-from mmsph_core.lsq import Fallback, Radius
+from mmsph_core.methods import METHODS, get_method
 from mmsph_core.operator import FitError
 from mmsph_core.points import POINT_SETS, point_set
 from mmsph_core.walls import Box, Mirror, Parity
-from mmsph_core.weights import KERNELS, WEIGHTS
+from pipeline.params import build_settings, shared
 from pipeline.scene import Param, Scene, at_least, between, greater_than, param_table, register_scene
 from pipeline.variables import VarMeta
 
@@ -128,15 +127,15 @@ class Stability(Scene):
     name = "stability"
     version = "1"
     params = param_table(
-        Param("method", str, default="lsq", choices=STRESS_METHODS, doc="operator"),
+        shared("method", choices=STRESS_METHODS, doc="operator"),
         Param("points", str, default="jitter", choices=POINT_SETS, doc="stress point set"),
-        Param("n", int, default=20, check=at_least(3), doc="points per side", units="1"),
-        Param("h", float, default=1.3, check=greater_than(0), doc="smoothing length in spacings", units="1"),
-        Param("noise", float, default=0.2, check=between(0.0, 0.5), doc="jitter as a fraction of the spacing", units="1"),
-        Param("order", int, default=5, check=between(1, 8), doc="Taylor order p", units="1"),
-        Param("support", float, default=3.0, check=greater_than(0), doc="re / (h dx)", units="1"),
-        Param("weight", str, default="quadratic", choices=tuple(WEIGHTS), doc="least-squares weight"),
-        Param("kernel", str, default="cubic", choices=tuple(KERNELS), doc="classic SPH kernel"),
+        shared("n", default=20, check=at_least(3), doc="points per side"),
+        shared("h"),
+        shared("noise"),
+        shared("order", check=between(1, 8)),
+        shared("support"),
+        shared("weight"),
+        shared("kernel"),
         Param("fallback", str, default="enlarge", choices=("enlarge", "error"), doc="ill-conditioned neighbourhoods"),
         Param("cond_max", float, default=1e10, check=greater_than(1), doc="accepted condition number", units="1"),
         Param("spectrum", bool, default=True, doc="compute eigenvalues and explicit step limits"),
@@ -144,7 +143,7 @@ class Stability(Scene):
               doc="skip the spectrum and step limits above this many unknowns (0: no limit)", units="1"),
         Param("hyperviscosity", float, default=0.0, check=at_least(0.0),
               doc="epsilon: the operator L becomes L - epsilon dx^2 L L (0: off)", units="1"),
-        Param("seed", int, default=0, check=at_least(0), doc="random seed", units="1"),
+        shared("seed"),
     )
     share_keys = ("points", "n", "noise", "seed")
     rtol = 1e-5
@@ -207,10 +206,7 @@ class Stability(Scene):
         on ``(T, T_x, T_y)``)."""
         method = get_method(case["method"])
         dx = 1.0 / case["n"]
-        settings = BuildSettings(order=case["order"], neighbors=Radius(case["support"] * case["h"] * dx),
-                                 weight=case["weight"], fallback=Fallback(case["fallback"], cond_max=case["cond_max"]),
-                                 h=case["h"] * dx,
-                                 kernel=case["kernel"], boundary=Mirror(BOX, parity))
+        settings = build_settings(case, dx, boundary=Mirror(BOX, parity))
         targets = method.diffusion_targets(2)
         op = method.build(pts, targets, settings)
         block = op.block(targets)

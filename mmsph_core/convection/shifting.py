@@ -1,6 +1,7 @@
-"""Particle shifting for moving clouds (issue 12): even out the cloud, keep the particles.
+"""Particle shifting laws for moving clouds: even out the cloud, keep the particles.
 
-An alternative to resetting the particles onto their initial cloud: each particle is
+The laws of the ``Shift`` regularisation (:mod:`.regularise`), an alternative to
+resetting the particles onto their initial cloud: each particle is
 displaced by a small shift that evens out the cloud and the moments it carries are
 corrected by a Taylor expansion about its old position. The particles keep their
 identity: whatever a particle carries (a material label) moves only by the shift.
@@ -24,35 +25,18 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..lsq import FitOptions, Radius, fit
+from ..walls import Box
 from ..weights import kernel as sph_kernel
+from .problem import BOX
 
-__all__ = ["fickian_shift", "repulsion_shift", "taylor_correct", "min_spacing", "reflect_into_box"]
-
-
-def _with_images(points: np.ndarray, reach: float, lo: float = 0.0, hi: float = 1.0) -> np.ndarray:
-    """The points followed by their mirror images within ``reach`` of the walls of [lo, hi]²."""
-    out = [points]
-    for k in range(points.shape[1]):
-        for wall, near in ((lo, points[:, k] - lo < reach), (hi, hi - points[:, k] < reach)):
-            p = points[near].copy()
-            p[:, k] = 2 * wall - p[:, k]
-            out.append(p)
-    # corner images (both coordinates reflected)
-    for wx in (lo, hi):
-        for wz in (lo, hi):
-            near = (np.abs(points[:, 0] - wx) < reach) & (np.abs(points[:, 1] - wz) < reach)
-            p = points[near].copy()
-            p[:, 0] = 2 * wx - p[:, 0]
-            p[:, 1] = 2 * wz - p[:, 1]
-            out.append(p)
-    return np.concatenate(out)
+__all__ = ["fickian_shift", "repulsion_shift", "taylor_correct", "min_spacing"]
 
 
-def _pair_sum(x: np.ndarray, reach: float, radial) -> np.ndarray:
+def _pair_sum(x: np.ndarray, reach: float, radial, box: Box) -> np.ndarray:
     """``Σ_j radial(r_ij) (x_i − x_j)/r_ij`` over the particles and wall images within
     ``reach`` of each particle ``i`` (antisymmetric between two real particles)."""
     N = len(x)
-    allp = _with_images(x, reach)
+    allp = np.concatenate([x, box.images(x, reach)[0]])
     pairs = cKDTree(allp).query_pairs(reach, output_type="ndarray")
     pairs = pairs[pairs[:, 0] < N]  # i real (query_pairs returns i < j)
     out = np.zeros_like(x)
@@ -77,32 +61,26 @@ def _capped(step: np.ndarray, lim: float) -> np.ndarray:
     return step
 
 
-def _total(x0: np.ndarray, x: np.ndarray, lim: float) -> np.ndarray:
+def _total(x0: np.ndarray, x: np.ndarray, lim: float, box: Box) -> np.ndarray:
     """The displacement ``x − x0`` of all passes, capped at ``lim`` and kept in the box."""
     delta = x - x0
     if np.any(np.linalg.norm(delta, axis=1) > lim):
-        delta = reflect_into_box(x0 + _capped(delta, lim)) - x0
+        delta = box.reflect(x0 + _capped(delta, lim)) - x0
     return delta
 
 
-def reflect_into_box(points: np.ndarray, lo: float = 0.0, hi: float = 1.0) -> np.ndarray:
-    """Reflect coordinates that left ``[lo, hi]`` back across the wall."""
-    x = np.where(points < lo, 2 * lo - points, points)
-    return np.where(x > hi, 2 * hi - x, x)
-
-
-def min_spacing(points: np.ndarray, walls: bool = True) -> float:
+def min_spacing(points: np.ndarray, walls: bool = True, box: Box = BOX) -> float:
     """Smallest particle-particle distance (with ``walls``: also to the wall mirror images,
     i.e. twice the smallest wall distance)."""
     pts = np.asarray(points, float)
     d = cKDTree(pts).query(pts, k=2)[0][:, 1].min()
     if walls:
-        d = min(d, 2 * float(np.min(np.minimum(pts, 1.0 - pts))))
+        d = min(d, 2 * float(np.min(box.distance_to_wall(pts))))
     return float(d)
 
 
 def fickian_shift(points: np.ndarray, h: float, dx: float, coef: float = 0.5, cap: float = 0.25,
-                  sweeps: int = 3, kernel: str = "cubic") -> np.ndarray:
+                  sweeps: int = 3, kernel: str = "cubic", box: Box = BOX) -> np.ndarray:
     """Displacements ``δ`` (N, 2) that even out the cloud by Fickian shifting.
 
     Each sweep: ``δr_i = −coef h² ∇C_i``, ``∇C_i = Σ_j dx² ∂W/∂r (x_i − x_j)/r_ij`` over the
@@ -116,14 +94,14 @@ def fickian_shift(points: np.ndarray, h: float, dx: float, coef: float = 0.5, ca
     vol = dx * dx
     lim = cap * dx
     for _ in range(int(sweeps)):
-        grad = _pair_sum(x, W.support * h, lambda r: vol * W.dr(r, h, 2))
+        grad = _pair_sum(x, W.support * h, lambda r: vol * W.dr(r, h, 2), box)
         step = -coef * h * h * grad
-        x = reflect_into_box(x + _capped(step, lim))
-    return _total(x0, x, lim)
+        x = box.reflect(x + _capped(step, lim))
+    return _total(x0, x, lim, box)
 
 
 def repulsion_shift(points: np.ndarray, dx: float, coef: float = 0.5, cap: float = 0.25, sweeps: int = 3,
-                    reach: float = 1.0) -> np.ndarray:
+                    reach: float = 1.0, box: Box = BOX) -> np.ndarray:
     """Displacements ``δ`` (N, 2) that push particles closer than ``reach·dx`` apart.
 
     Each sweep: ``δr_i = coef·dx Σ_j (1 − r_ij/r0)² (x_i − x_j)/r_ij`` over the particles and
@@ -137,9 +115,9 @@ def repulsion_shift(points: np.ndarray, dx: float, coef: float = 0.5, cap: float
     r0 = reach * dx
     lim = cap * dx
     for _ in range(int(sweeps)):
-        step = _pair_sum(x, r0, lambda r: coef * dx * (1 - r / r0) ** 2)
-        x = reflect_into_box(x + _capped(step, lim))
-    return _total(x0, x, lim)
+        step = _pair_sum(x, r0, lambda r: coef * dx * (1 - r / r0) ** 2, box)
+        x = box.reflect(x + _capped(step, lim))
+    return _total(x0, x, lim, box)
 
 
 def taylor_correct(points: np.ndarray, y: np.ndarray, delta: np.ndarray, n_moments: int, *, order: int,

@@ -1,0 +1,140 @@
+"""What every convection model shares: its build settings, counters and timings, the
+Nusselt numbers, the finiteness check, and the defaults of the time loop's hooks.
+
+A model (:class:`~.particles.ParticleModel`, :class:`~.grid_model.GridModel`) is a
+:class:`mmsph_core.march.Model`: it gives its initial state and its operator at a time,
+checks a state, and says whether and how it regularises itself.
+"""
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse.linalg as spla
+
+from ..linsolve import SolverTraits
+from ..lsq import Radius, fit
+from ..march import SimulationError
+from ..methods import BuildSettings, Method
+from ..operator import Operator
+from .problem import MIRROR_T, initial_moments
+
+__all__ = ["ConvectionModel"]
+
+
+class ConvectionModel:
+    """Common bookkeeping of the convection models.
+
+    Parameters
+    ----------
+    method : the registered method
+    peclet : U of eq 39
+    settings : how the method builds its operators (order, neighbours, weight, walls, ...)
+    """
+
+    moving = False
+    #: regularisation interval of the time loop (0: the model never regularises)
+    remesh_every = 0.0
+    #: |T − ½| beyond this is a blow-up: the exact T stays in [0, 1] (maximum principle)
+    bound = 10.0
+
+    def __init__(self, method: Method, peclet: float, settings: BuildSettings):
+        self.method = method
+        self.U = float(peclet)
+        self.settings = settings
+        self.n_moments = method.n_moments(2)
+        self.timings = {"neighbors": 0.0, "weights": 0.0, "advect": 0.0}
+        self.n_refits = 0
+        self.n_clipped = 0
+        self.n_fallback_max = 0
+        self.min_neighbors = np.iinfo(np.int64).max
+        self.max_cond = 0.0
+
+    @property
+    def radius(self) -> float:
+        """The least-squares support radius ``re`` (absolute) of the settings."""
+        nb = self.settings.neighbors
+        return float(nb.value) if isinstance(nb, Radius) else float(np.max(nb.radius))
+
+    @property
+    def order(self) -> int:
+        return self.settings.order
+
+    def _record(self, op: Operator) -> None:
+        d = op.diagnostics
+        if d is not None and len(d.n_neighbors):
+            self.n_fallback_max = max(self.n_fallback_max, d.n_fallback)
+            self.min_neighbors = min(self.min_neighbors, d.min_neighbors)
+            self.max_cond = max(self.max_cond, d.max_cond)
+        for k, v in op.timings.items():
+            self.timings[k] = self.timings.get(k, 0.0) + v
+        self.n_refits += 1
+
+    def initial_state(self) -> np.ndarray:
+        """The stacked moments of ``T = 1 − z`` at the points."""
+        return initial_moments(self.positions(0.0), self.method.moments(2))
+
+    def positions(self, t: float) -> np.ndarray:  # pragma: no cover - every model has its own
+        raise NotImplementedError
+
+    # ------------------------------------------------------------ the time loop's hooks
+    def plan(self, dt: float, solves_per_step: int) -> SolverTraits:
+        """Told the largest step and the integrator's implicit solves a step before a run:
+        the model sizes what it keeps and declares its operators' traits (here: constant)."""
+        return SolverTraits(constant=True)
+
+    def regularise_due(self, t: float) -> bool:
+        return False
+
+    def regularise(self, t: float, y: np.ndarray, history):
+        return y, history
+
+    def check_finite(self, t: float, y: np.ndarray) -> None:
+        """Raise :class:`SimulationError` if the state is non-finite or T leaves ``[½ − bound, ½ + bound]``."""
+        N = len(self.positions(t))
+        finite = np.isfinite(y)
+        if finite.all() and np.max(np.abs(y[:N] - 0.5)) <= self.bound:
+            return
+        if not finite.all():
+            bad, what = int(np.flatnonzero(~finite)[0]), "non-finite state"
+        else:
+            bad, what = int(np.argmax(np.abs(y[:N] - 0.5))), f"unbounded temperature (|T - 1/2| > {self.bound:g})"
+        info = {"time": t, "particle": bad % N, "moment": bad // N}
+        info.update(self.point_diagnostics(bad % N))
+        raise SimulationError(
+            f"{what} at t = {t:.6g}: first particle {info['particle']} (moment {info['moment']})"
+            f" with {info.get('neighbors', '?')} neighbours, cond = {info.get('cond', float('nan')):.3g}", info)
+
+    def point_diagnostics(self, i: int) -> dict:
+        return {}
+
+    # ------------------------------------------------------------ measures
+    def nusselt(self, t: float, y: np.ndarray, n_wall: int) -> tuple[float, float]:
+        """``(nu_top, nu_bot)``: −mean over x of ∂T/∂z on each plate.
+
+        ∂T/∂z at ``n_wall`` points ``x_k = (k + ½)/n_wall`` of each plate from an
+        unanchored least-squares fit of order ``order`` through the particle data (values;
+        values and gradients for the multi-moment methods) with the mirror images; the
+        mean is the midpoint rule (exact for the wall profile's cosine series up to
+        ``2 n_wall − 1`` modes).
+        """
+        pts = self.positions(t)
+        xs = (np.arange(n_wall) + 0.5) / n_wall
+        wall = np.concatenate([np.c_[xs, np.ones(n_wall)], np.c_[xs, np.zeros(n_wall)]])
+        multi = self.n_moments >= 3
+        op = fit(pts, ["fy"], max(self.order, 2), "value+gradient" if multi else "value",
+                 neighbors=Radius(self.radius), weight=self.settings.weight, target_points=wall, boundary=MIRROR_T)
+        g = op.apply("fy", y[: (3 if multi else 1) * len(pts)].reshape(op.n_moments, -1))
+        return float(-g[:n_wall].mean()), float(-g[n_wall:].mean())
+
+    def steady_state(self) -> np.ndarray:
+        """Steady state of the semi-discrete Eulerian system, ``M y = −c`` (fixed clouds and grids).
+
+        Separates the spatial error from the time-stepping error: compared with the
+        reference's steady state it measures the discretisation alone.
+        """
+        if self.moving:
+            raise ValueError("a steady state of the semi-discrete system exists for fixed clouds and grids only")
+        M, c = self.operator(0.0)
+        return spla.spsolve(M.tocsc(), -c)
+
+    def operator(self, t: float):  # pragma: no cover - every model has its own
+        raise NotImplementedError
