@@ -406,7 +406,7 @@ def cmd_pair(args):
     import shutil
     import tempfile
     spec = str(Path(args.spec).resolve())
-    root = str(Path(args.checkout).resolve()) if args.checkout else str(Path(__file__).resolve().parents[1])
+    root = str(Path(args.checkout).resolve()) if args.checkout else str(Path(__file__).resolve().parents[2])
     cmd = [sys.executable, "-m", "pipeline.cli", "sweep", spec]
     base = {k: v for k, v in os.environ.items()
             if k not in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "MMX_WORKERS")}
@@ -497,7 +497,7 @@ def cmd_warm(args):
     """Each case of :data:`WARM_CASES` twice in one fresh process (``run_case``), ``--repeats``
     processes alternating over the cases: time_build / time_total of the first and the second
     call, and the case attribute time_compile (NaN before it existed)."""
-    root = str(Path(args.checkout).resolve()) if args.checkout else str(Path(__file__).resolve().parents[1])
+    root = str(Path(args.checkout).resolve()) if args.checkout else str(Path(__file__).resolve().parents[2])
     env = {**os.environ, "PYTHONPATH": root}
     rows = []
     names = [c for c in args.cases.split(",") if c]
@@ -777,6 +777,3 @@ def main(argv=None):
     print(json.dumps(_one(json.loads(args.spec))), flush=True)
     return 0
 
-
-if __name__ == "__main__":
-    sys.exit(main())
