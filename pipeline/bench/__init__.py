@@ -41,7 +41,6 @@ sweep table that ``mmx check`` can recompute, and timings are not reproducible).
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import os
 import resource
@@ -51,6 +50,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from pipeline.bench.report import median, write_csv
 
 PI = np.pi
 ORDER = 5
@@ -196,23 +197,9 @@ def measure(spec: dict) -> dict:
 
 
 # ----------------------------------------------------------------------------- reports
-def _median(records, key):
-    vals = [r[key] for r in records if key in r and r[key] == r[key]]
-    return float(np.median(vals)) if vals else float("nan")
-
-
-def _write(rows, out):
-    if not out:
-        return
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    keys = list(dict.fromkeys(k for r in rows for k in r))
-    with open(out, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=keys)
-        w.writeheader()
-        for r in rows:
-            w.writerow(r)
-    print(f"wrote {out}")
+def _write(rows, out, columns, optional=()):
+    if out:
+        print(f"wrote {write_csv(out, rows, columns, optional=optional)}")
 
 
 def _spec_of(label, n):
@@ -230,6 +217,13 @@ def _spec_of(label, n):
     if sup:
         spec["support"] = float(sup)
     return spec
+
+
+PEER_RATIOS = ("ratio_total_to_pycompadre", "ratio_weights_to_pycompadre", "ratio_total_to_pycompadre_knn")
+PEER_COLUMNS = ("method", "n", "n_points", "order", "noise", "radius", "mean_neighbors", "repeats", "time_median",
+                "time_neighbors_median", "time_weights_median", "time_min", "time_max", "peak_rss_mb_median",
+                "rss_base_mb", "workers", "numba", "err_fxx", "err_fxx_interior", "err_lap", "err_lap_interior",
+                "memory") + PEER_RATIOS
 
 
 def cmd_derivatives(args):
@@ -267,10 +261,10 @@ def cmd_derivatives(args):
         rs = recs[m]
         row = {"method": m, "n": args.n, "n_points": rs[0]["n_points"], "order": ORDER, "noise": NOISE,
                "radius": rs[0]["radius"], "mean_neighbors": rs[0]["mean_neighbors"], "repeats": len(rs),
-               "time_median": _median(rs, "time"), "time_neighbors_median": _median(rs, "time_neighbors"),
-               "time_weights_median": _median(rs, "time_weights"), "time_min": min(x["time"] for x in rs),
-               "time_max": max(x["time"] for x in rs), "peak_rss_mb_median": _median(rs, "peak_rss_mb"),
-               "rss_base_mb": _median(rs, "rss_base_mb"), "workers": rs[0].get("workers"),
+               "time_median": median(rs, "time"), "time_neighbors_median": median(rs, "time_neighbors"),
+               "time_weights_median": median(rs, "time_weights"), "time_min": min(x["time"] for x in rs),
+               "time_max": max(x["time"] for x in rs), "peak_rss_mb_median": median(rs, "peak_rss_mb"),
+               "rss_base_mb": median(rs, "rss_base_mb"), "workers": rs[0].get("workers"),
                "numba": rs[0].get("numba", ""),
                **{k: rs[0][k] for k in ("err_fxx", "err_fxx_interior", "err_lap", "err_lap_interior")},
                "memory": "peak RSS (ru_maxrss) of one subprocess per measurement"}
@@ -292,7 +286,7 @@ def cmd_derivatives(args):
         print(f"{r['method']:15s} {r['mean_neighbors']:5.1f} {r['time_median']:8.3f} {r['time_weights_median']:9.3f} "
               f"{r['peak_rss_mb_median']:8.0f} {r['err_fxx']:10.3e} {r['err_fxx_interior']:11.3e} {ratio:6.3f} "
               f"{ratio2:7.3f}")
-    _write(rows, args.out)
+    _write(rows, args.out, PEER_COLUMNS, optional=PEER_RATIOS)
     return rows
 
 
@@ -307,6 +301,11 @@ METHODS_3D = {
 # took 1.5 GB (p = 4, 140 neighbours) and 3.2 GB (p = 5, 206); at 64,000 points p = 5 would
 # need about 15 GB, so by default the peer runs up to these sizes (--peer-max-points)
 PEER_MAX_POINTS = {4: 64_000, 5: 14_000}
+COLUMNS_3D = ("method", "dim", "n", "n_points", "order", "noise", "mean_neighbors", "radius_median", "repeats",
+              "time_median", "time_min", "time_max", "time_neighbors_median", "time_weights_median",
+              "time_compile_median", "peak_rss_mb_median", "rss_base_mb", "ratio_to_pycompadre_knn", "err_lap",
+              "err_lap_interior", "err_fxx", "err_fxx_interior", "max_cond", "n_fallback", "workers",
+              "loadavg_1min_median", "loadavg_1min_max", "label")
 
 
 def cmd_derivatives3d(args):
@@ -343,19 +342,19 @@ def cmd_derivatives3d(args):
                           f"err_lap {rec['err_lap']:.2e} (interior {rec['err_lap_interior']:.2e})  "
                           f"nbrs {rec['mean_neighbors']:.1f}  peak {rec['peak_rss_mb']:.0f} MB  "
                           f"load {rec['loadavg_start'][0]:.2f}", flush=True)
-            pc_time = _median(recs["pycompadre_knn"], "time") if "pycompadre_knn" in recs else float("nan")
+            pc_time = median(recs["pycompadre_knn"], "time") if "pycompadre_knn" in recs else float("nan")
             for m in labels:
                 rs = recs[m]
                 rows.append({
                     "method": m, "dim": 3, "n": n, "n_points": rs[0]["n_points"], "order": order, "noise": NOISE,
                     "mean_neighbors": rs[0]["mean_neighbors"], "radius_median": rs[0]["radius"],
-                    "repeats": len(rs), "time_median": _median(rs, "time"),
+                    "repeats": len(rs), "time_median": median(rs, "time"),
                     "time_min": min(x["time"] for x in rs), "time_max": max(x["time"] for x in rs),
-                    "time_neighbors_median": _median(rs, "time_neighbors"),
-                    "time_weights_median": _median(rs, "time_weights"),
-                    "time_compile_median": _median(rs, "time_compile"),
-                    "peak_rss_mb_median": _median(rs, "peak_rss_mb"), "rss_base_mb": _median(rs, "rss_base_mb"),
-                    "ratio_to_pycompadre_knn": _median(rs, "time") / pc_time,
+                    "time_neighbors_median": median(rs, "time_neighbors"),
+                    "time_weights_median": median(rs, "time_weights"),
+                    "time_compile_median": median(rs, "time_compile"),
+                    "peak_rss_mb_median": median(rs, "peak_rss_mb"), "rss_base_mb": median(rs, "rss_base_mb"),
+                    "ratio_to_pycompadre_knn": median(rs, "time") / pc_time,
                     **{k: rs[0][k] for k in ("err_lap", "err_lap_interior", "err_fxx", "err_fxx_interior")},
                     "max_cond": rs[0].get("max_cond", float("nan")), "n_fallback": rs[0].get("n_fallback", 0),
                     "workers": rs[0].get("workers"),
@@ -369,7 +368,7 @@ def cmd_derivatives3d(args):
         print(f"{r['n']:3d} {r['order']:2d} {r['method']:15s} {r['mean_neighbors']:6.1f} {r['time_median']:8.3f} "
               f"{r['time_min']:7.2f}-{r['time_max']:<7.2f} {r['peak_rss_mb_median']:8.0f} {r['err_lap']:9.2e} "
               f"{r['err_lap_interior']:9.2e} {r['ratio_to_pycompadre_knn']:7.3f} {r['loadavg_1min_median']:5.2f}")
-    _write(rows, args.out)
+    _write(rows, args.out, COLUMNS_3D)
     return rows
 
 
@@ -397,6 +396,11 @@ def _commit(root) -> str:
                               text=True, timeout=10).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return ""
+
+
+PAIR_HEAD = ("label", "checkout", "commit", "variant", "repeat", "copies", "wall_s", "each_s", "loadavg_start",
+             "loadavg_end")
+PAIR_TAIL = ("median_wall_default_s", "median_wall_openblas1_s", "ratio_default_to_openblas1")
 
 
 def cmd_pair(args):
@@ -448,16 +452,8 @@ def cmd_pair(args):
         x["median_wall_default_s"], x["median_wall_openblas1_s"] = med["default"], med["openblas1"]
         x["ratio_default_to_openblas1"] = med["default"] / med["openblas1"]
     if args.out:
-        out = Path(args.out)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        new = not out.exists()
-        keys = list(dict.fromkeys(k for x in rows for k in x))
-        with open(out, "a", newline="") as fh:
-            w = csv.DictWriter(fh, fieldnames=keys, extrasaction="ignore")
-            if new:
-                w.writeheader()
-            w.writerows(rows)
-        print(f"appended to {out}")
+        per_case = [k for k in dict.fromkeys(k for x in rows for k in x) if k.startswith(("time_total_", "time_build_"))]
+        print(f"appended to {write_csv(args.out, rows, PAIR_HEAD + tuple(per_case) + PAIR_TAIL, append=True)}")
     return rows
 
 
@@ -468,6 +464,9 @@ WARM_CASES = {
     "3d-lsq-p5-n12": {"method": "lsq", "dim": 3, "n": 12, "order": 5},
     "2d-lsq-p5-n20": {"method": "lsq", "dim": 2, "n": 20, "order": 5},
 }
+WARM_COLUMNS = ("label", "checkout", "case", "repeat", "time_import", "wall_1", "time_build_1", "time_total_1",
+                "time_weights_1", "time_neighbors_1", "time_compile_1", "err_lap", "wall_2", "time_build_2",
+                "time_total_2", "time_weights_2", "time_neighbors_2", "time_compile_2", "loadavg_start", "loadavg_end")
 _WARM_SCRIPT = """
 import json, sys, time
 t0 = time.perf_counter()
@@ -517,20 +516,11 @@ def cmd_warm(args):
                   f"{rec['time_total_2']:7.3f} s compile {rec['time_compile_2']:.3f} s  load {load0[0]:.2f}", flush=True)
     for name in names:
         rs = [x for x in rows if x["case"] == name]
-        print(f"{name:15s} medians: first build {_median(rs, 'time_build_1'):.3f} total {_median(rs, 'time_total_1'):.3f} "
-              f"(compile {_median(rs, 'time_compile_1'):.3f}); second build {_median(rs, 'time_build_2'):.3f} "
-              f"total {_median(rs, 'time_total_2'):.3f}")
+        print(f"{name:15s} medians: first build {median(rs, 'time_build_1'):.3f} total {median(rs, 'time_total_1'):.3f} "
+              f"(compile {median(rs, 'time_compile_1'):.3f}); second build {median(rs, 'time_build_2'):.3f} "
+              f"total {median(rs, 'time_total_2'):.3f}")
     if args.out:
-        out = Path(args.out)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        new = not out.exists()
-        keys = list(dict.fromkeys(k for x in rows for k in x))
-        with open(out, "a", newline="") as fh:
-            w = csv.DictWriter(fh, fieldnames=keys, extrasaction="ignore")
-            if new:
-                w.writeheader()
-            w.writerows(rows)
-        print(f"appended to {out}")
+        print(f"appended to {write_csv(args.out, rows, WARM_COLUMNS, append=True)}")
     return rows
 
 
@@ -559,6 +549,13 @@ def _qr_vs_cholesky(repeats):
     return rows
 
 
+# the rows are of several kinds (first call, builds, targets, solvers): each fills its own columns
+CORE_COLUMNS = ("what", "time_median", "n_points", "time_neighbors_median", "time_weights_median",
+                "peak_rss_mb_median", "workers", "numba", "err_fxx", "time_fxx_only", "time_all_orders_le_p",
+                "n_targets_all", "ratio_all_to_fxx", "order", "radius_spacings", "max_rel_err_fxx", "cond_median",
+                "cond_max", "n_fallback", "err_fxx_interior")
+
+
 def cmd_core(args):
     rows = []
     # first call in a fresh process: numba compile (no cache) / cache load
@@ -577,9 +574,9 @@ def cmd_core(args):
         for numba_ in ([True, False] if have_numba else [False]):
             recs = [measure({"method": method, "n": args.n, "numba": numba_}) for _ in range(args.repeats)]
             row = {"what": f"build_{method}" + ("" if numba_ else "_numpy"), "n_points": recs[0]["n_points"],
-                   "time_median": _median(recs, "time"), "time_neighbors_median": _median(recs, "time_neighbors"),
-                   "time_weights_median": _median(recs, "time_weights"),
-                   "peak_rss_mb_median": _median(recs, "peak_rss_mb"), "workers": recs[0]["workers"],
+                   "time_median": median(recs, "time"), "time_neighbors_median": median(recs, "time_neighbors"),
+                   "time_weights_median": median(recs, "time_weights"),
+                   "peak_rss_mb_median": median(recs, "peak_rss_mb"), "workers": recs[0]["workers"],
                    "numba": recs[0]["numba"], "err_fxx": recs[0].get("err_fxx")}
             rows.append(row)
             print(f"{row['what']:18s} neighbours {row['time_neighbors_median']:.3f} s  weights "
@@ -606,11 +603,11 @@ def cmd_core(args):
     # QR against Cholesky at the benchmark size (time, accuracy on sin sin)
     for solver in ("qr", "cholesky"):
         recs = [measure({"method": "lsq", "n": args.n, "solver": solver}) for _ in range(args.repeats)]
-        rows.append({"what": f"build_lsq_{solver}", "time_weights_median": _median(recs, "time_weights"),
+        rows.append({"what": f"build_lsq_{solver}", "time_weights_median": median(recs, "time_weights"),
                      "err_fxx": recs[0]["err_fxx"], "err_fxx_interior": recs[0]["err_fxx_interior"]})
         print(f"lsq {solver:8s} at n={args.n}: weights {rows[-1]['time_weights_median']:.3f} s  "
               f"err_fxx {recs[0]['err_fxx']:.3e}")
-    _write(rows, args.out)
+    _write(rows, args.out, CORE_COLUMNS, optional=CORE_COLUMNS[1:])
     return rows
 
 
@@ -618,6 +615,11 @@ def cmd_core(args):
 # enlargement; lsq at every support, enlarged where it must be (its default)
 REACH_POLICY = {"mado": {"fallback": "error", "first_only": True},
                 "lsq": {"fallback": "enlarge", "first_only": False}}
+
+
+# rows per (method, n, support) tried, then one per winner (what = "winner"), each with its own columns
+REACH_COLUMNS = ("method", "n", "support", "well_conditioned", "n_fallback", "err_fxx", "time_inprocess", "max_cond",
+                 "mean_neighbors", "what", "time_median", "repeats")
 
 
 def cmd_reach(args):
@@ -678,7 +680,7 @@ def cmd_reach(args):
         print(f"mado (n={first['mado']['n']}, support {first['mado']['support']}) "
               f"{np.median(times['mado']):.3f} s vs lsq (n={first['lsq']['n']}, support {first['lsq']['support']}) "
               f"{np.median(times['lsq']):.3f} s: ratio mado/lsq {ratio:.2f}")
-    _write(rows, args.out)
+    _write(rows, args.out, REACH_COLUMNS, optional=REACH_COLUMNS[3:])
     return rows
 
 
@@ -747,6 +749,9 @@ def _profile_one(scene_name: str, params: dict) -> dict:
     return out
 
 
+PROFILE_COLUMNS = ("label", "case", "repeat", "category", "seconds")
+
+
 def cmd_profile(args):
     rows = []
     for name in args.cases.split(","):
@@ -756,15 +761,7 @@ def cmd_profile(args):
             for cat, sec in res.items():
                 rows.append({"label": args.label, "case": name, "repeat": r, "category": cat, "seconds": round(sec, 4)})
             print(name, args.label, " ".join(f"{k}={v:.2f}" for k, v in res.items()), flush=True)
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    new = not out.exists()
-    with open(out, "a", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        if new:
-            w.writeheader()
-        w.writerows(rows)
-    print(f"appended to {out}")
+    print(f"appended to {write_csv(args.out, rows, PROFILE_COLUMNS, append=True)}")
 
 
 def main(argv=None):
