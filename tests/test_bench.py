@@ -171,9 +171,43 @@ def test_mmx_bench_is_the_front_door(tmp_path):
 
 def test_one_measurement_in_a_fresh_process():
     """A real (small) build measured in a fresh process, with errors on sin sin."""
-    from pipeline import bench
-    rec = bench.measure({"method": "mado", "n": 16, "order": 4})
+    from pipeline.bench.build import Build, Variant
+    from pipeline.bench.fresh import measure
+    rec = measure(Build(Variant("mado"), n=16, order=4))
     assert rec["n_points"] == 256 and rec["time"] > 0 and 0 < rec["err_fxx"] < 1e-2
+    # the k nearest searched inside the fit, and from lists found first: the same operators
+    a, b = (measure(Build(Variant("lsq", k=20, lists_first=first), n=16, order=4)) for first in (False, True))
+    assert a["mean_neighbors"] == b["mean_neighbors"] == pytest.approx(20, abs=0.5)
+    assert a["err_fxx"] == pytest.approx(b["err_fxx"], rel=1e-9)
+
+
+def test_the_worker_runs_benchmark_tasks_only():
+    from pipeline.bench import fresh
+    with pytest.raises(TypeError, match="not a benchmark task"):
+        fresh.measure(peers.Pycompadre("x", "y", "z"))
+    with pytest.raises(SystemExit, match="tasks of pipeline.bench"):
+        fresh.main(['{"task": "os:system", "fields": {}, "started": 0}'])
+
+
+@pytest.mark.parametrize("label, variant", [
+    ("lsq", {"method": "lsq"}),
+    ("mado_s3.0", {"method": "mado", "support": 3.0}),
+    ("lsq_k27", {"method": "lsq", "k": 27}),
+    ("lsq_k27_lists", {"method": "lsq", "k": 27, "lists_first": True}),
+    ("pycompadre", {"method": "pycompadre"}),
+    ("pycompadre_knn", {"method": "pycompadre", "own_search": True}),
+])
+def test_a_variant_is_named_by_its_label(label, variant):
+    """The label is the CSVs' method column and the --methods spelling: it names one variant."""
+    from pipeline.bench.build import Variant
+    assert Variant.parse(label) == Variant(**variant) and Variant(**variant).label == label
+
+
+@pytest.mark.parametrize("label", ["lsq_q3", "lsq_s", "lsq_k0", "lsq_knn", "lsq_s3.0_lists", "fd", "lsqq"])
+def test_a_label_that_names_no_variant_is_refused(label):
+    from pipeline.bench.build import Variant
+    with pytest.raises(ValueError):
+        Variant.parse(label)
 
 
 def test_the_csv_writer_keeps_one_header_and_its_column_order(tmp_path):
