@@ -1,12 +1,15 @@
 """``mmx bench``: the benchmarks (time against error, measured), one subcommand each.
 
-The measurements live in :mod:`pipeline.bench`; this module is only their command line.
-Every CSV goes to ``results/bench/`` by default (timings are not recomputable, so they are
-not stored tables and ``mmx check`` does not read them).
+The measurements live in :mod:`pipeline.bench` (one module per family); this module is only
+their command line: each subcommand turns its options into typed values (comma-separated
+lists into numbers, method labels into :class:`~pipeline.bench.build.Variant`) and calls the
+family's ``run`` function. Every CSV goes to ``results/bench/`` by default (timings are not
+recomputable, so they are not stored tables and ``mmx check`` does not read them).
 """
 from __future__ import annotations
 
-from types import SimpleNamespace
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 
 import typer
 
@@ -21,14 +24,43 @@ bench_app = typer.Typer(
 )
 
 
-def _run(name: str, **args) -> None:
-    from pipeline import bench
+@contextmanager
+def _errors(name: str) -> Iterator[None]:
+    """A bad value (a malformed list, an unknown label or case, a missing spec or checkout) is
+    one line and exit 2; a failed measurement subprocess one paragraph and exit 1."""
+    from pipeline.bench.fresh import MeasurementError
 
     try:
-        getattr(bench, f"cmd_{name}")(SimpleNamespace(**args))
-    except (ValueError, FileNotFoundError) as e:  # a malformed list, a missing spec or checkout
+        yield
+    except (ValueError, FileNotFoundError) as e:
         typer.echo(f"mmx bench {name}: error: {e}", err=True)
         raise typer.Exit(2)
+    except MeasurementError as e:
+        typer.echo(f"mmx bench {name}: {e}", err=True)
+        raise typer.Exit(1)
+
+
+def _list(option: str, text: str, parse: Callable = str, what: str = "") -> tuple:
+    """``"a,b"`` as a tuple of ``parse(item)`` (``ValueError`` naming the option and the bad item)."""
+    out = []
+    for item in (s.strip() for s in text.split(",")):
+        if not item:
+            continue
+        try:
+            out.append(parse(item))
+        except ValueError:
+            raise ValueError(f"{option}: {item!r} is not {what}") from None
+    return tuple(out)
+
+
+def _variants(option: str, text: str) -> tuple:
+    """Method labels (``lsq_k27``, ...) as :class:`~pipeline.bench.build.Variant`."""
+    from pipeline.bench.build import Variant
+
+    try:
+        return tuple(Variant.parse(s.strip()) for s in text.split(",") if s.strip())
+    except ValueError as e:
+        raise ValueError(f"{option}: {e}") from None
 
 
 def _positive(value: int) -> int:
@@ -49,7 +81,13 @@ def derivatives(n: int = typer.Option(320, callback=_positive, help="points per 
                                                      "lsq_k27_lists, pycompadre, pycompadre_knn)"),
                 out: str = typer.Option("results/bench/bench_peer.csv")) -> None:
     """2-D: mmx lsq and mado against pycompadre on the same jittered points (p = 5)."""
-    _run("derivatives", n=n, repeats=repeats, extra_supports=extra_supports, knn=knn, methods=methods, out=out)
+    from pipeline.bench import derivatives as family
+
+    with _errors("derivatives"):
+        variants = (_variants("--methods", methods) if methods else
+                    family.default_variants_2d(_list("--extra-supports", extra_supports, float, "a number"),
+                                               _list("--knn", knn, int, "a whole number")))
+        family.run_2d(n=n, repeats=repeats, variants=variants, out=out)
 
 
 @bench_app.command("derivatives3d")
@@ -64,8 +102,17 @@ def derivatives3d(n: str = typer.Option("24,40", help="points per side, comma se
                   label: str = typer.Option("", help="written to the CSV (e.g. 'alone', 'two copies')"),
                   out: str = typer.Option("results/bench/bench_3d.csv")) -> None:
     """3-D: lsq and mado at p = 4 and 5 against pycompadre, k nearest and radius."""
-    _run("derivatives3d", n=n, peer_max_points=peer_max_points, orders=orders, repeats=repeats, methods=methods,
-         label=label, out=out)
+    from pipeline.bench import derivatives as family
+
+    with _errors("derivatives3d"):
+        ns, orders_ = _list("--n", n, int, "a whole number"), _list("--orders", orders, int, "a whole number")
+        unknown = [o for o in orders_ if o not in family.VARIANTS_3D and not methods]
+        if unknown:
+            raise ValueError(f"--orders: no default methods for order {unknown[0]} (there are for "
+                             f"{', '.join(map(str, family.VARIANTS_3D))}); give --methods")
+        family.run_3d(ns=ns, orders=orders_, repeats=repeats,
+                      variants=_variants("--methods", methods) if methods else None,
+                      peer_max_points=peer_max_points or None, label=label, out=out)
 
 
 @bench_app.command("pair")
@@ -76,19 +123,24 @@ def pair(spec: str = typer.Option("experiments/bench_3d.toml", help="the sweep t
          label: str = typer.Option("", help="written to the CSV (e.g. a commit)"),
          out: str = typer.Option("results/bench/bench_pair.csv", help="appended to")) -> None:
     """Oversubscription: copies of a sweep at once, against OPENBLAS_NUM_THREADS=1 set by hand."""
-    _run("pair", spec=spec, copies=copies, repeats=repeats, checkout=checkout, label=label, out=out)
+    from pipeline.bench import pair as family
+
+    with _errors("pair"):
+        family.run(spec=spec, copies=copies, repeats=repeats, checkout=checkout or None, label=label, out=out)
 
 
 @bench_app.command("warm")
-def warm(cases: str = typer.Option("", help="cases, comma separated (default: all of pipeline.bench.WARM_CASES)"),
+def warm(cases: str = typer.Option("", help="cases, comma separated (default: all of pipeline.bench.warm.WARM_CASES)"),
          repeats: int = typer.Option(3, **REPEATS),
          checkout: str = typer.Option("", help="run the mmx of this folder (default: this checkout)"),
          label: str = typer.Option(""),
          out: str = typer.Option("results/bench/bench_warm.csv", help="appended to")) -> None:
     """The same case twice in one fresh process: the first (compiling) and the warm timings."""
-    from pipeline.bench import WARM_CASES
+    from pipeline.bench import warm as family
 
-    _run("warm", cases=cases or ",".join(WARM_CASES), repeats=repeats, checkout=checkout, label=label, out=out)
+    with _errors("warm"):
+        family.run(cases=_list("--cases", cases) or tuple(family.WARM_CASES), repeats=repeats,
+                   checkout=checkout or None, label=label, out=out)
 
 
 @bench_app.command("core")
@@ -97,7 +149,10 @@ def core(n: int = typer.Option(320, callback=_positive, help="points per side"),
          recompile: bool = typer.Option(False, help="drop numba's cache first (to time the compile)"),
          out: str = typer.Option("results/bench/bench_core.csv")) -> None:
     """Build times of the lsq and mado operators: numba or numpy, targets, QR against Cholesky."""
-    _run("core", n=n, repeats=repeats, recompile=recompile, out=out)
+    from pipeline.bench import core as family
+
+    with _errors("core"):
+        family.run(n=n, repeats=repeats, recompile=recompile, out=out)
 
 
 @bench_app.command("reach")
@@ -108,19 +163,26 @@ def reach(target: float = typer.Option(1e-8, help="the err_fxx to reach"),
           repeats: int = typer.Option(3, **REPEATS),
           out: str = typer.Option("results/bench/bench_reach.csv")) -> None:
     """The n and support at which lsq and mado first reach an error, and their times there."""
-    _run("reach", target=target, ns=ns, mado_supports=mado_supports, lsq_supports=lsq_supports, repeats=repeats,
-         out=out)
+    from pipeline.bench import reach as family
+
+    with _errors("reach"):
+        family.run(target=target, ns=_list("--ns", ns, int, "a whole number"),
+                   mado_supports=_list("--mado-supports", mado_supports, float, "a number"),
+                   lsq_supports=_list("--lsq-supports", lsq_supports, float, "a number"), repeats=repeats, out=out)
 
 
 @bench_app.command("profile")
-def profile(cases: str = typer.Option("", help="cases, comma separated (default: all of pipeline.bench.PROFILE_CASES)"),
+def profile(cases: str = typer.Option("", help="cases, comma separated (default: all of "
+                                               "pipeline.bench.profile.PROFILE_CASES)"),
             label: str = typer.Option("current", help="code version written to the CSV (e.g. a commit)"),
             repeats: int = typer.Option(1, **REPEATS),
             out: str = typer.Option("results/bench/bench_profile.csv")) -> None:
     """Where the time goes (neighbours, stencils, assembly, solve, apply, io) per scene."""
-    from pipeline.bench import PROFILE_CASES
+    from pipeline.bench import profile as family
 
-    _run("profile", cases=cases or ",".join(PROFILE_CASES), label=label, repeats=repeats, out=out)
+    with _errors("profile"):
+        family.run(cases=_list("--cases", cases) or tuple(family.PROFILE_CASES), label=label, repeats=repeats,
+                   out=out)
 
 
 @bench_app.command("dask")

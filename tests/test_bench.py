@@ -97,8 +97,8 @@ def test_front_figure_draws_one_line_per_method(tmp_path):
     ("convection", {"method": "mado", "n": 8, "peclet": 100.0, "output_times": [0.004]}),
 ])
 def test_profile_categories_do_not_double_count(scene, params):
-    from pipeline.bench import _profile_one
-    got = _profile_one(scene, params)
+    from pipeline.bench.profile import profile_case
+    got = profile_case(scene, params)
     parts = {k: v for k, v in got.items() if k != "total"}
     assert all(v >= -1e-3 for v in parts.values()), parts  # "other" < 0 would mean nested double counting
     assert abs(sum(parts.values()) - got["total"]) < 1e-9
@@ -149,8 +149,7 @@ def test_pycompadre_peer_in_3d_is_exact_on_polynomials():
 
 
 def test_mmx_bench_is_the_front_door(tmp_path):
-    """`mmx bench` lists every benchmark; a bad value is one line and exit 2, nothing written;
-    `python -m pipeline.bench` is only the one-measurement worker."""
+    """`mmx bench` lists every benchmark; a bad value is one line and exit 2, nothing written."""
     from typer.testing import CliRunner
 
     from pipeline.cli import app
@@ -164,9 +163,12 @@ def test_mmx_bench_is_the_front_door(tmp_path):
     assert res.exit_code == 2 and "--repeats" in res.output and not out.exists()
     res = runner.invoke(app, ["bench", "derivatives3d", "--n", "2x", "--repeats", "1", "--out", str(out)])
     assert res.exit_code == 2 and "2x" in res.output and "Traceback" not in res.output and not out.exists()
-    from pipeline import bench
-    with pytest.raises(SystemExit):
-        bench.main(["core"])  # no longer a second command line
+    for args in (["derivatives", "--methods", "lsq,lsq_q3"], ["warm", "--cases", "3d-nothing"],
+                 ["profile", "--cases", "nothing"], ["derivatives3d", "--orders", "7"],
+                 ["pair", "--spec", str(tmp_path / "none.toml")], ["pair", "--checkout", str(tmp_path)]):
+        res = runner.invoke(app, ["bench", *args, "--repeats", "1", "--out", str(out)])
+        assert res.exit_code == 2 and "Traceback" not in res.output and not out.exists(), (args, res.output)
+        assert f"mmx bench {args[0]}: error:" in res.output, res.output
 
 
 def test_one_measurement_in_a_fresh_process():

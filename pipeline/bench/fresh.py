@@ -190,4 +190,6 @@ def run_together(checkout: Checkout, commands: list[list[str]], env: dict) -> tu
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from pipeline.bench import fresh  # this file as the module the tasks import, not its copy named __main__
+
+    sys.exit(fresh.main())
