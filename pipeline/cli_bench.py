@@ -192,7 +192,7 @@ def dask(repeats: int = typer.Option(3, **REPEATS),
          order: int = typer.Option(6, callback=_positive, help="Taylor order"),
          keep: str = typer.Option("", help="keep the run folders here (default: a temporary folder)")) -> None:
     """An 8-case sweep serial against a local Dask cluster, alternating."""
-    from pipeline import bench_dask
+    from pipeline.bench import dask_sweep as family
 
-    argv = ["--repeats", str(repeats), "--workers", str(workers), "--n", str(n), "--order", str(order)]
-    raise typer.Exit(bench_dask.main(argv + (["--keep", keep] if keep else [])))
+    with _errors("dask"):
+        family.run(repeats=repeats, workers=workers, n=n, order=order, keep=keep or None)

@@ -23,6 +23,7 @@ module             role
 ``pair``           ``pair``: copies of a sweep at once (oversubscription)
 ``warm``           ``warm``: the same case twice in one process
 ``profile``        ``profile``: where the time of a case goes
+``dask_sweep``     ``dask``: ``mmx sweep --workers K`` against the serial sweep
 =================  =====================================================================
 
 Each family exposes a plain ``run`` function (``derivatives``: ``run_2d``, ``run_3d``) with
