@@ -243,3 +243,30 @@ def test_the_csv_writer_refuses_rows_that_do_not_fit_and_writes_nothing(tmp_path
     with pytest.raises(ValueError, match=message.replace("[", r"\[").replace("]", r"\]")):
         write_csv(out, [row], columns, append=True)
     assert out.read_text() == before
+
+
+def test_warm_case_twice_in_one_fresh_process(tmp_path):
+    """The warm benchmark's task through the fresh-process protocol into its CSV: the second
+    call of the same case compiles nothing."""
+    import csv
+
+    from pipeline.bench import warm
+    out = tmp_path / "warm.csv"
+    (row,) = warm.run(cases=("2d-lsq-p5-n20",), repeats=1, label="test", out=out)
+    assert row["time_compile_2"] == 0.0 and row["time_import"] > 0 and row["err_lap"] < 1e-2
+    with open(out, newline="") as fh:
+        assert next(csv.reader(fh)) == list(warm.COLUMNS)
+
+
+def test_the_benchmarks_build_through_the_method_registry():
+    """No benchmark module imports a builder (fit, sph_operators, ...) past get_method(...).build."""
+    import ast
+    from pathlib import Path
+
+    import pipeline.bench
+    builders = {"fit", "sph_operators", "fd_operators", "ido_operators"}
+    for path in Path(pipeline.bench.__file__).parent.glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("mmsph_core"):
+                assert not builders & {a.name for a in node.names}, f"{path.name}:{node.lineno}"
+            assert not (isinstance(node, ast.Attribute) and node.attr in builders), f"{path.name}:{node.lineno}"
