@@ -39,7 +39,9 @@ ORDER = 5
 NOISE = 0.2
 SUPPORT = 3.9  # re in spacings (h = 1.3, support 3)
 KNN_EPS = 1.22  # pycompadre's own k-nearest search: its minimum neighbour count times this
-_LABEL = re.compile(r"(?P<method>[a-z0-9]+)(?:_(?:(?P<knn>knn)|k(?P<k>[0-9]+)(?P<lists>_lists)?|s(?P<s>[0-9]+(?:\.[0-9]*)?)))?")
+# the labels of Variant: METHOD, METHOD_knn, METHOD_kK, METHOD_kK_lists, METHOD_sSUPPORT
+_LABEL = re.compile(r"(?P<method>[a-z0-9]+)"
+                    r"(?:_(?:(?P<knn>knn)|k(?P<k>[0-9]+)(?P<lists>_lists)?|s(?P<s>[0-9]+(?:\.[0-9]*)?)))?")
 
 
 @dataclass(frozen=True)
@@ -193,7 +195,8 @@ class Build:
             t1 = t0
             op = method.build(pts, self.targets, settings.with_(neighbors=Nearest(v.k)))
         else:
-            nb = settings.with_(neighbors=Nearest(v.k) if v.k is not None else Radius(support / self.n)).neighborhood(pts)
+            near = Nearest(v.k) if v.k is not None else Radius(support / self.n)
+            nb = settings.with_(neighbors=near).neighborhood(pts)
             t1 = time.perf_counter()
             op = method.build(pts, self.targets, settings.with_(neighbors=nb))
         t2 = time.perf_counter()

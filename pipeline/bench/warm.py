@@ -1,4 +1,4 @@
-"""``mmx bench warm``: the same case twice in one fresh process, the first (paying any one-off compilation) and the warm timings.
+"""``mmx bench warm``: the same case twice in one fresh process, the first (compiling) and the warm timings.
 
 Each case of :data:`WARM_CASES` is a ``derivatives`` case run twice by ``run_case`` in one
 fresh process (a :class:`WarmCase` task), ``repeats`` processes alternating over the cases:
@@ -86,8 +86,9 @@ def run(cases: Sequence[str] = tuple(WARM_CASES), repeats: int = 3, checkout: st
                   f"{rec['time_total_2']:7.3f} s compile {rec['time_compile_2']:.3f} s  load {load0[0]:.2f}", flush=True)
     for name in cases:
         rs = [x for x in rows if x["case"] == name]
-        print(f"{name:15s} medians: first build {median(rs, 'time_build_1'):.3f} total {median(rs, 'time_total_1'):.3f} "
-              f"(compile {median(rs, 'time_compile_1'):.3f}); second build {median(rs, 'time_build_2'):.3f} "
+        print(f"{name:15s} medians: first build {median(rs, 'time_build_1'):.3f} "
+              f"total {median(rs, 'time_total_1'):.3f} (compile {median(rs, 'time_compile_1'):.3f}); "
+              f"second build {median(rs, 'time_build_2'):.3f} "
               f"total {median(rs, 'time_total_2'):.3f}")
     if out:
         print(f"appended to {write_csv(out, rows, COLUMNS, append=True)}")
