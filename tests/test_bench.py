@@ -270,3 +270,14 @@ def test_the_benchmarks_build_through_the_method_registry():
             if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("mmsph_core"):
                 assert not builders & {a.name for a in node.names}, f"{path.name}:{node.lineno}"
             assert not (isinstance(node, ast.Attribute) and node.attr in builders), f"{path.name}:{node.lineno}"
+
+
+def test_a_peer_that_is_not_installed_is_skipped_and_the_csv_left_alone(tmp_path, monkeypatch):
+    monkeypatch.setattr(peers, "have_pycompadre", lambda: False)
+    out = tmp_path / "peer.csv"
+    out.write_text("stored\n")
+    for args in (["derivatives", "--methods", "pycompadre,pycompadre_knn", "--n", "10"],
+                 ["derivatives3d", "--methods", "pycompadre_knn", "--n", "6", "--orders", "4"]):
+        res = runner.invoke(app, ["bench", *args, "--repeats", "1", "--out", str(out)])
+        assert res.exit_code == 0 and "pycompadre is not installed" in res.output, res.output
+        assert out.read_text() == "stored\n"

@@ -94,6 +94,9 @@ def run_2d(n: int = 320, repeats: int = 5, variants: Sequence[Variant] | None = 
     mmx = [v for v in variants if not v.is_peer]
     peers = [v for v in variants if v.is_peer]
     variants = mmx + peers
+    if not variants:
+        print("nothing to measure")
+        return []
     # alternate mmx and pycompadre runs, the order rotated every repeat
     order = []
     for i, v in enumerate(mmx):
@@ -159,6 +162,9 @@ def run_3d(ns: Sequence[int] = (24, 40), orders: Sequence[int] = (4, 5), repeats
             if n**3 > cap and any(v.is_peer for v in chosen):
                 print(f"n={n} p={order}: pycompadre skipped ({n**3} points > {cap}, its memory; --peer-max-points)")
                 chosen = [v for v in chosen if not v.is_peer]
+            if not chosen:
+                print(f"n={n} p={order}: nothing to measure")
+                continue
             recs = {v: [] for v in chosen}
             for r in range(repeats):
                 for v in chosen[r % len(chosen):] + chosen[: r % len(chosen)]:
@@ -195,6 +201,6 @@ def run_3d(ns: Sequence[int] = (24, 40), orders: Sequence[int] = (4, 5), repeats
         print(f"{r['n']:3d} {r['order']:2d} {r['method']:15s} {r['mean_neighbors']:6.1f} {r['time_median']:8.3f} "
               f"{r['time_min']:7.2f}-{r['time_max']:<7.2f} {r['peak_rss_mb_median']:8.0f} {r['err_lap']:9.2e} "
               f"{r['err_lap_interior']:9.2e} {r['ratio_to_pycompadre_knn']:7.3f} {r['loadavg_1min_median']:5.2f}")
-    if out:
+    if out and rows:  # no rows: the file is left as it is
         print(f"wrote {write_csv(out, rows, COLUMNS_3D)}")
     return rows
