@@ -97,8 +97,8 @@ def test_front_figure_draws_one_line_per_method(tmp_path):
     ("convection", {"method": "mado", "n": 8, "peclet": 100.0, "output_times": [0.004]}),
 ])
 def test_profile_categories_do_not_double_count(scene, params):
-    from pipeline.bench import _profile_one
-    got = _profile_one(scene, params)
+    from pipeline.bench.profile import profile_case
+    got = profile_case(scene, params)
     parts = {k: v for k, v in got.items() if k != "total"}
     assert all(v >= -1e-3 for v in parts.values()), parts  # "other" < 0 would mean nested double counting
     assert abs(sum(parts.values()) - got["total"]) < 1e-9
@@ -149,8 +149,7 @@ def test_pycompadre_peer_in_3d_is_exact_on_polynomials():
 
 
 def test_mmx_bench_is_the_front_door(tmp_path):
-    """`mmx bench` lists every benchmark; a bad value is one line and exit 2, nothing written;
-    `python -m pipeline.bench` is only the one-measurement worker."""
+    """`mmx bench` lists every benchmark; a bad value is one line and exit 2, nothing written."""
     from typer.testing import CliRunner
 
     from pipeline.cli import app
@@ -164,13 +163,121 @@ def test_mmx_bench_is_the_front_door(tmp_path):
     assert res.exit_code == 2 and "--repeats" in res.output and not out.exists()
     res = runner.invoke(app, ["bench", "derivatives3d", "--n", "2x", "--repeats", "1", "--out", str(out)])
     assert res.exit_code == 2 and "2x" in res.output and "Traceback" not in res.output and not out.exists()
-    from pipeline import bench
-    with pytest.raises(SystemExit):
-        bench.main(["core"])  # no longer a second command line
+    for args in (["derivatives", "--methods", "lsq,lsq_q3"], ["warm", "--cases", "3d-nothing"],
+                 ["profile", "--cases", "nothing"], ["derivatives3d", "--orders", "7"],
+                 ["pair", "--spec", str(tmp_path / "none.toml")], ["pair", "--checkout", str(tmp_path)]):
+        res = runner.invoke(app, ["bench", *args, "--repeats", "1", "--out", str(out)])
+        assert res.exit_code == 2 and "Traceback" not in res.output and not out.exists(), (args, res.output)
+        assert f"mmx bench {args[0]}: error:" in res.output, res.output
 
 
 def test_one_measurement_in_a_fresh_process():
     """A real (small) build measured in a fresh process, with errors on sin sin."""
-    from pipeline import bench
-    rec = bench.measure({"method": "mado", "n": 16, "order": 4})
+    from pipeline.bench.build import Build, Variant
+    from pipeline.bench.fresh import measure
+    rec = measure(Build(Variant("mado"), n=16, order=4))
     assert rec["n_points"] == 256 and rec["time"] > 0 and 0 < rec["err_fxx"] < 1e-2
+    # the k nearest searched inside the fit, and from lists found first: the same operators
+    a, b = (measure(Build(Variant("lsq", k=20, lists_first=first), n=16, order=4)) for first in (False, True))
+    assert a["mean_neighbors"] == b["mean_neighbors"] == pytest.approx(20, abs=0.5)
+    assert a["err_fxx"] == pytest.approx(b["err_fxx"], rel=1e-9)
+
+
+def test_the_worker_runs_benchmark_tasks_only():
+    from pipeline.bench import fresh
+    with pytest.raises(TypeError, match="not a benchmark task"):
+        fresh.measure(peers.Pycompadre("x", "y", "z"))
+    with pytest.raises(SystemExit, match="tasks of pipeline.bench"):
+        fresh.main(['{"task": "os:system", "fields": {}, "started": 0}'])
+
+
+@pytest.mark.parametrize("label, variant", [
+    ("lsq", {"method": "lsq"}),
+    ("mado_s3.0", {"method": "mado", "support": 3.0}),
+    ("lsq_k27", {"method": "lsq", "k": 27}),
+    ("lsq_k27_lists", {"method": "lsq", "k": 27, "lists_first": True}),
+    ("pycompadre", {"method": "pycompadre"}),
+    ("pycompadre_knn", {"method": "pycompadre", "own_search": True}),
+])
+def test_a_variant_is_named_by_its_label(label, variant):
+    """The label is the CSVs' method column and the --methods spelling: it names one variant."""
+    from pipeline.bench.build import Variant
+    assert Variant.parse(label) == Variant(**variant) and Variant(**variant).label == label
+
+
+@pytest.mark.parametrize("label", ["lsq_q3", "lsq_s", "lsq_k0", "lsq_knn", "lsq_s3.0_lists", "fd", "lsqq"])
+def test_a_label_that_names_no_variant_is_refused(label):
+    from pipeline.bench.build import Variant
+    with pytest.raises(ValueError):
+        Variant.parse(label)
+
+
+def test_the_csv_writer_keeps_one_header_and_its_column_order(tmp_path):
+    import csv
+
+    from pipeline.bench.report import write_csv
+    out = tmp_path / "sub" / "t.csv"
+    cols = ("what", "time", "err")
+    write_csv(out, [{"err": 1e-3, "what": "a", "time": 0.5}], cols, append=True)  # keys in any order
+    write_csv(out, [{"what": "b", "time": 0.25}], cols, optional=("err",), append=True)
+    with open(out, newline="") as fh:
+        lines = list(csv.reader(fh))
+    assert lines == [["what", "time", "err"], ["a", "0.5", "0.001"], ["b", "0.25", ""]]  # header once
+    write_csv(out, [{"what": "c", "time": 1.0, "err": 0.0}], cols)  # without append: replaced
+    assert out.read_text().splitlines() == ["what,time,err", "c,1.0,0.0"]
+    # appending follows the file's own order when the same columns come in another order
+    write_csv(out, [{"what": "d", "time": 2.0, "err": 1.0}], ("err", "what", "time"), append=True)
+    assert out.read_text().splitlines()[-1] == "d,2.0,1.0"
+
+
+@pytest.mark.parametrize("row, columns, message", [
+    ({"what": "a", "time": 1.0, "speed": 2.0}, ("what", "time"), "unknown ['speed']"),
+    ({"what": "a"}, ("what", "time"), "missing ['time']"),
+    ({"what": "a", "time": 1.0, "err": 0.0}, ("what", "time", "err"), "cannot append"),  # the file has no err
+])
+def test_the_csv_writer_refuses_rows_that_do_not_fit_and_writes_nothing(tmp_path, row, columns, message):
+    from pipeline.bench.report import write_csv
+    out = tmp_path / "t.csv"
+    write_csv(out, [{"what": "x", "time": 0.0}], ("what", "time"))
+    before = out.read_text()
+    with pytest.raises(ValueError, match=message.replace("[", r"\[").replace("]", r"\]")):
+        write_csv(out, [row], columns, append=True)
+    assert out.read_text() == before
+
+
+def test_warm_case_twice_in_one_fresh_process(tmp_path):
+    """The warm benchmark's task through the fresh-process protocol into its CSV: the second
+    call of the same case compiles nothing."""
+    import csv
+
+    from pipeline.bench import warm
+    out = tmp_path / "warm.csv"
+    (row,) = warm.run(cases=("2d-lsq-p5-n20",), repeats=1, label="test", out=out)
+    assert row["time_compile_2"] == 0.0 and row["time_import"] > 0 and row["err_lap"] < 1e-2
+    with open(out, newline="") as fh:
+        assert next(csv.reader(fh)) == list(warm.COLUMNS)
+
+
+def test_the_benchmarks_build_through_the_method_registry():
+    """No benchmark module imports a builder (fit, sph_operators, ...) past get_method(...).build."""
+    import ast
+    from pathlib import Path
+
+    import pipeline.bench
+    builders = {"fit", "sph_operators", "fd_operators", "ido_operators"}
+    for path in Path(pipeline.bench.__file__).parent.glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("mmsph_core"):
+                assert not builders & {a.name for a in node.names}, f"{path.name}:{node.lineno}"
+            assert not (isinstance(node, ast.Attribute) and node.attr in builders), f"{path.name}:{node.lineno}"
+
+
+def test_a_peer_that_is_not_installed_is_skipped_and_the_csv_left_alone(tmp_path, monkeypatch):
+    monkeypatch.setattr(peers, "have_pycompadre", lambda: False)
+    out = tmp_path / "peer.csv"
+    out.write_text("stored\n")
+    for args in (["derivatives", "--methods", "pycompadre,pycompadre_knn", "--n", "10"],
+                 ["derivatives3d", "--methods", "pycompadre_knn", "--n", "6", "--orders", "4"]):
+        res = runner.invoke(app, ["bench", *args, "--repeats", "1", "--out", str(out)])
+        assert res.exit_code == 0 and "pycompadre is not installed" in res.output, res.output
+        assert out.read_text() == "stored\n"
