@@ -38,12 +38,12 @@ PROFILE_CASES = {
 # (file suffix, function name) of the functions whose inclusive time makes each category
 CATEGORIES = {
     "neighbours": [("neighbors.py", "find_neighbors")],
-    "stencils": [("lsq/driver.py", "fit"), ("sph.py", "sph_operators"), ("grid.py", "fd_operators"),
-                 ("grid.py", "ido_operators")],
-    "assembly": [("convection/model.py", "_assemble")],
-    "solve": [("integrators.py", "solve")],
+    "stencils": [("lsq/driver.py", "fit"), ("sph.py", "sph_operators"), ("grid/fd.py", "fd_operators"),
+                 ("grid/ido.py", "ido_operators")],
+    "assembly": [("convection/rhs.py", "semi_discrete")],
+    "solve": [("linsolve.py", "solve")],
     "apply": [("operator.py", "apply")],
-    "advect": [("convection/model.py", "advect")],
+    "advect": [("convection/flow.py", "advect")],
     "io": [("store.py", "write_atomic")],
 }
 COLUMNS = ("label", "case", "repeat", "category", "seconds")

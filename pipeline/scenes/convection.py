@@ -76,10 +76,7 @@ Conventions (also written to every summary's ``conventions`` attribute):
 """
 from __future__ import annotations
 
-import time
-
 import numpy as np
-import xarray as xr
 
 from mmsph_core.convection import convection_methods
 from mmsph_core.convection.regularise import REGULARISATIONS, SHIFT_CORRECTIONS, SHIFT_LAWS
@@ -88,7 +85,7 @@ from mmsph_core.linsolve import SOLVERS
 from mmsph_core.methods import get_method
 from pipeline.params import shared
 from pipeline.scene import Param, Scene, at_least, between, greater_than, param_table, register_scene
-from pipeline.scenes.convection_case import lap_scatter, run_convection, smoothing_length  # noqa: F401 (re-exported)
+from pipeline.scenes.convection_case import run_convection
 from pipeline.variables import VarMeta
 
 METHODS = convection_methods()  # from the registry: the methods with mirror walls in 2-D

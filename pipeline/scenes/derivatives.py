@@ -42,7 +42,7 @@ from mmsph_core.operator import Operator
 from pipeline import peers  # noqa: F401  (registers the pycompadre peer among the methods)
 from pipeline.memory import PeakMemory
 from pipeline.params import build_settings, shared
-from pipeline.scene import Param, Scene, at_least, between, greater_than, param_table, register_scene
+from pipeline.scene import Param, Scene, at_least, between, param_table, register_scene
 from pipeline.variables import VarMeta
 
 
