@@ -25,17 +25,14 @@ themselves the same way (``pipeline.peers`` registers ``pycompadre``).
 from __future__ import annotations
 
 import difflib
-import numbers
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
 
 from .basis import parse_target
-from .lsq.options import Fallback, FitOptions, Nearest, Radius
-from .neighbors import Neighborhood, find_neighbors
 from .operator import Operator
-from .walls import Mirror
+from .settings import BuildSettings
 
 __all__ = ["BuildSettings", "Method", "METHODS", "PAPER_H", "register_method", "get_method", "canonical_target",
            "diffusion_target"]
@@ -60,72 +57,6 @@ def diffusion_target(moment: str, dim: int) -> str:
     ((alpha, _),) = parse_target(moment, dim).items()
     letters = "".join(AXES[k] * int(a) for k, a in enumerate(alpha))
     return "lap" if not letters else f"lap_{letters}"
-
-
-_NEIGHBORS = "Radius(re), Nearest(k), a precomputed Neighborhood, a number re (a Radius) or None"
-
-
-@dataclass(frozen=True)
-class BuildSettings:
-    """Everything a method may need to build its operators, typed; each method reads what it needs.
-
-    Attributes:
-        order: Taylor order p of the least-squares fits (lsq ≥ 1, mado ≥ 2); for ``fd``
-            the stencils are 4th order when p ≥ 4 and 2nd order otherwise unless
-            ``fd_order`` says; ``ido`` and ``sph`` have no order.
-        neighbors: how the least-squares methods find neighbours: :class:`~mmsph_core.lsq.Radius`
-            (absolute support radius ``re``, scalar or per point), :class:`~mmsph_core.lsq.Nearest`
-            (the k nearest) or a precomputed :class:`~mmsph_core.neighbors.Neighborhood`
-            to reuse; a plain number is a Radius.
-        weight: least-squares weight function (:data:`mmsph_core.weights.WEIGHTS`).
-        fallback: what happens to ill-conditioned least-squares systems
-            (:class:`~mmsph_core.lsq.Fallback`: enlarge or raise, and ``cond_max``).
-        options: how a fit is computed (:class:`~mmsph_core.lsq.FitOptions`: solver,
-            threads, compiled kernels, exact condition numbers).
-        boundary: mirror walls (:class:`~mmsph_core.walls.Mirror`), or None: one-sided
-            neighbourhoods, one-sided grid stencils, truncated SPH kernels.
-        h: SPH smoothing length (absolute; the kernel support is 2h).
-        kernel: SPH kernel.
-        n: lattice nodes per axis (grid methods; the points must be that lattice).
-        fd_order: order of the FD stencils (2 or 4; None: from ``order``).
-    """
-
-    order: int = 5
-    neighbors: Radius | Nearest | Neighborhood | None = None
-    weight: str = "quadratic"
-    fallback: Fallback = Fallback()
-    options: FitOptions = FitOptions()
-    boundary: Mirror | None = None
-    h: float | None = None
-    kernel: str = "cubic"
-    n: int | None = None
-    fd_order: int | None = None
-
-    def __post_init__(self):
-        nb = self.neighbors
-        if isinstance(nb, numbers.Real) and not isinstance(nb, bool):
-            object.__setattr__(self, "neighbors", Radius(float(nb)))
-        elif not (nb is None or isinstance(nb, (Radius, Nearest, Neighborhood))):
-            raise ValueError(f"BuildSettings(neighbors={nb!r}): allowed are {_NEIGHBORS}")
-        for name, kind in (("fallback", Fallback), ("options", FitOptions)):
-            if not isinstance(getattr(self, name), kind):
-                raise ValueError(f"BuildSettings({name}={getattr(self, name)!r}): must be a {kind.__name__}")
-        if self.boundary is not None and not isinstance(self.boundary, Mirror):
-            raise ValueError(f"BuildSettings(boundary={self.boundary!r}): must be a Mirror or None")
-
-    def with_(self, **changes) -> "BuildSettings":
-        return replace(self, **changes)
-
-    def neighborhood(self, points: np.ndarray) -> Neighborhood:
-        """The neighbour lists these settings ask for on ``points`` (searched unless given)."""
-        nb = self.neighbors
-        if isinstance(nb, Neighborhood):
-            return nb
-        if isinstance(nb, Nearest):
-            return find_neighbors(points, k=nb.k)
-        if isinstance(nb, Radius):
-            return find_neighbors(points, radius=nb.value)
-        raise ValueError(f"no neighbours given: BuildSettings(neighbors=...) takes {_NEIGHBORS}")
 
 
 @dataclass(frozen=True)
@@ -219,14 +150,14 @@ class Method:
         return 0.0
 
     def build(self, points: np.ndarray, targets, settings: BuildSettings = BuildSettings()) -> Operator:
-        """Operators of ``targets`` on ``points`` (a target the method cannot give raises
+        """Operators of ``targets`` (names, or one name) on ``points`` (a target the method cannot give raises
         ``ValueError`` with :meth:`why_not`'s reason). Targets that are moments of the
         method are exact selections of its data."""
         pts = np.asarray(points, dtype=float)
         if pts.ndim != 2:
             raise ValueError(f"points must have shape (N, d), got {pts.shape}")
         dim = pts.shape[1]
-        targets = list(dict.fromkeys(targets))
+        targets = list(dict.fromkeys((targets,) if isinstance(targets, str) else targets))
         if not targets:
             raise ValueError("no targets requested")
         for t in targets:
@@ -297,7 +228,7 @@ class LeastSquares(Method):
         if s.neighbors is None:
             raise ValueError(f"{self.name} needs neighbours: BuildSettings(neighbors=Radius(re) or Nearest(k))")
         return fit(points, targets, s.order, self.sampling, neighbors=s.neighbors, weight=s.weight,
-                   boundary=s.boundary, fallback=s.fallback, options=s.options, method=self.name)
+                   boundary=s.boundary, fallback=s.fallback, options=s.options, method=self.name, only=s.only)
 
 
 # ----------------------------------------------------------------------------- classic SPH

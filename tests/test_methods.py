@@ -129,3 +129,18 @@ def test_mirror_walls_give_affine_operators_with_the_wall_values(name):
     assert np.abs(op.offsets["lap"]).max() > 0
     if method.consistent:
         np.testing.assert_allclose(op.apply("lap", data), 0.0, atol=1e-8)
+
+
+def test_one_target_may_be_given_as_a_string():
+    """``fit(pts, "lap", ...)`` and ``method.build(pts, "lap", ...)`` mean the target
+    ``lap`` (not the letters l, a, p), and give the operator of ``["lap"]``."""
+    from mmsph_core import fit
+
+    n = 10
+    pts = jitter(lattice(n, 2), 0.2, 1.0 / n, np.random.default_rng(0))
+    one = fit(pts, "lap", 4, "mado", neighbors=Radius(3.9 / n))
+    listed = fit(pts, ["lap"], 4, "mado", neighbors=Radius(3.9 / n))
+    assert one.targets == ("lap",)
+    assert (one.matrices["lap"] != listed.matrices["lap"]).nnz == 0
+    built = get_method("lsq").build(pts, "fxx", _settings(n, 4))
+    assert built.targets == ("fxx",)

@@ -46,7 +46,7 @@ def _check_type(value, kind, name, allowed):
 def fit(points: np.ndarray, targets, order: int, sampling: str = "value", *, neighbors=None,
         weight: str = "quadratic", boundary: Mirror | None = None, fallback: Fallback = Fallback(),
         target_points: np.ndarray | None = None, options: FitOptions = FitOptions(),
-        method: str | None = None) -> Operator:
+        method: str | None = None, only: np.ndarray | None = None) -> Operator:
     """Fit least-squares derivative operators of order ``p`` on a point cloud.
 
     Minimises eq 8 (``sampling="value"``, LSQ-FD/LSQ-SPH, eqs 7-14) or eq 24
@@ -57,7 +57,7 @@ def fit(points: np.ndarray, targets, order: int, sampling: str = "value", *, nei
     Parameters
     ----------
     points : (N, d) source points, d = 1, 2, 3
-    targets : iterable of target names (``"fx"``, ``"fxx"``, ``"fxy"``, ``"lap"``, ``"fxxx"``, ...);
+    targets : target names (``"fx"``, ``"fxx"``, ``"fxy"``, ``"lap"``, ``"fxxx"``, ...), or one name;
         only these are computed
     order : Taylor order p ≥ 1 (≥ 2 for value+gradient)
     sampling : ``"value"`` or ``"value+gradient"`` (aliases ``"lsq"``, ``"mado"``)
@@ -72,6 +72,10 @@ def fit(points: np.ndarray, targets, order: int, sampling: str = "value", *, nei
     target_points : evaluate at these points instead of at the sources (unanchored fit)
     options : :class:`FitOptions`: solver, threads, compiled kernels, chunks, ``exact_cond``
     method : name recorded on the operator (default ``"lsq"`` or ``"mado"`` by sampling)
+    only : (anchored fits with a :class:`Radius`) fit just the targets at these source
+        indices, with their radii (``Radius`` per point, or one radius); every other row of
+        the operators is zero and its diagnostics NaN (to refit a few stencils, e.g. with a
+        larger radius, and put their rows into an operator fitted before)
 
     Returns
     -------
@@ -85,14 +89,14 @@ def fit(points: np.ndarray, targets, order: int, sampling: str = "value", *, nei
     # at one, also with a single thread (see mmsph_core.threads)
     with threads.single_blas():
         return _fit(points, targets, order, sampling, nbr, weight, boundary, fallback, target_points, options,
-                    method)
+                    method, only)
 
 
 def _fit(points, targets, order, sampling, nbr, weight, boundary, fallback, target_points, options,
-         method) -> Operator:
+         method, only=None) -> Operator:
     pts = check_points(points, "points")
     n_src, dim = pts.shape
-    targets = tuple(dict.fromkeys(targets))
+    targets = tuple(dict.fromkeys((targets,) if isinstance(targets, str) else targets))
     if not targets:
         raise ValueError("no targets requested")
     if not isinstance(order, (int, np.integer)) or order < 1:
@@ -131,7 +135,19 @@ def _fit(points, targets, order, sampling, nbr, weight, boundary, fallback, targ
     # k nearest without images and without given lists: searched chunk by chunk on the
     # worker threads (KNearest), never all at once
     stream = isinstance(nbr, Nearest) and not mirror
-    if isinstance(nbr, Neighborhood):
+    if only is not None:
+        if not (anchored and isinstance(nbr, Radius)):
+            raise ValueError("only= refits targets at source points: it needs an anchored fit (no target_points) and "
+                             "neighbors=Radius(...)")
+        only = np.unique(np.asarray(only, dtype=np.int64))
+        if only.size and (only[0] < 0 or only[-1] >= n_src):
+            raise ValueError(f"only= lists point indices outside 0..{n_src - 1}")
+        r = np.asarray(nbr.value, dtype=float)
+        if r.ndim and r.shape != (n_src,):
+            raise ValueError(f"only= with a per-point Radius needs one radius per point ({n_src}), got {r.shape}")
+        nb = find_neighbors(pts, pts[only], radius=r[only] if r.ndim else float(r), box=box, mirror=mirror,
+                            exclude_self=True, target_ids=only)
+    elif isinstance(nbr, Neighborhood):
         nb = nbr
         if nb.n_targets != n_t or nb.n_sources != n_src:
             raise ValueError("the neighborhood given does not match the points and targets")
@@ -147,7 +163,11 @@ def _fit(points, targets, order, sampling, nbr, weight, boundary, fallback, targ
     t_retry = 0.0
     t_search = 0.0  # chunk searches of a stream, summed over the threads
     conds, npos = np.full(n_t, np.inf), np.zeros(n_t, int)
-    radius_used = np.full(n_t, np.nan) if stream else nb.radius.copy()
+    if only is not None:
+        radius_used = np.full(n_t, np.nan)
+        radius_used[only] = nb.radius
+    else:
+        radius_used = np.full(n_t, np.nan) if stream else nb.radius.copy()
     asm = Assembler(n_src, n_t, dim, len(targets), smps, parity, anchored, multi)
     workers = threads.workers(options.workers)
     chunk = options.chunk
@@ -155,7 +175,7 @@ def _fit(points, targets, order, sampling, nbr, weight, boundary, fallback, targ
         chunk = _chunk_size(np.full(n_t, nb.kk) if stream else nb.counts(), len(smps), workers, options.chunk_rows)
     pool = ThreadPoolExecutor(workers) if workers > 1 and n_t > chunk else None
     # solve all targets in chunks, then retry the failures with a larger radius
-    pending = np.arange(n_t)
+    pending = np.arange(n_t) if only is None else only
     cur = nb
     step = 0
     rounds = []  # (neighbourhood, targets) of every pass
@@ -216,13 +236,17 @@ def _fit(points, targets, order, sampling, nbr, weight, boundary, fallback, targ
     finally:
         if pool is not None:
             pool.shutdown()
-    if not stream:
+    if only is not None:
+        base_radius = np.full(n_t, np.nan)
+        base_radius[only] = nb.radius
+        conds[np.setdiff1d(np.arange(n_t), only)] = np.nan
+    elif not stream:
         base_radius = nb.radius
     # a stream's searches ran on the worker threads, interleaved with the fits: their
     # share of the wall time is their summed time over the threads that ran them
     t_stream = t_search / (workers if pool is not None else 1)
     timings["neighbors"] += t_retry + t_stream
-    if options.exact_cond:
+    if options.exact_cond and only is None:  # a refit of a few targets keeps the estimates
         exact_top(conds, rounds, alphas, smps, wfun)
     matrices, offsets = asm.finish(targets, n_mom, direct)
     timings["weights"] += time.perf_counter() - t0 - t_retry - t_stream
