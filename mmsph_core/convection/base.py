@@ -7,6 +7,8 @@ checks a state, and says whether and how it regularises itself.
 """
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import scipy.sparse.linalg as spla
 
@@ -15,7 +17,10 @@ from ..lsq import Radius, fit
 from ..march import SimulationError
 from ..methods import BuildSettings, Method
 from ..operator import Operator
+from .flow import Flow
+from .materials import Material
 from .problem import MIRROR_T, initial_moments
+from .transport import EulerianOperator
 
 __all__ = ["ConvectionModel"]
 
@@ -26,7 +31,7 @@ class ConvectionModel:
     Parameters
     ----------
     method : the registered method
-    peclet : U of eq 39
+    flow : the prescribed :class:`~.flow.Flow` (a number U: the steady flow of eq 39)
     settings : how the method builds its operators (order, neighbours, weight, walls, ...)
     """
 
@@ -36,11 +41,15 @@ class ConvectionModel:
     #: |T − ½| beyond this is a blow-up: the exact T stays in [0, 1] (maximum principle)
     bound = 10.0
 
-    def __init__(self, method: Method, peclet: float, settings: BuildSettings):
+    def __init__(self, method: Method, flow: Flow | float, settings: BuildSettings, material: Material | None = None):
         self.method = method
-        self.U = float(peclet)
+        self.flow = flow if isinstance(flow, Flow) else Flow(flow)
+        self.U = self.flow.peclet
         self.settings = settings
+        self.material = material
         self.n_moments = method.n_moments(2)
+        self._eulerian = None  # EulerianOperator of a model on fixed points, built at first use
+        self._op = None
         self.timings = {"neighbors": 0.0, "weights": 0.0, "advect": 0.0}
         self.n_refits = 0
         self.n_clipped = 0
@@ -69,17 +78,50 @@ class ConvectionModel:
         self.n_refits += 1
 
     def initial_state(self) -> np.ndarray:
-        """The stacked moments of ``T = 1 − z`` at the points."""
-        return initial_moments(self.positions(0.0), self.method.moments(2))
+        """The stacked moments of ``T = 1 − z`` at the points, then (on fixed points with a
+        material) the material's indicator moments."""
+        pts = self.positions(0.0)
+        y = initial_moments(pts, self.method.moments(2))
+        if self.transports_material:
+            y = np.concatenate([y, EulerianOperator.material_state(self.material.initial(pts), self.n_moments)])
+        return y
+
+    @property
+    def transports_material(self) -> bool:
+        """Whether the material is a block of the state (fixed points), not carried."""
+        return self.material is not None and not self.moving
+
+    def material_label(self, t: float, y: np.ndarray) -> np.ndarray | None:
+        """The material's label at the points at time t: the transported indicator classified
+        at ½ (fixed points) or the carried label (moving particles); None without a material."""
+        if self.material is None:
+            return None
+        N = len(self.positions(t))
+        n_T = self.n_moments * N
+        return (y[n_T:n_T + N] >= 0.5).astype(float)
 
     def positions(self, t: float) -> np.ndarray:  # pragma: no cover - every model has its own
         raise NotImplementedError
 
+    def _fixed_operators(self) -> Operator:  # pragma: no cover - the models on fixed points have their own
+        raise NotImplementedError
+
+    def _eulerian_operator(self, t: float):
+        """``(M(t), c(t))`` on fixed points (:class:`~.transport.EulerianOperator`), the
+        operators fitted once."""
+        if self._eulerian is None:
+            t0 = time.perf_counter()
+            self._op = self._fixed_operators()
+            self._eulerian = EulerianOperator(self, self._op, self.material)
+            self.timings["weights"] += time.perf_counter() - t0
+        return self._eulerian(t)
+
     # ------------------------------------------------------------ the time loop's hooks
     def plan(self, dt: float, solves_per_step: int) -> SolverTraits:
         """Told the largest step and the integrator's implicit solves a step before a run:
-        the model sizes what it keeps and declares its operators' traits (here: constant)."""
-        return SolverTraits(constant=True)
+        the model sizes what it keeps and declares its operators' traits (here: constant in
+        a steady flow; changing with the amplitude of a reversing one)."""
+        return SolverTraits(constant=self.flow.steady)
 
     def regularise_due(self, t: float) -> bool:
         return False

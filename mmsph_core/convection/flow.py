@@ -1,18 +1,21 @@
 """The prescribed flow of the convection problem (eq. 39) and the paths of particles in it.
 
 ``u = −U sin πx cos πz``, ``w = U cos πx sin πz`` (U the Péclet number): steady,
-divergence-free, clockwise, with no normal velocity on the walls. :func:`velocity` and its
+divergence-free, clockwise, with no normal velocity on the walls; a :class:`Flow` may
+reverse it, ``u · cos(πt/P)``, so that every particle is back at its start at t = P.
+:func:`velocity` and its
 derivatives (:func:`velocity_gradient`, :func:`velocity_derivative`) accept mirror images outside
 the box (the formula's extension is exactly the mirrored velocity); :func:`advect` moves
 particles along the exact trajectories by classic RK4 substeps.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 from numbers import Real
 
 import numpy as np
 
-__all__ = ["velocity", "velocity_gradient", "velocity_derivative", "advect", "check_peclet", "check_points"]
+__all__ = ["Flow", "velocity", "velocity_gradient", "velocity_derivative", "advect", "check_peclet", "check_points"]
 
 
 def check_peclet(peclet) -> float:
@@ -114,17 +117,18 @@ _D_SIN = ((1.0, np.sin), (1.0, np.cos), (-1.0, np.sin), (-1.0, np.cos))
 _D_COS = ((1.0, np.cos), (-1.0, np.sin), (-1.0, np.cos), (1.0, np.sin))
 
 
-def velocity_derivative(points: np.ndarray, peclet: float, beta, allow_outside: bool = False
-                        ) -> tuple[np.ndarray, np.ndarray]:
-    """``(D^β u, D^β w)`` of the velocity of eq. 39 for a multi-index ``β = (β_x, β_z)``:
+def velocity_derivative(points: np.ndarray, peclet: float, beta, allow_outside: bool = False,
+                        amplitude: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """``(D^β u, D^β w)`` of the velocity of eq. 39, times ``amplitude`` (a reversing flow's
+    ``cos πt/P``), for a multi-index ``β = (β_x, β_z)``:
     ``D^β u = −U π^|β| sin^(β_x)(πx) cos^(β_z)(πz)`` and
     ``D^β w = U π^|β| cos^(β_x)(πx) sin^(β_z)(πz)`` (``sin^(k)`` the k-th derivative);
     ``β = (0, 0)`` is :func:`velocity`, the first derivatives are :func:`velocity_gradient`
-    (bit for bit)."""
+    (bit for bit, at amplitude 1)."""
     U = check_peclet(peclet)
     p = check_points(points, allow_outside)
     bx, bz = (int(b) for b in beta)
-    scale = np.pi ** (bx + bz) * U
+    scale = np.pi ** (bx + bz) * U * float(amplitude)
     x, z = np.pi * p[:, 0], np.pi * p[:, 1]
     (sx, fx), (sz, gz) = _D_SIN[bx % 4], _D_COS[bz % 4]
     u = (-sx * sz * scale) * fx(x) * gz(z)
@@ -163,3 +167,55 @@ def advect(points: np.ndarray, t0: float, t1: float, peclet: float, max_cfl: flo
         x = np.where(x < 0, -x, x)
         x = np.where(x > 1, 2 - x, x)
     return x, n_out
+
+
+@dataclass(frozen=True)
+class Flow:
+    """The velocity of eq. 39 with amplitude ``U = peclet``, steady (``period = 0``) or
+    reversing: ``u(x, t) = u(x) cos(πt/P)``.
+
+    The shape of the velocity never changes, so a particle's path is the steady path
+    travelled for the pseudo-time ``s(t) = ∫₀ᵗ cos(πτ/P) dτ = (P/π) sin(πt/P)`` (``s = t``
+    when steady): ``x(t₁) = Φ_{s(t₁) − s(t₀)}(x(t₀))`` exactly. ``s(P) = 0``: at t = P every
+    particle is back at its start; at t = P/2 the flow has strained the cloud most
+    (``s = P/π``).
+    """
+
+    peclet: float
+    period: float = 0.0
+
+    def __post_init__(self):
+        object.__setattr__(self, "peclet", check_peclet(self.peclet))
+        P = self.period
+        if isinstance(P, bool) or not isinstance(P, Real) or not np.isfinite(P) or P < 0:
+            raise ValueError(f"period must be a finite number >= 0 (0: steady flow), got {P!r}")
+        object.__setattr__(self, "period", float(P))
+
+    @property
+    def steady(self) -> bool:
+        return self.period == 0.0
+
+    def amplitude(self, t: float) -> float:
+        """``cos(πt/P)`` (1 for the steady flow)."""
+        return 1.0 if self.steady else float(np.cos(np.pi * t / self.period))
+
+    def pseudo_time(self, t: float) -> float:
+        """``s(t) = (P/π) sin(πt/P)`` (``t`` for the steady flow)."""
+        return t if self.steady else float(self.period / np.pi * np.sin(np.pi * t / self.period))
+
+    def advect(self, points: np.ndarray, t0: float, t1: float, max_cfl: float = 0.02) -> tuple[np.ndarray, int]:
+        """The particles at ``points`` at time t0 moved to time t1 (:func:`advect` over the
+        pseudo-times, so the substeps bound ``π U |Δs|``)."""
+        return advect(points, self.pseudo_time(t0), self.pseudo_time(t1), self.peclet, max_cfl)
+
+    def advect_back(self, points: np.ndarray, t: float, lag: float, max_cfl: float = 0.02) -> tuple[np.ndarray, int]:
+        """The positions at ``t − lag`` of the particles at ``points`` at time t (steady:
+        :func:`advect` by ``−lag`` itself, not by a difference of two times)."""
+        if self.steady:
+            return advect(points, 0.0, -lag, self.peclet, max_cfl)
+        return self.advect(points, t, t - lag, max_cfl)
+
+    def derivative(self, points: np.ndarray, beta, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(D^β u, D^β w)`` at time t (:func:`velocity_derivative`, mirror images allowed)."""
+        return velocity_derivative(points, self.peclet, beta, allow_outside=True, amplitude=self.amplitude(t))
+

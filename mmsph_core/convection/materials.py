@@ -1,38 +1,81 @@
 """Materials carried by the flow: where a material starts, and where it is at time t.
 
 A material is an indicator (1 inside, 0 outside) advected without diffusion. Its exact
-value at a point and time follows from the backward trajectory: integrate ``dx/dt = −u``
-from t back to 0 (:func:`~.flow.advect`) and evaluate the initial indicator there. The
-layer: 1 below ``z = 0.5 + 0.1 sin 2πx`` at t = 0.
+value at a point and time follows from the backward trajectory: move the point from t
+back to 0 with the flow (:meth:`~.flow.Flow.advect`) and evaluate the initial indicator
+there. Two shapes (:data:`MATERIALS`):
+
+* ``layer``: 1 below ``z = 0.5 + 0.1 sin 2πx`` (area ½);
+* ``disk``: the interface-tracking literature's disk, radius 0.15 centred at (0.5, 0.75)
+  (area π 0.15² ≈ 0.0707).
+
+The label error of a method is the misclassified area: the fraction of its points (each
+of area 1/N: the flow keeps areas) whose label differs from the exact one.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
-from .flow import advect
+from .flow import Flow
 
-__all__ = ["label_curve", "initial_label", "exact_label", "label_error"]
+__all__ = ["MATERIALS", "Material", "label_curve", "initial_label", "exact_label", "label_error"]
+
+#: the material shapes
+MATERIALS = ("layer", "disk")
+DISK_CENTRE, DISK_RADIUS = (0.5, 0.75), 0.15
 
 
 def label_curve(x):
-    """The initial material interface ``z = 0.5 + 0.1 sin 2πx``."""
+    """The initial interface of the layer, ``z = 0.5 + 0.1 sin 2πx``."""
     return 0.5 + 0.1 * np.sin(2 * np.pi * np.asarray(x))
 
 
+@dataclass(frozen=True)
+class Material:
+    """A material of one of the :data:`MATERIALS` shapes."""
+
+    shape: str = "layer"
+
+    def __post_init__(self):
+        if self.shape not in MATERIALS:
+            raise ValueError(f"unknown material {self.shape!r}; allowed: {', '.join(MATERIALS)}")
+
+    @property
+    def area(self) -> float:
+        """The material's area (constant: the flow keeps areas)."""
+        return 0.5 if self.shape == "layer" else float(np.pi * DISK_RADIUS**2)
+
+    def initial(self, points: np.ndarray) -> np.ndarray:
+        """The indicator at t = 0 (1 inside, 0 outside)."""
+        p = np.asarray(points, float)
+        if self.shape == "layer":
+            return (p[:, 1] < label_curve(p[:, 0])).astype(float)
+        r2 = (p[:, 0] - DISK_CENTRE[0]) ** 2 + (p[:, 1] - DISK_CENTRE[1]) ** 2
+        return (r2 < DISK_RADIUS**2).astype(float)
+
+    def exact(self, points: np.ndarray, t: float, flow: Flow, max_cfl: float = 0.002) -> np.ndarray:
+        """The exact indicator at ``points`` at time t: the initial one at the foot of the
+        backward trajectory (classic RK4 with ``π U |Δs_sub| ≤ max_cfl``)."""
+        back, _ = flow.advect(np.asarray(points, float), t, 0.0, max_cfl)
+        return self.initial(back)
+
+    def error(self, points: np.ndarray, label: np.ndarray, t: float, flow: Flow) -> float:
+        """Misclassified area: the fraction of the points whose ``label`` differs from the exact one."""
+        return float(np.mean(np.asarray(label) != self.exact(points, t, flow)))
+
+
 def initial_label(points: np.ndarray) -> np.ndarray:
-    """1 below the interface (``z < 0.5 + 0.1 sin 2πx``), 0 above."""
-    p = np.asarray(points, float)
-    return (p[:, 1] < label_curve(p[:, 0])).astype(float)
+    """The layer at t = 0: 1 below the interface (``z < 0.5 + 0.1 sin 2πx``), 0 above."""
+    return Material("layer").initial(points)
 
 
 def exact_label(points: np.ndarray, t: float, peclet: float, max_cfl: float = 0.002) -> np.ndarray:
-    """The exact label at ``points`` at time t: integrate ``dx/dt = −u`` back to t = 0 (the
-    flow is steady; classic RK4, ``π U Δt_sub ≤ max_cfl``) and evaluate the initial curve."""
-    back, _ = advect(np.asarray(points, float), t, 0.0, peclet, max_cfl)
-    return initial_label(back)
+    """The exact layer at ``points`` at time t in the steady flow of amplitude ``peclet``."""
+    return Material("layer").exact(points, t, Flow(peclet), max_cfl)
 
 
 def label_error(points: np.ndarray, label: np.ndarray, t: float, peclet: float) -> float:
-    """Misclassified area fraction: the fraction of particles (each of area dx² = 1/N) whose
-    carried label differs from the exact one."""
-    return float(np.mean(np.asarray(label) != exact_label(points, t, peclet)))
+    """Misclassified area of the layer in the steady flow (see :meth:`Material.error`)."""
+    return Material("layer").error(points, label, t, Flow(peclet))

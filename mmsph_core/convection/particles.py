@@ -21,8 +21,8 @@ from ..linsolve import SolverTraits
 from ..lsq import Fallback, FitOptions, Radius, fit
 from ..methods import BuildSettings, Method
 from ..neighbors import find_neighbors
+from ..stabilise import stabilised
 from .base import ConvectionModel
-from .flow import advect
 from .problem import BOX, MIRROR_T
 from .rhs import rhs_targets, semi_discrete
 
@@ -52,7 +52,7 @@ class ParticleModel(ConvectionModel):
     ----------
     method : a registered method that is not a lattice method
     points : (N, 2) initial positions
-    peclet : U of eq 39
+    flow : the prescribed :class:`~.flow.Flow` (a number U: the steady flow of eq 39)
     settings : how the method builds its operators; ``neighbors`` is the support
         ``Radius(re)``, ``h`` the SPH smoothing length (absolute), the walls are
         :data:`~.problem.MIRROR_T`
@@ -68,14 +68,20 @@ class ParticleModel(ConvectionModel):
         an output time); the positions and operators are bit for bit those a rebuild gives,
         the solves agree with it to rounding (kept matrices and factors serve steps whose
         γΔt differs in its last bits, :func:`mmsph_core.linsolve.same_gamma`)
-    label : a passive material indicator carried by the particles (None: none)
+    material : a :class:`~.materials.Material`: its label is carried by moving particles
+        (interpolated and rounded at ½ by a reset), transported as an Eulerian indicator on a
+        fixed cloud; None: none
+    stabilise : refit the stencils that fail the own-block sector test with a larger radius
+        (:mod:`mmsph_core.stabilise`; least-squares methods): the diffusion block of a
+        strained cloud keeps its eigenvalues in the left half plane
     """
 
-    def __init__(self, method: Method, points, peclet: float, settings: BuildSettings, *, moving: bool = True,
-                 skin: float = 0.0, max_cfl: float = 0.02, regulariser=None, reuse_phases: bool = True, label=None):
+    def __init__(self, method: Method, points, flow, settings: BuildSettings, *, moving: bool = True,
+                 skin: float = 0.0, max_cfl: float = 0.02, regulariser=None, reuse_phases: bool = True,
+                 material=None, stabilise: bool = False):
         if method.lattice:
             raise ValueError(f"{method.name} runs on the lattice only; a particle model takes a method that does not")
-        super().__init__(method, peclet, settings.with_(boundary=MIRROR_T))
+        super().__init__(method, flow, settings.with_(boundary=MIRROR_T), material)
         if not isinstance(settings.neighbors, Radius):
             raise ValueError("a particle model needs its support as BuildSettings(neighbors=Radius(re))")
         self.moving = bool(moving)
@@ -94,11 +100,17 @@ class ParticleModel(ConvectionModel):
         self.remesh_every = float(self.regulariser.every) if self.regulariser is not None else 0.0
         self._last_remesh = 0.0
         self.n_remesh = 0
-        # the cloud comes back only when it is reset onto its initial positions
-        self.reuse_phases = bool(reuse_phases) and self.regulariser is not None and self.regulariser.repeats
+        # the cloud comes back only when it is reset onto its initial positions, in a steady flow
+        self.reuse_phases = (bool(reuse_phases) and self.regulariser is not None and self.regulariser.repeats
+                             and self.flow.steady)
         self.phases = PhaseCache()
         self.n_reused = 0
-        self.label = None if label is None else np.asarray(label, dtype=float).copy()
+        self.stabilise = bool(stabilise)
+        #: stencils refitted with a larger radius by the sector test, summed over builds
+        self.n_stabilised = 0
+        self.max_radius_factor = 1.0
+        #: the material label carried by moving particles (None: none)
+        self.label = material.initial(self._x) if material is not None and self.moving else None
 
     @property
     def n_searches(self) -> int:
@@ -131,7 +143,7 @@ class ParticleModel(ConvectionModel):
         traits: constant on a fixed cloud, repeating every cycle when reset with phases
         reused (and no cloud-quality trigger), never repeating otherwise."""
         if not self.moving:
-            return SolverTraits(constant=True)
+            return super().plan(dt, solves_per_step)
         cycle = int(np.ceil(self.remesh_every / dt)) if self.remesh_every > 0 else 0
         if self.reuse_phases:
             self.phases.capacity = max(64, 2 * solves_per_step * (cycle + 1) + 8)
@@ -168,7 +180,7 @@ class ParticleModel(ConvectionModel):
         if not self.moving or t == self._t:
             return self._x
         t0 = time.perf_counter()
-        if self.remesh_every > 0:
+        if self.remesh_every > 0 and self.flow.steady:
             # advance by the difference of phase times (rounded), not of absolute times: the
             # step lengths, hence the positions, then repeat bit for bit every remesh cycle
             key = ("pos", self.phase(self._t), self.phase(t))
@@ -176,11 +188,11 @@ class ParticleModel(ConvectionModel):
             if hit is not None and np.array_equal(hit[0], self._x):
                 x, n_out = hit[1], hit[2]
             else:
-                x, n_out = advect(self._x, key[1], key[2], self.U, self.max_cfl)
+                x, n_out = self.flow.advect(self._x, key[1], key[2], self.max_cfl)
                 if self.reuse_phases:
                     self.phases.put(key, (self._x.copy(), x, n_out))
         else:
-            x, n_out = advect(self._x, self._t, t, self.U, self.max_cfl)
+            x, n_out = self.flow.advect(self._x, self._t, t, self.max_cfl)
         self.timings["advect"] += time.perf_counter() - t0
         self.n_clipped += n_out
         self._prev = (self._t, self._x)
@@ -228,15 +240,34 @@ class ParticleModel(ConvectionModel):
         # None without a skin (a plain radius search) and for methods without neighbour lists
         nb = self._neighborhood(pts) if self.method.uses_neighbors else None
         settings = self.settings if nb is None else self.settings.with_(neighbors=nb)
-        return self.method.build(pts, rhs_targets(self.method, self.moving), settings)
+        targets = rhs_targets(self.method, self.moving)
+        op = self.method.build(pts, targets, settings)
+        if self.stabilise and self.method.uses_neighbors:
+            def refit(radii, rows):
+                return self.method.build(pts, targets, self.settings.with_(neighbors=Radius(radii), only=rows))
+
+            op, report = stabilised(op, refit, self.radius, self.method.diffusion_targets(2))
+            self.n_stabilised += report.n_flagged
+            self.max_radius_factor = max(self.max_radius_factor, report.max_factor)
+        return op
+
+    def material_label(self, t, y):
+        if self.moving:
+            return self.label
+        return super().material_label(t, y)
+
+    def _fixed_operators(self):
+        op = self._fit(self._x)
+        self._record(op)
+        self._last_op = op
+        return op
 
     def operator(self, t: float):
         """``(M, c)`` of the semi-discrete system at time t (positions advected to t)."""
+        if not self.moving:
+            return self._eulerian_operator(t)
         if t in self._cache:
             return self._cache[t][1], self._cache[t][2]
-        if not self.moving and self._cache:
-            (entry,) = self._cache.values()
-            return entry[1], entry[2]
         pts = self.positions(t)
         key = ("op", self.phase(t)) if self.remesh_every > 0 else None
         hit = self.phases.get(key) if key is not None and self.reuse_phases else None
@@ -248,7 +279,7 @@ class ParticleModel(ConvectionModel):
         else:
             op = self._fit(pts)
             self._record(op)
-            rhs = semi_discrete(op, self.method, pts, self.U, self.moving)
+            rhs = semi_discrete(op, self.method, pts, self.flow, t, self.moving)
             M, c = rhs.A.tocsr(), rhs.c.copy()
             if key is not None and self.reuse_phases:
                 self.phases.put(key, (pts.copy(), M, c, op))
@@ -263,7 +294,10 @@ class ParticleModel(ConvectionModel):
     def laplacian(self, t: float, y: np.ndarray) -> np.ndarray:
         """∇²T at the particles at time t (uses the operator of that time)."""
         self.operator(t)
-        op = self._cache[t][3] if t in self._cache else next(iter(self._cache.values()))[3]
+        if not self.moving:
+            op = self._op
+        else:
+            op = self._cache[t][3] if t in self._cache else next(iter(self._cache.values()))[3]
         return op.apply("lap", y[: self.n_moments * len(self.positions(t))].reshape(op.n_moments, -1))
 
     def point_diagnostics(self, i):

@@ -30,12 +30,14 @@ Exact properties used
 """
 from __future__ import annotations
 
-from numbers import Integral
+from numbers import Integral, Real
 
 import numpy as np
+import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from scipy.integrate import solve_ivp
 
-from .flow import check_peclet, check_points, velocity, velocity_gradient
+from .flow import Flow, check_peclet, check_points, velocity, velocity_gradient
 from .galerkin import auto_modes, expm_march, galerkin_system
 
 __all__ = ["ConvectionReference", "velocity", "velocity_gradient", "galerkin_system",
@@ -97,6 +99,13 @@ class ConvectionReference:
     reduce_symmetry : bool, optional
         Solve in the exactly invariant subspace ``m + n`` even (default, half the cost).
         ``False`` solves the full system (for checking the symmetry).
+    period : float, optional
+        0 (default): the steady velocity. ``P > 0``: the reversing velocity
+        ``u cos(πt/P)`` (:class:`~.flow.Flow`); the Galerkin system stays linear, with a
+        time-dependent advection, and is integrated numerically (:meth:`_march`); there is
+        no steady state (``t = inf`` is refused).
+    rtol : float, optional
+        Relative tolerance of that integration (reversing flow only).
 
     Attributes
     ----------
@@ -118,8 +127,12 @@ class ConvectionReference:
     """
 
     def __init__(self, peclet: float, modes: int | tuple[int, int] | None = None,
-                 reduce_symmetry: bool = True):
+                 reduce_symmetry: bool = True, period: float = 0.0, rtol: float = 1e-12):
         self.peclet = check_peclet(peclet)
+        self.flow = Flow(self.peclet, period)
+        if not (isinstance(rtol, Real) and 0 < rtol < 1e-6):
+            raise ValueError(f"rtol must be a number in (0, 1e-6), got {rtol!r}")
+        self.rtol = float(rtol)
         auto = modes is None
         if auto:
             M, N = auto_modes(self.peclet)
@@ -133,9 +146,13 @@ class ConvectionReference:
         self.reduce_symmetry = bool(reduce_symmetry)
         while True:
             self._build(M, N)
-            if not auto or self.truncation_tail(np.inf) <= _TAIL_OK:
+            # the rule's safety net, on the steady state of the steady flow of amplitude U (a
+            # reversing flow, whose amplitude never exceeds U, has none of its own; its
+            # integrated coefficients carry the integrator's error, which a tail test would
+            # chase)
+            if not auto or self._tail(self._steady_flow_state) <= _TAIL_OK:
                 break
-            M, N = int(np.ceil(1.2 * M)), int(np.ceil(1.2 * N))   # safety net of the rule
+            M, N = int(np.ceil(1.2 * M)), int(np.ceil(1.2 * N))
 
     def _build(self, M: int, N: int) -> None:
         self.modes = (M, N)
@@ -144,12 +161,22 @@ class ConvectionReference:
         self._trace = float(L.diagonal().sum())
         # L2 weights <phi, phi> of the basis functions: 1/2 for m = 0, 1/4 otherwise
         self._w = np.where(m == 0, 0.5, 0.25)
+        # the diffusion (diagonal) and the advection apart: a reversing flow scales the latter
+        self._diffusion = -np.pi**2 * (m**2 + n**2).astype(float)
+        self._advection = (L - sp.diags(self._diffusion)).tocsr()
         if self.peclet == 0.0:
             a_s = np.zeros_like(b)
         else:
             lu = spla.splu(L)
             a_s = lu.solve(-b)
             a_s += lu.solve(-b - L @ a_s)          # one step of iterative refinement
+        self._steady_flow_state = a_s
+        if not self.flow.steady:
+            # no steady state: the checkpoints hold a(t) itself, from a(0) = 0
+            self.steady = np.zeros_like(b)
+            self._checkpoints = [(0.0, np.zeros_like(b))]
+            self._t_settled = np.inf
+            return
         self.steady = a_s
         e0 = -a_s                                   # a(0) = 0
         self._checkpoints: list[tuple[float, np.ndarray]] = [(0.0, e0)]
@@ -188,7 +215,7 @@ class ConvectionReference:
                 step, t1 = _CHUNK, t0 + _CHUNK
             else:
                 step, t1 = t - t0, t
-            e = expm_march(self.operator, self._trace, e, step)
+            e = self._march(e, t0, t1, step)
             t0 = t1
             self._store(t0, e)
             if t0 >= self._t_settled:
@@ -196,9 +223,36 @@ class ConvectionReference:
             if t0 >= t:
                 return e
 
+    def _march(self, e: np.ndarray, t0: float, t1: float, step: float) -> np.ndarray:
+        """``a − a_s`` (steady flow: ``expm``) or ``a`` (reversing flow) at t1 from t0.
+
+        The reversing flow's ``da/dt = D a + cos(πt/P) (A a + b)`` (D the diffusion, A the
+        advection at amplitude U, b its forcing) is integrated by the 8th-order Dormand-Prince
+        method (``scipy.integrate.solve_ivp``, DOP853) to relative tolerance ``rtol`` (absolute
+        ``1e-3 rtol``); the steps are bounded by the stability of the diffusion, about
+        ``6 / (π² (M² + N²))``. Measured at U = 100, P = 0.04: Nu at t = P/2 and P agree to
+        2e-14 between ``rtol`` 1e-10, 1e-12 and 1e-13 (about 4000 evaluations of the
+        right-hand side to t = P); the truncation of the steady flow's rule, (43, 46), against
+        (53, 56): Nu to 1.5e-14, T to 2.4e-12 and ∇²T to 9e-8 (absolute, |∇²T| ~ 1e2) at P/2,
+        where the last retained coefficients are 5e-12 of the largest. ``step`` is
+        ``t1 − t0`` as the caller computed it."""
+        if self.flow.steady:
+            return expm_march(self.operator, self._trace, e, step)
+        P, d, A, b = self.flow.period, self._diffusion, self._advection, self.forcing
+
+        def rhs(t, a):
+            return d * a + np.cos(np.pi * t / P) * (A @ a + b)
+
+        sol = solve_ivp(rhs, (t0, t1), e, method="DOP853", rtol=self.rtol, atol=1e-3 * self.rtol, t_eval=[t1])
+        if not sol.success:  # pragma: no cover - DOP853 on a linear system does not fail
+            raise RuntimeError(f"reference integration failed: {sol.message}")
+        return sol.y[:, -1]
+
     def _vectors(self, t) -> tuple[np.ndarray, bool]:
         """Coefficient vectors on the unknowns, shape (len(t), K), and scalar flag."""
         times, scalar = _check_times(t)
+        if not self.flow.steady and np.any(np.isinf(times)):
+            raise ValueError(f"a reversing flow (period {self.flow.period:g}) has no steady state: t must be finite")
         out = np.empty((times.size, self.steady.size))
         order = np.argsort(times, kind="stable")
         for j in order:
@@ -369,3 +423,10 @@ class ConvectionReference:
         top = a.max(axis=(1, 2))
         val = np.where(top > 0, edge / np.where(top > 0, top, 1.0), 0.0)
         return float(val[0]) if np.ndim(t) == 0 else val
+
+    def _tail(self, vec: np.ndarray) -> float:
+        """:meth:`truncation_tail` of one coefficient vector on the unknowns."""
+        a = np.zeros(self.modes)
+        a[self.mode_m, self.mode_n - 1] = np.abs(vec)
+        top = a.max()
+        return float(max(a[-1, :].max(), a[:, -1].max()) / top) if top > 0 else 0.0

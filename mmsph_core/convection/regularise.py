@@ -27,7 +27,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..lsq import Fallback, FitOptions, Radius, fit
-from .flow import advect
 from .problem import MIRROR_EVEN, MIRROR_T
 from .shifting import fickian_shift, min_spacing, repulsion_shift, taylor_correct
 
@@ -117,7 +116,7 @@ class Reset(Regulariser):
             model.label = (op.apply("f", model.label) >= 0.5).astype(float)
 
         def correct(x_prev, y_old, lag):
-            back, _ = advect(x0, 0.0, -round(lag, 12), model.U, model.max_cfl)
+            back, _ = model.flow.advect_back(x0, t, round(lag, 12), model.max_cfl)
             return model.interpolate(x_prev, y_old, back, self.radius, self.cond_max,
                                      tag=("old", phase, round(history[1], 15)))
 
@@ -179,7 +178,7 @@ class Shift(Regulariser):
         x_new = pts + delta
 
         def correct(x_prev, y_old, lag):
-            back, _ = advect(x_new, 0.0, -lag, model.U, model.max_cfl)
+            back, _ = model.flow.advect_back(x_new, t, lag, model.max_cfl)
             return self.moved(model, x_prev, y_old, back - x_prev)
 
         return x_new, y_new, self._history(model, t, history, correct)

@@ -23,7 +23,7 @@ import numpy as np
 from ..basis import parse_target
 from ..methods import Method, diffusion_target
 from ..operator import Affine, Operator
-from .flow import velocity_derivative
+from .flow import Flow
 
 __all__ = ["rhs_targets", "semi_discrete"]
 
@@ -53,12 +53,12 @@ def _terms(alpha, moving: bool):
     return out
 
 
-def rhs_targets(method: Method, moving: bool) -> list[str]:
-    """The targets :func:`semi_discrete` needs of ``method``: every moment's diffusion target,
-    then the derivatives the advection terms need that are not moments."""
+def rhs_targets(method: Method, moving: bool, diffusion: bool = True) -> list[str]:
+    """The targets :func:`semi_discrete` needs of ``method``: every moment's diffusion target
+    (with ``diffusion``), then the derivatives the advection terms need that are not moments."""
     moments = method.moments(2)
     carried = {_alpha(m) for m in moments}
-    out = list(method.diffusion_targets(2))
+    out = list(method.diffusion_targets(2)) if diffusion else []
     for m in moments:
         for _, _, _, gamma in _terms(_alpha(m), moving):
             if gamma not in carried and _name(gamma) not in out:
@@ -66,21 +66,24 @@ def rhs_targets(method: Method, moving: bool) -> list[str]:
     return out
 
 
-def semi_discrete(op: Operator, method: Method, points: np.ndarray, peclet: float, moving: bool) -> Affine:
-    """``(M, c)`` as one :class:`Affine` map of the stacked moments (see the module docstring)."""
+def semi_discrete(op: Operator, method: Method, points: np.ndarray, flow: Flow, t: float, moving: bool,
+                  diffusion: bool = True) -> Affine:
+    """``(M, c)`` at time t as one :class:`Affine` map of the stacked moments (see the module
+    docstring); without ``diffusion`` the pure advection (a material indicator)."""
     moments = method.moments(2)
     index = {_alpha(m): k for k, m in enumerate(moments)}
     velocity = {}
 
     def vel(beta):
         if beta not in velocity:
-            velocity[beta] = velocity_derivative(points, peclet, beta, allow_outside=True)
+            velocity[beta] = flow.derivative(points, beta, t)
         return velocity[beta]
 
+    N = len(points)
     rows = []
     for m in moments:
         alpha = _alpha(m)
-        row = op[diffusion_target(m, 2)]
+        row = op[diffusion_target(m, 2)] if diffusion else Affine.zeros(N, len(moments) * N)
         for beta, c, j, gamma in _terms(alpha, moving):
             field = vel(beta)[j] if c == 1 else c * vel(beta)[j]
             D = op.moment(index[gamma]) if gamma in index else op[_name(gamma)]

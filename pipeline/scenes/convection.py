@@ -44,13 +44,24 @@ Conventions (also written to every summary's ``conventions`` attribute):
   identity. Triggers: the interval ``remesh`` and, with ``regularise_min_distance`` > 0,
   the cloud quality: whenever the smallest particle distance (wall images included)
   falls below ``regularise_min_distance · dx`` after a step; either one fires.
-* ``label``: a passive material label, 1 below ``z = 0.5 + 0.1 sin 2πx`` at t = 0 and 0
-  above, carried by the moving particles without diffusion (interpolated and rounded at
-  ½ on a reset; kept on a shift). ``label_error`` = misclassified area fraction: the
-  fraction of particles (area dx² each) whose label differs from the exact one, the
-  initial label at the foot of the backward trajectory through the analytic velocity
-  (RK4); NaN without a label (or on fixed clouds and grids). ``min_spacing`` = smallest
-  particle distance (wall images included) over dx at each output time.
+* ``period`` P > 0: the reversing flow, the velocity of eq 39 times ``cos(πt/P)``; every
+  particle is back at its start at t = P, the cloud most strained at t = P/2. The
+  reference integrates its Galerkin system (linear, with a time-dependent advection)
+  numerically; operators on fixed points change with the amplitude (solved by GMRES),
+  and reset clouds no longer repeat (no phase reuse). ``period = 0``: the steady flow.
+* ``label``: a material, ``"layer"`` (or true: 1 below ``z = 0.5 + 0.1 sin 2πx`` at t = 0)
+  or ``"disk"`` (radius 0.15 centred at (0.5, 0.75)), carried without diffusion: moving
+  particles keep it (interpolated and rounded at ½ on a reset; kept on a shift and by
+  purely Lagrangian particles); fd, ido and fixed clouds advect it as an Eulerian
+  indicator with their own operators (all walls even, derivative moments starting at 0)
+  and classify it at ½. ``label_error`` = misclassified area: the fraction of particles
+  (area dx² each) whose label differs from the exact one, the initial label at the foot
+  of the backward trajectory through the analytic velocity (RK4); NaN without a label.
+  In a reversing flow a linear Eulerian scheme returns its semi-discrete indicator
+  exactly at t = P (its flow map is ``exp(∫cos(πt/P) dt · A)`` and the integral vanishes
+  there), so the label error at P/2, the largest deformation, is what compares methods.
+  ``min_spacing`` = smallest particle distance (wall images included) over dx at each
+  output time.
 * ``reuse``: the velocity is steady, so after each remeshing the cloud passes through the
   same configurations again; the operators of each phase are kept and reused when the
   positions are bit-for-bit the same (operators identical to rebuilding, results to rounding, ``n_reused``
@@ -76,9 +87,12 @@ Conventions (also written to every summary's ``conventions`` attribute):
 """
 from __future__ import annotations
 
+import tomllib
+
 import numpy as np
 
 from mmsph_core.convection import convection_methods
+from mmsph_core.convection.materials import MATERIALS
 from mmsph_core.convection.regularise import REGULARISATIONS, SHIFT_CORRECTIONS, SHIFT_LAWS
 from mmsph_core.integrators import EMBEDDED, INTEGRATORS
 from mmsph_core.linsolve import SOLVERS
@@ -103,6 +117,47 @@ def _check_times(v):
 _check_times.allowed = "an increasing list of times >= 0"  # type: ignore[attr-defined]
 
 
+def _given_keys(spec) -> set[str]:
+    """The keys a spec writes out (``[params]`` and ``[sweep]``), not taken from defaults."""
+    try:
+        data = tomllib.loads(spec.text) if spec.text else {}
+    except tomllib.TOMLDecodeError:  # pragma: no cover - a loaded spec parsed already
+        data = {}
+    return set(data.get("params", {})) | set(data.get("sweep", {})) | set(spec.sweep)
+
+
+def _grid(p) -> bool:
+    return get_method(p["method"]).lattice
+
+
+def _lagrangian_without_regularisation(p, given) -> bool:
+    return (p["moving"] and not _grid(p) and (p["remesh"] == 0 or p["regularise"] == "none")
+            and p.get("regularise_min_distance", 0.0) == 0 and p["peclet"] > 0)
+
+
+def _remesh_h_unused(p, given) -> bool:
+    fits = p["regularise"] == "reset" or (p["regularise"] == "shift" and p["shift_correction"] == "fit")
+    return p.get("remesh_h", 0.0) > 0 and not (p["moving"] and p["remesh"] > 0 and fits and not _grid(p))
+
+
+#: (rule, warning): a spec gets the warning when one of its cases meets the rule
+WARNINGS = (
+    (lambda p, given: _grid(p) and p["noise"] > 0,
+     "fd and ido run on the regular lattice: noise is ignored for them"),
+    (lambda p, given: _grid(p) and p["moving"] and "moving" in given,
+     "fd and ido are Eulerian on the grid: moving = true does not apply to them (their cases record moving = 0);"
+     " IDO-SPH, the moving multi-moment method, is method = 'mado' with moving = true"),
+    (lambda p, given: (_grid(p) or not p["moving"]) and p["regularise"] != "reset" and "regularise" in given,
+     "regularise applies to moving particles only: fd, ido and fixed clouds ignore it"),
+    (_lagrangian_without_regularisation,
+     "moving particles without remeshing: the stencils degrade as the flow strains the cloud;"
+     " expect a blow-up after a few strain times"),
+    (_remesh_h_unused,
+     "remesh_h is used only by moving particles that are reset (or shifted with shift_correction = 'fit'):"
+     " it is ignored for the other cases"),
+)
+
+
 @register_scene
 class Convection(Scene):
     name = "convection"
@@ -111,6 +166,7 @@ class Convection(Scene):
         shared("method", default="mado", choices=METHODS, doc="discretisation (Table 1)"),
         shared("n", default=32, check=at_least(4)),
         Param("peclet", float, default=100.0, check=at_least(0), doc="velocity amplitude U (Peclet number)", units="1"),
+        Param("period", float, default=0.0, check=at_least(0), doc="reversing flow: the velocity times cos(pi t / period), every particle back at its start at t = period; 0 = the steady flow", units="1"),
         Param("moving", bool, default=True, doc="Lagrangian moving particles (true) or fixed cloud (false)"),
         shared("noise", default=0.0, doc="initial jitter as a fraction of the spacing"),
         shared("seed"),
@@ -136,7 +192,8 @@ class Convection(Scene):
         Param("shift_coef", float, default=0.5, check=greater_than(0), doc="Fickian shifting coefficient C of dr = -C h^2 grad C", units="1"),
         Param("shift_max", float, default=0.25, check=between(0.0, 1.0), doc="cap of the shift length as a fraction of dx", units="1"),
         Param("shift_sweeps", int, default=3, check=at_least(1), doc="Fickian passes per shift", units="1"),
-        Param("label", bool, default=False, doc="carry a passive material label (1 below z = 0.5 + 0.1 sin 2 pi x at t = 0) and measure its misclassified area"),
+        Param("label", (bool, str), default=False, choices=(False, True) + MATERIALS, doc="carry a material and measure its misclassified area: 'layer' (or true: 1 below z = 0.5 + 0.1 sin 2 pi x at t = 0) or 'disk' (radius 0.15 centred at (0.5, 0.75)); moving particles carry it, fd, ido and fixed clouds advect it as an Eulerian indicator with their own operators; false = none"),
+        Param("stabilise", str, default="auto", choices=("auto", "sector", "off"), doc="refit the least-squares stencils that fail the own-block sector test with a larger radius, so the diffusion block of a strained cloud stays stable (exact on polynomials still); auto: on purely Lagrangian clouds (regularise = none or remesh = 0), off elsewhere"),
         Param("skin", float, default=0.0, check=at_least(0), doc="neighbour-list skin in spacings: lists for re + skin are reused until a particle has moved skin/2 (0 = search at every build)", units="1"),
         Param("reuse", bool, default=True, doc="reuse the operators of each phase of the remesh cycle (the same operators; results agree to rounding; steady flow)"),
         Param("cond_max", float, default=1e6, check=greater_than(1), doc="largest accepted condition number of a least-squares system", units="1"),
@@ -144,7 +201,7 @@ class Convection(Scene):
               doc="times at which to measure and store the particles"),
     )
     summary_dims = ("time", "particle")  # particle fields too: the profile figures need them
-    share_keys = ("peclet",)
+    share_keys = ("peclet", "period")
     rtol = 1e-5
     conventions = __doc__.split("Conventions (also written to every summary's ``conventions`` attribute):")[1].strip()
     variables = {
@@ -162,6 +219,8 @@ class Convection(Scene):
         "max_shift": VarMeta("1", "largest particle shift over dx (regularise = shift)"),
         "label_carried": VarMeta("1", "passive material label carried by the particles"),
         "label_exact": VarMeta("1", "exact label at the particles (initial label at the foot of the backward trajectory)"),
+        "n_stabilised": VarMeta("1", "stencils refitted with a larger radius by the sector test, summed over the builds (stabilise on)"),
+        "max_radius_factor": VarMeta("1", "largest factor on a support radius from the sector test (stabilise on)"),
         "n_steps": VarMeta("1", "time steps taken"),
         "n_refits": VarMeta("1", "operator builds"),
         "n_reused": VarMeta("1", "operator builds avoided by reusing a phase of the remesh cycle"),
@@ -206,28 +265,10 @@ class Convection(Scene):
         return None
 
     def warnings(self, spec):
-        out = []
-        for case in spec.cases():
-            p = case.params if hasattr(case, "params") else case
-            if get_method(p["method"]).lattice and p["noise"] > 0:
-                out.append("fd and ido run on the regular lattice: noise is ignored for them")
-                break
-        for case in spec.cases():
-            p = case.params if hasattr(case, "params") else case
-            if (p["moving"] and (p["remesh"] == 0 or p["regularise"] == "none") and p.get("regularise_min_distance", 0.0) == 0
-                    and not get_method(p["method"]).lattice and p["peclet"] > 0):
-                out.append("moving particles without remeshing: the stencils degrade as the flow strains the cloud;"
-                           " expect a blow-up after a few strain times")
-                break
-        for case in spec.cases():
-            p = case.params if hasattr(case, "params") else case
-            fits = p["regularise"] == "reset" or (p["regularise"] == "shift" and p["shift_correction"] == "fit")
-            if p.get("remesh_h", 0.0) > 0 and not (p["moving"] and p["remesh"] > 0 and fits
-                                                    and not get_method(p["method"]).lattice):
-                out.append("remesh_h is used only by moving particles that are reset (or shifted with"
-                           " shift_correction = 'fit'): it is ignored for the other cases")
-                break
-        return out
+        """One line per rule that some case of the spec meets (the rules in :data:`WARNINGS`)."""
+        given = _given_keys(spec)
+        points = [case.params if hasattr(case, "params") else case for case in spec.cases()]
+        return [text for rule, text in WARNINGS if any(rule(p, given) for p in points)]
 
     def is_fast(self, case):
         return case["n"] <= 16 and max(case["output_times"]) <= 0.05

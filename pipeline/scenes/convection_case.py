@@ -9,7 +9,8 @@ import numpy as np
 import xarray as xr
 
 from mmsph_core.convection import GridModel, ParticleModel, Reset, Shift, initial_points
-from mmsph_core.convection.materials import exact_label, initial_label
+from mmsph_core.convection.flow import Flow
+from mmsph_core.convection.materials import Material
 from mmsph_core.convection.reference import ConvectionReference
 from mmsph_core.convection.shifting import min_spacing
 from mmsph_core.diagnostics import roughness
@@ -18,7 +19,8 @@ from mmsph_core.march import SimulationError, simulate, stepper_for
 from mmsph_core.methods import PAPER_H, get_method
 from pipeline.params import build_settings
 
-__all__ = ["smoothing_length", "regulariser", "build_model", "run_convection", "lap_scatter"]
+__all__ = ["smoothing_length", "regulariser", "build_model", "flow_of", "material_of", "run_convection",
+           "lap_scatter"]
 
 
 def smoothing_length(case) -> float:
@@ -58,19 +60,45 @@ def regulariser(case, h: float):
 def build_model(case):
     """``(model, h)``: the case's grid or particle model and the smoothing length (in
     spacings) it runs at."""
-    n, U = case["n"], float(case["peclet"])
+    n = case["n"]
     dx = 1.0 / n
     method = get_method(case["method"])
     h = smoothing_length(case)
     settings = build_settings(case, dx, h=h, exact_cond=False)
+    flow, material = flow_of(case), material_of(case)
     if method.lattice:
-        return GridModel(method, n, U, settings), h
-    model = ParticleModel(method, initial_points(n, case["noise"], case["seed"]), U, settings,
+        return GridModel(method, n, flow, settings, material=material), h
+    model = ParticleModel(method, initial_points(n, case["noise"], case["seed"]), flow, settings,
                           moving=bool(case["moving"]), skin=case["skin"] * dx, regulariser=regulariser(case, h),
-                          reuse_phases=case["reuse"])
-    if case["label"] and model.moving:
-        model.label = initial_label(model.positions(0.0))
+                          reuse_phases=case["reuse"], material=material, stabilise=stabilises(case))
     return model, h
+
+
+def lagrangian(case) -> bool:
+    """Purely Lagrangian: moving particles never regularised (``regularise = "none"``, or
+    ``remesh = 0`` without a cloud-quality trigger)."""
+    return bool(case["moving"]) and (case["regularise"] == "none" or (
+        case["remesh"] == 0 and case.get("regularise_min_distance", 0.0) == 0))
+
+
+def stabilises(case) -> bool:
+    """Whether the case's stencils get the sector test: ``stabilise = "sector"``, or ``auto``
+    on purely Lagrangian clouds (:func:`lagrangian`)."""
+    choice = case.get("stabilise", "off")
+    return choice == "sector" or (choice == "auto" and lagrangian(case))
+
+
+def flow_of(case) -> Flow:
+    """The case's flow: amplitude ``peclet``, reversing with ``period`` (0: steady)."""
+    return Flow(float(case["peclet"]), float(case.get("period", 0.0)))
+
+
+def material_of(case) -> Material | None:
+    """The case's material: ``label = true`` is the layer, a name is that shape, false none."""
+    label = case.get("label", False)
+    if label is False:
+        return None
+    return Material("layer" if label is True else label)
 
 
 def lap_scatter(points: np.ndarray, lap: np.ndarray, lap_ref: np.ndarray) -> float:
@@ -99,7 +127,7 @@ class _Outputs:
         N, nt = n * n, len(times)
         self.series = {k: np.full(nt, np.nan) for k in self.SERIES}
         names = ["px", "pz", "T", "lapT", "T_ref", "lapT_ref"]
-        self.carries_label = getattr(model, "label", None) is not None
+        self.carries_label = model.material is not None
         names += ["label_carried", "label_exact"] if self.carries_label else []
         names += ["Tx", "Tz"] if model.n_moments >= 3 else []
         self.fields = {k: np.full((nt, N), np.nan) for k in names}
@@ -120,9 +148,9 @@ class _Outputs:
         s["lapT_scatter"][k] = lap_scatter(pts, lap, r["lapT"])
         s["min_spacing"][k] = min_spacing(pts) * self.n
         if self.carries_label:
-            f["label_exact"][k] = exact = exact_label(pts, t, model.U)
-            s["label_error"][k] = float(np.mean(model.label != exact))  # misclassified area fraction
-            f["label_carried"][k] = model.label
+            f["label_exact"][k] = exact = model.material.exact(pts, t, model.flow)
+            f["label_carried"][k] = label = model.material_label(t, y)
+            s["label_error"][k] = float(np.mean(label != exact))  # misclassified area fraction
         f["px"][k], f["pz"][k] = pts[:, 0], pts[:, 1]
         f["T"][k], f["lapT"][k] = T, lap
         f["T_ref"][k], f["lapT_ref"][k] = r["T"], r["lapT"]
@@ -135,11 +163,11 @@ class _Outputs:
 def run_convection(case, cache, progress=None) -> xr.Dataset:
     """Run one case (the reference solution shared through ``cache`` by the cases of one U)
     and return its dataset; ``progress(t, steps)`` is called after every step."""
-    n, U = case["n"], float(case["peclet"])
-    ref = cache.get(("ref", U))
+    n, U, P = case["n"], float(case["peclet"]), float(case.get("period", 0.0))
+    ref = cache.get(("ref", U, P))
     if ref is None:
         cache.clear()
-        ref = cache[("ref", U)] = ConvectionReference(U)
+        ref = cache[("ref", U, P)] = ConvectionReference(U, period=P)
     # every method fits least squares (the Nusselt numbers; remeshing, the particle
     # operators): compiling or loading the kernels is a one-off cost of the process,
     # done before the timers and recorded apart (attribute time_compile)
@@ -187,6 +215,8 @@ def run_convection(case, cache, progress=None) -> xr.Dataset:
             del data[k]
         for k in ("n_triggered", "max_shift"):
             del scalars[k]
+    if getattr(model, "stabilise", False):
+        scalars.update(n_stabilised=model.n_stabilised, max_radius_factor=model.max_radius_factor)
     for k, v in scalars.items():
         data[k] = ((), v)
     for k, v in out.fields.items():
