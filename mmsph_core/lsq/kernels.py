@@ -65,6 +65,8 @@ def _power(A, n, steps, x, y):
         nrm = 0.0
         for j in range(n):
             nrm += x[j] * x[j]
+        if not nrm > 0.0:  # a zero (or underflowed) vector: no estimate, the caller rejects it
+            return 0.0, 1.0
         inv = 1.0 / np.sqrt(nrm)
         prev = lam
         lam = 0.0
@@ -80,6 +82,8 @@ def _power(A, n, steps, x, y):
             yi = y[i]
             for j in range(i + 1):
                 x[j] += A[i, j] * yi
+    if not lam > 0.0:
+        return 0.0, 1.0
     return np.sqrt(lam), abs(lam - prev) / lam
 
 
@@ -120,7 +124,7 @@ def post_qr(h, tau, C, steps, x, est, change):
             Li[i, i] = inv
         n1, c1 = _power(Lc, M, steps, v1, v2)
         n2, c2 = _power(Li, M, steps, v1, v2)
-        est[c] = n1 * n2
+        est[c] = n1 * n2 if n1 > 0.0 and n2 > 0.0 else np.inf  # no estimate: rejected
         change[c] = max(c1, c2)
         for t in range(T):
             xt = x[c, t]
@@ -278,7 +282,7 @@ def lanes(offs, starts, counts, inv_r, sw, parent, axis, inv_power, first, gmap,
                     for w in range(W):
                         nrm[w] += vx[j, w] * vx[j, w]
                 for w in range(W):
-                    nrm[w] = 1.0 / np.sqrt(nrm[w])
+                    nrm[w] = 1.0 / np.sqrt(nrm[w]) if nrm[w] > 0.0 else 0.0
                     prev[w] = lam[w]
                     lam[w] = 0.0
                 for i in range(M):
@@ -299,10 +303,10 @@ def lanes(offs, starts, counts, inv_r, sw, parent, axis, inv_power, first, gmap,
                             vx[j, w] += A[i, j, w] * vy[i, w]
             for w in range(W):
                 norms[which, w] = np.sqrt(lam[w])
-                chg[which, w] = abs(lam[w] - prev[w]) / lam[w]
+                chg[which, w] = abs(lam[w] - prev[w]) / lam[w] if lam[w] > 0.0 else 1.0
         for w in range(nw):
             c = g0 + w
-            if ok[w]:
+            if ok[w] and norms[0, w] > 0.0 and norms[1, w] > 0.0:
                 est[c] = norms[0, w] * norms[1, w]
                 change[c] = max(chg[0, w], chg[1, w])
             else:

@@ -19,9 +19,18 @@ Conventions (also written to every summary's ``conventions`` attribute):
   classic SPH its kernel support 2 h dx. ``h = 0`` (default): the method's measured
   default (the method's ``lattice_h``: mado 0.7 on fixed and reset clouds, 1.3 on shifted or
   purely Lagrangian ones; every other method 1.3).
-* Time integration: ``integrator`` (default ``esdirk3``), fixed steps ≤ ``dt`` that end
-  on every output time and, with ``remesh_sync`` (default true), on every remesh time;
-  adaptive steps with ``tol > 0``.
+* Time integration: fixed steps ≤ ``dt`` that end on every output time and, with
+  ``remesh_sync`` (default true), on every remesh time; adaptive steps with ``tol > 0``.
+  ``dt = 0`` (the default) chooses the step: ``τ / k`` with τ the half strain time
+  ``0.5/(πU)`` (the remesh interval ``remesh/(πU)`` of reset clouds; ``1/π²`` at U = 0) and
+  k the fewest steps, a power of 2 up to 64 (or ``steps_per_interval``), whose first
+  interval, marched from the start by ESDIRK4, has an embedded error norm ≤ 1 at
+  ``rtol = atol = dt_tol`` (1.5e-5); a whole number of steps per interval keeps a reset
+  cloud's operators and their LU factors repeating. The probe marches are part of the
+  case's time (``time_dt``). ``integrator = "auto"``: ESDIRK4 with the automatic step,
+  ESDIRK3 with a given ``dt``. ``time_reference`` k > 0 also runs the case with k ESDIRK4
+  steps per interval and reports ``time_err_T`` (RMS of T against that run over
+  RMS(T_ref)) and ``time_err_nu``.
 * ``remesh``: moving particles are put back on their initial cloud every
   ``remesh / (π U)`` time units (π U is the largest strain rate; 0 = never), the moments
   interpolated by an order-p least-squares fit (support radius ``support · remesh_h · dx``;
@@ -161,7 +170,7 @@ WARNINGS = (
 @register_scene
 class Convection(Scene):
     name = "convection"
-    version = "3"  # 2: rounded phase times, GMRES rtol 1e-9, estimated max_cond, n_searches and skin; 3: per-method h
+    version = "4"  # 2: rounded phase times, GMRES rtol 1e-9, estimated max_cond, n_searches and skin; 3: per-method h; 4: dt = 0 automatic, reversing flows, materials for every method, the sector test
     params = param_table(
         shared("method", default="mado", choices=METHODS, doc="discretisation (Table 1)"),
         shared("n", default=32, check=at_least(4)),
@@ -176,8 +185,11 @@ class Convection(Scene):
         shared("weight"),
         shared("kernel"),
         Param("fd_order", int, default=4, choices=(2, 4), doc="order of the fd stencils", units="1"),
-        Param("dt", float, default=2.5e-4, check=greater_than(0), doc="largest time step", units="1"),
-        Param("integrator", str, default="esdirk3", choices=tuple(INTEGRATORS), doc="time integrator (esdirk3: L-stable, 3rd order, one-step, so nothing is interpolated at a remeshing; bdf2, be and the explicit rk2 for comparison)"),
+        Param("dt", float, default=0.0, check=at_least(0), doc="largest time step; 0 = automatic: a whole number of steps per half strain time 0.5/(pi U) (the remesh interval of reset clouds), the fewest (a power of 2) whose first interval's embedded error estimate is within dt_tol", units="1"),
+        Param("steps_per_interval", int, default=0, check=at_least(0), doc="with dt = 0: this many steps per half strain time instead of the estimate's choice (0 = choose)", units="1"),
+        Param("dt_tol", float, default=1.5e-5, check=greater_than(0), doc="tolerance of the automatic step (rtol = atol of the embedded estimate; 1.5e-5 chosen by measurement, table dt_auto)", units="1"),
+        Param("time_reference", int, default=0, check=at_least(0), doc="also run the case with this many esdirk4 steps per half strain time and report the time error against it (time_err_T, time_err_nu); 0 = off", units="1"),
+        Param("integrator", str, default="auto", choices=("auto",) + tuple(INTEGRATORS), doc="time integrator; auto: esdirk4 with the automatic step, esdirk3 with a given dt (L-stable, one-step, so nothing is interpolated at a remeshing); bdf2, be and the explicit rk2 for comparison"),
         Param("linear_solver", str, default="auto", choices=("auto",) + tuple(SOLVERS), doc="solver of the implicit stages: sparse LU (the factors of each repeated operator kept), Jacobi-preconditioned GMRES, or repeated (GMRES at an operator's first use, its LU kept from the second); auto: LU on fixed clouds and grids, repeated on reset moving clouds (their operators come back every remesh cycle), GMRES on shifted or purely Lagrangian ones"),
         Param("tol", float, default=0.0, check=at_least(0), doc="error tolerance of adaptive time steps (esdirk3, esdirk4); 0 = fixed steps <= dt", units="1"),
         Param("remesh", float, default=0.5, check=at_least(0), doc="remesh interval in strain times 1/(pi U); 0 = never", units="1"),
@@ -221,6 +233,12 @@ class Convection(Scene):
         "label_exact": VarMeta("1", "exact label at the particles (initial label at the foot of the backward trajectory)"),
         "n_stabilised": VarMeta("1", "stencils refitted with a larger radius by the sector test, summed over the builds (stabilise on)"),
         "max_radius_factor": VarMeta("1", "largest factor on a support radius from the sector test (stabilise on)"),
+        "dt_used": VarMeta("1", "the time step the case chose (dt = 0)"),
+        "steps_per_interval_used": VarMeta("1", "steps per interval of the chosen time step (dt = 0)"),
+        "dt_norm": VarMeta("1", "embedded error norm of the first interval at the chosen step, at dt_tol (NaN when steps_per_interval was given)"),
+        "time_dt": VarMeta("s", "wall time of choosing the step (probe marches of the first interval; part of time_run)", timing=True),
+        "time_err_T": VarMeta("1", "RMS of T against the time_reference run, over RMS of the reference T: the time error"),
+        "time_err_nu": VarMeta("1", "|Nu - Nu of the time_reference run| / Nu_ref: the time error of the Nusselt number"),
         "n_steps": VarMeta("1", "time steps taken"),
         "n_refits": VarMeta("1", "operator builds"),
         "n_reused": VarMeta("1", "operator builds avoided by reusing a phase of the remesh cycle"),
@@ -252,9 +270,17 @@ class Convection(Scene):
     }
 
     def check_case(self, case):
-        if case.get("tol", 0.0) > 0 and case["integrator"] not in EMBEDDED:
+        integ = case["integrator"]
+        if case.get("tol", 0.0) > 0 and integ not in EMBEDDED + ("auto",):
             return (f"tol > 0 (adaptive steps) needs an integrator with an embedded error estimate: one of "
-                    f"{', '.join(EMBEDDED)}, not {case['integrator']!r}")
+                    f"{', '.join(EMBEDDED)}, not {integ!r}")
+        if case.get("tol", 0.0) > 0 and case["dt"] == 0:
+            return "tol > 0 (adaptive steps) needs dt > 0, their first and largest step"
+        if case["dt"] == 0 and case.get("steps_per_interval", 0) == 0 and integ not in EMBEDDED + ("auto",):
+            return (f"dt = 0 chooses the step from an embedded error estimate: it needs integrator 'auto' or one of "
+                    f"{', '.join(EMBEDDED)}, not {integ!r} (or give dt, or steps_per_interval)")
+        if case["dt"] > 0 and case.get("steps_per_interval", 0) > 0:
+            return "steps_per_interval applies to dt = 0 (the automatic step): give one of dt and steps_per_interval"
         if case["regularise"] == "none" and case["regularise_min_distance"] > 0:
             return ("regularise = 'none' (purely Lagrangian) cannot have a cloud-quality trigger: set "
                     "regularise_min_distance = 0, or regularise = 'reset' or 'shift'")
@@ -274,7 +300,7 @@ class Convection(Scene):
         return case["n"] <= 16 and max(case["output_times"]) <= 0.05
 
     def cost(self, case):
-        steps = max(case["output_times"]) / case["dt"]
+        steps = max(case["output_times"]) / (case["dt"] or 0.25 / (np.pi * max(case["peclet"], 1.0)))
         return case["n"] ** 2 * steps * get_method(case["method"]).step_cost
 
     def expected_order(self, case, variable):

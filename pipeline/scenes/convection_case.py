@@ -15,7 +15,7 @@ from mmsph_core.convection.reference import ConvectionReference
 from mmsph_core.convection.shifting import min_spacing
 from mmsph_core.diagnostics import roughness
 from mmsph_core.lsq import compile_kernels
-from mmsph_core.march import SimulationError, simulate, stepper_for
+from mmsph_core.march import SimulationError, auto_steps, simulate, stepper_for
 from mmsph_core.methods import PAPER_H, get_method
 from pipeline.params import build_settings
 
@@ -101,6 +101,44 @@ def material_of(case) -> Material | None:
     return Material("layer" if label is True else label)
 
 
+def interval_of(case) -> float:
+    """τ, the interval a step plan divides: the remesh interval ``remesh/(πU)`` of reset
+    moving clouds, the half strain time ``0.5/(πU)`` otherwise (``1/π²``, the slowest
+    diffusion time, at U = 0)."""
+    U = float(case["peclet"])
+    if U == 0:
+        return 1.0 / np.pi**2
+    resets = case["moving"] and case["regularise"] == "reset" and case["remesh"] > 0
+    return (case["remesh"] if resets else 0.5) / (np.pi * U)
+
+
+def integrator_of(case) -> str:
+    """The case's integrator: ``integrator``, or for ``auto`` esdirk4 with the automatic
+    step and esdirk3 with a given dt."""
+    if case["integrator"] != "auto":
+        return case["integrator"]
+    return "esdirk4" if case["dt"] == 0 else "esdirk3"
+
+
+def resolve_dt(case) -> tuple[float, int, float]:
+    """``(dt, k, norm)``: the case's ``dt``, or with ``dt = 0`` the interval over k steps
+    (``steps_per_interval``, or :func:`mmsph_core.march.auto_steps` at ``dt_tol``, whose
+    error norm is ``norm``; NaN when not estimated)."""
+    if case["dt"] > 0:
+        return float(case["dt"]), 0, float("nan")
+    tau = interval_of(case)
+    if case.get("steps_per_interval", 0) > 0:
+        k = int(case["steps_per_interval"])
+        return tau / k, k, float("nan")
+
+    def build(dt):
+        model, _ = build_model(case)
+        return model, stepper_for(model, integrator_of(case), dt, case["linear_solver"])
+
+    k, norm = auto_steps(build, tau, float(case.get("dt_tol", 1.5e-5)))
+    return tau / k, k, norm
+
+
 def lap_scatter(points: np.ndarray, lap: np.ndarray, lap_ref: np.ndarray) -> float:
     """Particle-to-particle noise of ∇²T: the roughness of its error, relative to RMS(∇²T_ref).
 
@@ -160,6 +198,35 @@ class _Outputs:
         self.seconds += time.perf_counter() - t0
 
 
+def _run(case, ref, dt, times, progress):
+    """March the case's model with steps ≤ dt: ``(outputs, model, stepper, steps, stats,
+    (blew_up, t_blowup, diagnostic))``."""
+    model, _ = build_model(case)
+    stepper = stepper_for(model, integrator_of(case), dt, case["linear_solver"])
+    out = _Outputs(model, ref, times, case["n"])
+    blew, t_blow, diagnostic, steps = 0, np.nan, "", 0
+    step_stats = {}
+    try:
+        steps = simulate(model, stepper, dt, times, out, tol=case.get("tol", 0.0) or None,
+                         stats=step_stats, remesh_sync=case.get("remesh_sync", False), on_step=progress)
+    except SimulationError as e:
+        blew, t_blow, diagnostic = 1, float(e.info.get("time", np.nan)), str(e)
+    return out, model, stepper, steps, step_stats, (blew, t_blow, diagnostic)
+
+
+def _time_reference(case, ref, cache, times):
+    """T and Nu at the output times of the case run with ``time_reference`` ESDIRK4 steps per
+    interval (kept in ``cache`` for the cases that differ only in their time stepping)."""
+    k = int(case["time_reference"])
+    fine = dict(case, dt=0.0, steps_per_interval=k, integrator="esdirk4", time_reference=0, tol=0.0)
+    key = ("time_reference", tuple(sorted((p, repr(v)) for p, v in fine.items())))
+    if key not in cache:
+        out = _run(fine, ref, interval_of(fine) / k, times, None)[0]
+        nu = 0.5 * (out.series["nu_top"] + out.series["nu_bot"])
+        cache[key] = (out.fields["T"].copy(), nu)
+    return cache[key]
+
+
 def run_convection(case, cache, progress=None) -> xr.Dataset:
     """Run one case (the reference solution shared through ``cache`` by the cases of one U)
     and return its dataset; ``progress(t, steps)`` is called after every step."""
@@ -173,17 +240,10 @@ def run_convection(case, cache, progress=None) -> xr.Dataset:
     # done before the timers and recorded apart (attribute time_compile)
     t_compile = compile_kernels()
     t_start = time.perf_counter()  # the reference is not part of a method's cost
-    model, h = build_model(case)
-    stepper = stepper_for(model, case["integrator"], case["dt"], case["linear_solver"])
+    dt, k_steps, norm = resolve_dt(case)
+    t_dt = time.perf_counter() - t_start
     times = [float(t) for t in case["output_times"]]
-    out = _Outputs(model, ref, times, n)
-    blew, t_blow, diagnostic, steps = 0, np.nan, "", 0
-    step_stats = {}
-    try:
-        steps = simulate(model, stepper, case["dt"], times, out, tol=case.get("tol", 0.0) or None,
-                         stats=step_stats, remesh_sync=case.get("remesh_sync", False), on_step=progress)
-    except SimulationError as e:
-        blew, t_blow, diagnostic = 1, float(e.info.get("time", np.nan)), str(e)
+    out, model, stepper, steps, step_stats, (blew, t_blow, diagnostic) = _run(case, ref, dt, times, progress)
     nu_ref = np.array([ref.nusselt(t)[0] for t in times])
     total = time.perf_counter() - t_start
     tm = model.timings
@@ -217,6 +277,15 @@ def run_convection(case, cache, progress=None) -> xr.Dataset:
             del scalars[k]
     if getattr(model, "stabilise", False):
         scalars.update(n_stabilised=model.n_stabilised, max_radius_factor=model.max_radius_factor)
+    if case["dt"] == 0:  # the step the case chose, and what choosing it cost (part of time_run)
+        scalars.update(dt_used=dt, steps_per_interval_used=k_steps, dt_norm=norm, time_dt=t_dt)
+    if case.get("time_reference", 0) > 0:
+        T_fine, nu_fine = _time_reference(case, ref, cache, times)
+        T = out.fields["T"]
+        t_rms = np.sqrt(np.mean(out.fields["T_ref"] ** 2, axis=1))
+        nu = 0.5 * (series["nu_top"] + series["nu_bot"])
+        data["time_err_T"] = (("time",), np.sqrt(np.mean((T - T_fine) ** 2, axis=1)) / t_rms)
+        data["time_err_nu"] = (("time",), np.abs(nu - nu_fine) / nu_ref)
     for k, v in scalars.items():
         data[k] = ((), v)
     for k, v in out.fields.items():
@@ -225,7 +294,7 @@ def run_convection(case, cache, progress=None) -> xr.Dataset:
     ds.attrs["diagnostic"] = diagnostic or "none"
     ds.attrs["moving"] = int(model.moving)
     ds.attrs["time_compile"] = float(t_compile)
-    ds.attrs["h_used"] = float(h)  # the smoothing length in spacings the case ran at (h = 0: the method's default)
+    ds.attrs["h_used"] = smoothing_length(case)  # the smoothing length in spacings the case ran at (h = 0: the method's default)
     if case.get("tol", 0.0) > 0:
         ds.attrs["n_rejected"] = int(step_stats.get("rejected", -1))
     return ds
