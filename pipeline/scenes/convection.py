@@ -108,7 +108,7 @@ from mmsph_core.linsolve import SOLVERS
 from mmsph_core.methods import get_method
 from pipeline.params import shared
 from pipeline.scene import Param, Scene, at_least, between, greater_than, param_table, register_scene
-from pipeline.scenes.convection_case import run_convection
+from pipeline.scenes.convection_case import output_times, run_convection
 from pipeline.variables import VarMeta
 
 METHODS = convection_methods()  # from the registry: the methods with mirror walls in 2-D
@@ -209,6 +209,7 @@ class Convection(Scene):
         Param("skin", float, default=0.0, check=at_least(0), doc="neighbour-list skin in spacings: lists for re + skin are reused until a particle has moved skin/2 (0 = search at every build)", units="1"),
         Param("reuse", bool, default=True, doc="reuse the operators of each phase of the remesh cycle (the same operators; results agree to rounding; steady flow)"),
         Param("cond_max", float, default=1e6, check=greater_than(1), doc="largest accepted condition number of a least-squares system", units="1"),
+        Param("time_unit", str, default="absolute", choices=("absolute", "period"), doc="output_times in time units, or in periods of the reversing flow (then the time coordinate is the fraction of the period, the same for every period swept)"),
         Param("output_times", list, default=[0.01, 0.05, 0.1], check=_check_times, sweepable=False, item_type=(int, float),
               doc="times at which to measure and store the particles"),
     )
@@ -279,6 +280,8 @@ class Convection(Scene):
         if case["dt"] == 0 and case.get("steps_per_interval", 0) == 0 and integ not in EMBEDDED + ("auto",):
             return (f"dt = 0 chooses the step from an embedded error estimate: it needs integrator 'auto' or one of "
                     f"{', '.join(EMBEDDED)}, not {integ!r} (or give dt, or steps_per_interval)")
+        if case.get("time_unit", "absolute") == "period" and case["period"] == 0:
+            return "time_unit = 'period' gives the output times in periods of a reversing flow: it needs period > 0"
         if case["dt"] > 0 and case.get("steps_per_interval", 0) > 0:
             return "steps_per_interval applies to dt = 0 (the automatic step): give one of dt and steps_per_interval"
         if case["regularise"] == "none" and case["regularise_min_distance"] > 0:
@@ -297,10 +300,10 @@ class Convection(Scene):
         return [text for rule, text in WARNINGS if any(rule(p, given) for p in points)]
 
     def is_fast(self, case):
-        return case["n"] <= 16 and max(case["output_times"]) <= 0.05
+        return case["n"] <= 16 and max(output_times(case)) <= 0.05
 
     def cost(self, case):
-        steps = max(case["output_times"]) / (case["dt"] or 0.25 / (np.pi * max(case["peclet"], 1.0)))
+        steps = max(output_times(case)) / (case["dt"] or 0.25 / (np.pi * max(case["peclet"], 1.0)))
         return case["n"] ** 2 * steps * get_method(case["method"]).step_cost
 
     def expected_order(self, case, variable):

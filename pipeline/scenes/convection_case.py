@@ -112,6 +112,13 @@ def interval_of(case) -> float:
     return (case["remesh"] if resets else 0.5) / (np.pi * U)
 
 
+def output_times(case) -> list[float]:
+    """The output times in time units: ``output_times``, or with ``time_unit = "period"``
+    those fractions of the reversing flow's period."""
+    scale = float(case["period"]) if case.get("time_unit", "absolute") == "period" else 1.0
+    return [float(t) * scale for t in case["output_times"]]
+
+
 def integrator_of(case) -> str:
     """The case's integrator: ``integrator``, or for ``auto`` esdirk4 with the automatic
     step and esdirk3 with a given dt."""
@@ -242,7 +249,7 @@ def run_convection(case, cache, progress=None) -> xr.Dataset:
     t_start = time.perf_counter()  # the reference is not part of a method's cost
     dt, k_steps, norm = resolve_dt(case)
     t_dt = time.perf_counter() - t_start
-    times = [float(t) for t in case["output_times"]]
+    times = output_times(case)
     out, model, stepper, steps, step_stats, (blew, t_blow, diagnostic) = _run(case, ref, dt, times, progress)
     nu_ref = np.array([ref.nusselt(t)[0] for t in times])
     total = time.perf_counter() - t_start
@@ -290,7 +297,8 @@ def run_convection(case, cache, progress=None) -> xr.Dataset:
         data[k] = ((), v)
     for k, v in out.fields.items():
         data[k] = (("time", "particle"), v)
-    ds = xr.Dataset(data, coords={"time": ("time", np.array(times)), "particle": ("particle", np.arange(n * n))})
+    coord = np.array([float(t) for t in case["output_times"]])  # as the spec gives them (absolute or in periods)
+    ds = xr.Dataset(data, coords={"time": ("time", coord), "particle": ("particle", np.arange(n * n))})
     ds.attrs["diagnostic"] = diagnostic or "none"
     ds.attrs["moving"] = int(model.moving)
     ds.attrs["time_compile"] = float(t_compile)
