@@ -17,7 +17,7 @@ import xarray as xr
 
 from pipeline.registry import SCENES
 from pipeline.scene import Scene
-from pipeline.spec import Case
+from pipeline.points import SweepPoint
 from pipeline.store import SPEC_ATTR, case_attrs, case_path, read_case, write_atomic
 
 __all__ = ["SceneError", "run_case", "summary_part", "stored_case", "store_case", "CaseFailure",
@@ -89,7 +89,7 @@ def summary_part(ds: xr.Dataset, scene: Scene) -> xr.Dataset:
     return part
 
 
-def stored_case(out_dir: Path, case: Case, scene: Scene,
+def stored_case(out_dir: Path, case: SweepPoint, scene: Scene,
                 note: Callable[[str], None] | None = None) -> xr.Dataset | None:
     """The stored result of ``case`` under ``out_dir`` if it can be reused, else None
     (the reason a file was not reused, if there is one, goes to ``note``)."""
@@ -99,7 +99,7 @@ def stored_case(out_dir: Path, case: Case, scene: Scene,
     return got.dataset
 
 
-def store_case(ds: xr.Dataset, path: Path, case: Case, scene: Scene,
+def store_case(ds: xr.Dataset, path: Path, case: SweepPoint, scene: Scene,
                 spec_name: str) -> xr.Dataset:
     """Write a computed case atomically and read it back (the summary is built from files).
 
@@ -124,7 +124,7 @@ class CaseFailure:
         where: innermost frame of the worker's traceback (``file:line in function``), if known.
     """
 
-    case: Case
+    case: SweepPoint
     error: str
     where: str = ""
 

@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING, Any, Callable, Iterator
 import xarray as xr
 
 from pipeline.cases import CaseFailure, run_case, stored_case, summary_part
-from pipeline.spec import Case, Spec
+from pipeline.spec import Spec, SweepPoint
 
 if TYPE_CHECKING:  # pragma: no cover
     from distributed import Client
@@ -43,7 +43,7 @@ def _one_line(text: str, limit: int = 500) -> str:
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
-def _failure(case: Case, future: Any) -> CaseFailure:
+def _failure(case: SweepPoint, future: Any) -> CaseFailure:
     """Describe why ``future`` (status not ``finished``) has no result."""
     from distributed import KilledWorker
 
@@ -71,11 +71,11 @@ def _failure(case: Case, future: Any) -> CaseFailure:
     return CaseFailure(case, _one_line(f"{type(exc).__name__}: {exc}"), where)
 
 
-def sweep_on_client(client: "Client", spec: Spec, cases: list[Case], out_dir: Path,
+def sweep_on_client(client: "Client", spec: Spec, cases: list[SweepPoint], out_dir: Path,
                      parts: dict[tuple[int, ...], xr.Dataset], computed: list[str],
                      reused: list[str], report: Callable[..., None],
                      note: Callable[[str], None], retries: int,
-                     store: Callable[[xr.Dataset, Case], xr.Dataset]) -> list[CaseFailure]:
+                     store: Callable[[xr.Dataset, SweepPoint], xr.Dataset]) -> list[CaseFailure]:
     """Reuse stored cases, compute the others as Dask tasks and store each result here
     with ``store(ds, case)`` (which appends to ``computed`` as each file is written, so an
     interrupt knows what is kept).
@@ -88,12 +88,12 @@ def sweep_on_client(client: "Client", spec: Spec, cases: list[Case], out_dir: Pa
     scene = spec.scene_obj
     done = 0
 
-    def advance(case: Case, kind: str) -> None:
+    def advance(case: SweepPoint, kind: str) -> None:
         nonlocal done
         done += 1
         report(kind, done, case)
 
-    todo: list[Case] = []
+    todo: list[SweepPoint] = []
     for case in cases:
         ds = stored_case(out_dir, case, scene, note)
         if ds is None:

@@ -35,7 +35,7 @@ import xarray as xr
 from pipeline.cases import CaseFailure, drop_cache, run_case, store_case, stored_case, summary_part
 from pipeline.provenance import git_commit, mmx_version, utc_now
 from pipeline.scene import Scene
-from pipeline.spec import Case, Spec, drop_unavailable
+from pipeline.spec import Spec, SweepPoint, drop_unavailable
 from pipeline.store import SPEC_ATTR, OutputError, case_path, ensure_writable, remove_stale_tmp, write_atomic
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -45,7 +45,7 @@ __all__ = ["order_cases", "assemble_summary", "run_sweep", "SweepResult", "defau
            "SweepInterrupted", "SweepEvent", "ProgressFn", "FolderInUse", "check_out_dir"]
 
 
-def order_cases(spec: Spec, cases: list[Case]) -> list[Case]:
+def order_cases(spec: Spec, cases: list[SweepPoint]) -> list[SweepPoint]:
     """Stable order in which cases with equal swept ``share_keys`` values are consecutive."""
     keys = [k for k in spec.scene_obj.share_keys if k in spec.sweep]
     pos = {k: spec.dims.index(k) for k in keys}
@@ -168,7 +168,7 @@ class SweepInterrupted(KeyboardInterrupt):
     """
 
     def __init__(self, out_dir: Path, kept: list[str], total: int,
-                 running: Case | None = None, abandoned: threading.Thread | None = None,
+                 running: SweepPoint | None = None, abandoned: threading.Thread | None = None,
                  forced: bool = False):
         self.out_dir = Path(out_dir)
         self.kept = kept
@@ -209,7 +209,7 @@ class SweepEvent:
     kind: str
     done: int
     total: int
-    case: Case | None = None
+    case: SweepPoint | None = None
 
 
 ProgressFn = Callable[[SweepEvent], None]
@@ -314,7 +314,7 @@ _POLL = 0.1
 """Seconds between checks for KeyboardInterrupt while a case runs in its thread."""
 
 
-def _run_case_in_thread(scene_name: str, case: Case) -> xr.Dataset:
+def _run_case_in_thread(scene_name: str, case: SweepPoint) -> xr.Dataset:
     """``run_case(scene_name, case.params)`` in a daemon thread; this thread waits in
     short timed waits so that KeyboardInterrupt reaches it at once. On an interrupt the
     worker is abandoned (see :class:`SweepInterrupted`): it keeps running to the end of
@@ -416,17 +416,17 @@ def run_sweep(spec: Spec, out: str | Path | None = None, *,
     cases = order_cases(spec, spec.cases())
     total = len(cases)
 
-    def report(kind: str, done: int, case: Case | None = None) -> None:
+    def report(kind: str, done: int, case: SweepPoint | None = None) -> None:
         if progress:
             progress(SweepEvent(kind, done, total, case))
 
     parts: dict[tuple[int, ...], xr.Dataset] = {}
     computed: list[str] = []
     reused: list[str] = []
-    running: Case | None = None
+    running: SweepPoint | None = None
     storing: dict[str, tuple[Path, int | None]] = {}  # case id -> (file, inode before)
 
-    def store(ds: xr.Dataset, case: Case) -> xr.Dataset:
+    def store(ds: xr.Dataset, case: SweepPoint) -> xr.Dataset:
         """Write a computed case; ``computed`` lists it once its file is in place."""
         path = case_path(out_dir, case)
         storing[case.id] = (path, _inode(path))

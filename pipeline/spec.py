@@ -1,4 +1,4 @@
-"""Experiment specs: TOML file -> validated, frozen :class:`Spec` -> list of :class:`Case`.
+"""Experiment specs: TOML file -> validated, frozen :class:`Spec` -> its sweep points.
 
 A spec file (read with :mod:`tomllib`; nothing in it is ever evaluated)::
 
@@ -24,18 +24,18 @@ from __future__ import annotations
 import difflib
 import hashlib
 import itertools
-import json
 import math
 import re
 import tomllib
 import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator, Mapping
+from typing import Any, Iterator
 
+from pipeline.points import SweepPoint, canonical_json, case_hash, case_id
 from pipeline.scene import Param, Scene
 
-__all__ = ["SpecError", "Spec", "Case", "load_spec", "parse_spec", "spec_from_dict",
+__all__ = ["SpecError", "Spec", "SweepPoint", "load_spec", "parse_spec", "spec_from_dict",
            "case_id", "case_hash", "canonical_json", "MAX_CASES"]
 
 MAX_CASES = 1_000_000
@@ -60,49 +60,6 @@ class SpecError(Exception):
         where = f"spec {self.path}" if self.path else "spec"
         what = f"key '{key}': " if key else ""
         super().__init__(f"invalid {where}: {what}{message}")
-
-
-def canonical_json(obj: Any) -> str:
-    """Canonical JSON (sorted keys, no spaces) used for hashing."""
-    return json.dumps(obj, sort_keys=True, separators=(",", ":"), ensure_ascii=True,
-                      allow_nan=False)
-
-
-def case_hash(scene: str, params: Mapping[str, Any]) -> str:
-    """Full sha256 of the canonical JSON of ``{"scene": scene, "params": params}``."""
-    payload = canonical_json({"scene": scene, "params": dict(params)})
-    return hashlib.sha256(payload.encode()).hexdigest()
-
-
-def case_id(scene: str, params: Mapping[str, Any]) -> str:
-    """Stable short id of a case: the first 16 hex digits of :func:`case_hash`."""
-    return case_hash(scene, params)[:16]
-
-
-@dataclass(frozen=True)
-class Case:
-    """One point of the sweep.
-
-    Attributes:
-        id: stable short hash of scene name + resolved params (the case file name).
-        index: position along each swept dimension, in spec order.
-        coords: ``{swept key: value}`` in spec order.
-        params: the full resolved parameter set (what ``Scene.run`` gets).
-        scene: scene name.
-    """
-
-    id: str
-    index: tuple[int, ...]
-    coords: dict[str, Any]
-    params: dict[str, Any]
-    scene: str
-
-    @property
-    def hash(self) -> str:
-        return case_hash(self.scene, self.params)
-
-    def label(self) -> str:
-        return " ".join(f"{k}={v}" for k, v in self.coords.items()) or "(single case)"
 
 
 @dataclass(frozen=True)
@@ -159,16 +116,16 @@ class Spec:
             return self.sweep[key]
         return (self.fixed[key],)
 
-    def iter_cases(self) -> Iterator[Case]:
-        """Cases in cartesian-product order (last swept key fastest)."""
+    def iter_cases(self) -> Iterator[SweepPoint]:
+        """The sweep's points in cartesian-product order (last swept key fastest)."""
         keys = self.dims
         for index in itertools.product(*(range(n) for n in self.shape)):
             coords = {k: self.sweep[k][i] for k, i in zip(keys, index)}
             params = {**self.fixed, **coords}
             params = {k: params[k] for k in self.scene_obj.params}  # declaration order
-            yield Case(case_id(self.scene, params), index, coords, params, self.scene)
+            yield SweepPoint(case_id(self.scene, params), index, coords, params, self.scene)
 
-    def cases(self) -> list[Case]:
+    def cases(self) -> list[SweepPoint]:
         return list(self.iter_cases())
 
 

@@ -22,7 +22,7 @@ from typing import Any
 import xarray as xr
 
 from pipeline.accessor import MmxAccessor  # noqa: F401  (registers ds.mmx; re-exported)
-from pipeline.spec import Case, canonical_json, case_hash, case_id
+from pipeline.points import SweepPoint, canonical_json, case_hash, case_id
 
 __all__ = ["OutputError", "StoreError", "ensure_writable", "write_atomic", "case_path",
            "read_case", "CaseRead", "case_attrs", "remove_stale_tmp", "open_summary", "find_summary", "CASE_ATTRS", "SPEC_ATTR",
@@ -94,7 +94,7 @@ def remove_stale_tmp(folder: Path) -> list[Path]:
     return removed
 
 
-def case_path(folder: Path, case: Case) -> Path:
+def case_path(folder: Path, case: SweepPoint) -> Path:
     return Path(folder) / "cases" / f"{case.id}.nc"
 
 
@@ -122,7 +122,7 @@ def case_attrs(scene: str, params: dict[str, Any], scene_version: str) -> dict[s
     }
 
 
-def read_case(path: Path, case: Case, scene_version: str) -> CaseRead:
+def read_case(path: Path, case: SweepPoint, scene_version: str) -> CaseRead:
     """Load a stored case if it exists, is readable and was computed for exactly this case."""
     path = Path(path)
     if not path.exists():
