@@ -1,11 +1,12 @@
 """The unit of work of a sweep: one case computed, checked and labelled; stored or reused.
 
 :func:`run_case` is a top-level, picklable function of plain data (scene name, parameter
-dict) returning an :class:`xarray.Dataset`, so the serial runner and Dask workers run
-cases the same way. :func:`stored_case` and :func:`store_case` are the one rule of reuse
-(a case file is reused only if its recorded parameters and scene version match) and of
-writing (atomic, read back), shared by :mod:`pipeline.runner` and
-:mod:`pipeline.distributed`.
+dict) returning an :class:`xarray.Dataset`, so both executors (:mod:`pipeline.executors`:
+in this process or on Dask workers) run cases the same way. :func:`stored_case` and
+:func:`store_case` are the one rule of reuse (a case file is reused only if its recorded
+parameters and scene version match) and of writing (atomic, read back), applied by
+:mod:`pipeline.runner` alone; :class:`CaseFailure` is what an executor yields for a case
+that produced no result.
 """
 from __future__ import annotations
 
@@ -104,7 +105,7 @@ def store_case(ds: xr.Dataset, path: Path, case: SweepPoint, scene: Scene,
     """Write a computed case atomically and read it back (the summary is built from files).
 
     The file also records the spec's name (:data:`pipeline.store.SPEC_ATTR`), which
-    :func:`pipeline.runner.check_out_dir` reads; it does not take part in reuse."""
+    :func:`pipeline.folders.check_out_dir` reads; it does not take part in reuse."""
     ds = ds.copy()
     ds.attrs[SPEC_ATTR] = spec_name
     write_atomic(ds, path)

@@ -24,9 +24,11 @@ from typer.testing import CliRunner
 
 from conftest import FAILING_A, MMX_CMD, TOY_SPEC, logged_cases, mmx_env
 from pipeline import distributed as dist_mod
+from pipeline.cases import CaseFailure, run_case
 from pipeline.cli import app
+from pipeline.executors import DaskExecutor
 from pipeline.registry import SCENES
-from pipeline.spec import canonical_json, load_spec
+from pipeline.spec import canonical_json, load_spec, parse_spec
 
 TOY_SLEEP = "0.25"  # seconds per toy case on the shared cluster (lets a test kill a worker)
 
@@ -167,6 +169,25 @@ def test_scheduler_sweep_matches_serial(dask_cluster, toy_spec, tmp_path):
     assert f"connected to the Dask scheduler at {dask_cluster.address} (2 workers)" in res.stderr
     assert_same_run(tmp_path / "serial", tmp_path / "dask")
     assert len(logged_cases(dask_cluster.log)) == 8  # computed by the workers
+
+
+def test_dask_executor_yields_each_point_once_with_its_result_or_failure(dask_cluster, tmp_path,
+                                                                        monkeypatch):
+    """The executor only computes: every point comes back once, with the Dataset a serial
+    run_case gives or a failure record naming the error; nothing is written here."""
+    monkeypatch.chdir(tmp_path)
+    points = parse_spec(TOY_SPEC.replace("[1, 2, 4, 8]", f"[1, {FAILING_A}, 2]")).cases()
+    got = list(DaskExecutor(dask_cluster.client).run("toy", iter(points)))
+    assert sorted(p.id for p, _ in got) == sorted(p.id for p in points)
+    for point, result in got:
+        if point.params["a"] == FAILING_A:
+            assert isinstance(result, CaseFailure) and result.case == point
+            assert result.error.startswith(f"ValueError: toy scene fails for a = {FAILING_A}")
+            assert "conftest.py" in result.where
+        else:
+            xr.testing.assert_identical(result, run_case("toy", point.params))
+    assert list(tmp_path.iterdir()) == []
+    assert not any(dask_cluster.client.processing().values())
 
 
 def test_worker_killed_mid_case_is_retried_and_sweep_completes(dask_cluster, tmp_path):

@@ -1,0 +1,197 @@
+"""Executors: compute the points of a sweep and yield ``(point, result)`` as each finishes.
+
+An executor knows nothing of the run folder, the summary or progress reports. Its
+``run(scene, points)`` reads the points to compute from an iterable, lazily, and yields,
+in completion order, each point with its result: the case's :class:`xarray.Dataset`
+(:func:`pipeline.cases.run_case`) or a :class:`pipeline.cases.CaseFailure`.
+:func:`pipeline.runner.run_sweep` does everything else: it decides which points need
+computing (reusing stored cases), stores every case file, reports progress and writes
+the summary. ``started`` names, as a :class:`pipeline.runner.SweepEvent` kind, what
+handing a point to the executor means.
+
+* :class:`SerialExecutor` (``started = "running"``): one point at a time in this
+  process, in the order given, so that consecutive cases share the scene's cache; it
+  takes the next point only when the previous one is done. Each case runs in a worker
+  thread while the calling (main) thread waits in short timed waits, so Ctrl-C
+  (KeyboardInterrupt) is seen within a fraction of a second even while a case is inside
+  a long native call that releases the GIL (numpy, LAPACK, numba), which would not see
+  the interrupt until it returns. The worker thread only computes. A case that raises
+  stops the sweep with its own exception and traceback. On an interrupt while the case
+  is still busy, :class:`Abandoned` (a KeyboardInterrupt) carries its thread: it is left
+  to the process's exit, and the scene's cache is dropped so that a later sweep in this
+  process does not share it with that thread.
+* :class:`DaskExecutor` (``started = "submitted"``): every point is one Dask task
+  ``run_case(scene, params)``, submitted as it is handed over; the workers only compute
+  and return the Dataset, so they need no access to, or shared filesystem with, the run
+  folder, there is exactly one writer (the caller), and a file exists only once its
+  result reached the client, so the resume rules are the serial ones and results never
+  depend on which worker ran a case. Each worker process has its own scene cache and
+  cases run in no guaranteed order, so scenes must not let results depend on the cache.
+  A worker that dies mid-case makes the scheduler run the case again on another worker
+  (Dask's ``distributed.scheduler.allowed-failures``, default 3, after which the case
+  fails with ``KilledWorker``). A case that raises is not retried (``retries=0``: the
+  pipeline's cases are deterministic) and comes back as a :class:`CaseFailure` with its
+  error and where it was raised, while the other cases go on. Tasks not finished when
+  the executor is closed (an interrupt) are cancelled, so none is left running on a
+  shared cluster.
+"""
+from __future__ import annotations
+
+import threading
+import traceback as _traceback
+import uuid
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Iterable, Iterator, Union
+
+import xarray as xr
+
+from pipeline.cases import CaseFailure, drop_cache, run_case
+from pipeline.distributed import one_line
+from pipeline.points import SweepPoint
+
+if TYPE_CHECKING:  # pragma: no cover
+    from distributed import Client
+
+__all__ = ["Result", "SerialExecutor", "DaskExecutor", "Abandoned", "POLL"]
+
+Result = Union[xr.Dataset, CaseFailure]
+"""What an executor yields with each point: the case's Dataset, or why there is none."""
+
+
+# ----------------------------------------------------------------------------- serial
+POLL = 0.1
+"""Seconds between checks for KeyboardInterrupt while a case runs in its thread."""
+
+
+class Abandoned(KeyboardInterrupt):
+    """KeyboardInterrupt while a case was still busy; ``thread`` is its worker thread (a
+    daemon inside the scene's code that never writes a file)."""
+
+    def __init__(self, thread: threading.Thread):
+        super().__init__()
+        self.thread = thread
+
+
+def _run_in_thread(scene_name: str, point: SweepPoint) -> xr.Dataset:
+    """``run_case(scene_name, point.params)`` in a daemon thread; this thread waits in
+    short timed waits so that KeyboardInterrupt reaches it at once (then
+    :class:`Abandoned` if the case is still busy)."""
+    box: dict[str, Any] = {}
+    finished = threading.Event()
+
+    def work() -> None:
+        try:
+            box["result"] = run_case(scene_name, point.params)
+        except BaseException as e:  # noqa: BLE001 - handed to the waiting thread
+            box["error"] = e
+        finally:
+            finished.set()
+
+    worker = threading.Thread(target=work, name=f"mmx-case-{point.id}", daemon=True)
+    worker.start()
+    try:
+        while not finished.wait(POLL):
+            pass
+    except KeyboardInterrupt:
+        if worker.is_alive():
+            drop_cache(scene_name)
+            raise Abandoned(worker) from None
+        raise
+    if "error" in box:
+        raise box["error"]
+    return box["result"]
+
+
+class SerialExecutor:
+    """Every point in this process, one at a time, in the order given (see the module)."""
+
+    started = "running"
+
+    def run(self, scene_name: str, points: Iterable[SweepPoint]
+            ) -> Iterator[tuple[SweepPoint, Result]]:
+        for point in points:
+            yield point, _run_in_thread(scene_name, point)
+
+
+# ----------------------------------------------------------------------------- Dask
+def _failure(point: SweepPoint, future: Any) -> CaseFailure:
+    """Describe why ``future`` (status not ``finished``) has no result."""
+    from distributed import KilledWorker
+
+    if future.status == "cancelled":
+        return CaseFailure(point, "cancelled (the task was cancelled or the connection to "
+                                  "the scheduler was lost)")
+    try:
+        exc = future.exception()
+        tb = future.traceback()
+    except Exception as e:  # the error itself could not be fetched
+        return CaseFailure(point, one_line(f"{type(e).__name__}: {e}"))
+    if isinstance(exc, KilledWorker):
+        return CaseFailure(point, f"KilledWorker: every worker that ran it died "
+                                  f"({exc.allowed_failures + 1} attempts, the scheduler's "
+                                  "distributed.scheduler.allowed-failures + 1); see the "
+                                  "worker logs")
+    where = ""
+    try:
+        frames = _traceback.extract_tb(tb) if tb is not None else []
+        if frames:
+            f = frames[-1]
+            where = f"{Path(f.filename).name}:{f.lineno} in {f.name}"
+    except Exception:  # pragma: no cover - a traceback that cannot be read
+        pass
+    return CaseFailure(point, one_line(f"{type(exc).__name__}: {exc}"), where)
+
+
+class DaskExecutor:
+    """Every point as one task on a Dask cluster (see the module).
+
+    Attributes:
+        client: a :class:`distributed.Client` (e.g. from :func:`pipeline.distributed.dask_client`).
+        retries: passed to ``Client.submit``: re-runs after an exception (a worker dying
+            is handled by the scheduler's ``allowed-failures`` regardless).
+    """
+
+    started = "submitted"
+
+    def __init__(self, client: "Client", retries: int = 0):
+        self.client = client
+        self.retries = retries
+
+    def run(self, scene_name: str, points: Iterable[SweepPoint]
+            ) -> Iterator[tuple[SweepPoint, Result]]:
+        from distributed import as_completed
+
+        # Keys unique per sweep: two clients on one scheduler never share a task, and the
+        # dashboard groups the tasks as "run_case".
+        token = uuid.uuid4().hex[:8]
+        pending: dict[Any, SweepPoint] = {}
+        try:
+            for point in points:
+                future = self.client.submit(run_case, scene_name, point.params, pure=False,
+                                            retries=self.retries,
+                                            key=f"run_case-{point.id}-{token}")
+                pending[future] = point
+            if not pending:
+                return
+            completed = as_completed(list(pending), loop=self.client.loop)
+            for future in completed:
+                if future.status in ("lost", "pending"):
+                    # Its result was lost with a worker that died before we fetched it: the
+                    # scheduler computes it again since we still hold the future; wait again.
+                    completed.add(future)
+                    continue
+                point = pending.pop(future)
+                result: Result
+                if future.status == "finished":
+                    try:
+                        result = future.result()
+                    except Exception as e:  # e.g. the result cannot be deserialised here
+                        result = CaseFailure(point, one_line(f"{type(e).__name__}: {e}"))
+                else:
+                    result = _failure(point, future)
+                future.release()  # free the worker's copy now
+                yield point, result
+                del result
+        finally:
+            if pending:  # interrupted: do not leave our tasks running on a shared cluster
+                self.client.cancel(list(pending))
