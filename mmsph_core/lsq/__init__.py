@@ -77,17 +77,19 @@ The package, by role:
 * :mod:`.sampling` — samplings and their aliases, target table, design matrices, stencil entries
 * :mod:`.dense` — batched Householder QR, triangular helpers, condition estimates, CSNE, one chunk's solve
 * :mod:`.kernels` — the numba kernels (module level, ``cache=True``)
-* :mod:`.compiled` — loading the kernels, :func:`use_compiled`, :func:`compile_kernels`
+* :mod:`.compiled` — loading the kernels, :func:`use_compiled`
+* :mod:`.warmup` — :func:`compile_kernels`, every kernel compiled before anything is timed
 * :mod:`.assemble` — stencils to sparse matrices (mirror images folded)
 * :mod:`.driver` — :func:`fit`
 """
 from __future__ import annotations
 
 from ..operator import FitDiagnostics, FitError, Operator
-from .compiled import compile_kernels, use_compiled
+from .compiled import use_compiled
 from .driver import fit
 from .options import FALLBACKS, SOLVERS, Fallback, FitOptions, Nearest, Radius
 from .sampling import SAMPLINGS
+from .warmup import compile_kernels
 
 __all__ = ["fit", "compile_kernels", "use_compiled", "FitOptions", "Radius", "Nearest", "Fallback", "FitError",
            "FitDiagnostics", "Operator", "SAMPLINGS", "FALLBACKS", "SOLVERS"]

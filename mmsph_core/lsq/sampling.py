@@ -151,7 +151,7 @@ def design(offsets, radius, counts, dim, order, lo, smps, wfun, use_kernels):
 def kernel_arrays(offsets, starts, counts, inv_r, swf):
     """A chunk's per-entry arrays in the one layout the compiled kernels are compiled for
     (C-contiguous float64 and int64, whatever the neighbour lists hold), so that
-    :func:`~.compiled.compile_kernels` covers every call and no fit compiles anything."""
+    :func:`~.warmup.compile_kernels` covers every call and no fit compiles anything."""
     f8, i8 = np.float64, np.int64
     return (np.ascontiguousarray(offsets, dtype=f8), np.ascontiguousarray(starts, dtype=i8),
             np.ascontiguousarray(counts, dtype=i8), np.ascontiguousarray(inv_r, dtype=f8),
