@@ -1,6 +1,8 @@
 """The house plan, checked: the core is a library (no I/O, no pipeline), imports go one
-way without cycles, every module imports alone, running a case needs no plotting code,
-and what a method *is* lives in the registry, not in ``if method == ...`` chains."""
+way without cycles (counting imports inside functions), every module imports alone, is
+short and opens with its role, running a case needs no plotting code, the executors of a
+sweep only compute, and what a method *is* lives in the registry, not in
+``if method == ...`` chains."""
 from __future__ import annotations
 
 import ast
@@ -31,18 +33,42 @@ def _modules() -> dict[str, Path]:
 MODULES = _modules()
 
 
-def _imports(name: str, path: Path, top_level_only: bool) -> set[str]:
-    """Modules of ours that ``name`` imports (at module level if ``top_level_only``)."""
+def _is_type_checking(test: ast.expr) -> bool:
+    """``if TYPE_CHECKING:`` or ``if typing.TYPE_CHECKING:``."""
+    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
+        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING")
+
+
+def _import_nodes(tree: ast.Module, top_level_only: bool, type_checking: bool) -> list[ast.stmt]:
+    """The import statements of a module: at module level only (no ``if`` blocks), or
+    anywhere (inside functions too), with or without the body of ``if TYPE_CHECKING:``
+    (its ``else:`` runs, so it counts)."""
+    if top_level_only:  # e.g. `if TYPE_CHECKING:` is not an import at run time
+        return [n for n in tree.body if isinstance(n, (ast.Import, ast.ImportFrom))]
+    found: list[ast.stmt] = []
+    todo: list[ast.AST] = [tree]
+    while todo:
+        node = todo.pop()
+        if isinstance(node, (ast.Import, ast.ImportFrom)):
+            found.append(node)
+        elif isinstance(node, ast.If) and not type_checking and _is_type_checking(node.test):
+            todo.extend(node.orelse)
+        else:
+            todo.extend(ast.iter_child_nodes(node))
+    return found
+
+
+def _imported_names(name: str, path: Path, modules, top_level_only: bool,
+                    type_checking: bool = True) -> set[str]:
+    """Every module name that module ``name`` (file ``path``) imports; ``from pkg import
+    sub`` also names ``pkg.sub`` when that is one of ``modules``."""
     tree = ast.parse(path.read_text())
     pkg = name if path.name == "__init__.py" else name.rpartition(".")[0]
-    nodes = tree.body if top_level_only else list(ast.walk(tree))
     found = set()
-    for node in nodes:
-        if isinstance(node, ast.If) and top_level_only:  # e.g. `if TYPE_CHECKING:` is not an import at run time
-            continue
+    for node in _import_nodes(tree, top_level_only, type_checking):
         if isinstance(node, ast.Import):
             found.update(a.name for a in node.names)
-        elif isinstance(node, ast.ImportFrom):
+        else:
             if node.level:
                 base = pkg.split(".")
                 base = base[:len(base) - (node.level - 1)]
@@ -51,8 +77,14 @@ def _imports(name: str, path: Path, top_level_only: bool) -> set[str]:
                 mod = node.module or ""
             found.add(mod)
             for a in node.names:  # `from pkg import module`
-                if f"{mod}.{a.name}" in MODULES:
+                if f"{mod}.{a.name}" in modules:
                     found.add(f"{mod}.{a.name}")
+    return found
+
+
+def _imports(name: str, path: Path, top_level_only: bool) -> set[str]:
+    """Modules of ours that ``name`` imports (at module level if ``top_level_only``)."""
+    found = _imported_names(name, path, MODULES, top_level_only)
     return {m for m in found if m.split(".")[0] in PACKAGES or m.split(".")[0] in ("xarray", "netCDF4",
                                                                                    "matplotlib", "typer",
                                                                                    "pandas", "dask", "rich")}
@@ -66,30 +98,88 @@ def test_the_core_does_no_io_and_does_not_know_the_pipeline():
         assert not bad, f"{name} imports {sorted(bad)}: the core is numpy/scipy (numba) only"
 
 
-def test_module_level_imports_have_no_cycles():
-    graph = {name: {m for m in _imports(name, path, True) if m in MODULES and m != name}
-             for name, path in MODULES.items()}
+def _import_graph(modules: dict[str, Path]) -> dict[str, set[str]]:
+    """``{module: modules of ``modules`` it imports}``, imports inside functions included,
+    those under ``if TYPE_CHECKING:`` not (they do not run)."""
+    graph = {name: {m for m in _imported_names(name, path, modules, False, type_checking=False)
+                    if m in modules and m != name}
+             for name, path in modules.items()}
     # a package's __init__ importing its own submodules is the usual re-export, not a cycle
     for name in graph:
         graph[name] = {m for m in graph[name] if not m.startswith(name + ".")}
-    state: dict[str, int] = {}
-    cycle: list[str] = []
+    return graph
 
-    def visit(node, stack):
-        state[node] = 1
-        for nxt in sorted(graph[node]):
-            if state.get(nxt) == 1:
-                cycle.extend(stack[stack.index(nxt):] + [node, nxt] if nxt in stack else [node, nxt])
-                return True
-            if nxt not in state and visit(nxt, stack + [node]):
-                return True
-        state[node] = 2
-        return False
 
-    for name in sorted(graph):
-        if name not in state and visit(name, []):
-            break
-    assert not cycle, "import cycle: " + " -> ".join(cycle)
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan), each sorted:
+    every import cycle lies inside one."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    out: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in sorted(graph[v]):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                out.append(sorted(component))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return sorted(out)
+
+
+def _describe(graph: dict[str, set[str]], cycles: list[list[str]]) -> str:
+    return "; ".join(", ".join(f"{a} -> {b}" for a in c for b in sorted(graph[a]) if b in c)
+                     for c in cycles)
+
+
+def test_imports_have_no_cycles_counting_imports_inside_functions():
+    graph = _import_graph(MODULES)
+    # the registry imports the built-in scenes by name (importlib), not by an import statement
+    from pipeline.registry import BUILTIN
+    graph["pipeline.registry"] |= {f"pipeline.scenes.{name}" for name in BUILTIN}
+    cycles = _cycles(graph)
+    assert not cycles, "import cycles: " + _describe(graph, cycles)
+
+
+def test_the_cycle_check_finds_a_cycle_through_a_function(tmp_path):
+    """The check above can fail: ``a`` imports ``b`` at module level and ``b`` imports
+    ``a`` inside a function; ``c`` and ``d`` import each other only under
+    ``if TYPE_CHECKING:`` (its ``else:`` runs), and the package's __init__ re-exports."""
+    files = {
+        "__init__.py": "from . import a, b, c, d\n",
+        "a.py": "from pkg import b\n",
+        "b.py": "def f():\n    from .a import x\n    return x\n",
+        "c.py": "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from pkg import d\n"
+                "else:\n    import json\n",
+        "d.py": "import typing\nif typing.TYPE_CHECKING:\n    from pkg.c import y\n",
+        "e.py": "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    pass\nelse:\n"
+                "    import pkg.f\n",
+        "f.py": "def g():\n    import pkg.e\n",
+    }
+    (tmp_path / "pkg").mkdir()
+    for name, text in files.items():
+        (tmp_path / "pkg" / name).write_text(text)
+    modules = {("pkg" if n == "__init__.py" else "pkg." + n[:-3]): tmp_path / "pkg" / n for n in files}
+    graph = _import_graph(modules)
+    assert graph["pkg"] == set() and graph["pkg.c"] == graph["pkg.d"] == set()
+    assert _cycles(graph) == [["pkg.a", "pkg.b"], ["pkg.e", "pkg.f"]]
+    assert _describe(graph, _cycles(graph)) == "pkg.a -> pkg.b, pkg.b -> pkg.a; pkg.e -> pkg.f, pkg.f -> pkg.e"
 
 
 def test_every_module_imports_alone():
@@ -110,6 +200,60 @@ print("\\n".join(failed))
                          timeout=300)
     assert res.returncode == 0, res.stderr
     assert res.stdout.strip() == "", res.stdout
+
+
+MAX_LINES = 450
+# Files over MAX_LINES when the second house plan began, which other parts of it are
+# splitting now. This list must only shrink: take a file off as soon as it is under the
+# limit (the test fails while an entry is no longer needed), and never add one.
+TOO_LONG_FOR_NOW = {
+    "mmsph_core/convection/model.py",
+    "mmsph_core/convection/reference.py",
+    "mmsph_core/grid.py",
+    "mmsph_core/integrators.py",
+    "pipeline/bench.py",
+    "pipeline/scenes/convection.py",
+}
+
+
+def test_every_module_is_short_and_opens_with_its_role():
+    lines = {str(path.relative_to(ROOT)): len(path.read_text().splitlines()) for path in MODULES.values()}
+    too_long = {rel: n for rel, n in lines.items() if n > MAX_LINES}
+    new = {rel: n for rel, n in too_long.items() if rel not in TOO_LONG_FOR_NOW}
+    assert not new, f"over {MAX_LINES} lines (split by role): {new}"
+    stale = sorted(TOO_LONG_FOR_NOW - set(too_long))
+    assert not stale, f"no longer over {MAX_LINES} lines (or gone): take them off TOO_LONG_FOR_NOW: {stale}"
+    silent = [name for name, path in MODULES.items()
+              if not (ast.get_docstring(ast.parse(path.read_text())) or "").strip()]
+    assert not silent, f"modules without an opening docstring naming their role: {silent}"
+
+
+def test_no_two_classes_of_ours_share_a_name():
+    """One name, one class (a sweep point is not a scene's case)."""
+    where: dict[str, list[str]] = {}
+    for name, path in MODULES.items():
+        for node in ast.parse(path.read_text()).body:
+            if isinstance(node, ast.ClassDef):
+                where.setdefault(node.name, []).append(name)
+    assert not {k: v for k, v in where.items() if len(v) > 1}
+
+
+def _names_used(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text())
+    return ({n.id for n in ast.walk(tree) if isinstance(n, ast.Name)}
+            | {n.attr for n in ast.walk(tree) if isinstance(n, ast.Attribute)}
+            | {a.asname or a.name for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) for a in n.names})
+
+
+def test_the_executors_only_compute_and_the_runner_alone_stores_cases():
+    """The executors know nothing of the run folder, the summary or progress; the runner
+    is the one caller of ``store_case`` (the atomic write of a case file)."""
+    folder = {"pipeline.store", "pipeline.folders", "pipeline.summary", "pipeline.runner", "pipeline.spec"}
+    assert not _imports("pipeline.executors", MODULES["pipeline.executors"], False) & folder
+    storing = {"store_case", "stored_case", "write_atomic", "case_path", "summary_part"}
+    assert not _names_used(MODULES["pipeline.executors"]) & storing
+    callers = {name for name, path in MODULES.items() if "store_case" in _names_used(path)}
+    assert callers == {"pipeline.runner"}
 
 
 @pytest.mark.parametrize("scene, params", [
