@@ -3,7 +3,8 @@ figures and regression tables.
 
 Modules: :mod:`~pipeline.scene` (scene interface and registry), :mod:`~pipeline.scenes`
 (registered scenes), :mod:`~pipeline.variables` (central variable metadata),
-:mod:`~pipeline.spec` (spec loading/validation), :mod:`~pipeline.runner` (sweeps),
+:mod:`~pipeline.spec` (spec loading/validation), :mod:`~pipeline.points` (sweep points),
+:mod:`~pipeline.runner` (sweeps) and :mod:`~pipeline.executors` (serial, Dask),
 :mod:`~pipeline.store` (NetCDF files), :mod:`~pipeline.tables`, :mod:`~pipeline.check`,
 :mod:`~pipeline.plots`, :mod:`~pipeline.cli` (the ``mmx`` command).
 
