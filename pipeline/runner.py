@@ -37,6 +37,7 @@ from pipeline.summary import assemble_summary
 if TYPE_CHECKING:  # pragma: no cover
     from distributed import Client
 
+# assemble_summary, run_case and the run folder's names are re-exported: callers import them here
 __all__ = ["order_cases", "assemble_summary", "run_sweep", "run_case", "SweepResult", "default_out",
            "SweepFailed", "SweepInterrupted", "SweepEvent", "ProgressFn", "FolderInUse", "check_out_dir"]
 
@@ -132,7 +133,7 @@ class SweepEvent:
             * ``"running"``: the serial path is about to compute ``case``; it is
               reported *before* the scene's ``run`` starts, so a progress display names
               the case being computed;
-            * ``"submitted"``: the distributed path sent ``case`` to the cluster (cases
+            * ``"submitted"``: the distributed path hands ``case`` to the cluster (cases
               run there concurrently, in no guaranteed order);
             * ``"reused"``: ``case`` was taken from its stored file, not computed;
             * ``"computed"``: ``case`` was computed and its file written;
