@@ -1,11 +1,12 @@
 """The unit of work of a sweep: one case computed, checked and labelled; stored or reused.
 
 :func:`run_case` is a top-level, picklable function of plain data (scene name, parameter
-dict) returning an :class:`xarray.Dataset`, so the serial runner and Dask workers run
-cases the same way. :func:`stored_case` and :func:`store_case` are the one rule of reuse
-(a case file is reused only if its recorded parameters and scene version match) and of
-writing (atomic, read back), shared by :mod:`pipeline.runner` and
-:mod:`pipeline.distributed`.
+dict) returning an :class:`xarray.Dataset`, so both executors (:mod:`pipeline.executors`:
+in this process or on Dask workers) run cases the same way. :func:`stored_case` and
+:func:`store_case` are the one rule of reuse (a case file is reused only if its recorded
+parameters and scene version match) and of writing (atomic, read back), applied by
+:mod:`pipeline.runner` alone; :class:`CaseFailure` is what an executor yields for a case
+that produced no result.
 """
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ import xarray as xr
 
 from pipeline.registry import SCENES
 from pipeline.scene import Scene
-from pipeline.spec import Case
+from pipeline.points import SweepPoint
 from pipeline.store import SPEC_ATTR, case_attrs, case_path, read_case, write_atomic
 
 __all__ = ["SceneError", "run_case", "summary_part", "stored_case", "store_case", "CaseFailure",
@@ -89,7 +90,7 @@ def summary_part(ds: xr.Dataset, scene: Scene) -> xr.Dataset:
     return part
 
 
-def stored_case(out_dir: Path, case: Case, scene: Scene,
+def stored_case(out_dir: Path, case: SweepPoint, scene: Scene,
                 note: Callable[[str], None] | None = None) -> xr.Dataset | None:
     """The stored result of ``case`` under ``out_dir`` if it can be reused, else None
     (the reason a file was not reused, if there is one, goes to ``note``)."""
@@ -99,12 +100,12 @@ def stored_case(out_dir: Path, case: Case, scene: Scene,
     return got.dataset
 
 
-def store_case(ds: xr.Dataset, path: Path, case: Case, scene: Scene,
+def store_case(ds: xr.Dataset, path: Path, case: SweepPoint, scene: Scene,
                 spec_name: str) -> xr.Dataset:
     """Write a computed case atomically and read it back (the summary is built from files).
 
     The file also records the spec's name (:data:`pipeline.store.SPEC_ATTR`), which
-    :func:`pipeline.runner.check_out_dir` reads; it does not take part in reuse."""
+    :func:`pipeline.folders.check_out_dir` reads; it does not take part in reuse."""
     ds = ds.copy()
     ds.attrs[SPEC_ATTR] = spec_name
     write_atomic(ds, path)
@@ -124,7 +125,7 @@ class CaseFailure:
         where: innermost frame of the worker's traceback (``file:line in function``), if known.
     """
 
-    case: Case
+    case: SweepPoint
     error: str
     where: str = ""
 
