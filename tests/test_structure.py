@@ -203,26 +203,12 @@ print("\\n".join(failed))
 
 
 MAX_LINES = 450
-# Files over MAX_LINES when the second house plan began, which other parts of it are
-# splitting now. This list must only shrink: take a file off as soon as it is under the
-# limit (the test fails while an entry is no longer needed), and never add one.
-TOO_LONG_FOR_NOW = {
-    "mmsph_core/convection/model.py",
-    "mmsph_core/convection/reference.py",
-    "mmsph_core/grid.py",
-    "mmsph_core/integrators.py",
-    "pipeline/bench.py",
-    "pipeline/scenes/convection.py",
-}
 
 
 def test_every_module_is_short_and_opens_with_its_role():
     lines = {str(path.relative_to(ROOT)): len(path.read_text().splitlines()) for path in MODULES.values()}
     too_long = {rel: n for rel, n in lines.items() if n > MAX_LINES}
-    new = {rel: n for rel, n in too_long.items() if rel not in TOO_LONG_FOR_NOW}
-    assert not new, f"over {MAX_LINES} lines (split by role): {new}"
-    stale = sorted(TOO_LONG_FOR_NOW - set(too_long))
-    assert not stale, f"no longer over {MAX_LINES} lines (or gone): take them off TOO_LONG_FOR_NOW: {stale}"
+    assert not too_long, f"over {MAX_LINES} lines (split by role): {too_long}"
     silent = [name for name, path in MODULES.items()
               if not (ast.get_docstring(ast.parse(path.read_text())) or "").strip()]
     assert not silent, f"modules without an opening docstring naming their role: {silent}"
@@ -280,11 +266,18 @@ print(len(ds.data_vars), loaded)
 
 
 def _method_comparisons(path: Path) -> list[str]:
-    """``x == "mado"``, ``x in ("fd", "ido")`` and the like, for the registered names."""
+    """``x == "mado"``, ``x in ("fd", "ido")`` and the like, and dict literals keyed by a
+    method's name (``{"mado": 0.7}``: a method fact kept outside the registry), for the
+    registered names."""
     names = set(METHODS)
     tree = ast.parse(path.read_text())
     hits = []
     for node in ast.walk(tree):
+        if isinstance(node, ast.Dict):
+            keys = {k.value for k in node.keys if isinstance(k, ast.Constant) and isinstance(k.value, str)}
+            if names & keys:
+                hits.append(f"{path.name}:{node.lineno}: a dict keyed by method names {sorted(names & keys)}")
+            continue
         if not isinstance(node, ast.Compare):
             continue
         for op, right in zip(node.ops, node.comparators):
@@ -302,11 +295,17 @@ def _method_comparisons(path: Path) -> list[str]:
     return hits
 
 
-def test_no_method_name_chains_in_the_pipeline():
-    """What a method is (lattice, moments, targets, order) is asked of the registry."""
+# where method names are the data itself: the registry registers them, and the
+# least-squares samplings accept two of them as aliases (fit(..., "mado") is value+gradient)
+NAMES_ALLOWED = {"mmsph_core.methods": "the registry", "mmsph_core.lsq.sampling": "the sampling aliases"}
+
+
+def test_no_method_name_chains_in_the_core_or_the_pipeline():
+    """What a method is (lattice, moments, targets, order, its default support, its cost)
+    is asked of the registry, in the core as in the pipeline."""
     hits = []
     for name, path in MODULES.items():
-        if name.startswith("pipeline"):
+        if name not in NAMES_ALLOWED:
             hits += _method_comparisons(path)
     assert not hits, "\n".join(hits)
 
@@ -314,7 +313,8 @@ def test_no_method_name_chains_in_the_pipeline():
 def test_the_check_finds_a_method_chain(tmp_path):
     """The check above can fail."""
     bad = tmp_path / "bad.py"
-    bad.write_text('def f(case, m, rows):\n    return (case["method"] in ("fd", "ido") or m != "mado" or m == "x"'
-                   ' or "lsq" in rows)\n')
+    bad.write_text('DEFAULT_H = {"mado": 0.7, "x": 1}\n'
+                   'def f(case, m, rows):\n    return (case["method"] in ("fd", "ido") or m != "mado" or m == "x"'
+                   ' or "lsq" in rows or {"a": 1})\n')
     hits = _method_comparisons(bad)
-    assert len(hits) == 2, hits
+    assert len(hits) == 3, hits

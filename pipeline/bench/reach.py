@@ -21,7 +21,7 @@ from pipeline.bench.build import ORDER, Build, Variant, points, sinsin
 from pipeline.bench.fresh import measure
 from pipeline.bench.report import write_csv
 
-__all__ = ["COLUMNS", "NS", "POLICY", "Policy", "run"]
+__all__ = ["COLUMNS", "NS", "MADO", "LSQ", "Policy", "run"]
 
 # rows per (method, n, support) tried, then one per winner (what = "winner"), each with its own columns
 COLUMNS = ("method", "n", "support", "well_conditioned", "n_fallback", "err_fxx", "time_inprocess", "max_cond",
@@ -31,20 +31,21 @@ NS = (40, 56, 80, 112, 160, 224, 320, 448)
 
 @dataclass(frozen=True)
 class Policy:
-    """How ``reach`` treats a method.
+    """How ``reach`` treats a method (``method``: its registered name).
 
     Attributes:
         fallback: its ``Fallback`` policy (``"error"``: a support that needs enlarging does not count).
         first_only: only its smallest well-conditioned support is tried at each n.
     """
 
+    method: str
     fallback: str
     first_only: bool
 
 
 # mado at its smallest support that fits every point without enlargement; lsq at every
-# support, enlarged where it must be (its default)
-POLICY = {"mado": Policy("error", first_only=True), "lsq": Policy("enlarge", first_only=False)}
+# support, enlarged where it must be (its default); the pair the benchmark compares
+MADO, LSQ = Policy("mado", "error", first_only=True), Policy("lsq", "enlarge", first_only=False)
 
 
 def run(target: float = 1e-8, ns: Sequence[int] = NS,
@@ -54,14 +55,13 @@ def run(target: float = 1e-8, ns: Sequence[int] = NS,
     """``mmx bench reach`` (see the module docstring): the rows of every support tried and
     of the two winners, written to ``out`` (replaced)."""
     rows, first = [], {}
-    supports = {"mado": list(mado_supports), "lsq": list(lsq_supports)}
-    for method in ("mado", "lsq"):
-        policy = POLICY[method]
+    for policy, supports in ((MADO, list(mado_supports)), (LSQ, list(lsq_supports))):
+        method = policy.method
         for n in ns:
             pts = points(n)
             mom, fxx_ex, _ = sinsin(pts)
             hits = []
-            for sup in supports[method]:
+            for sup in supports:
                 settings = BuildSettings(order=ORDER, neighbors=Radius(sup / n), fallback=Fallback(policy.fallback))
                 t0 = time.perf_counter()
                 try:
@@ -88,7 +88,7 @@ def run(target: float = 1e-8, ns: Sequence[int] = NS,
     if len(first) == 2:
         times = {m: [] for m in first}
         for _ in range(repeats):
-            for m in ("mado", "lsq"):
+            for m in (MADO.method, LSQ.method):
                 r = first[m]
                 times[m].append(measure(Build(Variant(m, support=r["support"]), r["n"], targets=("fxx",)))["time"])
         for m in first:
