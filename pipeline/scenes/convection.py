@@ -107,6 +107,7 @@ from mmsph_core.integrators import EMBEDDED, INTEGRATORS
 from mmsph_core.linsolve import SOLVERS
 from mmsph_core.methods import get_method
 from pipeline.params import shared
+from pipeline.progress import report
 from pipeline.scene import Param, Scene, at_least, between, greater_than, param_table, register_scene
 from pipeline.scenes.convection_case import output_times, run_convection
 from pipeline.variables import VarMeta
@@ -311,4 +312,9 @@ class Convection(Scene):
 
     # ---------------------------------------------------------------- run
     def run(self, case, cache):
-        return run_convection(case, cache)
+        t_end = max(output_times(case))
+
+        def progress(t, steps):
+            report(t, t_end, f"t = {t:.4g} of {t_end:.4g}, {steps} steps")
+
+        return run_convection(case, cache, progress)
