@@ -37,9 +37,10 @@ from .operator import FitDiagnostics, Operator
 __all__ = ["own_blocks", "sector_scores", "replace_rows", "Stabilised", "stabilised"]
 
 
-def own_blocks(op: Operator, targets) -> np.ndarray:
-    """``(N, m, m)``: for every point i the entries ``A_a[i, b·N + i]`` of the targets ``a``
-    (e.g. the diffusion targets, one per moment) on the point's own moments ``b``."""
+def own_blocks(op: Operator, targets, rows: np.ndarray | None = None) -> np.ndarray:
+    """``(N, m, m)`` (or ``(len(rows), m, m)``): for every point i the entries
+    ``A_a[i, b·N + i]`` of the targets ``a`` (e.g. the diffusion targets, one per moment) on
+    the point's own moments ``b`` (the ``b·N``-th diagonal of each matrix)."""
     targets = list(targets)
     N = op.n_sources
     m = op.n_moments
@@ -47,8 +48,8 @@ def own_blocks(op: Operator, targets) -> np.ndarray:
     for a, t in enumerate(targets):
         A = op.matrices[t]
         for b in range(m):
-            out[:, a, b] = A[:, b * N:(b + 1) * N].diagonal()
-    return out
+            out[:, a, b] = A.diagonal(k=b * N)
+    return out if rows is None else out[rows]
 
 
 def sector_scores(blocks: np.ndarray) -> np.ndarray:
@@ -60,24 +61,39 @@ def sector_scores(blocks: np.ndarray) -> np.ndarray:
     return np.max(mu.real + np.abs(mu.imag), axis=1)
 
 
-def replace_rows(op: Operator, sub: Operator, rows: np.ndarray) -> Operator:
-    """``op`` with the rows ``rows`` of every operator (and their diagnostics) taken from
-    ``sub``, a refit of just those rows (its other rows zero)."""
-    keep = np.ones(op.matrices[next(iter(op.matrices))].shape[0])
-    keep[rows] = 0.0
+def replace_rows(op: Operator, subs: list[tuple[np.ndarray, Operator]]) -> Operator:
+    """``op`` with the rows of every operator (and their diagnostics) taken from refits
+    ``(rows, sub)`` of just those rows (a sub's other rows zero), the later refits of a row
+    replacing the earlier ones."""
+    n_rows = op.matrices[next(iter(op.matrices))].shape[0]
+    owner = np.full(n_rows, -1)  # which refit a row is finally taken from
+    for r, (rows, _) in enumerate(subs):
+        owner[rows] = r
+    keep = (owner < 0).astype(float)
     K = sp.diags(keep)
-    matrices = {t: (K @ A + sub.matrices[t]).tocsr() for t, A in op.matrices.items()}
-    offsets = {t: keep * c + sub.offsets[t] for t, c in op.offsets.items()}
-    d, e = op.diagnostics, sub.diagnostics
-    diag = None
-    if d is not None and e is not None:
+    masks = [sp.diags((owner == r).astype(float)) for r in range(len(subs))]
+    matrices, offsets = {}, {}
+    for t, A in op.matrices.items():
+        out = K @ A
+        c = keep * op.offsets[t]
+        for D, (_, sub) in zip(masks, subs):
+            out = out + D @ sub.matrices[t]
+            c = c + D.diagonal() * sub.offsets[t]
+        matrices[t], offsets[t] = out.tocsr(), c
+    diag = op.diagnostics
+    if diag is not None and all(sub.diagnostics is not None for _, sub in subs):
         merged = {}
         for name in ("n_neighbors", "cond", "radius", "radius_factor"):
-            v = getattr(d, name).copy()
-            v[rows] = getattr(e, name)[rows]
+            v = getattr(diag, name).copy()
+            for r, (_, sub) in enumerate(subs):
+                mine = owner == r
+                v[mine] = getattr(sub.diagnostics, name)[mine]
             merged[name] = v
-        diag = FitDiagnostics(n_unknowns=d.n_unknowns, **merged)
-    timings = {k: op.timings.get(k, 0.0) + sub.timings.get(k, 0.0) for k in set(op.timings) | set(sub.timings)}
+        diag = FitDiagnostics(n_unknowns=diag.n_unknowns, **merged)
+    timings = dict(op.timings)
+    for _, sub in subs:
+        for k, v in sub.timings.items():
+            timings[k] = timings.get(k, 0.0) + v
     return Operator(op.method, op.dim, op.n_moments, matrices, offsets, diagnostics=diag, timings=timings)
 
 
@@ -98,20 +114,23 @@ def stabilised(op: Operator, refit: Callable[[np.ndarray, np.ndarray], Operator]
     with a larger radius (see the module docstring).
 
     ``refit(radii, rows)`` fits the rows ``rows`` with the per-point radii ``radii`` (an
-    anchored fit with ``only=rows``); ``radius`` is the radius ``op`` was fitted with.
+    anchored fit with ``only=rows``); ``radius`` is the radius ``op`` was fitted with. After
+    the first test only the refitted rows are tested again (the others did not change), and
+    the rows are put into ``op`` once, at the end.
     """
     N = op.n_sources
     r = np.broadcast_to(np.asarray(radius, dtype=float), (N,)).copy()
     factor = np.ones(N)
     report = Stabilised()
-    for _ in range(max_grow + 1):
-        rows = np.flatnonzero(sector_scores(own_blocks(op, targets)) > 0)
-        report.n_left = len(rows)
-        if len(rows) == 0 or report.rounds == max_grow:
-            break
+    rows = np.flatnonzero(sector_scores(own_blocks(op, targets)) > 0)
+    subs = []
+    while len(rows) and report.rounds < max_grow:
         report.rounds += 1
         report.n_flagged += len(rows)
         factor[rows] *= grow
-        op = replace_rows(op, refit(r * factor, rows), rows)
+        sub = refit(r * factor, rows)
+        subs.append((rows, sub))
+        rows = rows[sector_scores(own_blocks(sub, targets, rows)) > 0]
+    report.n_left = len(rows)
     report.max_factor = float(factor.max())
-    return op, report
+    return (replace_rows(op, subs) if subs else op), report

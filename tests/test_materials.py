@@ -226,3 +226,28 @@ def test_bad_material_inputs_are_refused_or_warned():
     spec = _spec('method = "ido"\nmoving = true')
     assert any("moving = true does not apply" in w and "mado" in w for w in SCENES["convection"].warnings(spec))
     assert not any("moving = true" in w for w in SCENES["convection"].warnings(_spec('method = "ido"')))
+
+
+def test_the_stabilised_operator_is_a_fit_with_the_grown_radii():
+    """What ``stabilised`` returns (the flagged rows refitted, round by round, and put back
+    once) is, to rounding, one fit of every point with the radii it ended with."""
+    pts = _strained(16, 0.04, 0.02)
+    re = 3 * 1.0 / 16
+    m = get_method("mado")
+    s = settings(re, cond_max=1e6).with_(boundary=MIRROR_T)
+    T = m.diffusion_targets(2)
+    op = m.build(pts, T, s)
+    grown = {}
+
+    def refit(r, rows):
+        grown["r"] = r
+        return m.build(pts, T, s.with_(neighbors=Radius(r), only=rows))
+
+    stab, report = stabilised(op, refit, re, T)
+    assert report.n_flagged > 0 and report.n_left == 0
+    once = m.build(pts, T, s.with_(neighbors=Radius(grown["r"])))
+    for t in T:
+        diff = abs(stab.matrices[t] - once.matrices[t]).max()
+        assert diff <= 1e-12 * abs(once.matrices[t]).max(), (t, diff)
+        np.testing.assert_allclose(stab.offsets[t], once.offsets[t], rtol=0, atol=1e-12 * np.abs(once.offsets[t]).max())
+    np.testing.assert_allclose(stab.diagnostics.radius, grown["r"], rtol=1e-12)
