@@ -13,16 +13,22 @@ diffusion targets; columns: the particle's own moments, the anchored terms and i
 mirror images included) has eigenvalues 5452, 868, 2613 where the operator has 5490, 869,
 2635.
 
-The test (:func:`sector_scores`): ``s_i = max_μ (Re μ + |Im μ|)`` over the eigenvalues μ of
-``D_i``; a stencil with ``s_i > 0`` (an eigenvalue outside the left sector
-``|arg(−μ)| ≤ 45°``) is refitted with its support radius times ``grow``, alone
-(:func:`stabilised`), until none is flagged or ``max_grow`` times. Only radii change, so
-the fit stays exact on polynomials of its degree. On the lattice every own block has real
-eigenvalues ≤ −152 at n = 32 (nothing is flagged). Measured on 20 strained clouds: the
-plain operator was unstable on 9 at n = 32, h = 1.3 (5 of 20 at n = 16, h = 1.0); with the
-test on none, the largest real part −π², with err of ∇² 0.92-1.27× the plain one. Testing
-only the real part left 2 clouds unstable (own blocks of small clusters near the side
-walls, μ ≈ −292 ± 372i).
+The test (:func:`sector_scores`): ``s = max_μ (Re μ + |Im μ|)`` over the eigenvalues μ of a
+block; a block with ``s > 0`` (an eigenvalue outside the left sector ``|arg(−μ)| ≤ 45°``)
+fails. Two blocks per point: its own ``D_i``, and the block of the pair it forms with its
+nearest particle (:func:`cluster_blocks`: rows and columns of both points' moments). The
+stencils of a failing point, and of its partner when the pair fails, are refitted with
+their support radius times ``grow``, alone (:func:`stabilised`), until nothing fails or
+``max_grow`` times. Only radii change, so the fit stays exact on polynomials of its degree.
+
+Measured: on the lattice every own block has real eigenvalues ≤ −152 at n = 32 (nothing
+fails). On 20 strained clouds the plain operator was unstable on 9 at n = 32, h = 1.3 (5 of
+20 at n = 16, h = 1.0); with the own-block test on none (largest real part −π²), with err
+of ∇² 0.92-1.27× the plain one; testing only the real part left 2 clouds unstable (μ ≈
+−292 ± 372i). At n = 64, h = 1.0, at P/2 of the reversing flow with P = 0.04, the own
+blocks all passed and the operator still had +3.6e3 ± 5.0e3i: a mode on four particles
+0.41 dx apart squeezed against a side wall (participation 4.6), whose pair blocks fail
+(+2.0e3); with the pair test too, −π².
 """
 from __future__ import annotations
 
@@ -31,10 +37,11 @@ from typing import Callable
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.spatial import cKDTree
 
 from .operator import FitDiagnostics, Operator
 
-__all__ = ["own_blocks", "sector_scores", "replace_rows", "Stabilised", "stabilised"]
+__all__ = ["own_blocks", "cluster_blocks", "sector_scores", "replace_rows", "Stabilised", "stabilised"]
 
 
 def own_blocks(op: Operator, targets, rows: np.ndarray | None = None) -> np.ndarray:
@@ -50,6 +57,25 @@ def own_blocks(op: Operator, targets, rows: np.ndarray | None = None) -> np.ndar
         for b in range(m):
             out[:, a, b] = A.diagonal(k=b * N)
     return out if rows is None else out[rows]
+
+
+def cluster_blocks(op: Operator, targets, groups: np.ndarray) -> np.ndarray:
+    """``(K, m·g, m·g)``: for every group of ``g`` points (rows of ``groups``) the entries of
+    the targets at the group's points on the group's own moments, ordered target-major then
+    point (rows) and moment-major then point (columns)."""
+    targets = list(targets)
+    groups = np.asarray(groups)
+    K, g = groups.shape
+    N, m = op.n_sources, op.n_moments
+    out = np.empty((K, len(targets) * g, m * g))
+    rows = np.repeat(groups, g, axis=1).ravel()  # (K·g·g,) the row point of each entry
+    cols = np.tile(groups, (1, g)).ravel()  # its column point
+    for a, t in enumerate(targets):
+        A = op.matrices[t]
+        for b in range(m):
+            vals = np.asarray(A[rows, b * N + cols]).reshape(K, g, g)
+            out[:, a * g:(a + 1) * g, b * g:(b + 1) * g] = vals
+    return out
 
 
 def sector_scores(blocks: np.ndarray) -> np.ndarray:
@@ -108,29 +134,43 @@ class Stabilised:
     n_left: int = 0
 
 
+def _scores(op, targets, rows, partner):
+    """The sector score of each row: the worse of its own block and of the block of the
+    pair it forms with its nearest particle."""
+    own = sector_scores(own_blocks(op, targets, rows))
+    pair = sector_scores(cluster_blocks(op, targets, np.c_[rows, partner[rows]]))
+    return np.maximum(own, pair)
+
+
 def stabilised(op: Operator, refit: Callable[[np.ndarray, np.ndarray], Operator], radius: float | np.ndarray,
-               targets, grow: float = 1.25, max_grow: int = 8) -> tuple[Operator, Stabilised]:
-    """``op`` with every stencil whose own block of ``targets`` fails the sector test refitted
-    with a larger radius (see the module docstring).
+               targets, points: np.ndarray, grow: float = 1.25, max_grow: int = 8) -> tuple[Operator, Stabilised]:
+    """``op`` with every stencil that fails the sector test refitted with a larger radius
+    (see the module docstring): the test of a point's own block and of the block of the pair
+    it forms with its nearest particle (``points``: the positions); a failing pair enlarges
+    both.
 
     ``refit(radii, rows)`` fits the rows ``rows`` with the per-point radii ``radii`` (an
     anchored fit with ``only=rows``); ``radius`` is the radius ``op`` was fitted with. After
-    the first test only the refitted rows are tested again (the others did not change), and
-    the rows are put into ``op`` once, at the end.
+    the first test only the pairs with a refitted member are tested again, and the rows are
+    put into ``op`` once, at the end.
     """
     N = op.n_sources
     r = np.broadcast_to(np.asarray(radius, dtype=float), (N,)).copy()
+    partner = cKDTree(points).query(points, k=2)[1][:, 1]
     factor = np.ones(N)
     report = Stabilised()
-    rows = np.flatnonzero(sector_scores(own_blocks(op, targets)) > 0)
-    subs = []
+    everyone = np.arange(N)
+    rows = everyone[_scores(op, targets, everyone, partner) > 0]
+    subs, current = [], op
     while len(rows) and report.rounds < max_grow:
         report.rounds += 1
-        report.n_flagged += len(rows)
-        factor[rows] *= grow
-        sub = refit(r * factor, rows)
-        subs.append((rows, sub))
-        rows = rows[sector_scores(own_blocks(sub, targets, rows)) > 0]
+        grown = np.union1d(rows, partner[rows])
+        report.n_flagged += len(grown)
+        factor[grown] *= grow
+        subs.append((grown, refit(r * factor, grown)))
+        current = replace_rows(op, subs)
+        touched = np.flatnonzero(np.isin(everyone, grown) | np.isin(partner, grown))
+        rows = touched[_scores(current, targets, touched, partner) > 0]
     report.n_left = len(rows)
     report.max_factor = float(factor.max())
-    return (replace_rows(op, subs) if subs else op), report
+    return current, report

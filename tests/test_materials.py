@@ -162,7 +162,8 @@ def _mado_block(pts, h, stabilise):
     T = m.diffusion_targets(2)
     op = m.build(pts, T, s)
     if stabilise:
-        op, report = stabilised(op, lambda r, rows: m.build(pts, T, s.with_(neighbors=Radius(r), only=rows)), re, T)
+        op, report = stabilised(op, lambda r, rows: m.build(pts, T, s.with_(neighbors=Radius(r), only=rows)), re, T,
+                                pts)
     return op, T
 
 
@@ -243,7 +244,7 @@ def test_the_stabilised_operator_is_a_fit_with_the_grown_radii():
         grown["r"] = r
         return m.build(pts, T, s.with_(neighbors=Radius(r), only=rows))
 
-    stab, report = stabilised(op, refit, re, T)
+    stab, report = stabilised(op, refit, re, T, pts)
     assert report.n_flagged > 0 and report.n_left == 0
     once = m.build(pts, T, s.with_(neighbors=Radius(grown["r"])))
     for t in T:

@@ -246,7 +246,7 @@ class ParticleModel(ConvectionModel):
             def refit(radii, rows):
                 return self.method.build(pts, targets, self.settings.with_(neighbors=Radius(radii), only=rows))
 
-            op, report = stabilised(op, refit, self.radius, self.method.diffusion_targets(2))
+            op, report = stabilised(op, refit, self.radius, self.method.diffusion_targets(2), pts)
             self.n_stabilised += report.n_flagged
             self.max_radius_factor = max(self.max_radius_factor, report.max_factor)
         return op
