@@ -81,6 +81,8 @@ class Method:
             clouds that stay on or near their lattice (fixed, or reset onto it), chosen by
             measurement in the convection scene (table ``support_h``); clouds that leave
             the lattice use the paper's 1.3 (:data:`PAPER_H`).
+        lagrangian_h: the smoothing length it runs at by default on purely Lagrangian clouds
+            whose stencils get the sector test (:mod:`mmsph_core.stabilise`).
         step_cost: rough seconds per particle and implicit time step in the convection
             scene (measured on the long runs, n = 32), for ordering and cost estimates.
     """
@@ -96,6 +98,7 @@ class Method:
     min_order: int = 0
     data: str = "values"
     lattice_h: float = 1.3
+    lagrangian_h: float = 1.3
     step_cost: float = 4e-6
 
     # ---------------------------------------------------------------- data
@@ -378,10 +381,13 @@ for _m in (
                  min_order=1, sampling="value", step_cost=2e-6),
     # mado's small support: U = 100, t = 0.3, order 5 (table support_h): reset IDO-SPH has
     # err_T 3.2e-3 / 2.7e-4 at n = 16 / 32 with h = 0.7 against 8.0e-3 / 2.1e-3 at 1.3, in
-    # 0.45 of the time; 0.6 blew up from a jittered start, so 0.7 keeps a margin
+    # 0.45 of the time; 0.6 blew up from a jittered start, so 0.7 keeps a margin. Purely
+    # Lagrangian with the sector test, reversing flow P = 0.04, err_T at t = P: 9.2e-3 /
+    # 3.4e-4 at n = 16 / 32 with h = 1.0 against 2.7e-2 / 8.6e-4 at 1.3, in a quarter of the
+    # time at n = 32 (h = 0.85: 3.6e-3 / 2.4e-4, at 4 times the time of 1.0)
     LeastSquares("mado", "multi-moment least squares (MADO, IDO-SPH)",
                  "B-b / C-b: least squares, values and gradients", min_order=2, sampling="value+gradient",
-                 data="values and gradients", lattice_h=0.7, step_cost=4e-6),
+                 data="values and gradients", lattice_h=0.7, lagrangian_h=1.0, step_cost=4e-6),
     ClassicSPH("sph", "classic SPH", "baseline: kernel sums", consistent=False, step_cost=1e-6),
 ):
     register_method(_m)

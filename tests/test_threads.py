@@ -248,14 +248,14 @@ def test_derivatives_warm_up_leaves_every_kernel_compiled():
     assert all(len(getattr(K, name).signatures) >= 1 for name in ("design", "post_qr", "lanes"))
 
 
-@pytest.mark.parametrize("scene, params", [
-    ("convection", {"method": "mado", "n": 8, "peclet": 100.0, "output_times": [0.002]}),
-    ("stability", {"method": "lsq", "n": 8, "spectrum": False}),
+@pytest.mark.parametrize("scene, module, params", [
+    ("convection", "convection_case", {"method": "mado", "n": 8, "peclet": 100.0, "output_times": [0.002]}),
+    ("stability", "stability", {"method": "lsq", "n": 8, "spectrum": False}),
 ])
-def test_other_scenes_compile_before_their_first_timer(monkeypatch, scene, params):
+def test_other_scenes_compile_before_their_first_timer(monkeypatch, scene, module, params):
     import importlib
     from mmsph_core.methods import LeastSquares
-    mod = importlib.import_module(f"pipeline.scenes.{scene}")
+    mod = importlib.import_module(f"pipeline.scenes.{module}")  # the module that times the case
     log = []
 
     def warm(*args):

@@ -17,8 +17,13 @@ Conventions (also written to every summary's ``conventions`` attribute):
   ``ido`` are Eulerian on the lattice.
 * ``h`` is the smoothing length in spacings; least squares use re = support · h · dx,
   classic SPH its kernel support 2 h dx. ``h = 0`` (default): the method's measured
-  default (the method's ``lattice_h``: mado 0.7 on fixed and reset clouds, 1.3 on shifted or
-  purely Lagrangian ones; every other method 1.3).
+  default: ``lattice_h`` on fixed and reset clouds (mado 0.7), ``lagrangian_h`` on purely
+  Lagrangian clouds with the sector test (mado 1.0), 1.3 on shifted ones; every other
+  method 1.3.
+* ``stabilise``: the own-block sector test (:mod:`mmsph_core.stabilise`): stencils whose
+  own block, or the block of the pair they form with their nearest particle, has an
+  eigenvalue outside the left 45° sector are refitted with 1.25 times their radius (up to
+  8 times); exact on polynomials still. ``auto``: on purely Lagrangian clouds.
 * Time integration: fixed steps ≤ ``dt`` that end on every output time and, with
   ``remesh_sync`` (default true), on every remesh time; adaptive steps with ``tol > 0``.
   ``dt = 0`` (the default) chooses the step: ``τ / k`` with τ the half strain time
@@ -180,7 +185,7 @@ class Convection(Scene):
         Param("moving", bool, default=True, doc="Lagrangian moving particles (true) or fixed cloud (false)"),
         shared("noise", default=0.0, doc="initial jitter as a fraction of the spacing"),
         shared("seed"),
-        shared("h", default=0.0, check=at_least(0), doc="smoothing length in particle spacings; 0 = the method's measured default (mado 0.7 on fixed and reset clouds, 1.3 when shifted or purely Lagrangian; every other method 1.3)"),
+        shared("h", default=0.0, check=at_least(0), doc="smoothing length in particle spacings; 0 = the method's measured default (mado 0.7 on fixed and reset clouds, 1.0 on purely Lagrangian clouds with the sector test, 1.3 when shifted; every other method 1.3)"),
         shared("support"),
         shared("order", check=between(2, 8)),
         shared("weight"),
@@ -205,7 +210,7 @@ class Convection(Scene):
         Param("shift_coef", float, default=0.5, check=greater_than(0), doc="Fickian shifting coefficient C of dr = -C h^2 grad C", units="1"),
         Param("shift_max", float, default=0.25, check=between(0.0, 1.0), doc="cap of the shift length as a fraction of dx", units="1"),
         Param("shift_sweeps", int, default=3, check=at_least(1), doc="Fickian passes per shift", units="1"),
-        Param("label", (bool, str), default=False, choices=(False, True) + MATERIALS, doc="carry a material and measure its misclassified area: 'layer' (or true: 1 below z = 0.5 + 0.1 sin 2 pi x at t = 0) or 'disk' (radius 0.15 centred at (0.5, 0.75)); moving particles carry it, fd, ido and fixed clouds advect it as an Eulerian indicator with their own operators; false = none"),
+        Param("label", (bool, str), default=False, choices=(False, True) + MATERIALS, doc="carry a material and measure its misclassified area: \"layer\" (or true: 1 below z = 0.5 + 0.1 sin 2 pi x at t = 0) or \"disk\" (radius 0.15 centred at (0.5, 0.75)); moving particles carry it, fd, ido and fixed clouds advect it as an Eulerian indicator with their own operators; false = none"),
         Param("stabilise", str, default="auto", choices=("auto", "sector", "off"), doc="refit the least-squares stencils that fail the own-block sector test with a larger radius, so the diffusion block of a strained cloud stays stable (exact on polynomials still); auto: on purely Lagrangian clouds (regularise = none or remesh = 0), off elsewhere"),
         Param("skin", float, default=0.0, check=at_least(0), doc="neighbour-list skin in spacings: lists for re + skin are reused until a particle has moved skin/2 (0 = search at every build)", units="1"),
         Param("reuse", bool, default=True, doc="reuse the operators of each phase of the remesh cycle (the same operators; results agree to rounding; steady flow)"),
@@ -276,8 +281,6 @@ class Convection(Scene):
         if case.get("tol", 0.0) > 0 and integ not in EMBEDDED + ("auto",):
             return (f"tol > 0 (adaptive steps) needs an integrator with an embedded error estimate: one of "
                     f"{', '.join(EMBEDDED)}, not {integ!r}")
-        if case.get("tol", 0.0) > 0 and case["dt"] == 0:
-            return "tol > 0 (adaptive steps) needs dt > 0, their first and largest step"
         if case["dt"] == 0 and case.get("steps_per_interval", 0) == 0 and integ not in EMBEDDED + ("auto",):
             return (f"dt = 0 chooses the step from an embedded error estimate: it needs integrator 'auto' or one of "
                     f"{', '.join(EMBEDDED)}, not {integ!r} (or give dt, or steps_per_interval)")

@@ -27,8 +27,9 @@ def smoothing_length(case) -> float:
     """The smoothing length of a case in spacings: ``case["h"]``, or, when it is 0, the
     method's measured default (:attr:`Method.lattice_h <mmsph_core.methods.Method>`: mado
     0.7, the others 1.3) on clouds that stay on their lattice (fixed, or reset onto it at
-    an interval) and the paper's 1.3 otherwise (shifted, or purely Lagrangian:
-    ``regularise = "none"`` or ``remesh = 0``). Measured (table ``support_h``): on a fixed
+    an interval), ``Method.lagrangian_h`` (mado 1.0, the others 1.3) on purely Lagrangian
+    clouds with the sector test (``regularise = "none"`` or ``remesh = 0``), and the paper's
+    1.3 otherwise (shifted; Lagrangian without the test). Measured (table ``support_h``): on a fixed
     cloud mado's err_T is 7.7e-4 at h = 0.7 against 1.0e-2 at 1.3 (n = 32); clouds that
     leave the lattice need the wide support (a shifted run blew up at h = 0.7 at n = 16
     and 32, and at 1.0 at n = 32, not at 1.3); lsq (21 unknowns at order 5) blows up at h =
@@ -36,8 +37,11 @@ def smoothing_length(case) -> float:
     h = float(case["h"])
     if h > 0:
         return h
+    method = get_method(case["method"])
     lattice_like = not case["moving"] or (case["regularise"] == "reset" and case["remesh"] > 0)
-    return get_method(case["method"]).lattice_h if lattice_like else PAPER_H
+    if lattice_like:
+        return method.lattice_h
+    return method.lagrangian_h if stabilises(case) and lagrangian(case) else PAPER_H
 
 
 def regulariser(case, h: float):
@@ -134,6 +138,8 @@ def resolve_dt(case) -> tuple[float, int, float]:
     if case["dt"] > 0:
         return float(case["dt"]), 0, float("nan")
     tau = interval_of(case)
+    if case.get("tol", 0.0) > 0:  # adaptive steps: the controller sizes them, at most the interval
+        return tau, 0, float("nan")
     if case.get("steps_per_interval", 0) > 0:
         k = int(case["steps_per_interval"])
         return tau / k, k, float("nan")
@@ -282,7 +288,7 @@ def run_convection(case, cache, progress=None) -> xr.Dataset:
             del data[k]
         for k in ("n_triggered", "max_shift"):
             del scalars[k]
-    if getattr(model, "stabilise", False):
+    if getattr(model, "stabilise", False) and model.method.uses_neighbors:
         scalars.update(n_stabilised=model.n_stabilised, max_radius_factor=model.max_radius_factor)
     if case["dt"] == 0:  # the step the case chose, and what choosing it cost (part of time_run)
         scalars.update(dt_used=dt, steps_per_interval_used=k_steps, dt_norm=norm, time_dt=t_dt)
