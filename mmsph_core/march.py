@@ -268,10 +268,11 @@ class _March:
                 on_output(self.t, self.y)
 
 
-def first_interval_error(model: Model, stepper: Integrator, span: float, k: int, tol: float) -> float:
-    """The largest embedded error norm (:meth:`StepController.norm`, ``rtol = atol = tol``)
-    of ``k`` equal steps of ``stepper`` from the model's initial state to ``span``
-    (``inf`` if the state goes non-finite)."""
+def first_interval_error(model: Model, stepper: Integrator, span: float, k: int, tol: float,
+                         measured: slice = slice(None)) -> float:
+    """The largest embedded error norm (:meth:`StepController.norm`, ``rtol = atol = tol``,
+    over the state components ``measured``) of ``k`` equal steps of ``stepper`` from the
+    model's initial state to ``span`` (``inf`` if the state goes non-finite)."""
     if stepper.embedded_order <= 0:
         raise ValueError(f"the error estimate needs an integrator with one; allowed: {list(EMBEDDED)},"
                          f" got {stepper.name!r}")
@@ -283,17 +284,18 @@ def first_interval_error(model: Model, stepper: Integrator, span: float, k: int,
         y1 = stepper.step(model, t, t1 - t, y)
         if not np.all(np.isfinite(y1)):
             return float("inf")
-        worst = max(worst, ctl.norm(stepper.error, y, y1))
+        worst = max(worst, ctl.norm(stepper.error[measured], y[measured], y1[measured]))
         y, t = y1, t1
     return worst
 
 
 def auto_steps(build: Callable[[float], tuple[Model, Integrator]], interval: float, tol: float,
-               k_max: int = 64) -> tuple[int, float]:
+               k_max: int = 64, measured: slice = slice(None)) -> tuple[int, float]:
     """``(k, norm)``: the fewest steps a power of 2 up to ``k_max``, for which the first
     ``interval`` marched in ``k`` equal steps has an embedded error norm ≤ 1 at ``tol``
     (:func:`first_interval_error`), and that norm; ``build(dt)`` makes a fresh model and its
-    integrator for steps of ``dt``. If even ``k_max`` steps miss the tolerance, ``k_max``.
+    integrator for steps of ``dt``; ``measured``: the state components the norm covers. If
+    even ``k_max`` steps miss the tolerance, ``k_max``.
 
     A whole number of steps per interval keeps what repeats every interval (a reset cloud's
     operators and their kept factors) repeating; measured (n = 32, ESDIRK4, U = 1 … 400,
@@ -303,7 +305,7 @@ def auto_steps(build: Callable[[float], tuple[Model, Integrator]], interval: flo
     k, norm = 1, float("inf")
     while True:
         model, stepper = build(interval / k)
-        norm = first_interval_error(model, stepper, interval, k, tol)
+        norm = first_interval_error(model, stepper, interval, k, tol, measured)
         if norm <= 1.0 or k >= k_max:
             return k, norm
         k *= 2

@@ -83,7 +83,10 @@ class ConvectionModel:
         pts = self.positions(0.0)
         y = initial_moments(pts, self.method.moments(2))
         if self.transports_material:
-            y = np.concatenate([y, EulerianOperator.material_state(self.material.initial(pts), self.n_moments)])
+            # the indicator smoothed over one spacing, with its exact derivative moments
+            # (classified at ½ it is exactly the material)
+            smooth = self.material.smooth(pts, 1.0 / np.sqrt(len(pts)))
+            y = np.concatenate([y] + [smooth[m] for m in self.method.moments(2)])
         return y
 
     @property

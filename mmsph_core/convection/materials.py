@@ -55,6 +55,31 @@ class Material:
         r2 = (p[:, 0] - DISK_CENTRE[0]) ** 2 + (p[:, 1] - DISK_CENTRE[1]) ** 2
         return (r2 < DISK_RADIUS**2).astype(float)
 
+    def level(self, points: np.ndarray) -> dict[str, np.ndarray]:
+        """A level function ``d`` (< 0 inside, 0 on the interface; the signed distance for the
+        disk, ``z − (0.5 + 0.1 sin 2πx)`` for the layer) and its derivatives ``d_x``, ``d_z``,
+        ``d_xz`` at the points."""
+        p = np.asarray(points, float)
+        x, z = p[:, 0], p[:, 1]
+        if self.shape == "layer":
+            slope = 0.2 * np.pi * np.cos(2 * np.pi * x)  # of the interface z = 0.5 + 0.1 sin 2πx
+            return {"d": z - label_curve(x), "dx": -slope, "dz": np.ones_like(z), "dxz": np.zeros_like(z)}
+        ax, az = x - DISK_CENTRE[0], z - DISK_CENTRE[1]
+        rho = np.hypot(ax, az)
+        return {"d": rho - DISK_RADIUS, "dx": ax / rho, "dz": az / rho, "dxz": -ax * az / rho**3}
+
+    def smooth(self, points: np.ndarray, width: float) -> dict[str, np.ndarray]:
+        """The smoothed indicator ``C = ½ (1 − tanh(d / width))`` and its derivative moments
+        (``f``, ``fx``, ``fy``, ``fxy``; y is z) at the points: the start of an Eulerian
+        transport whose moments must be smooth (``C ≥ ½`` is exactly the material)."""
+        lv = self.level(points)
+        th = np.tanh(lv["d"] / width)
+        s2 = 1.0 - th**2
+        c1 = -0.5 * s2 / width  # dC/dd
+        c2 = s2 * th / width**2  # d²C/dd²
+        return {"f": 0.5 * (1.0 - th), "fx": c1 * lv["dx"], "fy": c1 * lv["dz"],
+                "fxy": c2 * lv["dx"] * lv["dz"] + c1 * lv["dxz"]}
+
     def exact(self, points: np.ndarray, t: float, flow: Flow, max_cfl: float = 0.002) -> np.ndarray:
         """The exact indicator at ``points`` at time t: the initial one at the foot of the
         backward trajectory (classic RK4 with ``π U |Δs_sub| ≤ max_cfl``)."""

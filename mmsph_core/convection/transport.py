@@ -6,8 +6,11 @@ On points that do not move, the semi-discrete system is the Eulerian form of :mo
 ``a(t)`` the flow's amplitude (1 when steady: then ``M`` is one constant matrix, built
 once). A material indicator ``C`` is advected with the method's own operators and no
 diffusion, ``∂C/∂t = −a(t) u·∇C`` (all walls even: no flux through any wall), as a block of
-the state beside T: ``y = [T moments; C moments]``, ``M = diag(M_T, M_C)``. Its derivative
-moments start at 0 (the indicator is piecewise constant); it is classified at ½.
+the state beside T: ``y = [T moments; C moments]``, ``M = diag(M_T, M_C)``. It starts as
+the indicator smoothed over one spacing, ``½ (1 − tanh(d / dx))`` with ``d`` the material's
+level function (:meth:`~.materials.Material.smooth`), with its exact derivative moments (a
+sharp indicator with zero derivative moments gave grid IDO 0.036 misclassified at P/2 of P
+= 0.04, n = 32, about half the disk); it is classified at ½.
 
 Under a velocity of fixed shape the semi-discrete flow map of the indicator is
 ``exp(∫₀ᵗ a dτ · A)``, and ``∫₀^P a = 0``: a linear Eulerian scheme returns its

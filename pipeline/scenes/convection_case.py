@@ -148,7 +148,10 @@ def resolve_dt(case) -> tuple[float, int, float]:
         model, _ = build_model(case)
         return model, stepper_for(model, integrator_of(case), dt, case["linear_solver"])
 
-    k, norm = auto_steps(build, tau, float(case.get("dt_tol", 1.5e-5)))
+    # the estimate measures T and its moments: a carried material is passive (a sharp indicator
+    # advected without diffusion would ask for tiny steps that T does not need)
+    n_T = get_method(case["method"]).n_moments(2) * case["n"] ** 2
+    k, norm = auto_steps(build, tau, float(case.get("dt_tol", 1.5e-5)), measured=slice(0, n_T))
     return tau / k, k, norm
 
 
