@@ -114,7 +114,7 @@ from mmsph_core.methods import get_method
 from pipeline.params import shared
 from pipeline.progress import report
 from pipeline.scene import Param, Scene, at_least, between, greater_than, param_table, register_scene
-from pipeline.scenes.convection_case import output_times, run_convection
+from pipeline.scenes.convection_case import lagrangian, output_times, run_convection, stabilises
 from pipeline.variables import VarMeta
 
 METHODS = convection_methods()  # from the registry: the methods with mirror walls in 2-D
@@ -146,8 +146,9 @@ def _grid(p) -> bool:
 
 
 def _lagrangian_without_regularisation(p, given) -> bool:
-    return (p["moving"] and not _grid(p) and (p["remesh"] == 0 or p["regularise"] == "none")
-            and p.get("regularise_min_distance", 0.0) == 0 and p["peclet"] > 0)
+    """Purely Lagrangian without the sector test (off, or a method without least squares)."""
+    return (lagrangian(p) and not _grid(p) and p["peclet"] > 0
+            and not (stabilises(p) and get_method(p["method"]).uses_neighbors))
 
 
 def _remesh_h_unused(p, given) -> bool:
@@ -165,8 +166,8 @@ WARNINGS = (
     (lambda p, given: (_grid(p) or not p["moving"]) and p["regularise"] != "reset" and "regularise" in given,
      "regularise applies to moving particles only: fd, ido and fixed clouds ignore it"),
     (_lagrangian_without_regularisation,
-     "moving particles without remeshing: the stencils degrade as the flow strains the cloud;"
-     " expect a blow-up after a few strain times"),
+     "moving particles without remeshing and without the sector test (stabilise off, or classic SPH): the"
+     " stencils degrade as the flow strains the cloud; expect a blow-up after a few strain times"),
     (_remesh_h_unused,
      "remesh_h is used only by moving particles that are reset (or shifted with shift_correction = 'fit'):"
      " it is ignored for the other cases"),
