@@ -8,7 +8,8 @@
   against N, one line per method (and other swept keys), with observed orders.
 * ``<name>_time_vs_err``: wall time against err_T at the last output time (the
   time-against-error front: which method reaches an accuracy soonest).
-* ``<name>_regularise`` (summaries with a carried label, e.g. ``experiments/regularise.toml``):
+* ``<name>_materials`` (a material in a reversing flow): :mod:`pipeline.plots.materials`.
+* ``<name>_regularise`` (other summaries with a carried label, e.g. ``experiments/regularise.toml``):
   err_T and the misclassified label area against wall time, one line per method and
   regularisation over n, and the label field of the finest particle cases at the last
   output time, misclassified particles marked.
@@ -24,6 +25,7 @@ import xarray as xr
 
 from pipeline.plots import register_plot
 from pipeline.plots.common import convergence_figure, front_figure, save_figures, swept_keys
+from pipeline.plots.materials import has_materials, materials_figure
 
 MAX_PROFILE_ROWS = 8
 
@@ -209,7 +211,9 @@ def convection_figure_set(ds: xr.Dataset, stem: str) -> dict[str, plt.Figure]:
             ds, "err_T", "time_run" if "time_run" in ds else "time_total", time_index=-1,
             xlabel="wall time of the simulation [s] (time_run: scoring and reference excluded)",
             title=f"{ds.attrs.get('title', '')}: err_T at t = {t_last:g} against wall time")
-    if "label_carried" in ds and "particle" in ds.dims:
+    if has_materials(ds):
+        figures[f"{stem}_materials"] = materials_figure(ds)
+    elif "label_carried" in ds and "particle" in ds.dims:
         figures[f"{stem}_regularise"] = regularise_figure(ds)
     return figures
 

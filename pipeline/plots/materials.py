@@ -1,0 +1,127 @@
+"""The figure of a material carried through a reversing flow, drawn from the stored summary.
+
+``<name>_materials`` (convection summaries with a material and a reversing flow, e.g.
+``experiments/materials.toml``): the top row shows the material at the largest
+deformation (the first output time, P/2 in ``time_unit = "period"``) for grid IDO, reset
+and purely Lagrangian IDO-SPH beside the exact one (points coloured by their label,
+misclassified ones in black), at the largest n, the middle period and the lattice start;
+the bottom row the misclassified area at that time and at the last one (P), and err_T at
+P, against the run time, one line per method and regularisation over n (labels: n).
+"""
+from __future__ import annotations
+
+import itertools
+
+import matplotlib.pyplot as plt
+import numpy as np
+import xarray as xr
+
+from pipeline.plots.common import fixed_params, swept_keys
+
+__all__ = ["has_materials", "materials_figure"]
+
+#: the panels of the top row: (title, selection of method and regularise)
+PANELS = (("grid IDO", {"method": "ido"}), ("IDO-SPH, reset", {"method": "mado", "regularise": "reset"}),
+          ("IDO-SPH, purely Lagrangian", {"method": "mado", "regularise": "none"}))
+
+
+def _param(ds: xr.Dataset, key: str, default=None):
+    """A parameter of the run: its coordinate values when swept, else the fixed value."""
+    if key in ds.dims:
+        return list(ds[key].values)
+    return [fixed_params(ds).get(key, default)]
+
+
+def has_materials(ds: xr.Dataset) -> bool:
+    """Whether the summary carries a material in a reversing flow (the figure applies)."""
+    return "label_carried" in ds and "particle" in ds.dims and max(float(p) for p in _param(ds, "period", 0.0)) > 0
+
+
+def _select(ds: xr.Dataset, want: dict) -> xr.Dataset | None:
+    """The cases of ``want`` (swept keys to values; a fixed key must match its value)."""
+    fixed = fixed_params(ds)
+    sel = {}
+    for key, value in want.items():
+        if key in ds.dims:
+            if value not in list(ds[key].values):
+                return None
+            sel[key] = value
+        elif key in fixed and fixed[key] != value:
+            return None
+    return ds.sel(sel)
+
+
+def _middle(values):
+    values = sorted(values)
+    return values[len(values) // 2]
+
+
+def _material_panel(ax, d: xr.Dataset, title: str, exact: bool = False):
+    ok = np.isfinite(d["label_carried"].values)
+    x, z = d["px"].values[ok], d["pz"].values[ok]
+    carried, truth = d["label_carried"].values[ok], d["label_exact"].values[ok]
+    shown = truth if exact else carried
+    ax.scatter(x, z, c=shown, s=3, cmap="coolwarm", vmin=0, vmax=1, linewidths=0)
+    if not exact:
+        wrong = carried != truth
+        ax.plot(x[wrong], z[wrong], "k.", ms=2.5, label=f"misclassified: {float(d['label_error']):.2e} of the area")
+        ax.legend(fontsize=7, loc="lower left")
+    ax.set_aspect("equal")
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, 1)
+    ax.set_xlabel("x")
+    ax.set_ylabel("z")
+    ax.set_title(title, fontsize=9)
+
+
+def materials_figure(ds: xr.Dataset) -> plt.Figure:
+    """The figure of the module docstring."""
+    t0, t1 = float(ds["time"].values[0]), float(ds["time"].values[-1])
+    unit = "P" if fixed_params(ds).get("time_unit") == "period" else ""
+    n_max = max(int(v) for v in _param(ds, "n", 0))
+    period = _middle(float(p) for p in _param(ds, "period", 0.0))
+    base = {"n": n_max, "period": period, "noise": 0.0}
+    fig, grid = plt.subplots(2, 4, figsize=(18, 9.2))
+    shown = None
+    for ax, (title, want) in zip(grid[0][:3], PANELS):
+        d = _select(ds, {**base, **want})
+        if d is None or "label_carried" not in d:
+            ax.set_visible(False)
+            continue
+        d = d.isel(time=0).squeeze(drop=True)
+        if any(dim != "particle" for dim in d["label_carried"].dims):  # a key left unswept here
+            d = d.isel({dim: 0 for dim in d["label_carried"].dims if dim != "particle"})
+        _material_panel(ax, d, f"{title} (n = {n_max}, P = {period:g}) at t = {t0:g}{unit}")
+        shown = d if shown is None else shown
+    if shown is not None:
+        _material_panel(grid[0][3], shown, f"exact at t = {t0:g}{unit}", exact=True)
+    else:
+        grid[0][3].set_visible(False)
+    seconds = "time_run" if "time_run" in ds else "time_total"
+    keys = [k for k in swept_keys(ds) if k in ds.dims and k not in ("n", "time", "particle", "period", "noise")]
+    sub = _select(ds, {"period": period, "noise": 0.0})
+    for ax, ti, t, var in ((grid[1][0], 0, t0, "label_error"), (grid[1][1], -1, t1, "label_error"),
+                           (grid[1][2], -1, t1, "err_T")):
+        for k, combo in enumerate(itertools.product(*(list(sub[key].values) for key in keys))):
+            d = sub.sel(dict(zip(keys, combo))).isel(time=ti)
+            err = np.atleast_1d(d[var].values).astype(float)
+            sec = np.atleast_1d(d[seconds].values).astype(float)
+            ok = np.isfinite(err) & np.isfinite(sec) & (sec > 0)
+            if not ok.any():
+                continue
+            name = ", ".join(f"{key}={v}" for key, v in zip(keys, combo))
+            ax.plot(sec[ok], np.maximum(err[ok], 1e-5), marker="o", color=f"C{k % 10}", label=name)
+            for s_, e, v in zip(sec[ok], err[ok], np.atleast_1d(d["n"].values)[ok] if "n" in d.dims else []):
+                ax.annotate(str(v), (s_, max(e, 1e-5)), fontsize=6, xytext=(2, 2), textcoords="offset points")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel(f"run time [s] ({seconds}; labels: n)")
+        what = "misclassified area" if var == "label_error" else "err_T"
+        ax.set_ylabel(f"{what} at t = {t:g}{unit}" + (" (0 drawn at 1e-5)" if var == "label_error" else ""))
+        ax.set_title(f"{what} against cost, P = {period:g}, lattice start", fontsize=9)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=6)
+    grid[1][3].set_visible(False)
+    fig.suptitle(f"{ds.attrs.get('title', '')}: a material in a reversing flow", fontsize=10)
+    fig.tight_layout()
+    return fig
