@@ -16,6 +16,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import xarray as xr
 
+from mmsph_core.methods import get_method
 from pipeline.plots.common import fixed_params, swept_keys
 
 __all__ = ["has_materials", "materials_figure"]
@@ -51,6 +52,15 @@ def _select(ds: xr.Dataset, want: dict) -> xr.Dataset | None:
     return ds.sel(sel)
 
 
+def _ignored(case: dict, ds: xr.Dataset, keys) -> bool:
+    """A grid method's case with another regularisation than the first swept (grids ignore it:
+    the same run twice)."""
+    method = case.get("method", fixed_params(ds).get("method"))
+    if "regularise" not in keys or method is None or not get_method(str(method)).lattice:
+        return False
+    return case["regularise"] != ds["regularise"].values[0]
+
+
 def _middle(values):
     values = sorted(values)
     return values[len(values) // 2]
@@ -61,10 +71,12 @@ def _material_panel(ax, d: xr.Dataset, title: str, exact: bool = False):
     x, z = d["px"].values[ok], d["pz"].values[ok]
     carried, truth = d["label_carried"].values[ok], d["label_exact"].values[ok]
     shown = truth if exact else carried
-    ax.scatter(x, z, c=shown, s=3, cmap="coolwarm", vmin=0, vmax=1, linewidths=0)
+    size = max(3.0, 6000.0 / max(len(x), 1))
+    ax.scatter(x, z, c=shown, s=size, cmap="coolwarm", vmin=0, vmax=1, linewidths=0)
     if not exact:
         wrong = carried != truth
-        ax.plot(x[wrong], z[wrong], "k.", ms=2.5, label=f"misclassified: {float(d['label_error']):.2e} of the area")
+        ax.scatter(x[wrong], z[wrong], marker="x", c="k", s=2 * size, linewidths=0.8,
+                   label=f"misclassified: {float(d['label_error']):.2e} of the area")
         ax.legend(fontsize=7, loc="lower left")
     ax.set_aspect("equal")
     ax.set_xlim(0, 1)
@@ -103,7 +115,10 @@ def materials_figure(ds: xr.Dataset) -> plt.Figure:
     for ax, ti, t, var in ((grid[1][0], 0, t0, "label_error"), (grid[1][1], -1, t1, "label_error"),
                            (grid[1][2], -1, t1, "err_T")):
         for k, combo in enumerate(itertools.product(*(list(sub[key].values) for key in keys))):
-            d = sub.sel(dict(zip(keys, combo))).isel(time=ti)
+            case = dict(zip(keys, combo))
+            if _ignored(case, sub, keys):
+                continue
+            d = sub.sel(case).isel(time=ti)
             err = np.atleast_1d(d[var].values).astype(float)
             sec = np.atleast_1d(d[seconds].values).astype(float)
             ok = np.isfinite(err) & np.isfinite(sec) & (sec > 0)
