@@ -80,11 +80,19 @@ def cluster_blocks(op: Operator, targets, groups: np.ndarray) -> np.ndarray:
 
 def sector_scores(blocks: np.ndarray) -> np.ndarray:
     """``max_μ (Re μ + |Im μ|)`` over the eigenvalues of each block (> 0: outside the left
-    45° sector)."""
+    45° sector). Blocks whose Gershgorin discs bound it below zero (``D_jj + 2 R_j ≤ 0`` for
+    every row j, R_j the row's off-diagonal sum: ``Re μ ≤ D_jj + R_j``, ``|Im μ| ≤ R_j``)
+    get that bound instead of an eigendecomposition: it is negative too."""
     if blocks.shape[1] == 1:
         return blocks[:, 0, 0].copy()
-    mu = np.linalg.eigvals(blocks)
-    return np.max(mu.real + np.abs(mu.imag), axis=1)
+    diag = np.diagonal(blocks, axis1=1, axis2=2)
+    radius = np.abs(blocks).sum(axis=2) - np.abs(diag)
+    out = np.max(diag + 2 * radius, axis=1)
+    unsure = out > 0
+    if unsure.any():
+        mu = np.linalg.eigvals(blocks[unsure])
+        out[unsure] = np.max(mu.real + np.abs(mu.imag), axis=1)
+    return out
 
 
 def replace_rows(op: Operator, subs: list[tuple[np.ndarray, Operator]]) -> Operator:
