@@ -283,6 +283,13 @@ class Scene:
         with a message (:func:`pipeline.spec.drop_unavailable`)."""
         return None
 
+    def choice_hint(self, key: str, value: Any) -> str | None:
+        """What to tell a spec whose ``key`` has the value ``value``, which is not one of
+        the parameter's choices (another name for a choice, say), or None: the spec's error
+        then adds a general hint (a Table-1 name, a did-you-mean;
+        :func:`pipeline.spec.choice_hint`)."""
+        return None
+
     def warnings(self, spec: Spec) -> list[str]:
         """Non-fatal remarks on a valid spec, e.g. ``"sph cannot give fxx: err_fxx will be NaN"``."""
         return []

@@ -163,6 +163,50 @@ def parse_spec(text: str, path: str | None = None) -> Spec:
     return spec_from_dict(data, path=path, text=text)
 
 
+# Table 1 of the paper names methods by grid/cloud and motion; mmx names the operator and
+# makes the motion a parameter. (parameter, the value with case, '-', '_' and spaces
+# ignored (a regular expression), what to write instead); the text of a scene's own
+# Scene.choice_hint comes first.
+CHOICE_HINTS: tuple[tuple[str, str, str], ...] = (
+    ("method", r"idosph", 'IDO-SPH is method = "mado" with moving = true'),
+    ("method", r"lsqsph", 'LSQ-SPH is method = "lsq" with moving = true'),
+    ("method", r"lsqfd", 'LSQ-FD is method = "lsq" with moving = false'),
+    ("method", r"(lsq|leastsquares)ido", 'MADO, the least-squares IDO, is method = "mado" with moving = false'),
+    ("method", r"(classic|naive)sph", 'classic SPH is method = "sph"'),
+)
+TABLE1 = ('Table 1 in mmx: FD = "fd" and IDO = "ido" (regular grid); LSQ-FD = "lsq" and '
+          'MADO = "mado" on a fixed cloud (moving = false); LSQ-SPH = "lsq" and IDO-SPH = '
+          '"mado" on moving particles (moving = true); classic SPH = "sph"')
+
+
+def _normalised(value: Any) -> str:
+    return re.sub(r"[\s_\-]", "", str(value)).lower()
+
+
+def choice_hint(scene: Scene | None, p: Param, value: Any) -> str:
+    """What to say about ``value``, not one of ``p.choices``: the scene's own hint
+    (:meth:`Scene.choice_hint`), else a Table-1 name (:data:`CHOICE_HINTS`), else a
+    did-you-mean; "" if nothing fits."""
+    own = getattr(scene, "choice_hint", None)
+    text = own(p.name, value) if own is not None else None
+    if text:
+        return f" {text}."
+    norm = _normalised(value)
+    choices = [c for c in (p.choices or ()) if isinstance(c, str)]
+    same = [c for c in choices if _normalised(c) == norm]  # 'MADO', 'Lsq'
+    if same:
+        return f" Did you mean {same[0]!r}?"
+    for key, pattern, hint in CHOICE_HINTS:
+        if key == p.name and re.fullmatch(pattern, norm):
+            where = ""
+            if scene is not None and "moving" not in scene.params:
+                where = (f" (scene {scene.name!r} does not move its points: scene "
+                         "'convection' does)")
+            return f" {hint}{where}. {TABLE1}."
+    close = difflib.get_close_matches(str(value), choices, n=1)
+    return f" Did you mean {close[0]!r}?" if close else ""
+
+
 def _suggest(key: str, allowed: list[str]) -> str:
     close = difflib.get_close_matches(key, allowed, n=1)
     return f" Did you mean {close[0]!r}?" if close else ""
@@ -196,6 +240,15 @@ def spec_from_dict(data: Any, path: str | None = None, text: str = "") -> Spec:
                   f"allowed: {TOP_LEVEL['name']}, at most 100 characters", key="name")
     scene_name = data.get("scene")
     choices = ", ".join(repr(s) for s in sorted(SCENES)) or "(none registered)"
+    if isinstance(scene_name, dict):
+        named = [v for k, v in scene_name.items() if k in ("name", "scene") and v in SCENES]
+        keys = [k for k in scene_name if k not in ("name", "scene")]
+        raise err(f"this spec has a [scene] table and no scene name. It needs the line "
+                  f'scene = "{named[0] if named else "<name>"}" at the top (before any table; '
+                  f"registered scenes: {choices}) and the fixed parameters in a [params] "
+                  f"table{' (here: ' + ', '.join(keys) + ')' if keys else ''}: rename "
+                  "[scene] to [params]. TOML does not allow `scene` to be both the scene "
+                  "name and a table.", key="scene")
     if not isinstance(scene_name, str) or scene_name not in SCENES:
         what = "missing" if scene_name is None else f"unknown scene {_short(scene_name)}"
         raise err(f"{what}; allowed: {choices}", key="scene")
@@ -229,7 +282,7 @@ def spec_from_dict(data: Any, path: str | None = None, text: str = "") -> Spec:
             raise err(f"empty list; give at least one value, {p.allowed()}", key=key)
         out = []
         for i, v in enumerate(values):
-            out.append(_coerce(p, v, f"{key}[{i}]", path))
+            out.append(_coerce(p, v, f"{key}[{i}]", path, scene))
         dup = _first_duplicate(out)
         if dup is not None:
             raise err(f"value {_short(dup)} is listed twice; each value of a sweep list "
@@ -245,7 +298,7 @@ def spec_from_dict(data: Any, path: str | None = None, text: str = "") -> Spec:
                       f"{', '.join(declared)}.{_suggest(str(k), declared)}", key=key)
         if k in sweep:
             raise err(f"{k!r} is given both under [sweep] and [params]; keep one", key=key)
-        fixed[k] = _coerce(p, v, key, path)
+        fixed[k] = _coerce(p, v, key, path, scene)
     for k, p in scene.params.items():
         if k in sweep or k in fixed:
             continue
@@ -316,13 +369,15 @@ def _type_ok(value: Any, types: tuple[type, ...]) -> Any:
     raise TypeError
 
 
-def _coerce(p: Param, value: Any, key: str, path: str | None) -> Any:
-    """Type-check, convert and check one value of parameter ``p``."""
+def _coerce(p: Param, value: Any, key: str, path: str | None, scene: Scene | None = None) -> Any:
+    """Type-check, convert and check one value of parameter ``p`` (of ``scene``, whose
+    hints a value that is not a choice gets)."""
     allowed = p.allowed()
     doc = f" ({p.doc})" if p.doc else ""
 
-    def err(msg: str) -> SpecError:
-        return SpecError(f"{msg}; allowed: {allowed}{doc}", path=path, key=key)
+    def err(msg: str, hint: str = "") -> SpecError:
+        return SpecError(f"{msg}; allowed: {allowed}{doc}.{hint}" if hint else
+                         f"{msg}; allowed: {allowed}{doc}", path=path, key=key)
 
     if list in p.types and isinstance(value, list):
         item_types = p.item_type if isinstance(p.item_type, tuple) else (
@@ -336,7 +391,7 @@ def _coerce(p: Param, value: Any, key: str, path: str | None) -> Any:
             except TypeError:
                 raise err(f"item {i} ({_short(item)}) has the wrong type") from None
             if p.choices is not None and item not in p.choices:
-                raise err(f"item {_short(item)} is not a known choice")
+                raise err(f"item {_short(item)} is not a known choice", choice_hint(scene, p, item))
             out.append(item)
         if _first_duplicate(out) is not None:
             raise err(f"item {_short(_first_duplicate(out))} is listed twice")
@@ -351,7 +406,7 @@ def _coerce(p: Param, value: Any, key: str, path: str | None) -> Any:
         except TypeError:
             raise err(f"got {_short(value)} ({_toml_type(value)})") from None
         if p.choices is not None and value not in p.choices:
-            raise err(f"unknown choice {_short(value)}")
+            raise err(f"unknown choice {_short(value)}", choice_hint(scene, p, value))
     if p.check is not None:
         try:
             problem = p.check(value)

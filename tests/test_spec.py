@@ -99,6 +99,8 @@ BAD_SPECS = {
     "bad name": (_replace('name = "toyrun"', 'name = "../evil"'), "name", "letters"),
     "unknown scene": (_replace('scene = "toy"', 'scene = "nope"'), "scene", "'toy'"),
     "scene as table": (_replace("[params]", "[scene]"), None, "[params]"),
+    "scene table, no scene name": (_replace('scene = "toy"\n', "").replace("[params]", "[scene]"),
+                                   "scene", 'scene = "<name>"'),
     "sweep not a table": ('name = "x"\nscene = "toy"\nsweep = 3\n[params]\na = 1\n', "sweep",
                           "table"),
     "list item bad choice": (BASE + 'tags = ["w"]\n', "params.tags", "'u', 'v'"),
@@ -124,6 +126,52 @@ def test_bad_spec_class_raises_spec_error_naming_key(case, tmp_path):
     if fragment is not None:
         assert fragment in msg
     assert "\n" not in msg  # one paragraph
+
+
+def test_a_scene_table_without_a_scene_name_says_what_the_spec_needs():
+    """The draft's layout, ``[scene]`` with the fixed parameters and no ``scene = ...``."""
+    text = 'name = "x"\n[sweep]\nn = [16, 24]\n[scene]\npeclet = 10.0\nmoving = true\n'
+    with pytest.raises(SpecError) as info:
+        parse_spec(text, path="draft.toml")
+    msg = str(info.value)
+    assert info.value.key == "scene" and "\n" not in msg
+    assert 'scene = "<name>"' in msg and "[params]" in msg and "(here: peclet, moving)" in msg
+    assert "unknown scene" not in msg and "{" not in msg  # not the table's repr
+    assert all(repr(name) in msg for name in SCENES)  # the registered scenes named
+    # a [scene] table that names its scene: the line to write
+    with pytest.raises(SpecError, match='scene = "convection"'):
+        parse_spec('name = "x"\n[scene]\nname = "convection"\npeclet = 10.0\n')
+
+
+@pytest.mark.parametrize("scene, value, hint", [
+    ("convection", "idosph", 'IDO-SPH is method = "mado" with moving = true'),
+    ("convection", "ido-sph", 'IDO-SPH is method = "mado" with moving = true'),
+    ("convection", "IDO-SPH", 'IDO-SPH is method = "mado" with moving = true'),
+    ("convection", "LSQ-SPH", 'LSQ-SPH is method = "lsq" with moving = true'),
+    ("convection", "lsq_fd", 'LSQ-FD is method = "lsq" with moving = false'),
+    ("derivatives", "IDO_SPH", "scene 'derivatives' does not move its points"),
+    ("convection", "MADO", "Did you mean 'mado'?"),  # another spelling of a choice
+    ("convection", "IDO", "Did you mean 'ido'?"),
+    ("convection", "madoo", "Did you mean 'mado'?"),
+])
+def test_an_unknown_method_gets_a_hint(scene, value, hint):
+    for where in (f"[sweep]\nmethod = [{value!r}]\n", f"[params]\nmethod = {value!r}\n"):
+        with pytest.raises(SpecError) as info:
+            parse_spec(f'name = "x"\nscene = "{scene}"\n' + where.replace("'", '"'))
+        msg = str(info.value)
+        assert f"unknown choice {value!r}" in msg and hint in msg and "\n" not in msg
+        if "Table" not in hint and "Did you mean" not in hint:
+            assert 'Table 1 in mmx: FD = "fd"' in msg and 'MADO = "mado" on a fixed cloud' in msg
+
+
+def test_a_scene_may_give_its_own_choice_hint(monkeypatch):
+    monkeypatch.setattr(type(SCENES["toy"]), "choice_hint",
+                        lambda self, key, value: "toy: minus is plus with b < 0" if value == "minus" else None,
+                        raising=False)
+    with pytest.raises(SpecError, match="toy: minus is plus with b < 0"):
+        parse_spec(_replace('"times"]', '"minus"]'))
+    with pytest.raises(SpecError, match="Did you mean 'times'"):  # otherwise the did-you-mean
+        parse_spec(_replace('"times"]', '"timse"]'))
 
 
 def test_missing_file_and_directory(tmp_path):
