@@ -48,8 +48,9 @@ def plain_text(text: str) -> str:
 
 
 def _toml_quotes(text: str) -> str:
-    """Single-quoted words of a description ('poly:D') in TOML's double quotes."""
-    return re.sub(r"'([^'\s][^']*)'", r'"\1"', text)
+    """Single-quoted words of a description ('poly:D', 'layer') in TOML's double quotes;
+    an apostrophe (the method's default) stays."""
+    return re.sub(r"(?<!\w)'([^'\s]+)'(?!\w)", r'"\1"', text)
 
 
 def _accepts(p) -> str:
@@ -87,7 +88,7 @@ def scene_help(name: str, scene) -> str:
         head = f"{p.name} (required)" if p.required else f"{p.name} = {toml_value(p.default)}"
         if not p.sweepable:
             head += "   (not sweepable: [params] only)"
-        doc = plain_text(p.doc)
+        doc = _toml_quotes(plain_text(p.doc))
         lines.append(f"  {head}")
         lines.append(f"      {doc + '; ' if doc else ''}{_accepts(p)}")
     return "\n".join(lines)

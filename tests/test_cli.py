@@ -174,7 +174,7 @@ def test_scene_help_shows_toml_spelling_of_examples():
     assert '  method = "lsq"' in res.output and '"fd", "ido", "lsq"' in res.output
     assert "  noise = 0.2\n" in res.output
     res = mmx("scenes", "convection")
-    assert "  moving = true\n" in res.output and "  dt = 0.00025\n" in res.output
+    assert "  moving = true\n" in res.output and "  dt_tol = 1.5e-05\n" in res.output
 
 
 def test_scene_help_explains_poly_d():
