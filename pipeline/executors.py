@@ -12,7 +12,8 @@ handing a point to the executor means.
 * :class:`SerialExecutor` (``started = "running"``): one point at a time in this
   process, in the order given, so that consecutive cases share the scene's cache; it
   takes the next point only when the previous one is done. Each case runs in a worker
-  thread while the calling (main) thread waits in short timed waits, so Ctrl-C
+  thread (in a copy of the caller's context, so that a :func:`pipeline.progress.listening`
+  around the sweep hears the scene's reports) while the calling (main) thread waits in short timed waits, so Ctrl-C
   (KeyboardInterrupt) is seen within a fraction of a second even while a case is inside
   a long native call that releases the GIL (numpy, LAPACK, numba), which would not see
   the interrupt until it returns. The worker thread only computes. A case that raises
@@ -37,6 +38,7 @@ handing a point to the executor means.
 """
 from __future__ import annotations
 
+import contextvars
 import threading
 import traceback as _traceback
 import uuid
@@ -78,6 +80,9 @@ def _run_in_thread(scene_name: str, point: SweepPoint) -> xr.Dataset:
     :class:`Abandoned` if the case is still busy)."""
     box: dict[str, Any] = {}
     finished = threading.Event()
+    # the case runs in this thread's context: what listens here (pipeline.progress) hears
+    # the scene's reports from the worker thread too
+    context = contextvars.copy_context()
 
     def work() -> None:
         try:
@@ -87,7 +92,8 @@ def _run_in_thread(scene_name: str, point: SweepPoint) -> xr.Dataset:
         finally:
             finished.set()
 
-    worker = threading.Thread(target=work, name=f"mmx-case-{point.id}", daemon=True)
+    worker = threading.Thread(target=context.run, args=(work,), name=f"mmx-case-{point.id}",
+                              daemon=True)
     worker.start()
     try:
         while not finished.wait(POLL):

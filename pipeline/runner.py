@@ -20,6 +20,7 @@ are in :mod:`pipeline.folders` and re-exported here.
 from __future__ import annotations
 
 import threading
+import time
 from contextlib import closing
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -145,12 +146,17 @@ class SweepEvent:
         done: cases finished (reused, computed or failed), this one included.
         total: number of cases of the sweep.
         case: the case, or None for ``start``.
+        seconds: for ``computed`` and ``failed``, the wall time since the case's
+            ``running`` (serial: its computation and the writing of its file) or
+            ``submitted`` report (distributed: its time on the cluster, waiting included);
+            else None.
     """
 
     kind: str
     done: int
     total: int
     case: SweepPoint | None = None
+    seconds: float | None = None
 
 
 ProgressFn = Callable[[SweepEvent], None]
@@ -230,15 +236,17 @@ def run_sweep(spec: Spec, out: str | Path | None = None, *,
     running: SweepPoint | None = None  # the case the serial executor is computing
     storing: dict[str, tuple[Path, int | None]] = {}  # case id -> (file, inode before)
     done = 0
+    started: dict[str, float] = {}  # case id -> time of its running/submitted report
 
-    def report(kind: str, case: SweepPoint | None = None) -> None:
+    def report(kind: str, case: SweepPoint | None = None, seconds: float | None = None) -> None:
         if progress:
-            progress(SweepEvent(kind, done, total, case))
+            progress(SweepEvent(kind, done, total, case, seconds))
 
     def finished(kind: str, case: SweepPoint) -> None:
         nonlocal done
         done += 1
-        report(kind, case)
+        t0 = started.pop(case.id, None)
+        report(kind, case, None if t0 is None else time.perf_counter() - t0)
 
     def to_compute() -> Iterator[SweepPoint]:
         """The cases without a reusable file, handed over as the executor asks for them
@@ -249,6 +257,7 @@ def run_sweep(spec: Spec, out: str | Path | None = None, *,
             if stored is None:
                 if executor.started == "running":
                     running = case
+                started[case.id] = time.perf_counter()
                 report(executor.started, case)
                 yield case
             else:
