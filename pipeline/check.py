@@ -32,7 +32,7 @@ import numpy as np
 from pipeline.cases import run_case
 from pipeline.registry import SCENES
 from pipeline.spec import SpecError, load_spec
-from pipeline.tables import DEFAULT_TABLES, TableError, flat_values, fmt_value, read_table
+from pipeline.tables import TableError, checkout, default_tables, flat_values, fmt_value, read_table
 
 __all__ = ["Mismatch", "TableCheck", "CheckReport", "check_table", "check_tables",
            "find_spec", "format_report"]
@@ -114,11 +114,12 @@ class CheckReport:
 
 def find_spec(recorded: str, table_path: Path) -> Path | None:
     """Locate the spec named in a table header: as given (absolute or relative to the
-    working directory), else relative to each folder above the table."""
+    working directory), else relative to the checkout, else to each folder above the table."""
     p = Path(recorded)
     if p.is_absolute():
         return p if p.is_file() else None
-    for base in (Path.cwd(), *Path(table_path).resolve().parents):
+    root = checkout()
+    for base in (Path.cwd(), *([root] if root is not None else []), *Path(table_path).resolve().parents):
         if (base / p).is_file():
             return base / p
     return None
@@ -272,10 +273,11 @@ def _check_table(path: Path, all_cases: bool, res: TableCheck) -> TableCheck:
 
 def check_tables(tables_dir: str | Path | None = None, all_cases: bool = False,
                  progress=None, names: list[str] | None = None) -> CheckReport:
-    """Check every ``*.csv`` table in ``tables_dir`` (default ``results/tables``), or only
+    """Check every ``*.csv`` table in ``tables_dir`` (default: the checkout's
+    ``results/tables``, :func:`pipeline.tables.default_tables`), or only
     the tables ``names`` (table names such as ``fig1a``; an unknown name is a
     :class:`TableError` listing the tables there)."""
-    folder = Path(tables_dir) if tables_dir is not None else DEFAULT_TABLES
+    folder = Path(tables_dir) if tables_dir is not None else default_tables()
     if not folder.is_dir():
         raise TableError(f"tables folder {folder} does not exist")
     paths = sorted(folder.glob("*.csv"))

@@ -14,17 +14,32 @@ from __future__ import annotations
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional
+from typing import TYPE_CHECKING, Optional
 
 import typer
 
-from pipeline.cli_common import USER_ERRORS, fail
-from pipeline.cli_sweep import INTERRUPTED, interrupt_line, sweep_cmd
-from pipeline.scene_text import plain_text, scene_help, scene_summary, toml_value
-from pipeline.spec import Spec, load_spec
+from pipeline.cli_common import fail, plural, user_errors
+from pipeline.cli_sweep import INTERRUPTED, sweep_cmd
+
+if TYPE_CHECKING:  # pragma: no cover
+    from pipeline.spec import Spec
 
 __all__ = ["app", "main", "validate", "Validation", "USER_ERRORS", "INTERRUPTED", "interrupt_line",
            "plain_text", "scene_help", "scene_summary", "toml_value"]
+
+# Names re-exported lazily (PEP 562): importing this module, which `mmx --help` and
+# `mmx --version` do, loads neither the scenes nor xarray (tests/test_cli.py checks it).
+_LAZY = {"USER_ERRORS": "pipeline.cli_common", "interrupt_line": "pipeline.cli_sweep",
+         "plain_text": "pipeline.scene_text", "scene_help": "pipeline.scene_text",
+         "scene_summary": "pipeline.scene_text", "toml_value": "pipeline.scene_text"}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 app = typer.Typer(
     name="mmx",
@@ -71,6 +86,8 @@ class Validation:
 
 def validate(path: str | Path) -> Validation:
     """Load and check a spec without running it (raises :class:`SpecError`)."""
+    from pipeline.spec import load_spec
+
     spec = load_spec(path)
     warnings = list(spec.scene_obj.warnings(spec))
     return Validation(spec, spec.n_cases, warnings)
@@ -87,13 +104,13 @@ def validate_cmd(spec: Path = typer.Argument(..., help="Spec file (TOML).", show
     """
     try:
         v = validate(spec)
-    except USER_ERRORS as e:
+    except user_errors() as e:
         fail(e)
     for w in v.warnings:
         typer.echo(f"warning: {w}")
     dims = " x ".join(f"{k}[{len(vals)}]" for k, vals in v.spec.sweep.items()) or "no swept keys"
     typer.echo(f"{spec}: OK: name {v.spec.name!r}, scene {v.spec.scene!r}, "
-               f"{v.n_cases} cases ({dims})")
+               f"{plural(v.n_cases, 'case')} ({dims})")
 
 
 app.command("sweep")(sweep_cmd)  # here: the commands are listed in this order
@@ -103,19 +120,36 @@ app.command("sweep")(sweep_cmd)  # here: the commands are listed in this order
 def table_cmd(
     run: Path = typer.Argument(..., help="Run folder or summary .nc file.", show_default=False,
                               metavar="DIR_OR_FILE"),
-    tables: Optional[Path] = typer.Option(None, "--tables",
-                                          help="Tables folder [default: results/tables]."),
+    out: Optional[Path] = typer.Option(
+        None, "--out", "-o", metavar="FILE", show_default=False,
+        help="Write the whole table (every column, full precision) as CSV to FILE (a folder: "
+             "FILE/<name>.csv) instead of printing it. Not into the checkout's results/tables "
+             "for a spec outside its experiments/."),
+    columns: Optional[list[str]] = typer.Option(
+        None, "--columns", "-c", metavar="PATTERN", show_default=False,
+        help="Show the columns matching PATTERN (shell-style: 'nu_*', 'err_T@*', '*'); "
+             "repeat for more [default: the errors err_*, at the last output time]."),
 ) -> None:
-    """Write the regression table <tables>/<name>.csv from a stored summary.
+    """Print the table of a stored summary: one row per case, the swept keys and the main
+    numeric columns (to 3 digits).
 
-    Tables are written only by mmx: comment lines record the spec path, its sha256 and
-    the mmx version; columns are the swept keys and the scalar data variables.
+    Nothing is written unless --out FILE is given. The stored tables results/tables/*.csv
+    that `mmx check` and the tests recompute are written by `mmx sweep SPEC --table` of a
+    spec in the checkout's experiments/.
     """
-    from pipeline.tables import write_table
+    from pipeline.tables import table_folder, table_text, write_table
 
     try:
-        path = write_table(run, tables)
-    except USER_ERRORS as e:
+        if out is None:
+            typer.echo(table_text(run, columns))
+            return
+        from pipeline.store import open_summary
+
+        ds = open_summary(run)
+        folder = out if out.is_dir() else out.parent
+        table_folder(ds.attrs.get("spec_path") or None, folder, run)  # refuses results/tables
+        path = write_table(ds, out)
+    except user_errors() as e:
         fail(e)
     typer.echo(f"wrote {path}")
 
@@ -139,7 +173,7 @@ def plot_cmd(
 
     try:
         paths = make_figures(run, out)
-    except USER_ERRORS as e:
+    except user_errors() as e:
         fail(e)
     for p in paths:
         typer.echo(f"wrote {p}")
@@ -172,7 +206,7 @@ def check_cmd(
     try:
         report = check_tables(tables, all_cases=all_cases, names=names,
                               progress=lambda p: typer.echo(f"checking {p} ...", err=True))
-    except USER_ERRORS as e:
+    except user_errors() as e:
         fail(e)
     typer.echo(format_report(report))
     if not report.ok:
@@ -185,6 +219,7 @@ def scenes_cmd(name: Optional[str] = typer.Argument(None, help="Show one scene's
     """List the registered scenes, or the parameters of one scene (plain text; defaults
     spelled as in a TOML spec)."""
     from pipeline.registry import SCENES, unknown_scene_message
+    from pipeline.scene_text import scene_help, scene_summary
 
     if name is None:
         for key, scene in sorted(SCENES.items()):

@@ -1,27 +1,36 @@
-"""``mmx sweep``: the command, its progress bar and how an interrupted sweep ends.
+"""``mmx sweep``: the command, its progress display and how an interrupted sweep ends.
 
 The command parses its options and calls :func:`pipeline.runner.run_sweep` (serially, or
-on a Dask cluster from :func:`pipeline.distributed.dask_client`); it shows a progress bar
-naming the running case, and on Ctrl-C prints one line (how many cases were kept, the
-command that resumes) and exits with :data:`INTERRUPTED`, at once if a case thread is
-still inside native code. It is registered on the app in :mod:`pipeline.cli`.
+on a Dask cluster from :func:`pipeline.distributed.dask_client`). Its progress
+(:class:`SweepDisplay`) goes to standard error: in a terminal a bar naming the running
+case and how far that case is (what the scene reports through :mod:`pipeline.progress`,
+e.g. ``t = 0.012 of 0.3, 40 steps``), redrawn at most four times a second; in a log (not a
+terminal) one whole line per finished case: its label, what happened and its seconds. On
+Ctrl-C it prints one line (how many cases were kept, the command that resumes) and exits
+with :data:`INTERRUPTED`, at once if a case thread is still inside native code. It is
+registered on the app in :mod:`pipeline.cli`; nothing heavy is imported before the
+command runs.
 """
 from __future__ import annotations
 
 import os
 import shlex
 import sys
+import threading
+import time
 from pathlib import Path
-from typing import Optional
+from typing import TYPE_CHECKING, Optional
 
 import typer
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-from pipeline.cli_common import USER_ERRORS, err_console, fail
-from pipeline.spec import Spec, load_spec
-from pipeline.store import ensure_writable
+from pipeline.cli_common import err_console, fail, plural, user_errors
 
-__all__ = ["sweep_cmd", "interrupt_line", "INTERRUPTED"]
+if TYPE_CHECKING:  # pragma: no cover
+    from rich.console import Console
+
+    from pipeline.spec import Spec
+
+__all__ = ["sweep_cmd", "interrupt_line", "INTERRUPTED", "SweepDisplay"]
 
 
 def sweep_cmd(
@@ -29,10 +38,15 @@ def sweep_cmd(
                                          metavar="SPEC"),
     out: Optional[Path] = typer.Option(None, "--out", "-o",
                                        help="Run folder [default: results/runs/<name>/]."),
-    table: bool = typer.Option(False, "--table",
-                               help="Also write the regression table <tables>/<name>.csv."),
-    tables: Optional[Path] = typer.Option(None, "--tables",
-                                          help="Tables folder [default: results/tables]."),
+    table: bool = typer.Option(
+        False, "--table",
+        help="Also write the table <name>.csv: into the checkout's results/tables (the stored "
+             "tables `mmx check` and the tests recompute) for a spec in its experiments/, "
+             "next to the run (DIR/<name>.csv) for any other spec."),
+    tables: Optional[Path] = typer.Option(
+        None, "--tables",
+        help="Folder of the --table CSV instead [not the checkout's results/tables for a "
+             "spec outside its experiments/: that is refused, exit code 2]."),
     workers: Optional[int] = typer.Option(
         None, "--workers", "-w", metavar="K", show_default=False,
         help="Run the cases in K local worker processes (a Dask LocalCluster, one thread "
@@ -54,8 +68,13 @@ def sweep_cmd(
 
     Each case is stored as DIR/cases/<case_id>.nc as soon as it finishes; running again
     skips stored cases (recomputing any whose parameters changed or whose file is
-    corrupted), so an interrupted sweep resumes. With --table the stored table
-    <tables>/<name>.csv used by `mmx check` is (re)written from the summary.
+    corrupted), so an interrupted sweep resumes. With --table the table <name>.csv is
+    (re)written from the summary: the stored table results/tables/<name>.csv that `mmx
+    check` and the tests recompute for a spec in the checkout's experiments/ (its header
+    names the spec relative to the checkout), DIR/<name>.csv for any other spec.
+
+    Progress goes to standard error: in a terminal a bar with the running case and how far
+    it is; otherwise one line per finished case (label, computed/reused/failed, seconds).
 
     With --workers or --scheduler each case runs as a Dask task; the workers return
     the results and this process writes the case files (atomically, as results arrive),
@@ -76,8 +95,11 @@ def sweep_cmd(
     waiting for it); no half-written file is left.
     """
     from pipeline.distributed import ClusterError, dask_client
+    from pipeline.progress import listening
     from pipeline.runner import SweepFailed, check_out_dir, default_out, run_sweep
-    from pipeline.tables import write_table
+    from pipeline.spec import load_spec
+    from pipeline.store import ensure_writable
+    from pipeline.tables import spec_in_checkout, table_folder, write_table
 
     if workers is not None and scheduler is not None:
         fail(ValueError("give either --workers or --scheduler, not both"))
@@ -88,90 +110,169 @@ def sweep_cmd(
         fail(ValueError("--scheduler needs an address such as tcp://HOST:8786"))
     try:
         s = load_spec(spec)
-    except USER_ERRORS as e:
+        out_dir = Path(out) if out is not None else default_out(s)
+        # where the table goes is decided (and refused) before anything runs
+        table_dir = table_folder(s.path, tables, out_dir) if table else None
+    except user_errors() as e:
         fail(e)
     for w in s.scene_obj.warnings(s):  # as `mmx validate` prints them; the sweep still runs
         typer.echo(f"warning: {w}", err=True)
-    progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(),
-                        MofNCompleteColumn(), TimeElapsedColumn(),
-                        TextColumn("{task.fields[case]}"), console=err_console())
-    task = progress.add_task(s.name, total=s.n_cases, case="", start=False)
 
     distributed = workers is not None or scheduler is not None
-    in_flight = 0
+    display = SweepDisplay(s.name, s.n_cases, err_console(), distributed=distributed)
     reported = False  # the interrupt line was printed
-
-    shown = False  # the bar is on screen
-
-    def stop_bar() -> None:
-        # once: rich's Progress.stop prints an empty line on each call when the
-        # console is not interactive
-        nonlocal shown
-        if shown:
-            shown = False
-            progress.stop()
-
-    def on_event(ev) -> None:  # a pipeline.runner.SweepEvent
-        nonlocal in_flight, shown
-        if ev.kind == "start":  # the output folder is ready: show the bar
-            progress.start()
-            progress.start_task(task)
-            shown = True
-            return
-        label = ev.case.label()
-        if ev.kind == "submitted":
-            in_flight += 1
-            text = f"{in_flight} on the cluster"
-        elif ev.kind in ("computed", "failed") and distributed:
-            in_flight -= 1
-            text = f"{in_flight} on the cluster; {ev.kind} {label}"
-        else:  # running (the case now being computed), reused, computed
-            text = f"{ev.kind} {label}"
-        progress.update(task, completed=ev.done, case=text)
-
-    def log(msg: str) -> None:
-        progress.console.print(msg, markup=False, highlight=False, soft_wrap=True)
-
     try:
         if not distributed:
             try:
-                result = run_sweep(s, out, progress=on_event, log=log, force=force)
+                # the scene's reports from inside a case reach the bar (serial cases only)
+                with listening(display.inside if display.terminal else None):
+                    result = run_sweep(s, out, progress=display.on_event, log=display.log,
+                                       force=force)
             finally:
-                stop_bar()
+                display.stop()
         else:
             # check the run folder before starting or reaching a cluster
-            out_dir = Path(out) if out is not None else default_out(s)
             check_out_dir(s, out_dir, force=force)
             ensure_writable(out_dir)
             address = scheduler.strip() if scheduler else None
-            with dask_client(workers=workers, scheduler=address, log=log) as client:
+            with dask_client(workers=workers, scheduler=address, log=display.log) as client:
                 try:
-                    result = run_sweep(s, out, progress=on_event, log=log, client=client,
-                                       force=force)
+                    result = run_sweep(s, out, progress=display.on_event, log=display.log,
+                                       client=client, force=force)
                 except KeyboardInterrupt as e:
                     # say so now: closing a local cluster takes a few seconds
-                    stop_bar()
+                    display.stop()
                     typer.echo(interrupt_line(e, s, spec, out, table=table, tables=tables,
                                               force=force), err=True)
                     reported = True
                     raise
                 finally:
-                    stop_bar()
-        table_path = write_table(result.summary, tables) if table else None
-    except (*USER_ERRORS, ClusterError) as e:
+                    display.stop()
+        table_path = None
+        if table_dir is not None:
+            table_path = write_table(result.summary, table_dir / f"{result.summary.attrs.get('title', s.name)}.csv")
+    except (*user_errors(), ClusterError) as e:
         fail(e)
     except SweepFailed as e:
         typer.echo(f"mmx: error: {e}\nFor a full traceback, run the sweep without --workers "
                    "and --scheduler (it stops at the first failing case).", err=True)
         raise typer.Exit(1)
     except KeyboardInterrupt as e:
-        stop_bar()
+        display.stop()
         _report_interrupt(e, s, spec, out, table=table, tables=tables, force=force,
                           reported=reported)
     typer.echo(f"wrote {result.summary_path} ({len(result.computed)} computed, "
                f"{len(result.reused)} reused)")
     if table_path is not None:
-        typer.echo(f"wrote {table_path}")
+        where = ""
+        if tables is None and not spec_in_checkout(s.path):
+            where = (" (next to the run: the spec is not in the checkout's experiments/, and "
+                     "results/tables holds only the tables the tests recompute)")
+        typer.echo(f"wrote {table_path}{where}")
+
+
+class SweepDisplay:
+    """The progress of ``mmx sweep`` on ``console`` (standard error).
+
+    In a terminal (``console.is_terminal``) a rich bar: the spec's name, cases done of
+    ``total``, the elapsed time and what is happening (``running <label>`` and, from
+    :meth:`inside`, how far that case is), redrawn at most four times a second. Otherwise
+    (a log file, a pipe) one line per finished case, ``[k/N] <label>: computed in 1.2 s``
+    (``reused``, ``failed after ...``), printed whole, and the notes of :meth:`log`.
+    """
+
+    REFRESH = 4.0  # redraws per second of the bar
+    MIN_INTERVAL = 0.2  # seconds between two updates from inside a case
+
+    def __init__(self, name: str, total: int, console: "Console", *, distributed: bool = False,
+                 terminal: bool | None = None):
+        self.console = console
+        self.total = total
+        self.distributed = distributed
+        self.terminal = console.is_terminal if terminal is None else terminal
+        self._lock = threading.Lock()
+        self._running = ""  # label of the case running in this process
+        self._last = 0.0  # time of the last inside update shown
+        self._in_flight = 0
+        self._shown = False
+        self._progress = None
+        if self.terminal:
+            from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
+                                       TimeElapsedColumn)
+
+            self._progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(),
+                                      MofNCompleteColumn(), TimeElapsedColumn(),
+                                      TextColumn("{task.fields[case]}"), console=console,
+                                      refresh_per_second=self.REFRESH)
+            self._task = self._progress.add_task(name, total=total, case="", start=False)
+
+    # ------------------------------------------------------------------ events
+    def on_event(self, ev) -> None:
+        """A :class:`pipeline.runner.SweepEvent` (called in the sweep's thread)."""
+        if ev.kind == "start":
+            if self._progress is not None:
+                self._progress.start()
+                self._progress.start_task(self._task)
+                self._shown = True
+            return
+        label = ev.case.label()
+        if ev.kind == "submitted":
+            self._in_flight += 1
+        elif ev.kind in ("computed", "failed") and self.distributed:
+            self._in_flight -= 1
+        if ev.kind in ("running", "computed", "failed"):
+            with self._lock:
+                self._running = label if ev.kind == "running" else ""
+                self._last = 0.0
+        if self._progress is None:
+            if ev.kind in ("computed", "reused", "failed"):
+                self._line(ev, label)
+            return
+        if ev.kind == "submitted":
+            text = f"{self._in_flight} on the cluster"
+        elif ev.kind in ("computed", "failed") and self.distributed:
+            text = f"{self._in_flight} on the cluster; {ev.kind} {label}"
+        else:  # running (the case now being computed), reused, computed
+            text = f"{ev.kind} {label}"
+        self._progress.update(self._task, completed=ev.done, case=text)
+
+    def _line(self, ev, label: str) -> None:
+        seconds = getattr(ev, "seconds", None)
+        if ev.kind == "reused":
+            what = "reused (stored file)"
+        elif seconds is None:
+            what = ev.kind
+        else:
+            what = f"{ev.kind} {'in' if ev.kind == 'computed' else 'after'} {seconds:.1f} s"
+        typer.echo(f"[{ev.done}/{ev.total}] {label}: {what}", err=True)
+
+    def inside(self, done: float, total: float, text: str) -> None:
+        """A report from inside the running case (:func:`pipeline.progress.report`; called
+        in the case's thread): shown beside its label, at most every
+        :attr:`MIN_INTERVAL` seconds."""
+        now = time.monotonic()
+        with self._lock:
+            if not self._running or now - self._last < self.MIN_INTERVAL:
+                return
+            self._last = now
+            label = self._running
+        if self._progress is not None:
+            what = text or f"{done:.4g} of {total:.4g}"
+            self._progress.update(self._task, case=f"running {label}  {what}")
+
+    def log(self, msg: str) -> None:
+        """A note (a recomputed file, a skipped value), above the bar or as a line."""
+        if self._progress is not None:
+            self._progress.console.print(msg, markup=False, highlight=False, soft_wrap=True)
+        else:
+            typer.echo(msg, err=True)
+
+    def stop(self) -> None:
+        """Take the bar off the screen (once: rich's Progress.stop prints a line per call
+        on a console that is not interactive)."""
+        if self._shown:
+            self._shown = False
+            self._progress.stop()
 
 
 INTERRUPTED = 130

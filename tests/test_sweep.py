@@ -2,6 +2,7 @@
 folders that belong to one spec."""
 from __future__ import annotations
 
+import re
 import signal
 import subprocess
 import time
@@ -66,6 +67,142 @@ def test_progress_announces_each_case_before_it_runs(toy_spec, tmp_path, monkeyp
     assert calls[i][1] == gone.id and calls[i + 1] == ("scene runs", gone.id)
     assert calls[i + 2][:2] == ("computed", gone.id)
     assert kinds.count("running") == 1 and kinds.count("reused") == 7
+
+
+def test_a_listener_around_the_sweep_hears_the_scene_from_the_case_thread(toy_spec, tmp_path,
+                                                                           monkeypatch):
+    """A case runs in a thread of its own (Ctrl-C); the scene's progress reports from there
+    still reach ``listening`` around run_sweep, each between its case's running and
+    computed events, and ``computed`` says how long the case took."""
+    import threading
+
+    from pipeline.progress import listening, report
+
+    original = ToyScene.run
+
+    def run(self, case, cache):
+        report(0.5, 1.0, f"half of a={case['a']}")
+        return original(self, case, cache)
+
+    monkeypatch.setattr(ToyScene, "run", run)
+    heard: list[tuple] = []
+    events: list[tuple] = []
+
+    def listener(done, total, text):
+        heard.append((done, total, text, threading.current_thread() is threading.main_thread()))
+        events.append(("inside", text))
+
+    with listening(listener):
+        run_sweep(load_spec(toy_spec), tmp_path / "run",
+                  progress=lambda ev: events.append((ev.kind, ev.seconds)))
+    assert len(heard) == 8 and heard[0] == (0.5, 1.0, "half of a=1", False)
+    kinds = [e[0] for e in events]
+    assert kinds[1:4] == ["running", "inside", "computed"]
+    assert all(e[1] is None for e in events if e[0] in ("start", "running"))
+    assert all(0 <= e[1] < 60 for e in events if e[0] == "computed")
+    # nobody listening: the reports go nowhere
+    run_sweep(load_spec(toy_spec), tmp_path / "run2")
+    assert len(heard) == 8
+
+
+def test_sweep_log_has_one_whole_line_per_finished_case(toy_spec, tmp_path):
+    """Not a terminal (CliRunner, a log file): no bar, one line per case, never cut."""
+    spec = tmp_path / "long.toml"
+    spec.write_text(TOY_SPEC.replace("b = 0.5", "").replace("a = [1, 2, 4, 8]",
+                                                            "a = [1, 2, 4, 8]\nb = [0.12345678901234566]"))
+    narrow = {"COLUMNS": "30"}  # a rich console would wrap or cut at this width
+    res = CliRunner().invoke(app, ["sweep", str(spec), "--out", str(tmp_path / "run")], env=narrow)
+    assert res.exit_code == 0, res.output
+    lines = res.output.splitlines()
+    finished = [line for line in lines if line.startswith("[")]
+    assert len(finished) == 8
+    assert finished[0].startswith("[1/8] method=plus a=1 b=0.12345678901234566: computed in ")
+    assert all(re.fullmatch(r"\[\d/8\] method=\w+ a=\d b=0.12345678901234566: computed in \d+\.\d s", line)
+               for line in finished), finished
+    assert lines[-1] == f"wrote {tmp_path / 'run' / 'summary.nc'} (8 computed, 0 reused)"
+    assert len(lines) == 9 and not any("━" in line or "running" in line for line in lines)
+    res = CliRunner().invoke(app, ["sweep", str(spec), "--out", str(tmp_path / "run")], env=narrow)
+    lines = res.output.splitlines()
+    assert lines[0] == "[1/8] method=plus a=1 b=0.12345678901234566: reused (stored file)" and len(lines) == 9
+
+
+def test_sweep_display_in_a_terminal_shows_the_running_case_and_how_far_it_is():
+    import io
+
+    from rich.console import Console
+
+    from pipeline.cli_sweep import SweepDisplay
+    from pipeline.points import SweepPoint
+
+    console = Console(file=io.StringIO(), force_terminal=True, width=200)
+    display = SweepDisplay("conv", 4, console)
+    assert display.terminal
+    point = SweepPoint("0" * 16, (0, 0), {"method": "mado", "n": 16}, {}, "convection")
+    field = lambda: display._progress.tasks[0].fields["case"]  # noqa: E731
+    display.on_event(SweepEvent("start", 0, 4))
+    try:
+        display.on_event(SweepEvent("running", 0, 4, point))
+        assert field() == "running method=mado n=16"
+        display.inside(0.012, 0.3, "t = 0.012 of 0.3, 40 steps")
+        assert field() == "running method=mado n=16  t = 0.012 of 0.3, 40 steps"
+        display.inside(0.013, 0.3, "t = 0.013 of 0.3, 41 steps")  # within 0.2 s: not redrawn
+        assert field().endswith("40 steps")
+        display.on_event(SweepEvent("computed", 1, 4, point, 1.5))
+        display.inside(0.3, 0.3, "late")  # a report after its case: ignored
+        assert field() == "computed method=mado n=16"
+    finally:
+        display.stop()
+
+
+TICKER = """
+import time
+import xarray as xr
+from pipeline.progress import report
+from pipeline.scene import Param, Scene, param_table, register_scene
+from pipeline.variables import VarMeta
+
+@register_scene
+class Ticker(Scene):
+    name = "ticker"
+    params = param_table(Param("n", int, default=1))
+    variables = {"err_u": VarMeta("1", "nothing")}
+
+    def run(self, case, cache):
+        for i in range(6):
+            report(i + 1, 6, f"tick {i + 1} of 6")
+            time.sleep(0.25)
+        return xr.Dataset({"err_u": 1.0 / case["n"]})
+"""
+
+
+def test_sweep_in_a_terminal_shows_the_progress_inside_a_case(tmp_path):
+    """In a pseudo terminal, the bar names the running case and the scene's report."""
+    import os
+    import pty
+
+    (tmp_path / "ticker.py").write_text(TICKER)
+    spec = tmp_path / "t.toml"
+    spec.write_text('name = "tick"\nscene = "ticker"\n[sweep]\nn = [1, 2]\n')
+    master, slave = pty.openpty()
+    env = mmx_env(MMX_EXTRA_SCENES=str(tmp_path / "ticker.py"), COLUMNS="160", TERM="xterm")
+    proc = subprocess.Popen([*MMX_CMD, "sweep", str(spec), "--out", str(tmp_path / "run")], env=env,
+                            stdin=subprocess.DEVNULL, stdout=slave, stderr=slave)
+    os.close(slave)
+    chunks = []
+    while True:
+        try:
+            data = os.read(master, 4096)
+        except OSError:  # the other end closed
+            break
+        if not data:
+            break
+        chunks.append(data)
+    proc.wait(timeout=120)
+    os.close(master)
+    text = b"".join(chunks).decode(errors="replace")
+    assert proc.returncode == 0, text
+    assert "running n=1  tick " in text and "of 6" in text and "running n=2" in text, text
+    assert "[1/2]" not in text  # the lines are for logs
 
 
 def test_serial_executor_takes_each_point_only_when_the_last_is_done(tmp_path, monkeypatch):
