@@ -296,6 +296,33 @@ def check_tables(tables_dir: str | Path | None = None, all_cases: bool = False,
     return CheckReport(out)
 
 
+def _num(x: float) -> str:
+    """``1e-6``, ``0``, ``2.5e-13``: a tolerance as one writes it (no ``1e-06``)."""
+    text = f"{x:.2g}"
+    mantissa, e, exponent = text.partition("e")
+    return f"{mantissa}e{int(exponent)}" if e else text
+
+
+def _plural(count: int, word: str, words: str | None = None) -> str:
+    return f"{count} {word if count == 1 else (words or word + 's')}"
+
+
+def _tolerance_text(t: TableCheck) -> str:
+    """``tolerance: rtol 1e-6, atol 0; 72 values (err_fxx, ...) with their row's own atol
+    (...)``: what :func:`_compare` applied (``|new - stored| <= atol + rtol·|stored|``)."""
+    text = f"tolerance: rtol {_num(t.rtol)}, atol {_num(t.atol)}"
+    if not t.widened:
+        return text
+    columns = list(dict.fromkeys(k.rpartition(": ")[2] for k in t.widened))
+    atols = [a for _, a in t.widened.values()]
+    rtols = sorted({r for r, _ in t.widened.values()} - {t.rtol})
+    span = _num(min(atols)) if min(atols) == max(atols) else f"{_num(min(atols))} to {_num(max(atols))}"
+    other = f", rtol {', '.join(map(_num, rtols))}" if rtols else ""
+    return (f"{text}; {_plural(len(t.widened), 'value')} ({', '.join(columns)}) with their "
+            f"row's own atol ({span}{other}, from what the row records: a rounding floor, a "
+            "spectrum's size)")
+
+
 def format_report(report: CheckReport, max_lines: int = 50) -> str:
     """Readable text of a report: one block per table, mismatches as a diff."""
     if not report.tables:
@@ -304,17 +331,15 @@ def format_report(report: CheckReport, max_lines: int = 50) -> str:
     which_text = {"all": "all rows", "fast": "fast subset; --all for every row",
                   "cheapest": "no fast row, so the cheapest one; --all for every row"}
     for t in report.tables:
-        tol = f"rtol = {t.rtol:g}, atol = {t.atol:g}" if t.spec else ""
-        lines.append(f"{t.status}: {t.path}: recomputed {t.n_checked} of {t.n_rows} rows "
-                     f"({which_text[t.subset]}) in {t.seconds:.1f} s{', ' + tol if tol else ''}"
-                     f"{'; timing columns not compared: ' + ', '.join(t.ignored) if t.ignored else ''}")
-        if t.widened:
-            atols = [a for _, a in t.widened.values()]
-            lines.append(f"  {len(t.widened)} value(s) compared with an absolute tolerance that their row sets "
-                         f"(the scene's tolerance(): a rounding floor, the size of a spectrum; "
-                         f"atol {min(atols):.2g} ... {max(atols):.2g})")
+        rows = "row" if t.n_rows == 1 else "rows"
+        lines.append(f"{t.status}: {t.path}: recomputed {t.n_checked} of {t.n_rows} {rows} "
+                     f"({which_text[t.subset]}) in {t.seconds:.1f} s")
+        if t.spec and t.verified:
+            lines.append(f"  {_tolerance_text(t)}")
+        if t.ignored:
+            lines.append(f"  timing columns not compared: {', '.join(t.ignored)}")
         if t.skipped:
-            lines.append(f"  {len(t.skipped)} row(s) not recomputable here: {t.skipped[0]}"
+            lines.append(f"  {_plural(len(t.skipped), 'row')} not recomputable here: {t.skipped[0]}"
                          + (" ..." if len(t.skipped) > 1 else ""))
         if t.status == "NOT VERIFIED" and t.spec:
             lines.append("  ! no row was recomputed, so nothing was compared")
@@ -323,7 +348,7 @@ def format_report(report: CheckReport, max_lines: int = 50) -> str:
         for m in t.mismatches[:max_lines]:
             lines.append(f"  - {m}")
         if len(t.mismatches) > max_lines:
-            lines.append(f"  ... and {len(t.mismatches) - max_lines} more mismatches")
+            lines.append(f"  ... and {_plural(len(t.mismatches) - max_lines, 'more mismatch', 'more mismatches')}")
     return "\n".join(lines)
 
 

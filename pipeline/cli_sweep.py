@@ -309,7 +309,7 @@ def interrupt_line(e: KeyboardInterrupt, s: Spec, spec_arg: Path, out: Optional[
         cmd += ["--table"] + (["--tables", str(tables)] if tables is not None else [])
     if forced:
         cmd += ["--force"]
-    return (f"interrupted: {kept} of {total} cases kept in {out_dir / 'cases'}; "
+    return (f"interrupted: {kept} of {plural(total, 'case')} kept in {out_dir / 'cases'}; "
             f"resume with: {shlex.join(cmd)}")
 
 

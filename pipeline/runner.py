@@ -87,11 +87,14 @@ class SweepFailed(Exception):
         total = len(failures) + len(computed) + len(reused)
         old = (f"; the existing {summary} is from an earlier run and was left unchanged"
                if summary.exists() else "")
-        head = (f"{len(failures)} of {total} cases failed, so {summary} was not written "
-                f"(a summary with missing cases is never written){old}. The "
-                f"{len(computed) + len(reused)} good cases ({len(computed)} computed, "
-                f"{len(reused)} reused) are stored in {self.out_dir / 'cases'}; running the "
-                "sweep again recomputes only the failed cases. Failed cases:")
+        good = len(computed) + len(reused)
+        head = (f"{len(failures)} of {total} {'case' if total == 1 else 'cases'} failed, so "
+                f"{summary} was not written (a summary with missing cases is never written)"
+                f"{old}. The {good} good {'case' if good == 1 else 'cases'} ({len(computed)} "
+                f"computed, {len(reused)} reused) {'is' if good == 1 else 'are'} stored in "
+                f"{self.out_dir / 'cases'}; running the sweep again recomputes only the failed "
+                f"{'case' if len(failures) == 1 else 'cases'}. Failed "
+                f"{'case' if len(failures) == 1 else 'cases'}:")
         super().__init__("\n".join([head, *("  " + f.describe() for f in failures)]))
 
 
@@ -118,8 +121,8 @@ class SweepInterrupted(KeyboardInterrupt):
         self.running = running
         self.abandoned = abandoned
         self.forced = forced
-        super().__init__(f"interrupted: {len(kept)} of {total} cases kept in "
-                         f"{self.out_dir / 'cases'}")
+        super().__init__(f"interrupted: {len(kept)} of {total} {'case' if total == 1 else 'cases'} "
+                         f"kept in {self.out_dir / 'cases'}")
 
 
 @dataclass(frozen=True)

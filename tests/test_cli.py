@@ -538,7 +538,7 @@ def test_check_passes_on_fresh_table_fast_subset_only(toy_spec, tmp_path, monkey
     toy_log.unlink()
     res = mmx("check", "--tables", table.parent)
     assert res.exit_code == 0, res.output
-    assert "rtol = 1e-06" in res.output and "recomputed 6 of 8 rows" in res.output
+    assert "  tolerance: rtol 1e-6, atol 0\n" in res.output and "recomputed 6 of 8 rows" in res.output
     assert sorted({c["a"] for c in logged_cases(toy_log)}) == [1, 2, 4]  # is_fast: a <= 4
     toy_log.unlink()
     res = mmx("check", "--tables", table.parent, "--all")
