@@ -195,3 +195,56 @@ def test_regularise_figure_draws_fronts_and_the_label_with_misclassified_particl
     (wrong,) = [ln for ln in panel.get_lines() if ln.get_label() == "misclassified"]
     assert len(wrong.get_xdata()) == 5 and "0.078" in panel.get_title()  # 5 of 64 particles
     plt.close("all")
+
+
+# ------------------------------------------------------------------ readable axes
+def _tick_labels(fig, ax):
+    fig.canvas.draw()
+    major = [t for t in ax.get_xticklabels() if t.get_text()]
+    minor = [t.get_text() for t in ax.xaxis.get_minorticklabels() if t.get_text()]
+    return major, minor
+
+
+@pytest.mark.parametrize("n", [[16, 24], [5, 10, 20, 40, 80], list(range(8, 41, 2))])
+def test_err_vs_n_ticks_are_the_swept_values_in_plain_numbers_and_never_overlap(n):
+    """With two values of n the default log ticks were 1.6x10^1 ... 2.4x10^1, drawn on top
+    of one another; now the ticks are the swept values (plain integers), thinned where
+    they would touch, the minor ticks unlabelled."""
+    n = np.array(n)
+    err = 0.3 * np.array([1.0, 2.0])[:, None] * (n[None, :] / n[0]) ** -4.0
+    ds = xr.Dataset({"err_fxx": (("method", "n"), err, {"units": "1", "long_name": "fxx"})},
+                    coords={"method": ["lsq", "mado"], "n": n})
+    ds.attrs = _attrs("ticks", ["method", "n"], {"dim": 2})
+    fig = derivatives_figure_set(ds, "ticks")["ticks_err_vs_N"]
+    ax = _panel(fig, "err_fxx")
+    major, minor = _tick_labels(fig, ax)
+    texts = [t.get_text() for t in major]
+    assert minor == [] and texts[0] == str(n[0] ** 2) and texts[-1] == str(n[-1] ** 2)
+    assert set(texts) <= {str(v ** 2) for v in n} and all("10" not in t or t.isdigit() for t in texts)
+    if len(n) <= 5:
+        assert texts == [str(v ** 2) for v in n]  # every value when there is room
+    boxes = [t.get_window_extent() for t in major]
+    assert all(a.x1 < b.x0 for a, b in zip(boxes, boxes[1:])), texts  # no two labels touch
+    plt.close(fig)
+
+
+def test_nusselt_figure_has_an_error_panel_and_a_legend_that_matches_its_markers():
+    ds = fake_convection()
+    ds["nu_top"] = ds["nu_ref"] * (1 + xr.DataArray([1e-3, 1e-2], dims="method"))
+    ds["nu_bot"] = ds["nu_ref"] * (1 + xr.DataArray([2e-3, 2e-2], dims="method"))
+    fig = convection_figure_set(ds, "fakeconv")["fakeconv_nusselt"]
+    ax, err_ax = fig.axes
+    assert err_ax.get_yscale() == "log" and "Nu_ref" in err_ax.get_ylabel()
+    handles, labels = ax.get_legend_handles_labels()
+    legend = {t.get_text(): h for t, h in zip(ax.get_legend().get_texts(), ax.get_legend().legend_handles)}
+    assert {"top plate", "bottom plate", "reference (Galerkin)"} <= set(legend)
+    assert {f"method={m}, n={n}" for m in ("mado", "sph") for n in (8, 16)} <= set(legend)
+    # the markers the legend names are the markers drawn
+    drawn = {(line.get_marker(), line.get_linestyle()) for line in ax.get_lines() if line.get_marker() != "None"}
+    assert drawn == {(legend["top plate"].get_marker(), legend["top plate"].get_linestyle()),
+                     (legend["bottom plate"].get_marker(), legend["bottom plate"].get_linestyle())}
+    # the error panel shows the relative errors themselves
+    errors = sorted({round(float(y), 6) for line in err_ax.get_lines() for y in line.get_ydata()})
+    assert errors == [1e-3, 2e-3, 1e-2, 2e-2]
+    assert "o top" not in ax.get_ylabel()
+    plt.close(fig)

@@ -15,7 +15,7 @@ import xarray as xr
 
 
 __all__ = ["observed_order", "at_roundoff", "order_text", "convergence_figure", "front_figure",
-           "save_figure", "save_figures", "swept_keys", "fixed_params", "scalar_vars"]
+           "save_figure", "save_figures", "swept_keys", "fixed_params", "scalar_vars", "swept_ticks"]
 
 def save_figure(fig: plt.Figure, out_dir: Path, name: str) -> list[Path]:
     """Save ``fig`` as ``name.png`` and ``name.pdf``; close it."""
@@ -148,6 +148,8 @@ def convergence_figure(ds: xr.Dataset, variables: Sequence[str], xdim: str, *,
         if reference:
             _reference_lines(ax, drawn, xdim, last)
         ax.set_xscale(xscale)
+        if xscale == "log":
+            swept_ticks(ax, [v for item in drawn for v in np.asarray(item[2], dtype=float)])
         ax.set_yscale("log")
         ax.set_xlabel(xlabel or xdim)
         units = da.attrs.get("units", "")
@@ -160,6 +162,38 @@ def convergence_figure(ds: xr.Dataset, variables: Sequence[str], xdim: str, *,
         fig.suptitle(title)
     fig.tight_layout()
     return fig
+
+
+def _tick_text(v: float) -> str:
+    """``16``, ``102400``, ``0.5``: a swept value as one writes it."""
+    return str(int(round(v))) if abs(v - round(v)) < 1e-9 * max(1.0, abs(v)) else f"{v:g}"
+
+
+def swept_ticks(ax, values: Sequence[float], *, min_gap: float = 0.12) -> None:
+    """Ticks of a logarithmic x axis at the swept values themselves, with plain labels
+    (``16  24``, not ``1.6×10¹``), minor tick labels off. Values closer than ``min_gap``
+    of the axis's decades (log10 span) to the last kept tick are skipped, so that no two
+    labels overlap however many values are swept."""
+    from matplotlib.ticker import FixedLocator, FuncFormatter, NullFormatter
+
+    xs = np.unique([v for v in np.asarray(values, dtype=float) if np.isfinite(v) and v > 0])
+    if len(xs) == 0:
+        return
+    span = max(np.log10(xs[-1] / xs[0]), 0.3)
+    kept = [xs[0]]
+    for v in xs[1:]:
+        if np.log10(v / kept[-1]) >= min_gap * span:
+            kept.append(v)
+    if len(kept) > 1 and np.log10(xs[-1] / kept[-1]) < min_gap * span:
+        kept[-1] = xs[-1]  # the finest point is labelled
+    else:
+        kept = kept if kept[-1] == xs[-1] else kept + [xs[-1]]
+    ax.xaxis.set_major_locator(FixedLocator(kept))
+    ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _pos: _tick_text(v)))
+    ax.xaxis.set_minor_formatter(NullFormatter())
+    if len(xs) == 1 or span <= 0.3:  # one value, or a narrow range: some room either side
+        lo, hi = xs[0], xs[-1]
+        ax.set_xlim(lo / 10 ** (0.15 if hi > lo else 0.3), hi * 10 ** (0.15 if hi > lo else 0.3))
 
 
 REFERENCE_STYLES = ("--", "-.", ":", (0, (6, 2, 1, 2, 1, 2)))

@@ -3,7 +3,8 @@
 * ``<name>_profiles``: the paper's Figs. 2-3 — for each case at one time, ∇²T of every
   particle against its depth z over the reference values at the same particles, T against
   z likewise, and the T field (particles coloured by T).
-* ``<name>_nusselt``: Nu(t) on both plates for every case against the reference.
+* ``<name>_nusselt``: Nu(t) on both plates for every case against the reference, and
+  beside it their relative error on a log axis (the curves lie on one another).
 * ``<name>_err_vs_N``: err_T, err_lapT, err_nu and lapT_scatter at the last output time
   against N, one line per method (and other swept keys), with observed orders.
 * ``<name>_time_vs_err``: wall time against err_T at the last output time (the
@@ -97,22 +98,51 @@ def profiles_figure(ds: xr.Dataset, time_index: int = -1):
 
 
 def nusselt_figure(ds: xr.Dataset):
+    """Left: Nu(t) of every case on both plates (top: open circles, solid; bottom: crosses,
+    dotted; one colour per case) and the reference (black, dashed). The curves of good
+    methods lie on one another there, so the right panel shows their relative error
+    ``|Nu - Nu_ref| / Nu_ref`` on a log axis, same colours and markers."""
+    from matplotlib.lines import Line2D
+
     varying = _varying(ds)
-    fig, ax = plt.subplots(figsize=(7, 4.5))
-    ref_drawn = set()
+    fig, (ax, ax_err) = plt.subplots(1, 2, figsize=(12, 4.6))
+    refs = {}  # one reference curve per peclet
+    cases = []
     for k, (coords, d) in enumerate(_cases(ds)):
-        t = d["time"].values
-        ax.plot(t, d["nu_top"].values, marker="o", ms=3, ls="-", color=f"C{k % 10}", label=_label(coords, varying) + " top")
-        ax.plot(t, d["nu_bot"].values, marker="x", ms=4, ls=":", color=f"C{k % 10}")
-        key = coords.get("peclet", None)
-        if key not in ref_drawn:
-            ax.plot(t, d["nu_ref"].values, "k--", lw=1.5, label="reference" + (f" U={key}" if key is not None else ""))
-            ref_drawn.add(key)
+        color = f"C{k % 10}"
+        t = np.asarray(d["time"].values, dtype=float)
+        ref = np.asarray(d["nu_ref"].values, dtype=float)
+        for var, marker, ls in (("nu_top", "o", "-"), ("nu_bot", "x", ":")):
+            nu = np.asarray(d[var].values, dtype=float)
+            # open circles: a bottom-plate cross stays visible inside an equal top value
+            ax.plot(t, nu, marker=marker, ms=5, ls=ls, color=color, mfc="none")
+            with np.errstate(divide="ignore", invalid="ignore"):
+                err = np.abs(nu - ref) / np.abs(ref)
+            ok = np.isfinite(err) & (err > 0)
+            if ok.any():
+                ax_err.plot(t[ok], err[ok], marker=marker, ms=5, ls=ls, color=color, mfc="none")
+        refs.setdefault(coords.get("peclet"), (t, ref))
+        cases.append(Line2D([], [], color=color, lw=2, label=_label(coords, varying)))
+    for peclet, (t, ref) in refs.items():
+        ax.plot(t, ref, color="k", ls="--", lw=1.2, zorder=5)
+        if len(refs) > 1:
+            ax.annotate(f"U={peclet:g}", (t[-1], ref[-1]), fontsize=7, xytext=(3, 0),
+                        textcoords="offset points")
+    keys = [Line2D([], [], color="0.35", marker="o", mfc="none", ls="-", label="top plate"),
+            Line2D([], [], color="0.35", marker="x", ls=":", label="bottom plate"),
+            Line2D([], [], color="k", ls="--", label="reference (Galerkin)")]
     ax.set_xlabel("t")
-    ax.set_ylabel("Nu (o top, x bottom)")
+    ax.set_ylabel("Nu")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=6, ncol=2)
-    ax.set_title(f"{ds.attrs.get('title', '')}: Nusselt numbers", fontsize=10)
+    ax.legend(handles=cases + keys, fontsize=7, ncol=2)
+    ax.set_title("Nusselt numbers", fontsize=9)
+    ax_err.set_yscale("log")
+    ax_err.set_xlabel("t")
+    ax_err.set_ylabel("|Nu - Nu_ref| / Nu_ref")
+    ax_err.grid(True, which="both", alpha=0.3)
+    ax_err.legend(handles=cases + keys[:2], fontsize=7, ncol=2)
+    ax_err.set_title("relative error of Nu on each plate", fontsize=9)
+    fig.suptitle(f"{ds.attrs.get('title', '')}: Nusselt numbers", fontsize=10)
     fig.tight_layout()
     return fig
 
