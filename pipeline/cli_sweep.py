@@ -176,7 +176,8 @@ class SweepDisplay:
 
     In a terminal (``console.is_terminal``) a rich bar: the spec's name, cases done of
     ``total``, the elapsed time and what is happening (``running <label>`` and, from
-    :meth:`inside`, how far that case is), redrawn at most four times a second. Otherwise
+    :meth:`inside`, how far that case is, which also moves the bar on by that fraction of
+    a case), redrawn at most four times a second. Otherwise
     (a log file, a pipe) one line per finished case, ``[k/N] <label>: computed in 1.2 s``
     (``reused``, ``failed after ...``), printed whole, and the notes of :meth:`log`.
     """
@@ -194,6 +195,7 @@ class SweepDisplay:
         self._running = ""  # label of the case running in this process
         self._last = 0.0  # time of the last inside update shown
         self._in_flight = 0
+        self._done = 0  # cases finished
         self._shown = False
         self._progress = None
         if self.terminal:
@@ -216,6 +218,7 @@ class SweepDisplay:
                 self._shown = True
             return
         label = ev.case.label()
+        self._done = ev.done
         if ev.kind == "submitted":
             self._in_flight += 1
         elif ev.kind in ("computed", "failed") and self.distributed:
@@ -258,7 +261,10 @@ class SweepDisplay:
             label = self._running
         if self._progress is not None:
             what = text or f"{done:.4g} of {total:.4g}"
-            self._progress.update(self._task, case=f"running {label}  {what}")
+            # the bar moves on by the running case's fraction too
+            fraction = min(max(done / total, 0.0), 1.0) if total > 0 else 0.0
+            self._progress.update(self._task, completed=self._done + fraction,
+                                  case=f"running {label}  {what}")
 
     def log(self, msg: str) -> None:
         """A note (a recomputed file, a skipped value), above the bar or as a line."""
