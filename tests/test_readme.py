@@ -7,6 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from pipeline.runner import run_sweep
 from pipeline.spec import parse_spec
 
@@ -71,22 +73,113 @@ def _python_blocks() -> list[str]:
     return re.findall(r"```python\n(.*?)```", text, flags=re.S)
 
 
-def test_readme_library_examples_run_as_written(tmp_path):
+# Every print(...) of an example that carries a comment states what it prints, and is
+# held to it: "~x" within a factor FACTOR of x, "< x" below x, a bare number exactly
+# (one claim per number printed, in order, up to an optional ": explanation"), "agree
+# to about x relative" (two arrays printed: their largest relative difference within a
+# factor FACTOR of x), and any other comment is the printed text itself.
+FACTOR = 3.0
+NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
+TAG = "@@line "
+
+
+def _run_tagged(code: str, cwd: Path) -> dict[int, list[str]]:
+    """Run an example; ``{source line: [what each print on that line wrote]}``."""
+    prelude = ("import builtins as _b, io as _io, sys as _sys\n"
+               "_print = _b.print\n"
+               "def print(*args, **kw):\n"
+               "    buf = _io.StringIO(); _print(*args, file=buf, end='')\n"
+               f"    _print({TAG!r} + str(_sys._getframe(1).f_lineno - 6) + ' ' + buf.getvalue())\n"
+               "_b.print = print\n")
+    assert prelude.count("\n") == 6
+    res = subprocess.run([sys.executable, "-c", prelude + code], cwd=cwd, capture_output=True, text=True,
+                         timeout=300, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert res.returncode == 0, res.stderr
+    assert "Traceback" not in res.stderr
+    out: dict[int, list[str]] = {}
+    for line in res.stdout.splitlines():
+        assert line.startswith(TAG), line
+        number, _, text = line[len(TAG):].partition(" ")
+        out.setdefault(int(number), []).append(text)
+    return out
+
+
+def _numbers(text: str) -> list[float]:
+    return [float(x) for x in re.findall(rf"(?<![\w.]){NUMBER}", text)]
+
+
+def _check_claim(comment: str, printed: str) -> str | None:
+    """None if ``printed`` is what ``comment`` says (see above), else why not."""
+    m = re.fullmatch(rf"agree to about ({NUMBER}) relative", comment)
+    if m:
+        values = _numbers(printed)
+        half = len(values) // 2
+        got, want = np.array(values[:half]), np.array(values[half:])
+        assert half and len(values) == 2 * half, printed
+        rel = float(np.max(np.abs(got - want) / np.abs(want)))
+        x = float(m.group(1))
+        return None if x / FACTOR <= rel <= x * FACTOR else f"relative difference {rel:.2g}, not about {x:g}"
+    claims = re.match(rf"((?:(?:~|<\s*)?{NUMBER}[\s,]*)+)(?::|$)", comment)
+    if claims and comment[0] in "~<":
+        tokens = re.findall(rf"(~|<\s*)?({NUMBER})", claims.group(1))
+        values = _numbers(printed)
+        if len(values) != len(tokens):
+            return f"{len(tokens)} numbers claimed, {len(values)} printed"
+        for (kind, x), v in zip(tokens, values):
+            x = float(x)
+            if kind == "~" and not (abs(x) / FACTOR <= abs(v) <= abs(x) * FACTOR):
+                return f"{v:.3g} is not within a factor {FACTOR:g} of {x:g}"
+            if kind.startswith("<") and not v < x:
+                return f"{v:.3g} is not below {x:g}"
+            if not kind and v != x:
+                return f"{v!r} is not {x!r}"
+        return None
+    ok = comment == printed or comment.startswith(printed + ": ")
+    return None if ok else f"prints {printed!r}"
+
+
+def _commented_prints(code: str) -> list[tuple[int, str]]:
+    """``(line number, comment)`` of every ``print(...)`` line with a trailing comment."""
+    out = []
+    for i, line in enumerate(code.splitlines(), start=1):
+        m = re.match(r"\s*print\(.*\)\s+#\s*(.+)$", line)
+        if m:
+            out.append((i, m.group(1).strip()))
+    return out
+
+
+def test_readme_library_examples_print_what_their_comments_say(tmp_path):
     blocks = _python_blocks()
     assert len(blocks) >= 2
-    for code in blocks:
-        res = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True,
-                             timeout=300, env={**os.environ, "PYTHONPATH": str(ROOT)})
-        assert res.returncode == 0, res.stderr
-        assert "Traceback" not in res.stderr
-    # what the first example prints: the moments of mado, a small Laplacian error, and
-    # classic SPH refusing a third derivative with its reason
-    res = subprocess.run([sys.executable, "-c", blocks[0]], cwd=tmp_path, capture_output=True, text=True,
-                         timeout=300, env={**os.environ, "PYTHONPATH": str(ROOT)})
-    lines = res.stdout.splitlines()
-    assert lines[0] == "('f', 'fx', 'fy')"
-    assert 0 < float(lines[1]) < 1e-4
-    assert any(line.startswith("sph classic SPH gives only") for line in lines)
+    checked = 0
+    for k, code in enumerate(blocks):
+        printed = _run_tagged(code, tmp_path)
+        for line, comment in _commented_prints(code):
+            (text,) = printed[line]
+            why = _check_claim(comment, text)
+            assert why is None, f"README example {k + 1}, line {line}: comment {comment!r}: {why}"
+            checked += 1
+        if k == 0:  # and the method registry's refusal, printed in a loop
+            assert any(t.startswith("sph classic SPH gives only") for lines in printed.values() for t in lines)
+    assert checked >= 7
+
+
+def test_the_readme_claims_are_checked_strictly():
+    """The rules above can fail: a number beyond its factor, a bound, a count, a literal,
+    a relative agreement that is off."""
+    assert _check_claim("~2e-5", "2.18e-05") is None and _check_claim("~2e-5", "7e-05") is not None
+    assert _check_claim("~2e-5", "6e-06") is not None
+    assert _check_claim("< 1e-11: wall values", "2.9e-13") is None
+    assert _check_claim("< 1e-11: wall values", "1e-10") is not None
+    assert _check_claim("~2e4 0: largest", "18483.9 0") is None
+    assert _check_claim("~2e4 0: largest", "18483.9 2") is not None
+    assert _check_claim("~4e-5 ~3e5", "lsq f_xx error 4.1e-05, max condition 3.2e+05") is None
+    assert _check_claim("('f', 'fx', 'fy'): what it takes", "('f', 'fx', 'fy')") is None
+    assert _check_claim("(1600, 4800) True", "(1600, 4800) False") is not None
+    assert _check_claim("(1600, 4800) True", "(1600, 4800) Tru") is not None
+    pair = "[-9.86955775 -4.93477981] [-9.8696044 -4.9348022]"  # 4.7e-6 relative
+    assert _check_claim("agree to about 5e-6 relative", pair) is None
+    assert _check_claim("agree to about 5e-7 relative", pair) is not None
 
 
 def test_every_file_the_readmes_link_exists():
@@ -95,11 +188,3 @@ def test_every_file_the_readmes_link_exists():
         assert links, readme
         missing = [link for link in links if not link.startswith("http") and not (readme.parent / link).exists()]
         assert not missing, (readme, missing)
-
-
-def test_readme_off_cloud_example_agrees_with_the_exact_value(tmp_path):
-    code = _python_blocks()[1]
-    code += "\nassert np.allclose(op.apply('fxx', f), exact, rtol=1e-5), (op.apply('fxx', f), exact)\n"
-    res = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True,
-                         timeout=300, env={**os.environ, "PYTHONPATH": str(ROOT)})
-    assert res.returncode == 0, res.stderr
