@@ -153,10 +153,12 @@ def _compare(stored: str, value: object, rtol: float, atol: float) -> str | None
     if math.isinf(old) or math.isinf(value):
         return None if old == value else "infinite value differs"
     diff = abs(value - old)
-    if diff <= atol + rtol * abs(old):
+    tol = atol + rtol * abs(old)
+    if diff <= tol:
         return None
     rel = diff / abs(old) if old else math.inf
-    return f"relative difference {rel:.3g} > rtol"
+    return (f"relative difference {rel:.3g}; |new - stored| = {diff:.3g} > atol + rtol·|stored| "
+            f"= {tol:.3g}")
 
 
 def _unavailable(scene, case) -> str | None:

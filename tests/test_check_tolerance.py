@@ -2,8 +2,10 @@
 
 A regression check is only as strong as its tolerance: loosening a scene's ``rtol`` to,
 say, 1e-1 would let every stored table drift by 10 % unnoticed, and no other test would
-fail. So the values are pinned here, each with the reason it has, and one behavioural
-test shows that :func:`pipeline.check._compare` applies exactly that tolerance.
+fail. So the values are pinned here, each with the reason it has; one behavioural test
+shows that :func:`pipeline.check._compare` applies exactly that tolerance, and the last
+one that :func:`pipeline.check.check_table` does, on real derivatives and convection
+tables: a stored value moved by 1.5 documented tolerances is drift, by 0.5 it is not.
 
 Why these values:
 
@@ -102,3 +104,120 @@ def test_stability_compares_a_zero_eigenvalue_within_the_spectrum_size():
     assert scene.tolerance(row, "err_lap") == (scene.rtol, scene.atol)
     # the same threshold as predicted_dt: a spectrum {-2700, +2e-7} is stable there, {-2700, +3e-6} not
     assert predicted_dt(np.array([-2700.0, 2e-7])) > 0 and predicted_dt(np.array([-2700.0, 3e-6])) == 0
+
+
+# ------------------------------------------------------------------ what check_table applies
+# The pins above hold the scenes' numbers; these hold what `check_table` does with them:
+# a stored value moved just beyond the documented tolerance, rtol·|stored| + the row's atol,
+# is reported as drift, and one moved just inside is not. Widening a tolerance anywhere on
+# the path (the scene, Scene.tolerance, check.py, _compare) fails them.
+import csv  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+from pipeline.check import check_table  # noqa: E402
+from pipeline.runner import run_sweep  # noqa: E402
+from pipeline.spec import parse_spec  # noqa: E402
+from pipeline.tables import write_table  # noqa: E402
+
+DOCUMENTED_ROUNDING_FACTOR = 1.0  # README: "The factor on the floor is 1"
+
+DERIVATIVES_SPEC = """\
+name = "tol_derivatives"
+scene = "derivatives"
+[sweep]
+method = ["lsq", "mado"]
+function = ["sinsin", "poly:3"]
+[params]
+n = 8
+targets = ["fxx"]
+"""
+CONVECTION_SPEC = """\
+name = "tol_convection"
+scene = "convection"
+[sweep]
+method = ["fd", "mado"]
+[params]
+n = 8
+moving = false
+output_times = [0.003, 0.005]
+dt = 1e-3
+"""
+
+
+def _table(tmp_path: Path, text: str) -> Path:
+    spec = tmp_path / "spec.toml"
+    spec.write_text(text)
+    from pipeline.spec import load_spec
+
+    result = run_sweep(load_spec(spec), tmp_path / "run")
+    return write_table(result.summary, tmp_path / "tables" / "t.csv")
+
+
+def _read(table: Path) -> tuple[list[str], list[str], list[list[str]]]:
+    lines = table.read_text().splitlines(keepends=True)
+    head = [line for line in lines if line.startswith("#")]
+    rows = list(csv.reader(line for line in lines if not line.startswith("#")))
+    return head, rows[0], rows[1:]
+
+
+def _write(table: Path, head, columns, rows) -> None:
+    import io
+
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerows([columns, *rows])
+    table.write_text("".join(head) + buf.getvalue())
+
+
+def _documented_tolerance(scene: str, row: dict[str, str], column: str) -> float:
+    rtol, atol = EXPECTED[scene]
+    stored = float(row[column])
+    if scene == "derivatives" and column.startswith("err_"):
+        target = column[4:].removesuffix("_interior")
+        floor = row.get(f"round_{target}", "nan")
+        if floor not in ("", "nan"):
+            atol += DOCUMENTED_ROUNDING_FACTOR * float(floor)
+    return atol + rtol * abs(stored)
+
+
+def _moved(table: Path, scene: str, factor: float, cells: list[tuple[int, str]]) -> None:
+    """Move each stored ``(row, column)`` by ``factor`` times its documented tolerance."""
+    head, columns, rows = _read(table)
+    for r, column in cells:
+        row = dict(zip(columns, rows[r]))
+        j = columns.index(column)
+        rows[r][j] = repr(float(row[column]) + factor * _documented_tolerance(scene, row, column))
+    _write(table, head, columns, rows)
+
+
+@pytest.mark.parametrize("scene, text, cells", [
+    # rows: lsq sinsin, lsq poly:3 (an exact fit: the error is rounding, atol = round_fxx
+    # dominates), mado sinsin, mado poly:3
+    ("derivatives", DERIVATIVES_SPEC, [(0, "err_fxx"), (1, "err_fxx"), (2, "err_fxx"),
+                                       (3, "err_fxx")]),
+    ("convection", CONVECTION_SPEC, [(0, "err_T@time=0.005"), (1, "nu_top@time=0.003"),
+                                     (1, "err_lapT@time=0.005"), (0, "mean_T@time=0.003")]),
+])
+def test_check_table_reports_a_value_just_beyond_its_tolerance_and_not_one_just_inside(
+        tmp_path, monkeypatch, scene, text, cells):
+    monkeypatch.chdir(tmp_path)
+    table = _table(tmp_path, text)
+    original = table.read_text()
+    _, columns, rows = _read(table)
+    if scene == "derivatives":  # the exact fit's tolerance is its rounding floor, not rtol
+        row = dict(zip(columns, rows[1]))
+        assert float(row["round_fxx"]) > 10 * EXPECTED[scene][0] * float(row["err_fxx"]), row
+    fresh = check_table(table, all_cases=True)
+    assert fresh.ok and fresh.n_checked == len(rows), fresh.mismatches
+
+    _moved(table, scene, 0.5, cells)  # just inside: no drift
+    inside = check_table(table, all_cases=True)
+    assert inside.ok, [str(m) for m in inside.mismatches]
+
+    table.write_text(original)
+    _moved(table, scene, 1.5, cells)  # just beyond: every one of them is drift
+    beyond = check_table(table, all_cases=True)
+    keys = len(parse_spec(text).dims)
+    labels = [", ".join(f"{k}={v}" for k, v in zip(columns[:keys], rows[r])) for r, _ in cells]
+    assert not beyond.ok
+    assert sorted((m.label, m.column) for m in beyond.mismatches) == sorted(
+        (label, column) for label, (_, column) in zip(labels, cells)), [str(m) for m in beyond.mismatches]
