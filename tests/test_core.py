@@ -115,14 +115,42 @@ def test_exact_in_3d_at_order_5_on_one_and_two_threads(method):
 
 @pytest.mark.parametrize("method", ["lsq", "mado"])
 def test_exact_with_mirror_images_and_off_cloud_targets(method):
+    """Off-cloud targets on and near the walls x = 0 and y = 0 (the corner too), whose
+    neighbourhoods reach across them: the fit uses mirror images (non-zero flip masks,
+    corner images across both walls) and is exact on a cubic that has the walls' parity,
+    odd about g at x = 0 (P = g + x·q(x, y) with q even in x) and even at y = 0 (P even in
+    y). The box's far walls are out of reach, so only these two mirror. With the wrong
+    rule at x = 0 the same fit is not exact: the images' values enter the result."""
     pts, dx = cloud(12, 2)
-    rng = np.random.default_rng(3)
-    P = RandomPolynomial(2, 3, rng)
-    # targets that are not sources: unanchored fit, includes the wall itself
-    tp = np.c_[np.linspace(0, 1, 9), np.zeros(9)]
-    op = fit(pts, ["f", "fy", "fxy", "lap"], 3, method, neighbors=4.5 * dx, target_points=tp)
+    g = 0.7
+    P = RandomPolynomial(2, 3, np.random.default_rng(3), center=0.0)
+    odd_x_even_y = (P.alphas[:, 0] % 2 == 1) & (P.alphas[:, 1] % 2 == 0)
+    P.coef = np.where(odd_x_even_y, P.coef, 0.0)
+    P.coef[P.alphas.sum(axis=1) == 0] = g
+    assert odd_x_even_y.sum() == 3  # x, x³, x·y²
+    box = Box((0.0, 0.0), (2.0, 2.0))
+    walls = Mirror(box, {"x-": ("odd", g), "x+": "even", "y-": "even", "y+": "even"})
+    s = np.linspace(0, 1, 9)
+    tp = np.r_[np.c_[s, np.zeros(9)], np.c_[np.zeros(8), s[1:]], [[0.5 * dx, 0.3 * dx], [0.03, 0.6]]]
+    radius = 4.5 * dx
+    nbr = find_neighbors(pts, tp, radius=radius, box=box, mirror=True)
+    flips = nbr.flips
+    assert np.count_nonzero(flips) > 0.2 * len(flips)  # images are a good part of the data
+    assert {1, 4, 5} <= set(np.unique(flips).tolist())  # across x = 0, y = 0 and both
+    assert not np.any(flips & 0b1010)  # never across the far walls
+    targets = ["f", "fy", "fxy", "lap"]
+    op = fit(pts, targets, 3, method, neighbors=nbr, boundary=walls, target_points=tp)
+    moments = P.moments(pts, op.n_moments)
     for t in op.targets:
-        np.testing.assert_allclose(op.apply(t, P.moments(pts, op.n_moments)), P.target(tp, t), atol=1e-9)
+        np.testing.assert_allclose(op.apply(t, moments), P.target(tp, t), atol=1e-9, err_msg=t)
+    # the fit's own neighbour search finds the same images
+    own = fit(pts, targets, 3, method, neighbors=radius, boundary=walls, target_points=tp)
+    for t in targets:
+        np.testing.assert_allclose(own.apply(t, moments), op.apply(t, moments), atol=1e-12)
+    wrong = Mirror(box, {"x-": "even", "x+": "even", "y-": "even", "y+": "even"})
+    bad = fit(pts, targets, 3, method, neighbors=nbr, boundary=wrong, target_points=tp)
+    worst = max(np.max(np.abs(bad.apply(t, moments) - P.target(tp, t))) for t in targets)
+    assert worst > 1e-3, worst
 
 
 # ---------------------------------------------------------------- convergence
