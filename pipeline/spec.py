@@ -34,6 +34,7 @@ from typing import Any, Iterator
 
 from pipeline.points import SweepPoint, canonical_json, case_hash, case_id
 from pipeline.scene import Param, Scene
+from pipeline.spec_hints import choice_hint
 
 __all__ = ["SpecError", "Spec", "SweepPoint", "load_spec", "parse_spec", "spec_from_dict",
            "case_id", "case_hash", "canonical_json", "MAX_CASES"]
@@ -161,50 +162,6 @@ def parse_spec(text: str, path: str | None = None) -> Spec:
     except (ValueError, RecursionError) as e:
         raise SpecError(f"TOML syntax error: {e}", path=path) from None
     return spec_from_dict(data, path=path, text=text)
-
-
-# Table 1 of the paper names methods by grid/cloud and motion; mmx names the operator and
-# makes the motion a parameter. (parameter, the value with case, '-', '_' and spaces
-# ignored (a regular expression), what to write instead); the text of a scene's own
-# Scene.choice_hint comes first.
-CHOICE_HINTS: tuple[tuple[str, str, str], ...] = (
-    ("method", r"idosph", 'IDO-SPH is method = "mado" with moving = true'),
-    ("method", r"lsqsph", 'LSQ-SPH is method = "lsq" with moving = true'),
-    ("method", r"lsqfd", 'LSQ-FD is method = "lsq" with moving = false'),
-    ("method", r"(lsq|leastsquares)ido", 'MADO, the least-squares IDO, is method = "mado" with moving = false'),
-    ("method", r"(classic|naive)sph", 'classic SPH is method = "sph"'),
-)
-TABLE1 = ('Table 1 in mmx: FD = "fd" and IDO = "ido" (regular grid); LSQ-FD = "lsq" and '
-          'MADO = "mado" on a fixed cloud (moving = false); LSQ-SPH = "lsq" and IDO-SPH = '
-          '"mado" on moving particles (moving = true); classic SPH = "sph"')
-
-
-def _normalised(value: Any) -> str:
-    return re.sub(r"[\s_\-]", "", str(value)).lower()
-
-
-def choice_hint(scene: Scene | None, p: Param, value: Any) -> str:
-    """What to say about ``value``, not one of ``p.choices``: the scene's own hint
-    (:meth:`Scene.choice_hint`), else a Table-1 name (:data:`CHOICE_HINTS`), else a
-    did-you-mean; "" if nothing fits."""
-    own = getattr(scene, "choice_hint", None)
-    text = own(p.name, value) if own is not None else None
-    if text:
-        return f" {text}."
-    norm = _normalised(value)
-    choices = [c for c in (p.choices or ()) if isinstance(c, str)]
-    same = [c for c in choices if _normalised(c) == norm]  # 'MADO', 'Lsq'
-    if same:
-        return f" Did you mean {same[0]!r}?"
-    for key, pattern, hint in CHOICE_HINTS:
-        if key == p.name and re.fullmatch(pattern, norm):
-            where = ""
-            if scene is not None and "moving" not in scene.params:
-                where = (f" (scene {scene.name!r} does not move its points: scene "
-                         "'convection' does)")
-            return f" {hint}{where}. {TABLE1}."
-    close = difflib.get_close_matches(str(value), choices, n=1)
-    return f" Did you mean {close[0]!r}?" if close else ""
 
 
 def _suggest(key: str, allowed: list[str]) -> str:

@@ -145,6 +145,7 @@ def test_sweep_display_in_a_terminal_shows_the_running_case_and_how_far_it_is():
         assert field() == "running method=mado n=16"
         display.inside(0.012, 0.3, "t = 0.012 of 0.3, 40 steps")
         assert field() == "running method=mado n=16  t = 0.012 of 0.3, 40 steps"
+        assert display._progress.tasks[0].completed == pytest.approx(0.04)  # 0 cases + 0.012/0.3
         display.inside(0.013, 0.3, "t = 0.013 of 0.3, 41 steps")  # within 0.2 s: not redrawn
         assert field().endswith("40 steps")
         display.on_event(SweepEvent("computed", 1, 4, point, 1.5))
