@@ -9,9 +9,16 @@ Modules: :mod:`~pipeline.scene` (scene interface and registry), :mod:`~pipeline.
 :mod:`~pipeline.plots`, :mod:`~pipeline.cli` (the ``mmx`` command).
 
 Importing the package registers the ``ds.mmx`` accessor of xarray Datasets
-(:mod:`~pipeline.accessor`): ``ds.mmx.sel(method="mado", n=80)``.
+(:mod:`~pipeline.accessor`): ``ds.mmx.sel(method="mado", n=80)``. It imports neither
+xarray nor the package metadata (``__version__`` is looked up when first read), so that
+``mmx --help`` starts at once.
 """
 from pipeline import accessor as _accessor  # noqa: F401  (registers ds.mmx)
-from pipeline.provenance import mmx_version
 
-__version__ = mmx_version()
+
+def __getattr__(name: str):
+    if name == "__version__":
+        from pipeline.provenance import mmx_version
+
+        return mmx_version()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
