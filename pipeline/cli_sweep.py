@@ -150,7 +150,8 @@ def sweep_cmd(
                     display.stop()
         table_path = None
         if table_dir is not None:
-            table_path = write_table(result.summary, table_dir / f"{result.summary.attrs.get('title', s.name)}.csv")
+            name = result.summary.attrs.get("title", s.name)
+            table_path = write_table(result.summary, table_dir / f"{name}.csv")
     except (*user_errors(), ClusterError) as e:
         fail(e)
     except SweepFailed as e:
