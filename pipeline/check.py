@@ -150,6 +150,8 @@ def _compare(stored: str, value: object, rtol: float, atol: float) -> str | None
         return "stored value is not a number"
     if math.isnan(old) and math.isnan(value):
         return None
+    if math.isnan(old) or math.isnan(value):
+        return "NaN against a number"
     if math.isinf(old) or math.isinf(value):
         return None if old == value else "infinite value differs"
     diff = abs(value - old)

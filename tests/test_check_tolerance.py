@@ -77,7 +77,8 @@ def test_compare_accepts_half_the_tolerance_and_rejects_twice_it(name, stored):
 
 def test_compare_special_values():
     assert _compare("nan", math.nan, 1e-6, 0.0) is None
-    assert _compare("1.0", math.nan, 1e-6, 0.0) is not None
+    assert _compare("1.0", math.nan, 1e-6, 0.0) == "NaN against a number"
+    assert _compare("nan", 0.03125, 1e-6, 0.0) == "NaN against a number"
     assert _compare("inf", math.inf, 1e-6, 0.0) is None
     assert _compare("inf", 1e300, 1e-6, 0.0) is not None
     assert _compare("3", 3, 1e-6, 0.0) is None  # integers exactly
