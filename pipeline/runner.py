@@ -20,6 +20,7 @@ are in :mod:`pipeline.folders` and re-exported here.
 from __future__ import annotations
 
 import threading
+import time
 from contextlib import closing
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -86,11 +87,14 @@ class SweepFailed(Exception):
         total = len(failures) + len(computed) + len(reused)
         old = (f"; the existing {summary} is from an earlier run and was left unchanged"
                if summary.exists() else "")
-        head = (f"{len(failures)} of {total} cases failed, so {summary} was not written "
-                f"(a summary with missing cases is never written){old}. The "
-                f"{len(computed) + len(reused)} good cases ({len(computed)} computed, "
-                f"{len(reused)} reused) are stored in {self.out_dir / 'cases'}; running the "
-                "sweep again recomputes only the failed cases. Failed cases:")
+        good = len(computed) + len(reused)
+        head = (f"{len(failures)} of {total} {'case' if total == 1 else 'cases'} failed, so "
+                f"{summary} was not written (a summary with missing cases is never written)"
+                f"{old}. The {good} good {'case' if good == 1 else 'cases'} ({len(computed)} "
+                f"computed, {len(reused)} reused) {'is' if good == 1 else 'are'} stored in "
+                f"{self.out_dir / 'cases'}; running the sweep again recomputes only the failed "
+                f"{'case' if len(failures) == 1 else 'cases'}. Failed "
+                f"{'case' if len(failures) == 1 else 'cases'}:")
         super().__init__("\n".join([head, *("  " + f.describe() for f in failures)]))
 
 
@@ -117,8 +121,8 @@ class SweepInterrupted(KeyboardInterrupt):
         self.running = running
         self.abandoned = abandoned
         self.forced = forced
-        super().__init__(f"interrupted: {len(kept)} of {total} cases kept in "
-                         f"{self.out_dir / 'cases'}")
+        super().__init__(f"interrupted: {len(kept)} of {total} {'case' if total == 1 else 'cases'} "
+                         f"kept in {self.out_dir / 'cases'}")
 
 
 @dataclass(frozen=True)
@@ -145,12 +149,17 @@ class SweepEvent:
         done: cases finished (reused, computed or failed), this one included.
         total: number of cases of the sweep.
         case: the case, or None for ``start``.
+        seconds: for ``computed`` and ``failed``, the wall time since the case's
+            ``running`` (serial: its computation and the writing of its file) or
+            ``submitted`` report (distributed: its time on the cluster, waiting included);
+            else None.
     """
 
     kind: str
     done: int
     total: int
     case: SweepPoint | None = None
+    seconds: float | None = None
 
 
 ProgressFn = Callable[[SweepEvent], None]
@@ -230,15 +239,17 @@ def run_sweep(spec: Spec, out: str | Path | None = None, *,
     running: SweepPoint | None = None  # the case the serial executor is computing
     storing: dict[str, tuple[Path, int | None]] = {}  # case id -> (file, inode before)
     done = 0
+    started: dict[str, float] = {}  # case id -> time of its running/submitted report
 
-    def report(kind: str, case: SweepPoint | None = None) -> None:
+    def report(kind: str, case: SweepPoint | None = None, seconds: float | None = None) -> None:
         if progress:
-            progress(SweepEvent(kind, done, total, case))
+            progress(SweepEvent(kind, done, total, case, seconds))
 
     def finished(kind: str, case: SweepPoint) -> None:
         nonlocal done
         done += 1
-        report(kind, case)
+        t0 = started.pop(case.id, None)
+        report(kind, case, None if t0 is None else time.perf_counter() - t0)
 
     def to_compute() -> Iterator[SweepPoint]:
         """The cases without a reusable file, handed over as the executor asks for them
@@ -249,6 +260,7 @@ def run_sweep(spec: Spec, out: str | Path | None = None, *,
             if stored is None:
                 if executor.started == "running":
                     running = case
+                started[case.id] = time.perf_counter()
                 report(executor.started, case)
                 yield case
             else:
