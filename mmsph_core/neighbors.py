@@ -38,7 +38,9 @@ def check_points(points: np.ndarray, what: str = "points") -> np.ndarray:
     bad = ~np.isfinite(pts).all(axis=1)
     if bad.any():
         first = int(np.flatnonzero(bad)[0])
-        raise ValueError(f"{what} has {int(bad.sum())} non-finite coordinate rows; first is point {first}: {pts[first]}")
+        count = int(bad.sum())
+        raise ValueError(f"{what} has {count} point{'s' if count > 1 else ''} with a non-finite coordinate; "
+                         f"first is point {first}: {pts[first]}")
     return pts
 
 

@@ -60,8 +60,9 @@ def run_case(scene_name: str, case: dict[str, Any]) -> xr.Dataset:
                          "not an xarray.Dataset")
     clash = [d for d in [*ds.dims, *ds.variables] if d in scene.params]
     if clash:
-        raise SceneError(f"scene {scene_name!r}: result uses parameter name(s) "
-                         f"{sorted(set(map(str, clash)))} as dims/variables")
+        names = sorted(set(map(str, clash)))
+        raise SceneError(f"scene {scene_name!r}: result uses the parameter name{'s' if len(names) > 1 else ''} "
+                         f"{names} as dims/variables")
     ds = ds.copy()
     for name, var in ds.variables.items():
         meta = scene.meta(str(name))

@@ -319,6 +319,6 @@ class Convection(Scene):
         t_end = max(output_times(case))
 
         def progress(t, steps):
-            report(t, t_end, f"t = {t:.4g} of {t_end:.4g}, {steps} steps")
+            report(t, t_end, f"t = {t:.4g} of {t_end:.4g}, {steps} step{'s' if steps != 1 else ''}")
 
         return run_convection(case, cache, progress)

@@ -5,8 +5,9 @@ from __future__ import annotations
 
 import time
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import xarray as xr
 
 from mmsph_core.convection import GridModel, ParticleModel, Reset, Shift, initial_points
 from mmsph_core.convection.flow import Flow
@@ -18,6 +19,9 @@ from mmsph_core.lsq import compile_kernels
 from mmsph_core.march import SimulationError, auto_steps, simulate, stepper_for
 from mmsph_core.methods import PAPER_H, get_method
 from pipeline.params import build_settings
+
+if TYPE_CHECKING:  # pragma: no cover
+    import xarray as xr
 
 __all__ = ["smoothing_length", "regulariser", "build_model", "flow_of", "material_of", "run_convection",
            "lap_scatter"]
@@ -246,6 +250,7 @@ def _time_reference(case, ref, cache, times):
 def run_convection(case, cache, progress=None) -> xr.Dataset:
     """Run one case (the reference solution shared through ``cache`` by the cases of one U)
     and return its dataset; ``progress(t, steps)`` is called after every step."""
+    import xarray as xr  # here, not at import: mmx scenes and validate stay light
     n, U, P = case["n"], float(case["peclet"]), float(case.get("period", 0.0))
     ref = cache.get(("ref", U, P))
     if ref is None:

@@ -31,7 +31,6 @@ from __future__ import annotations
 import time
 
 import numpy as np
-import xarray as xr
 
 from mmsph_core import Box, FitError, jitter, lattice
 from mmsph_core.basis import parse_target
@@ -210,6 +209,7 @@ class Derivatives(Scene):
 
     # ---------------------------------------------------------------- run
     def run(self, case, cache):
+        import xarray as xr  # here, not at import: mmx scenes and validate stay light
         dim, n = case["dim"], case["n"]
         method = get_method(case["method"])
         # compilation and the peer's start-up are one-off costs of the process, not of the

@@ -47,7 +47,6 @@ import time
 import numpy as np
 import scipy.linalg as sla
 import scipy.sparse.linalg as spla
-import xarray as xr
 
 from mmsph_core.diagnostics import rel_l2
 from mmsph_core.methods import METHODS, get_method
@@ -215,6 +214,7 @@ class Stability(Scene):
     def run(self, case, cache):
         # compiling or loading the least-squares kernels is a one-off cost of the process:
         # before the timer, recorded apart (attribute time_compile)
+        import xarray as xr  # here, not at import: mmx scenes and validate stay light
         t_compile = get_method(case["method"]).warm_up(2, case["order"])
         t0 = time.perf_counter()
         rng = np.random.default_rng(case["seed"])
