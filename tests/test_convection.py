@@ -260,7 +260,9 @@ def test_direct_and_iterative_solvers_agree_on_a_moving_cloud():
 
 @pytest.mark.parametrize("kw,h", [(dict(method="mado"), 0.7), (dict(method="mado", moving=False), 0.7),
                                   (dict(method="mado", regularise="shift"), 1.3),
-                                  (dict(method="mado", remesh=0.0), 1.3), (dict(method="lsq"), 1.3),
+                                  (dict(method="mado", remesh=0.0), 1.0),
+                                  (dict(method="mado", remesh=0.0, stabilise="off"), 1.3),
+                                  (dict(method="lsq", regularise="none"), 1.3), (dict(method="lsq"), 1.3),
                                   (dict(method="sph"), 1.3), (dict(method="mado", h=1.1), 1.1)])
 def test_h_zero_is_the_methods_measured_support_and_the_case_records_it(kw, h):
     ds = run_case("convection", _case(n=8, peclet=100.0, output_times=[0.001], dt=5e-4, **kw))
