@@ -62,6 +62,10 @@ class Model(Protocol):
         """Regularise at t: returns ``(y_new, history_new)`` (``history`` is the
         integrator's, e.g. BDF2's ``(y_{n−1}, Δt_{n−1})``, or None for one-step methods)."""
 
+    def rewind(self) -> None:
+        """Back to t = 0 (after a probe march), keeping what is valid at any time (operators
+        of fixed points, a reset cloud's phases)."""
+
 
 class StepController:
     """Step sizes from an embedded error estimate: PI control with a safety factor.
@@ -290,12 +294,15 @@ def first_interval_error(model: Model, stepper: Integrator, span: float, k: int,
 
 
 def auto_steps(build: Callable[[float], tuple[Model, Integrator]], interval: float, tol: float,
-               k_max: int = 64, measured: slice = slice(None)) -> tuple[int, float]:
-    """``(k, norm)``: the fewest steps a power of 2 up to ``k_max``, for which the first
+               k_max: int = 64, measured: slice = slice(None)) -> tuple[int, float, Model, Integrator]:
+    """``(k, norm, model, stepper)``: the fewest steps a power of 2 up to ``k_max``, for which the first
     ``interval`` marched in ``k`` equal steps has an embedded error norm ≤ 1 at ``tol``
     (:func:`first_interval_error`), and that norm; ``build(dt)`` makes a fresh model and its
     integrator for steps of ``dt``; ``measured``: the state components the norm covers. If
-    even ``k_max`` steps miss the tolerance, ``k_max``.
+    even ``k_max`` steps miss the tolerance, ``k_max``. The model and integrator of the
+    accepted march are returned too: rewound (``model.rewind()``), they run the case with
+    what the march built (a reset cloud's operators of the first interval, the solver's
+    first uses).
 
     A whole number of steps per interval keeps what repeats every interval (a reset cloud's
     operators and their kept factors) repeating; measured (n = 32, ESDIRK4, U = 1 … 400,
@@ -307,6 +314,6 @@ def auto_steps(build: Callable[[float], tuple[Model, Integrator]], interval: flo
         model, stepper = build(interval / k)
         norm = first_interval_error(model, stepper, interval, k, tol, measured)
         if norm <= 1.0 or k >= k_max:
-            return k, norm
+            return k, norm, model, stepper
         k *= 2
 

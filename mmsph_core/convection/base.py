@@ -129,6 +129,9 @@ class ConvectionModel:
     def regularise_due(self, t: float) -> bool:
         return False
 
+    def rewind(self) -> None:
+        """Back to t = 0: fixed points keep their operators (nothing to do)."""
+
     def regularise(self, t: float, y: np.ndarray, history):
         return y, history
 

@@ -166,6 +166,18 @@ class ParticleModel(ConvectionModel):
         self.timings["remesh"] = self.timings.get("remesh", 0.0) + time.perf_counter() - t0
         return y_new, new_history
 
+    def rewind(self) -> None:
+        """Back to the initial cloud at t = 0 (after a probe march of the first interval): the
+        phases of the remesh cycle stay, checked against the positions as always."""
+        self._x = self._x0.copy()
+        self._t = 0.0
+        self._cache = {}
+        self._nb = None
+        self._prev = None
+        self._last_remesh = 0.0
+        if self.material is not None and self.moving:
+            self.label = self.material.initial(self._x)
+
     def since_regularised(self, t: float) -> float:
         return t - self._last_remesh
 

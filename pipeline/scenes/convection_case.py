@@ -135,18 +135,19 @@ def integrator_of(case) -> str:
     return "esdirk4" if case["dt"] == 0 else "esdirk3"
 
 
-def resolve_dt(case) -> tuple[float, int, float]:
-    """``(dt, k, norm)``: the case's ``dt``, or with ``dt = 0`` the interval over k steps
-    (``steps_per_interval``, or :func:`mmsph_core.march.auto_steps` at ``dt_tol``, whose
-    error norm is ``norm``; NaN when not estimated)."""
+def resolve_dt(case) -> tuple[float, int, float, tuple | None]:
+    """``(dt, k, norm, built)``: the case's ``dt``, or with ``dt = 0`` the interval over k
+    steps (``steps_per_interval``, or :func:`mmsph_core.march.auto_steps` at ``dt_tol``,
+    whose error norm is ``norm``, NaN when not estimated, and whose accepted probe's
+    ``(model, stepper)``, rewound, is ``built``; else None)."""
     if case["dt"] > 0:
-        return float(case["dt"]), 0, float("nan")
+        return float(case["dt"]), 0, float("nan"), None
     tau = interval_of(case)
     if case.get("tol", 0.0) > 0:  # adaptive steps: the controller sizes them, at most the interval
-        return tau, 0, float("nan")
+        return tau, 0, float("nan"), None
     if case.get("steps_per_interval", 0) > 0:
         k = int(case["steps_per_interval"])
-        return tau / k, k, float("nan")
+        return tau / k, k, float("nan"), None
 
     def build(dt):
         model, _ = build_model(case)
@@ -155,8 +156,9 @@ def resolve_dt(case) -> tuple[float, int, float]:
     # the estimate measures T and its moments: a carried material is passive (a sharp indicator
     # advected without diffusion would ask for tiny steps that T does not need)
     n_T = get_method(case["method"]).n_moments(2) * case["n"] ** 2
-    k, norm = auto_steps(build, tau, float(case.get("dt_tol", 1.5e-5)), measured=slice(0, n_T))
-    return tau / k, k, norm
+    k, norm, model, stepper = auto_steps(build, tau, float(case.get("dt_tol", 1.5e-5)), measured=slice(0, n_T))
+    model.rewind()
+    return tau / k, k, norm, (model, stepper)
 
 
 def lap_scatter(points: np.ndarray, lap: np.ndarray, lap_ref: np.ndarray) -> float:
@@ -218,11 +220,14 @@ class _Outputs:
         self.seconds += time.perf_counter() - t0
 
 
-def _run(case, ref, dt, times, progress):
-    """March the case's model with steps ≤ dt: ``(outputs, model, stepper, steps, stats,
-    (blew_up, t_blowup, diagnostic))``."""
-    model, _ = build_model(case)
-    stepper = stepper_for(model, integrator_of(case), dt, case["linear_solver"])
+def _run(case, ref, dt, times, progress, built=None):
+    """March the case's model with steps ≤ dt (``built``: a ``(model, stepper)`` to use,
+    rewound): ``(outputs, model, stepper, steps, stats, (blew_up, t_blowup, diagnostic))``."""
+    if built is not None:
+        model, stepper = built
+    else:
+        model, _ = build_model(case)
+        stepper = stepper_for(model, integrator_of(case), dt, case["linear_solver"])
     out = _Outputs(model, ref, times, case["n"])
     blew, t_blow, diagnostic, steps = 0, np.nan, "", 0
     step_stats = {}
@@ -241,7 +246,7 @@ def _time_reference(case, ref, cache, times):
     fine = dict(case, dt=0.0, steps_per_interval=k, integrator="esdirk4", time_reference=0, tol=0.0)
     key = ("time_reference", tuple(sorted((p, repr(v)) for p, v in fine.items())))
     if key not in cache:
-        out = _run(fine, ref, interval_of(fine) / k, times, None)[0]
+        out = _run(fine, ref, interval_of(fine) / k, times, None)[0]  # steps_per_interval: nothing built
         nu = 0.5 * (out.series["nu_top"] + out.series["nu_bot"])
         cache[key] = (out.fields["T"].copy(), nu)
     return cache[key]
@@ -261,10 +266,10 @@ def run_convection(case, cache, progress=None) -> xr.Dataset:
     # done before the timers and recorded apart (attribute time_compile)
     t_compile = compile_kernels()
     t_start = time.perf_counter()  # the reference is not part of a method's cost
-    dt, k_steps, norm = resolve_dt(case)
+    dt, k_steps, norm, built = resolve_dt(case)
     t_dt = time.perf_counter() - t_start
     times = output_times(case)
-    out, model, stepper, steps, step_stats, (blew, t_blow, diagnostic) = _run(case, ref, dt, times, progress)
+    out, model, stepper, steps, step_stats, (blew, t_blow, diagnostic) = _run(case, ref, dt, times, progress, built)
     nu_ref = np.array([ref.nusselt(t)[0] for t in times])
     total = time.perf_counter() - t_start
     tm = model.timings
