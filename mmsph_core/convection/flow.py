@@ -72,10 +72,7 @@ def velocity(points: np.ndarray, peclet: float, allow_outside: bool = False
     ValueError
         Negative or non-finite ``peclet``; points of wrong shape, non-finite or outside the box.
     """
-    U = check_peclet(peclet)
-    p = check_points(points, allow_outside)
-    x, z = np.pi * p[:, 0], np.pi * p[:, 1]
-    return -U * np.sin(x) * np.cos(z), U * np.cos(x) * np.sin(z)
+    return velocity_derivative(points, peclet, (0, 0), allow_outside)
 
 
 def velocity_gradient(points: np.ndarray, peclet: float, allow_outside: bool = False
@@ -104,12 +101,8 @@ def velocity_gradient(points: np.ndarray, peclet: float, allow_outside: bool = F
     ValueError
         Negative or non-finite ``peclet``; points of wrong shape, non-finite or outside the box.
     """
-    U = check_peclet(peclet)
-    p = check_points(points, allow_outside)
-    x, z = np.pi * p[:, 0], np.pi * p[:, 1]
-    cc = np.pi * U * np.cos(x) * np.cos(z)
-    ss = np.pi * U * np.sin(x) * np.sin(z)
-    return -cc, ss, -ss, cc
+    (ux, wx), (uz, wz) = (velocity_derivative(points, peclet, beta, allow_outside) for beta in ((1, 0), (0, 1)))
+    return ux, uz, wx, wz
 
 
 #: the k-th derivative of sin and of cos as (sign, function), k mod 4
