@@ -320,7 +320,10 @@ def test_scene_lists_the_integrators_and_rejects_unknown_ones():
         _spec('integrator = "bdf2"\ntol = 1e-5')  # adaptive steps need an error estimate
     spec = _spec('integrator = "esdirk4"\ntol = 1e-5')
     assert [c.params["integrator"] for c in spec.cases()] == ["esdirk4"]
-    assert _spec("").fixed["integrator"] == "esdirk3" and _spec("").fixed["tol"] == 0.0  # chosen by measurement
+    # chosen by measurement: esdirk4 with the automatic step (dt = 0), esdirk3 with a given dt
+    assert _spec("").fixed["integrator"] == "auto" and _spec("").fixed["dt"] == 0.0 and _spec("").fixed["tol"] == 0.0
+    from pipeline.scenes.convection_case import integrator_of
+    assert integrator_of(_spec("").fixed) == "esdirk4" and integrator_of(_spec("dt = 1e-3").fixed) == "esdirk3"
     assert _spec("").fixed["remesh_sync"] is True
 
 
