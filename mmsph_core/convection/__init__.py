@@ -2,8 +2,10 @@
 experiment around it.
 
 * :mod:`.problem` — the box, the walls of T, the start (``T = 1 − z``), the methods that run;
-* :mod:`.flow` — the prescribed velocity (eq 39), its derivatives, particle paths;
-* :mod:`.materials` — material indicators and their exact positions;
+* :mod:`.flow` — the prescribed velocity (eq 39), steady or reversing, its derivatives,
+  particle paths;
+* :mod:`.materials` — materials (the layer, the disk) and their exact positions;
+* :mod:`.transport` — the Eulerian operator of fixed points, a material's indicator beside T;
 * :mod:`.rhs` — the semi-discrete right-hand side (Eulerian and Lagrangian forms) from
   fitted operators, generic over a method's moments;
 * :mod:`.base`, :mod:`.particles`, :mod:`.grid_model` — the models (:class:`ParticleModel`:
@@ -12,9 +14,13 @@ experiment around it.
 * :mod:`.regularise`, :mod:`.shifting` — keeping a moving cloud usable (reset, shift);
 * :mod:`.galerkin`, :mod:`.reference` — the Galerkin reference solution.
 """
+from .flow import Flow
 from .grid_model import GridModel
+from .materials import Material
 from .particles import ParticleModel
 from .problem import convection_methods, initial_points
+from .reference import ConvectionReference
 from .regularise import Reset, Shift
 
-__all__ = ["GridModel", "ParticleModel", "Reset", "Shift", "convection_methods", "initial_points"]
+__all__ = ["Flow", "GridModel", "Material", "ParticleModel", "ConvectionReference", "Reset", "Shift",
+           "convection_methods", "initial_points"]
