@@ -17,6 +17,19 @@ def _operator(method: str, dim: int, n_moments: int, pairs: dict) -> Operator:
                     offsets={t: c for t, (_, c) in pairs.items()})
 
 
+def _summed(pieces, shape: tuple[int, int]) -> tuple[sp.csr_matrix, np.ndarray]:
+    """The sum of the affine pieces ``(A_i, c_i)``, in order, as one CSR matrix without
+    explicit zeros and one offset."""
+    A = sp.csr_matrix(shape)
+    c = np.zeros(shape[0])
+    for Ai, ci in pieces:
+        A = A + Ai
+        c = c + ci
+    A = A.tocsr()
+    A.eliminate_zeros()
+    return A, c
+
+
 def _check_int(name: str, value, minimum: int) -> int:
     if isinstance(value, bool) or int(value) != value or value < minimum:
         raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")

@@ -10,7 +10,7 @@ import scipy.sparse as sp
 
 from ..operator import Operator
 from ..walls import WALLS
-from .common import (_Assembler, _as_targets, _check_box, _check_int, _check_parity, _derived_rule, _embed, _operator,
+from .common import (_Assembler, _as_targets, _check_box, _check_int, _check_parity, _derived_rule, _embed, _operator, _summed,
                      _parse_fd_target)
 
 FD_CLOSURES = ("one-sided", "mirror")
@@ -218,13 +218,5 @@ def fd_operators(n: int, dim: int, targets: Iterable[str], order: int = 2,
 
     out = {}
     for t, mis in parsed.items():
-        A = sp.csr_matrix((N, N))
-        c = np.zeros(N)
-        for mi in mis:
-            Ai, ci = build(mi)
-            A = A + Ai
-            c = c + ci
-        A = A.tocsr()
-        A.eliminate_zeros()
-        out[t] = (A, c)
+        out[t] = _summed((build(mi) for mi in mis), (N, N))
     return _operator("fd", dim, 1, out)

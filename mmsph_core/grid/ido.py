@@ -11,7 +11,7 @@ import scipy.sparse as sp
 
 from ..operator import Operator
 from ..walls import WALLS
-from .common import _Assembler, _as_targets, _check_box, _check_int, _check_parity, _derived_rule, _embed, _operator
+from .common import _Assembler, _as_targets, _check_box, _check_int, _check_parity, _derived_rule, _embed, _operator, _summed
 
 IDO_CLOSURES = ("mirror", "one-sided")
 
@@ -216,13 +216,5 @@ def ido_operators(n: int, dim: int, targets: Iterable[str], closure: str = "mirr
 
     out = {}
     for t in targets:
-        A = sp.csr_matrix((N, nmom * N))
-        c = np.zeros(N)
-        for p in IDO_TARGETS[dim][t]:
-            Ap, cp = piece(p)
-            A = A + Ap
-            c = c + cp
-        A = A.tocsr()
-        A.eliminate_zeros()
-        out[t] = (A, c)
+        out[t] = _summed((piece(p) for p in IDO_TARGETS[dim][t]), (N, nmom * N))
     return _operator("ido", dim, nmom, out)
