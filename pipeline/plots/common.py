@@ -43,6 +43,8 @@ ROUNDOFF = 1e-12
 ROUNDOFF_FLOOR = 1e-9
 """Errors that no longer decrease (observed order below 0.5) while this small are taken as
 round-off as well (round-off grows like eps / dx^k for a derivative of order k)."""
+LABEL_FLOOR = 1e-5
+"""Where a misclassified area of exactly 0 (a label carried exactly) is drawn on a log axis."""
 
 
 def _fit_points(x: Sequence[float], err: Sequence[float], last: int) -> tuple[np.ndarray, np.ndarray]:

@@ -25,7 +25,7 @@ import numpy as np
 import xarray as xr
 
 from pipeline.plots import register_plot
-from pipeline.plots.common import convergence_figure, front_figure, save_figures, swept_keys
+from pipeline.plots.common import LABEL_FLOOR, convergence_figure, front_figure, save_figures, swept_keys
 from pipeline.plots.materials import has_materials, materials_figure
 
 MAX_PROFILE_ROWS = 8
@@ -189,6 +189,8 @@ def regularise_figure(ds: xr.Dataset, time_index: int = -1):
             if var not in d:
                 continue
             err = np.atleast_1d(d[var].values).astype(float)
+            if var == "label_error":  # an exactly carried label (0) is drawn at the floor
+                err = np.where(err == 0, LABEL_FLOOR, err)
             ok = np.isfinite(err) & np.isfinite(sec) & (err > 0) & (sec > 0)
             if ok.any():
                 ax.plot(sec[ok], err[ok], marker="o", color=f"C{k % 10}", label=name)
@@ -198,7 +200,7 @@ def regularise_figure(ds: xr.Dataset, time_index: int = -1):
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel(f"wall time [s] ({seconds}; labels: n)")
-        ax.set_ylabel(f"{var} at t = {t:g}")
+        ax.set_ylabel(f"{var} at t = {t:g}" + (f" (0 drawn at {LABEL_FLOOR:g})" if "label" in var else ""))
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7)
     axes[0].set_title("temperature error against cost", fontsize=9)

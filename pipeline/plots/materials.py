@@ -17,7 +17,7 @@ import numpy as np
 import xarray as xr
 
 from mmsph_core.methods import get_method
-from pipeline.plots.common import fixed_params, swept_keys
+from pipeline.plots.common import LABEL_FLOOR, fixed_params, swept_keys
 
 __all__ = ["has_materials", "materials_figure"]
 
@@ -125,14 +125,14 @@ def materials_figure(ds: xr.Dataset) -> plt.Figure:
             if not ok.any():
                 continue
             name = ", ".join(f"{key}={v}" for key, v in zip(keys, combo))
-            ax.plot(sec[ok], np.maximum(err[ok], 1e-5), marker="o", color=f"C{k % 10}", label=name)
+            ax.plot(sec[ok], np.maximum(err[ok], LABEL_FLOOR), marker="o", color=f"C{k % 10}", label=name)
             for s_, e, v in zip(sec[ok], err[ok], np.atleast_1d(d["n"].values)[ok] if "n" in d.dims else []):
-                ax.annotate(str(v), (s_, max(e, 1e-5)), fontsize=6, xytext=(2, 2), textcoords="offset points")
+                ax.annotate(str(v), (s_, max(e, LABEL_FLOOR)), fontsize=6, xytext=(2, 2), textcoords="offset points")
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel(f"run time [s] ({seconds}; labels: n)")
         what = "misclassified area" if var == "label_error" else "err_T"
-        ax.set_ylabel(f"{what} at t = {t:g}{unit}" + (" (0 drawn at 1e-5)" if var == "label_error" else ""))
+        ax.set_ylabel(f"{what} at t = {t:g}{unit}" + (f" (0 drawn at {LABEL_FLOOR:g})" if var == "label_error" else ""))
         ax.set_title(f"{what} against cost, P = {period:g}, lattice start", fontsize=9)
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=6)
