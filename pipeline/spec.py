@@ -111,6 +111,16 @@ class Spec:
     def n_cases(self) -> int:
         return math.prod(self.shape)
 
+    @property
+    def given(self) -> set[str]:
+        """The keys the spec's text writes out (``[params]`` and ``[sweep]``), not taken from
+        the scene's defaults."""
+        try:
+            data = tomllib.loads(self.text) if self.text else {}
+        except tomllib.TOMLDecodeError:  # pragma: no cover - a loaded spec parsed already
+            data = {}
+        return set(data.get("params", {})) | set(data.get("sweep", {})) | set(self.sweep)
+
     def values(self, key: str) -> tuple:
         """All values ``key`` takes in this spec: the swept list or ``(fixed value,)``."""
         if key in self.sweep:

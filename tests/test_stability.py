@@ -133,3 +133,39 @@ def test_hyperviscosity_on_the_mado_block_operator_is_consistent():
     expected = eps * (1 / n) ** 2 * 2 * np.pi**2
     assert float(base.err_lap) < 0.05 * expected
     assert abs(float(hv.err_lap) - expected) < 0.05 * expected
+
+
+def test_the_reversing_cloud_is_the_convection_start_at_phases_0_and_1():
+    from mmsph_core.convection import initial_points
+    from pipeline.scenes.stability import _points
+
+    start = initial_points(16, 0.2, 3)
+    for phase, tol in ((0.0, 0.0), (1.0, 1e-9)):
+        pts = _points(_case(points="reversing", n=16, noise=0.2, seed=3, phase=phase), None)
+        assert np.abs(pts - start).max() <= tol
+    mid = _points(_case(points="reversing", n=16, noise=0.2, seed=3, phase=0.5), None)
+    assert np.abs(mid - start).max() > 0.1  # P = 0.04 at U = 100: strained by then
+
+
+def test_the_sector_test_removes_the_growing_mode_of_the_most_strained_cloud():
+    """n = 16, h = 0.7, the lattice at P/2 of P = 0.04 (U = 100): the plain mado block grows
+    (measured +9.7e3), the stabilised one's largest real part is the slowest decay −π²; the
+    unstrained start is left alone."""
+    got = {}
+    for stab in (False, True):
+        for phase in (0.0, 0.5):
+            ds = run_case("stability", _case(method="mado", points="reversing", n=16, h=0.7, noise=0.0,
+                                             cond_max=1e6, stabilise=stab, phase=phase))
+            got[stab, phase] = (float(ds.max_real_eig), int(ds.attrs["n_stabilised"]))
+    assert got[False, 0.5][0] > 1e3, got
+    assert abs(got[True, 0.5][0] + np.pi**2) < 1e-2 and got[True, 0.5][1] > 0, got
+    assert got[True, 0.0] == got[False, 0.0] and got[True, 0.0][1] == 0, got
+
+
+def test_reversing_parameters_without_the_reversing_cloud_are_a_warning(tmp_path):
+    from pipeline.spec import parse_spec
+
+    text = 'name = "w"\nscene = "stability"\n[sweep]\nphase = [0.25, 0.5]\n[params]\nmethod = "mado"\nstabilise = true\n'
+    spec = parse_spec(text, tmp_path / "w.toml")
+    warned = " ".join(SCENES["stability"].warnings(spec))
+    assert "phase apply to points = 'reversing' only" in warned

@@ -101,8 +101,6 @@ Conventions (also written to every summary's ``conventions`` attribute):
 """
 from __future__ import annotations
 
-import tomllib
-
 import numpy as np
 
 from mmsph_core.convection import convection_methods
@@ -130,15 +128,6 @@ def _check_times(v):
 
 
 _check_times.allowed = "an increasing list of times >= 0"  # type: ignore[attr-defined]
-
-
-def _given_keys(spec) -> set[str]:
-    """The keys a spec writes out (``[params]`` and ``[sweep]``), not taken from defaults."""
-    try:
-        data = tomllib.loads(spec.text) if spec.text else {}
-    except tomllib.TOMLDecodeError:  # pragma: no cover - a loaded spec parsed already
-        data = {}
-    return set(data.get("params", {})) | set(data.get("sweep", {})) | set(spec.sweep)
 
 
 def _grid(p) -> bool:
@@ -300,7 +289,7 @@ class Convection(Scene):
 
     def warnings(self, spec):
         """One line per rule that some case of the spec meets (the rules in :data:`WARNINGS`)."""
-        given = _given_keys(spec)
+        given = spec.given
         points = [case.params if hasattr(case, "params") else case for case in spec.cases()]
         return [text for rule, text in WARNINGS if any(rule(p, given) for p in points)]
 

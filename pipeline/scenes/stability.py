@@ -18,6 +18,16 @@ mirror walls (Dirichlet plates odd, side walls even; the homogeneous version, wa
   largest step found by bisection (12 halvings) for which 400 Heun steps from random
   data do not grow the state by more than 10×.
 
+``points = "reversing"`` is the convection scene's particle cloud in its reversing flow:
+the cell-centred lattice (jittered by ``noise`` with the same ``seed``) moved by the exact
+flow map of ``u(x) cos(πt/P)`` at ``U = peclet`` to ``t = phase · P`` (``period`` P): the
+cloud is most strained at ``phase = 0.5`` and back on its start at 0 and 1. ``stabilise =
+true`` applies the sector test of :mod:`mmsph_core.stabilise` (what purely Lagrangian
+convection runs use) to both operators, so the spectrum shown is that of the operator a
+run would step with (the reversing cloud's operators are built as a convection run builds
+them, with estimated condition numbers); the case attribute ``n_stabilised`` counts the
+refitted stencils.
+
 The spectrum (``max_real_eig``, ``dt_pred``, ``dt_meas``) is skipped, NaN, when
 ``spectrum = false`` or when the operator has more than ``spectrum_limit`` unknowns
 (0: no limit); the case attribute ``spectrum`` says which of ``dense``, ``arpack`` or
@@ -48,21 +58,35 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse.linalg as spla
 
+from mmsph_core.convection import Flow
+from mmsph_core.convection.problem import initial_points
 from mmsph_core.diagnostics import rel_l2
 from mmsph_core.methods import METHODS, get_method
 from mmsph_core.operator import FitError
+from mmsph_core.settings import Radius
+from mmsph_core.stabilise import stabilised
 from mmsph_core.points import POINT_SETS, point_set
 from mmsph_core.walls import Box, Mirror, Parity
 from pipeline.params import build_settings, shared
 from pipeline.scene import Param, Scene, at_least, between, greater_than, param_table, register_scene
 from pipeline.variables import VarMeta
 
+REVERSING = "reversing"
 #: the methods that run on scattered points with mirror walls
 STRESS_METHODS = tuple(name for name, m in METHODS.items() if not m.lattice and m.walls and 2 in m.dims)
 BOX = Box.unit(2)
 PARITY = Parity({"x-": "even", "x+": "even", "y-": ("odd", 1.0), "y+": ("odd", 0.0)})
 HOMOGENEOUS = Parity({"x-": "even", "x+": "even", "y-": ("odd", 0.0), "y+": ("odd", 0.0)})
 DENSE_LIMIT = 3000  # dense eigenvalues (dt_pred) up to this many unknowns
+
+
+def _points(case, rng: np.random.Generator) -> np.ndarray:
+    """The case's point set; the reversing cloud from the convection scene's start."""
+    if case["points"] != REVERSING:
+        return point_set(case["points"], case["n"], case["noise"], rng)
+    start = initial_points(case["n"], case["noise"], case["seed"])
+    moved, _ = Flow(case["peclet"], case["period"]).advect(start, 0.0, case["phase"] * case["period"])
+    return moved
 
 
 def _field(p):
@@ -127,7 +151,8 @@ class Stability(Scene):
     version = "1"
     params = param_table(
         shared("method", choices=STRESS_METHODS, doc="operator"),
-        Param("points", str, default="jitter", choices=POINT_SETS, doc="stress point set"),
+        Param("points", str, default="jitter", choices=POINT_SETS + (REVERSING,),
+              doc="stress point set; reversing: the convection cloud moved by its reversing flow to t = phase * period"),
         shared("n", default=20, check=at_least(3), doc="points per side"),
         shared("h"),
         shared("noise"),
@@ -142,9 +167,15 @@ class Stability(Scene):
               doc="skip the spectrum and step limits above this many unknowns (0: no limit)", units="1"),
         Param("hyperviscosity", float, default=0.0, check=at_least(0.0),
               doc="epsilon: the operator L becomes L - epsilon dx^2 L L (0: off)", units="1"),
+        Param("peclet", float, default=100.0, check=at_least(0.0), doc="U of the reversing flow (points = reversing)", units="1"),
+        Param("period", float, default=0.04, check=greater_than(0.0), doc="P of the reversing flow (points = reversing)", units="1"),
+        Param("phase", float, default=0.5, check=between(0.0, 1.0),
+              doc="the reversing cloud at t = phase * period (0.5: most strained; points = reversing)", units="1"),
+        Param("stabilise", bool, default=False,
+              doc="refit the stencils that fail the sector test with a larger radius, as purely Lagrangian runs do"),
         shared("seed"),
     )
-    share_keys = ("points", "n", "noise", "seed")
+    share_keys = ("points", "n", "noise", "seed", "peclet", "period", "phase")
     rtol = 1e-5
     #: ``max_real_eig`` is compared within this fraction of the spectrum's size (see :meth:`tolerance`)
     EIG_ZERO = 1e-9
@@ -188,6 +219,14 @@ class Stability(Scene):
 
     def warnings(self, spec):
         out = []
+        given = spec.given
+        if REVERSING not in spec.values("points") and given & {"peclet", "period", "phase"}:
+            out.append(f"{', '.join(sorted(given & {'peclet', 'period', 'phase'}))} apply to points = "
+                       f"'{REVERSING}' only: the other point sets ignore them")
+        if True in spec.values("stabilise"):
+            plain = [m for m in spec.values("method") if not get_method(m).uses_neighbors]
+            if plain:
+                out.append(f"stabilise applies to the least-squares methods: {', '.join(plain)} ignore it")
         for name in spec.values("method"):
             m = get_method(name)
             why = {o: next((w for t in m.diffusion_targets(2) if (w := m.why_not(t, 2, o))), None)
@@ -200,16 +239,26 @@ class Stability(Scene):
         return out
 
     def _build(self, case, pts, parity):
-        """The method's diffusion operator with the mirror walls ``parity``: ``(op, M, c)``
+        """The method's diffusion operator with the mirror walls ``parity``: ``(op, M, c, n_stabilised)``
         with ``d(moments)/dt = M moments + c`` (for mado the block of ``(∇²T, ∂_x∇²T, ∂_y∇²T)``
-        on ``(T, T_x, T_y)``)."""
+        on ``(T, T_x, T_y)``), and the number of stencils the sector test refitted."""
         method = get_method(case["method"])
         dx = 1.0 / case["n"]
-        settings = build_settings(case, dx, boundary=Mirror(BOX, parity))
+        # the reversing cloud's operator is built as a convection run builds it: condition
+        # numbers estimated, not recomputed from singular values (this decides which stencils
+        # the fallback enlarges, and so the spectrum)
+        settings = build_settings(case, dx, boundary=Mirror(BOX, parity), exact_cond=case["points"] != REVERSING)
         targets = method.diffusion_targets(2)
         op = method.build(pts, targets, settings)
+        flagged = 0
+        if case["stabilise"] and method.uses_neighbors:
+            def refit(radii, rows):
+                return method.build(pts, targets, settings.with_(neighbors=Radius(radii), only=rows))
+
+            op, report = stabilised(op, refit, settings.neighbors.value, targets, pts)
+            flagged = report.n_flagged
         block = op.block(targets)
-        return op, block.A, block.c
+        return op, block.A, block.c, flagged
 
     def run(self, case, cache):
         # compiling or loading the least-squares kernels is a one-off cost of the process:
@@ -218,15 +267,15 @@ class Stability(Scene):
         t_compile = get_method(case["method"]).warm_up(2, case["order"])
         t0 = time.perf_counter()
         rng = np.random.default_rng(case["seed"])
-        pts = point_set(case["points"], case["n"], case["noise"], rng)
+        pts = _points(case, rng)
         dx = 1.0 / case["n"]
         eps = case["hyperviscosity"]
         nan = float("nan")
         out = {"n_particles": len(pts), "err_lap": nan, "fit_failed": 0, "n_fallback": 0, "min_neighbors": 0,
                "max_cond": nan, "max_real_eig": nan, "dt_pred": nan, "dt_meas": nan}
-        message, kind, spectrum = "none", "none", "off"
+        message, kind, spectrum, n_stabilised = "none", "none", "off", 0
         try:
-            op, M, c = self._build(case, pts, PARITY)
+            op, M, c, n_stabilised = self._build(case, pts, PARITY)
         except (FitError, ValueError) as e:  # the fit's well-defined refusals (FitError is a ValueError)
             out["fit_failed"] = 1
             message, kind = str(e), type(e).__name__
@@ -239,7 +288,7 @@ class Stability(Scene):
             elif case["spectrum"]:
                 spectrum = "dense" if M.shape[0] <= DENSE_LIMIT else "arpack"
             if eps > 0 or spectrum in ("dense", "arpack"):
-                _, M0, _ = self._build(case, pts, HOMOGENEOUS)
+                _, M0, _, _ = self._build(case, pts, HOMOGENEOUS)
             if eps > 0:  # L -> L - eps dx² L·L; the inner L acts on ∇²f, which vanishes on the plates
                 k = eps * dx * dx
                 c = c - k * (M0 @ c)
@@ -268,6 +317,7 @@ class Stability(Scene):
         ds["fit_failed"].attrs.update(reason=message, error_type=kind)
         ds.attrs["fit_error"] = message
         ds.attrs["spectrum"] = spectrum
+        ds.attrs["n_stabilised"] = int(n_stabilised)
         ds.attrs["time_compile"] = float(t_compile)
         return ds
 
