@@ -47,6 +47,11 @@ LABEL_FLOOR = 1e-5
 """Where a misclassified area of exactly 0 (a label carried exactly) is drawn on a log axis."""
 
 
+def label_drawn(err: np.ndarray) -> np.ndarray:
+    """Misclassified areas as drawn on a log axis: an exactly carried label (0) at :data:`LABEL_FLOOR`."""
+    return np.where(err == 0, LABEL_FLOOR, err)
+
+
 def _fit_points(x: Sequence[float], err: Sequence[float], last: int) -> tuple[np.ndarray, np.ndarray]:
     x = np.asarray(x, dtype=float)
     e = np.asarray(err, dtype=float)

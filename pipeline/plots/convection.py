@@ -25,7 +25,7 @@ import numpy as np
 import xarray as xr
 
 from pipeline.plots import register_plot
-from pipeline.plots.common import LABEL_FLOOR, convergence_figure, front_figure, save_figures, swept_keys
+from pipeline.plots.common import LABEL_FLOOR, label_drawn, convergence_figure, front_figure, save_figures, swept_keys
 from pipeline.plots.materials import has_materials, materials_figure
 
 MAX_PROFILE_ROWS = 8
@@ -189,8 +189,8 @@ def regularise_figure(ds: xr.Dataset, time_index: int = -1):
             if var not in d:
                 continue
             err = np.atleast_1d(d[var].values).astype(float)
-            if var == "label_error":  # an exactly carried label (0) is drawn at the floor
-                err = np.where(err == 0, LABEL_FLOOR, err)
+            if var == "label_error":
+                err = label_drawn(err)
             ok = np.isfinite(err) & np.isfinite(sec) & (err > 0) & (sec > 0)
             if ok.any():
                 ax.plot(sec[ok], err[ok], marker="o", color=f"C{k % 10}", label=name)

@@ -17,7 +17,7 @@ import numpy as np
 import xarray as xr
 
 from mmsph_core.methods import get_method
-from pipeline.plots.common import LABEL_FLOOR, fixed_params, swept_keys
+from pipeline.plots.common import LABEL_FLOOR, label_drawn, fixed_params, swept_keys
 
 __all__ = ["has_materials", "materials_figure"]
 
@@ -120,14 +120,16 @@ def materials_figure(ds: xr.Dataset) -> plt.Figure:
                 continue
             d = sub.sel(case).isel(time=ti)
             err = np.atleast_1d(d[var].values).astype(float)
+            if var == "label_error":
+                err = label_drawn(err)
             sec = np.atleast_1d(d[seconds].values).astype(float)
-            ok = np.isfinite(err) & np.isfinite(sec) & (sec > 0)
+            ok = np.isfinite(err) & np.isfinite(sec) & (sec > 0) & (err > 0)
             if not ok.any():
                 continue
             name = ", ".join(f"{key}={v}" for key, v in zip(keys, combo))
-            ax.plot(sec[ok], np.maximum(err[ok], LABEL_FLOOR), marker="o", color=f"C{k % 10}", label=name)
+            ax.plot(sec[ok], err[ok], marker="o", color=f"C{k % 10}", label=name)
             for s_, e, v in zip(sec[ok], err[ok], np.atleast_1d(d["n"].values)[ok] if "n" in d.dims else []):
-                ax.annotate(str(v), (s_, max(e, LABEL_FLOOR)), fontsize=6, xytext=(2, 2), textcoords="offset points")
+                ax.annotate(str(v), (s_, e), fontsize=6, xytext=(2, 2), textcoords="offset points")
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel(f"run time [s] ({seconds}; labels: n)")
