@@ -168,4 +168,4 @@ def test_reversing_parameters_without_the_reversing_cloud_are_a_warning(tmp_path
     text = 'name = "w"\nscene = "stability"\n[sweep]\nphase = [0.25, 0.5]\n[params]\nmethod = "mado"\nstabilise = true\n'
     spec = parse_spec(text, tmp_path / "w.toml")
     warned = " ".join(SCENES["stability"].warnings(spec))
-    assert "phase apply to points = 'reversing' only" in warned
+    assert "phase applies to points = 'reversing' only: the other point sets ignore it" in warned

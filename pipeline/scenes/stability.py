@@ -220,13 +220,15 @@ class Stability(Scene):
     def warnings(self, spec):
         out = []
         given = spec.given
-        if REVERSING not in spec.values("points") and given & {"peclet", "period", "phase"}:
-            out.append(f"{', '.join(sorted(given & {'peclet', 'period', 'phase'}))} apply to points = "
-                       f"'{REVERSING}' only: the other point sets ignore them")
+        unused = sorted(given & {"peclet", "period", "phase"})
+        if REVERSING not in spec.values("points") and unused:
+            out.append(f"{', '.join(unused)} appl{'ies' if len(unused) == 1 else 'y'} to points = "
+                       f"'{REVERSING}' only: the other point sets ignore {'it' if len(unused) == 1 else 'them'}")
         if True in spec.values("stabilise"):
             plain = [m for m in spec.values("method") if not get_method(m).uses_neighbors]
             if plain:
-                out.append(f"stabilise applies to the least-squares methods: {', '.join(plain)} ignore it")
+                out.append(f"stabilise applies to the least-squares methods: {', '.join(plain)} "
+                           f"ignore{'s' if len(plain) == 1 else ''} it")
         for name in spec.values("method"):
             m = get_method(name)
             why = {o: next((w for t in m.diffusion_targets(2) if (w := m.why_not(t, 2, o))), None)
