@@ -27,6 +27,10 @@ Why these values:
   records: a derivative error within its rounding floor ``round_<t>``
   (``Derivatives.tolerance``, tests/test_check.py), and a largest eigenvalue that is zero
   in exact arithmetic within ``1e-9·|λ|max`` (``Stability.tolerance``, below).
+* One per-column exception: the convection scene's ``gmres_iterations``, a mean iteration
+  count, within 5 %: a solve that stops at k or k + 1 iterations turns on rounding (a
+  purely Lagrangian n = 64 run gave 58.57 and 58.10 in two processes whose every field
+  agreed to 1e-5), and an iteration count is a cost, not a result.
 """
 from __future__ import annotations
 
@@ -222,3 +226,14 @@ def test_check_table_reports_a_value_just_beyond_its_tolerance_and_not_one_just_
     assert not beyond.ok
     assert sorted((m.label, m.column) for m in beyond.mismatches) == sorted(
         (label, column) for label, (_, column) in zip(labels, cells)), [str(m) for m in beyond.mismatches]
+
+
+def test_convection_compares_iteration_counts_within_five_percent_and_nothing_else():
+    scene = SCENES["convection"]
+    assert scene.ITERATIONS_RTOL == 0.05
+    assert scene.tolerance({}, "gmres_iterations") == (0.05, 0.0)
+    for column in ("err_T@time=0.5", "err_nu@time=1.0", "label_error@time=0.5", "n_steps", "n_stabilised"):
+        assert scene.tolerance({}, column) == (scene.rtol, scene.atol), column
+    rtol, atol = scene.tolerance({}, "gmres_iterations")
+    assert _compare("58.57037037037037", 58.1037037037037, rtol, atol) is None
+    assert _compare("58.57037037037037", 58.57 * 1.06, rtol, atol) is not None

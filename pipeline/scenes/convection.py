@@ -212,6 +212,19 @@ class Convection(Scene):
     summary_dims = ("time", "particle")  # particle fields too: the profile figures need them
     share_keys = ("peclet", "period")
     rtol = 1e-5
+    #: relative tolerance of the stored mean GMRES iteration count: a Krylov solve that meets
+    #: its tolerance at k or at k + 1 iterations turns on rounding (the summation order of a
+    #: fit with another thread count), so a run's mean moves by a fraction of an iteration
+    #: (measured: 58.57 against 58.10 for a purely Lagrangian n = 64 run) while every field
+    #: agrees to 1e-5
+    ITERATIONS_RTOL = 0.05
+
+    def tolerance(self, row, column):
+        """The scene's rtol and atol; :attr:`ITERATIONS_RTOL` for ``gmres_iterations``."""
+        if column.partition("@")[0] == "gmres_iterations":
+            return max(self.rtol, self.ITERATIONS_RTOL), self.atol
+        return self.rtol, self.atol
+
     conventions = __doc__.split("Conventions (also written to every summary's ``conventions`` attribute):")[1].strip()
     variables = {
         "nu_top": VarMeta("1", "Nusselt number at the top plate, -mean dT/dz at z = 1"),
