@@ -213,10 +213,10 @@ class Convection(Scene):
     share_keys = ("peclet", "period")
     rtol = 1e-5
     #: relative tolerance of the stored mean GMRES iteration count: a Krylov solve that meets
-    #: its tolerance at k or at k + 1 iterations turns on rounding (the summation order of a
-    #: fit with another thread count), so a run's mean moves by a fraction of an iteration
-    #: (measured: 58.57 against 58.10 for a purely Lagrangian n = 64 run) while every field
-    #: agrees to 1e-5
+    #: its tolerance at k or at k + 1 iterations turns on rounding, so a run's mean moves by
+    #: a fraction of an iteration between processes (measured: 58.57 in a two-worker sweep
+    #: against 58.10 in a one-worker recheck, a purely Lagrangian n = 64 run) while every
+    #: field agrees to 1e-5
     ITERATIONS_RTOL = 0.05
 
     def tolerance(self, row, column):
