@@ -103,15 +103,22 @@ class Param:
             items = _type_words(self.item_type) if self.item_type else "values"
             text = f"a list of {items}"
             if self.choices:
-                text += " from " + ", ".join(repr(c) for c in self.choices)
+                text += " from " + ", ".join(_choice_word(c) for c in self.choices)
         else:
             text = _type_word(self.types)
             if self.choices:
-                text = "one of " + ", ".join(repr(c) for c in self.choices)
+                text = "one of " + ", ".join(_choice_word(c) for c in self.choices)
         extra = getattr(self.check, "allowed", "") if self.check else ""
         if extra:
             text += f" {extra}"
         return text
+
+
+def _choice_word(choice: Any) -> str:
+    """A choice as a spec writes it: booleans as TOML's ``true``/``false``."""
+    if isinstance(choice, bool):
+        return "true" if choice else "false"
+    return repr(choice)
 
 
 def _type_word(types: tuple[type, ...]) -> str:
