@@ -313,18 +313,28 @@ def _plural(count: int, word: str, words: str | None = None) -> str:
 
 def _tolerance_text(t: TableCheck) -> str:
     """``tolerance: rtol 1e-6, atol 0; 72 values (err_fxx, ...) with their row's own atol
-    (...)``: what :func:`_compare` applied (``|new - stored| <= atol + rtol·|stored|``)."""
+    (...)``: what :func:`_compare` applied (``|new - stored| <= atol + rtol·|stored|``). Values
+    whose row widened the atol, and values whose column has an rtol of its own, are named
+    apart."""
     text = f"tolerance: rtol {_num(t.rtol)}, atol {_num(t.atol)}"
-    if not t.widened:
-        return text
-    columns = list(dict.fromkeys(k.rpartition(": ")[2] for k in t.widened))
-    atols = [a for _, a in t.widened.values()]
-    rtols = sorted({r for r, _ in t.widened.values()} - {t.rtol})
-    span = _num(min(atols)) if min(atols) == max(atols) else f"{_num(min(atols))} to {_num(max(atols))}"
-    other = f", rtol {', '.join(map(_num, rtols))}" if rtols else ""
-    return (f"{text}; {_plural(len(t.widened), 'value')} ({', '.join(columns)}) with their "
-            f"row's own atol ({span}{other}, from what the row records: a rounding floor, a "
-            "spectrum's size)")
+    by_atol = {k: v for k, v in t.widened.items() if v[1] != t.atol}
+    by_rtol = {k: v for k, v in t.widened.items() if v[1] == t.atol}
+    for group, kind in ((by_atol, "atol"), (by_rtol, "rtol")):
+        if not group:
+            continue
+        columns = ", ".join(dict.fromkeys(k.rpartition(": ")[2] for k in group))
+        if kind == "atol":
+            atols = [a for _, a in group.values()]
+            span = _num(min(atols)) if min(atols) == max(atols) else f"{_num(min(atols))} to {_num(max(atols))}"
+            rtols = sorted({r for r, _ in group.values()} - {t.rtol})
+            other = f", rtol {', '.join(map(_num, rtols))}" if rtols else ""
+            text += (f"; {_plural(len(group), 'value')} ({columns}) with their row's own atol ({span}{other}, "
+                     "from what the row records: a rounding floor, a spectrum's size)")
+        else:
+            rtols = sorted({r for r, _ in group.values()})
+            text += (f"; {_plural(len(group), 'value')} ({columns}) within their column's own rtol "
+                     f"({', '.join(map(_num, rtols))})")
+    return text
 
 
 def format_report(report: CheckReport, max_lines: int = 50) -> str:

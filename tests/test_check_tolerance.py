@@ -237,3 +237,17 @@ def test_convection_compares_iteration_counts_within_five_percent_and_nothing_el
     rtol, atol = scene.tolerance({}, "gmres_iterations")
     assert _compare("58.57037037037037", 58.1037037037037, rtol, atol) is None
     assert _compare("58.57037037037037", 58.57 * 1.06, rtol, atol) is not None
+
+
+def test_the_report_names_row_atols_and_column_rtols_apart():
+    from pathlib import Path
+
+    from pipeline.check import TableCheck, _tolerance_text
+
+    t = TableCheck(Path("t.csv"), rtol=1e-5, atol=0.0,
+                   widened={"a: gmres_iterations": (0.05, 0.0), "b: gmres_iterations": (0.05, 0.0),
+                            "a: max_real_eig": (1e-5, 3e-7)})
+    text = _tolerance_text(t)
+    assert text.startswith("tolerance: rtol 1e-5, atol 0; 1 value (max_real_eig) with their row's own atol (3e-7")
+    assert "2 values (gmres_iterations) within their column's own rtol (0.05)" in text
+    assert _tolerance_text(TableCheck(Path("t.csv"), rtol=1e-6, atol=0.0)) == "tolerance: rtol 1e-6, atol 0"
