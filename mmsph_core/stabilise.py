@@ -39,9 +39,11 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
+from .lsq import Radius
 from .operator import FitDiagnostics, Operator
 
-__all__ = ["own_blocks", "cluster_blocks", "sector_scores", "replace_rows", "Stabilised", "stabilised"]
+__all__ = ["own_blocks", "cluster_blocks", "sector_scores", "replace_rows", "Stabilised", "stabilised",
+           "stabilised_build"]
 
 
 def own_blocks(op: Operator, targets, rows: np.ndarray | None = None) -> np.ndarray:
@@ -182,3 +184,14 @@ def stabilised(op: Operator, refit: Callable[[np.ndarray, np.ndarray], Operator]
     report.n_left = len(rows)
     report.max_factor = float(factor.max())
     return current, report
+
+
+def stabilised_build(method, points: np.ndarray, targets, settings, op: Operator) -> tuple[Operator, Stabilised]:
+    """:func:`stabilised` for ``op``, the build of ``targets`` by ``method`` at ``points``:
+    the failing stencils are refitted by the same method with ``settings`` at their grown
+    per-point radii (``settings.neighbors`` is the ``Radius`` of ``op``), the test on the
+    method's diffusion targets."""
+    def refit(radii, rows):
+        return method.build(points, targets, settings.with_(neighbors=Radius(radii), only=rows))
+
+    return stabilised(op, refit, settings.neighbors.value, method.diffusion_targets(points.shape[1]), points)

@@ -46,12 +46,18 @@ class TableError(StoreError):
     """A table file is missing or malformed."""
 
 
-def fmt_value(v: Any) -> str:
-    """Canonical text of one cell: ``true``/``false``, ints as is, floats by ``repr``."""
+def _plain(v: Any) -> Any:
+    """A numpy scalar or 0-d array as the Python value it holds; anything else as it is."""
     if isinstance(v, np.ndarray) and v.ndim == 0:
         v = v.item()
     if isinstance(v, np.generic):
         v = v.item()
+    return v
+
+
+def fmt_value(v: Any) -> str:
+    """Canonical text of one cell: ``true``/``false``, ints as is, floats by ``repr``."""
+    v = _plain(v)
     if isinstance(v, bytes):
         v = v.decode()
     if isinstance(v, bool):
@@ -198,10 +204,7 @@ def _select(columns: list[str], patterns: list[str] | None, timing: set[str],
 
 
 def _text_cell(v: Any) -> str:
-    if isinstance(v, np.ndarray) and v.ndim == 0:
-        v = v.item()
-    if isinstance(v, np.generic):
-        v = v.item()
+    v = _plain(v)
     if isinstance(v, float):
         return f"{v:.3g}"
     return fmt_value(v)

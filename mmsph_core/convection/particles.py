@@ -21,7 +21,7 @@ from ..linsolve import SolverTraits
 from ..lsq import Fallback, FitOptions, Radius, fit
 from ..methods import BuildSettings, Method
 from ..neighbors import find_neighbors
-from ..stabilise import stabilised
+from ..stabilise import stabilised_build
 from .base import ConvectionModel
 from .problem import BOX, MIRROR_T
 from .rhs import rhs_targets, semi_discrete
@@ -255,10 +255,7 @@ class ParticleModel(ConvectionModel):
         targets = rhs_targets(self.method, self.moving)
         op = self.method.build(pts, targets, settings)
         if self.stabilise and self.method.uses_neighbors:
-            def refit(radii, rows):
-                return self.method.build(pts, targets, self.settings.with_(neighbors=Radius(radii), only=rows))
-
-            op, report = stabilised(op, refit, self.radius, self.method.diffusion_targets(2), pts)
+            op, report = stabilised_build(self.method, pts, targets, self.settings, op)
             self.n_stabilised += report.n_flagged
             self.max_radius_factor = max(self.max_radius_factor, report.max_factor)
         return op

@@ -63,8 +63,7 @@ from mmsph_core.convection.problem import initial_points
 from mmsph_core.diagnostics import rel_l2
 from mmsph_core.methods import METHODS, get_method
 from mmsph_core.operator import FitError
-from mmsph_core.settings import Radius
-from mmsph_core.stabilise import stabilised
+from mmsph_core.stabilise import stabilised_build
 from mmsph_core.points import POINT_SETS, point_set
 from mmsph_core.walls import Box, Mirror, Parity
 from pipeline.params import build_settings, shared
@@ -254,10 +253,7 @@ class Stability(Scene):
         op = method.build(pts, targets, settings)
         flagged = 0
         if case["stabilise"] and method.uses_neighbors:
-            def refit(radii, rows):
-                return method.build(pts, targets, settings.with_(neighbors=Radius(radii), only=rows))
-
-            op, report = stabilised(op, refit, settings.neighbors.value, targets, pts)
+            op, report = stabilised_build(method, pts, targets, settings, op)
             flagged = report.n_flagged
         block = op.block(targets)
         return op, block.A, block.c, flagged
