@@ -1,8 +1,9 @@
 """Time steppers for linear semi-discrete systems ``dy/dt = M(t) y + c(t)``.
 
 The steppers know nothing of particles: a *system* supplies ``M(t)`` (sparse) and
-``c(t)`` through ``system.operator(t)``; for moving particles the system moves them and
-refits its operators when asked for a new time. Registered in :data:`INTEGRATORS`:
+``c(t)`` through ``system.operator(t)`` at the times :meth:`Integrator.stage_times` names
+(for moving particles the time loop moves them there before the step). Registered in
+:data:`INTEGRATORS`:
 
 ``bdf2`` (implicit, L-stable; variable step)
     ``(1+2ω)/(1+ω) y_{n+1} − (1+ω) y_n + ω²/(1+ω) y_{n−1} = Δt_n (M_{n+1} y_{n+1} + c_{n+1})``
@@ -14,7 +15,7 @@ refits its operators when asked for a new time. Registered in :data:`INTEGRATORS
     ``k1 = f(t_n, y_n)``, ``k2 = f(t_{n+1}, y_n + Δt k1)``, ``y_{n+1} = y_n + Δt (k1 + k2)/2``;
     stable only for ``Δt`` below about ``2 / |λ_max(M)|`` (∝ dx²).
 ``esdirk3``, ``esdirk4`` (one-step, implicit, L-stable, stiffly accurate, embedded error estimate;
-the convection scene's default is ``esdirk3``)
+the convection scene's default is ``esdirk4`` with the automatic step, ``esdirk3`` with a given one)
     ESDIRK3(2)4L[2]SA and ESDIRK4(3)6L[2]SA of Kennedy & Carpenter (the implicit tableaux
     of their ARK3(2)4L[2]SA and ARK4(3)6L[2]SA, Appl. Numer. Math. 44, 2003; reviewed in
     NASA/TM-2016-219173): first stage explicit, every other stage solves
@@ -77,6 +78,11 @@ class Integrator:
         self._prev = history
         self._prev2 = None
 
+    def stage_times(self, t: float, dt: float) -> list[float]:
+        """The times a step from t of length dt asks ``system.operator`` for, in the order
+        it asks (the time loop moves the points there first)."""
+        return [t + dt]
+
     def step(self, system: System, t: float, dt: float, y: np.ndarray) -> np.ndarray:  # pragma: no cover
         raise NotImplementedError
 
@@ -128,6 +134,9 @@ class BDF2(Integrator):
 class Heun(Integrator):
     name, order, implicit, solves_per_step = "rk2", 2, False, 0
 
+    def stage_times(self, t, dt):
+        return [t, t + dt]
+
     def step(self, system, t, dt, y):
         M0, c0 = system.operator(t)
         k1 = M0 @ y + c0
@@ -161,6 +170,10 @@ class ESDIRK(Integrator):
 
     def history(self):
         return None  # one-step: nothing to carry over a remeshing
+
+    def stage_times(self, t, dt):
+        s = len(self.c)
+        return [t] + [t + self.c[i] * dt for i in range(1, s - 1)] + [t + dt]
 
     def set_history(self, history):
         self._fsal = self._start = None

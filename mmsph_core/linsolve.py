@@ -4,6 +4,8 @@ An implicit integrator hands each stage to a solver object (:class:`LinearSolver
 ``solve(M, gamma_dt, b, x0)``); the solver keeps whatever it reuses and counts its work
 in a :class:`SolveStats` record. Registered in :data:`SOLVERS`:
 
+``auto`` (:func:`auto_solver`)
+    chosen from what the model declares about its operators (below).
 ``direct`` (:class:`SparseLU`)
     one sparse LU per distinct ``I − γΔt M``, reused while the same ``M`` (the same
     object) comes back with the same ``γΔt``; ``keep`` more factors kept, least recently
@@ -29,7 +31,7 @@ from __future__ import annotations
 
 from collections import OrderedDict
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Callable, Protocol
 
 import numpy as np
 import scipy.sparse as sp
@@ -245,10 +247,6 @@ class GMRESThenLU(JacobiGMRES):
         return self._gmres(M, gamma_dt, b, x0)
 
 
-#: the linear solvers by name (the ``linear_solver`` choices of a spec, with ``auto``)
-SOLVERS: dict[str, type] = {"direct": SparseLU, "iterative": JacobiGMRES, "repeated": GMRESThenLU}
-
-
 @dataclass(frozen=True)
 class SolverTraits:
     """What a model declares about its operators ``M(t)`` for a given step.
@@ -270,20 +268,16 @@ def _kept_operators(traits: SolverTraits, solves_per_step: int) -> int:
     return solves_per_step * (traits.steps_per_cycle + 1) + 4
 
 
-def make_solver(name: str, traits: SolverTraits, solves_per_step: int, rtol: float = 1e-9) -> LinearSolver:
-    """The solver registered as ``name`` (or ``"auto"``: :func:`auto_solver`), its caches
-    sized for a model with ``traits`` and an integrator of ``solves_per_step`` implicit
-    solves a step."""
-    if name == "auto":
-        return auto_solver(traits, solves_per_step, rtol)
-    if name not in SOLVERS:
-        raise ValueError(f"unknown linear solver {name!r}; allowed: auto, {', '.join(SOLVERS)}")
-    keep = _kept_operators(traits, solves_per_step)
-    if name == "direct":
-        return SparseLU(0 if traits.constant else keep)
-    if name == "iterative":
-        return JacobiGMRES(rtol, keep=max(16, keep))
-    return GMRESThenLU(rtol, keep=max(64, keep))
+def _direct(traits: SolverTraits, solves_per_step: int, rtol: float) -> LinearSolver:
+    return SparseLU(0 if traits.constant else _kept_operators(traits, solves_per_step))
+
+
+def _iterative(traits: SolverTraits, solves_per_step: int, rtol: float) -> LinearSolver:
+    return JacobiGMRES(rtol, keep=max(16, _kept_operators(traits, solves_per_step)))
+
+
+def _repeated(traits: SolverTraits, solves_per_step: int, rtol: float) -> LinearSolver:
+    return GMRESThenLU(rtol, keep=max(64, _kept_operators(traits, solves_per_step)))
 
 
 def auto_solver(traits: SolverTraits, solves_per_step: int, rtol: float = 1e-9) -> LinearSolver:
@@ -295,7 +289,24 @@ def auto_solver(traits: SolverTraits, solves_per_step: int, rtol: float = 1e-9) 
     solve); n = 32 (esdirk3, dt = 2.5e-4): 0.93 of GMRES's wall time.
     """
     if traits.constant:
-        return make_solver("direct", traits, solves_per_step, rtol)
+        return _direct(traits, solves_per_step, rtol)
     if traits.steps_per_cycle > 0:
-        return make_solver("repeated", traits, solves_per_step, rtol)
-    return make_solver("iterative", traits, solves_per_step, rtol)
+        return _repeated(traits, solves_per_step, rtol)
+    return _iterative(traits, solves_per_step, rtol)
+
+
+#: the linear solvers by name (the ``linear_solver`` choices of a spec): each makes the solver
+#: for a model's :class:`SolverTraits`, an integrator's implicit solves a step and the GMRES
+#: tolerance, its caches sized for one cycle
+SOLVERS: dict[str, Callable[[SolverTraits, int, float], LinearSolver]] = {
+    "auto": auto_solver, "direct": _direct, "iterative": _iterative, "repeated": _repeated}
+
+
+def make_solver(name: str, traits: SolverTraits, solves_per_step: int, rtol: float = 1e-9) -> LinearSolver:
+    """The solver registered as ``name`` in :data:`SOLVERS`, its caches sized for a model
+    with ``traits`` and an integrator of ``solves_per_step`` implicit solves a step."""
+    try:
+        make = SOLVERS[name]
+    except KeyError:
+        raise ValueError(f"unknown linear solver {name!r}; allowed: {', '.join(SOLVERS)}") from None
+    return make(traits, solves_per_step, rtol)

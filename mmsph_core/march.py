@@ -1,27 +1,30 @@
 """The time loop: march a model with an integrator to its output times.
 
-:func:`simulate` knows nothing of particles or of the convection problem. The model
-declares what the loop needs (:class:`Model`): its initial state, its operator at a time
-(``dy/dt = M(t) y + c(t)``), a finiteness check, and its regularisation (the hook the loop
-calls after each step; the model never edits the integrator's memory, the loop hands the
-integrator's history over and back), and its plan (:meth:`Model.plan`: told the step and
-the integrator's stage count, it declares the traits its linear solver is chosen from,
-:func:`stepper_for`). Steps are fixed (``≤ dt``, ending on every output time
-and, with ``remesh_sync``, on every regularisation time) or adaptive
-(:class:`StepController` on the integrator's embedded error estimate).
+:func:`simulate` knows nothing of particles or of the convection problem. What it is
+handed are objects: a model (:class:`Model`: the initial state where the state lives, the
+operator there, ``dy/dt = M y + c``, and a finiteness check), an integrator with its
+linear solver (:mod:`mmsph_core.integrators`, :mod:`mmsph_core.linsolve`), how it steps
+(:class:`Steps`), and where the state lives and how that moves (:class:`Course`: a start,
+a :class:`Motion`, a :class:`Regularisation`). Each step is explicit: the loop moves the
+points to the integrator's stage times, the integrator solves on the model's operators
+there, the model checks the new state, and the regulariser, when due, maps the points and
+the state to new ones (the integrator's history handed over and back). Nothing calls back
+into the loop or into the model. Steps are fixed (``≤ dt``, ending on every output time
+and, with ``sync``, on every regularisation time) or adaptive (:class:`StepController` on
+the integrator's embedded error estimate).
 """
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from typing import Callable, Protocol
 
 import numpy as np
 import scipy.sparse as sp
 
-from .integrators import EMBEDDED, INTEGRATORS, Integrator
-from .linsolve import SolverTraits, make_solver
+from .integrators import EMBEDDED, Integrator
 
-__all__ = ["Model", "SimulationError", "StepController", "simulate", "step_plan", "stepper_for",
-           "first_interval_error", "auto_steps"]
+__all__ = ["Model", "Motion", "Regularisation", "SimulationError", "StepController", "Steps", "Course", "Instant",
+           "Clock", "simulate", "step_plan", "first_interval_error", "auto_steps"]
 
 
 class SimulationError(RuntimeError):
@@ -33,38 +36,39 @@ class SimulationError(RuntimeError):
 
 
 class Model(Protocol):
-    """What :func:`simulate` asks of a model.
+    """What :func:`simulate` asks of a model; ``where`` is where the state lives at a time
+    (a particle cloud, or an :class:`Instant`), ``where.t`` its time."""
 
-    Attributes:
-        remesh_every: the regularisation interval (0: none); with ``remesh_sync`` steps
-            end on its multiples.
-    """
+    def initial_state(self, where) -> np.ndarray:
+        """The stacked moments at ``where`` (t = 0)."""
 
-    remesh_every: float
+    def operator(self, where) -> tuple[sp.csr_matrix, np.ndarray]:
+        """``(M, c)`` of ``dy/dt = M y + c`` at ``where``, at its time."""
 
-    def plan(self, dt: float, solves_per_step: int) -> SolverTraits:
-        """Told the largest step and the integrator's implicit solves a step before a run:
-        the model sizes what it keeps and declares its operators' traits."""
-
-    def initial_state(self) -> np.ndarray:
-        """The stacked moments at t = 0."""
-
-    def operator(self, t: float) -> tuple[sp.csr_matrix, np.ndarray]:
-        """``(M, c)`` of ``dy/dt = M y + c`` at time t."""
-
-    def check_finite(self, t: float, y: np.ndarray) -> None:
+    def check_finite(self, where, y: np.ndarray) -> None:
         """Raise :class:`SimulationError` if ``y`` is non-finite or unbounded."""
 
-    def regularise_due(self, t: float) -> bool:
-        """Whether the model wants to regularise itself after the step that ended at t."""
 
-    def regularise(self, t: float, y: np.ndarray, history):
-        """Regularise at t: returns ``(y_new, history_new)`` (``history`` is the
-        integrator's, e.g. BDF2's ``(y_{n−1}, Δt_{n−1})``, or None for one-step methods)."""
+class Motion(Protocol):
+    """How the points the state lives on get to another time."""
 
-    def rewind(self) -> None:
-        """Back to t = 0 (after a probe march), keeping what is valid at any time (operators
-        of fixed points, a reset cloud's phases)."""
+    def move(self, where, t: float):
+        """``where`` at time ``t`` (a new value; the old one is unchanged)."""
+
+
+class Regularisation(Protocol):
+    """What keeps moving points usable: when, and how (e.g.
+    :class:`~mmsph_core.convection.regularise.Reset`)."""
+
+    #: the interval of the regularisations (0: none at fixed times)
+    every: float
+
+    def due(self, where) -> bool:
+        """Whether to regularise after the step that ended at ``where``."""
+
+    def apply(self, where, y: np.ndarray, history, previous):
+        """``(where′, y′, history′)`` (``history`` is the integrator's, e.g. BDF2's
+        ``(y_{n−1}, Δt_{n−1})``, or None; ``previous`` where the last step started)."""
 
 
 class StepController:
@@ -127,19 +131,6 @@ class StepController:
         return False, new
 
 
-def stepper_for(model: Model, name: str, dt: float, linear_solver: str = "auto", rtol: float = 1e-9) -> Integrator:
-    """The integrator ``name`` for marching ``model`` with steps of at most ``dt``: the model
-    is told the plan (:meth:`Model.plan`) and declares its operators' traits, from which
-    the linear solver ``linear_solver`` (a name of :data:`mmsph_core.linsolve.SOLVERS` or
-    ``auto``) is chosen and its caches sized."""
-    try:
-        cls = INTEGRATORS[name]
-    except KeyError:
-        raise ValueError(f"unknown time integrator {name!r}; allowed: {sorted(INTEGRATORS)}") from None
-    traits = model.plan(dt, cls.solves_per_step)
-    return cls(make_solver(linear_solver, traits, cls.solves_per_step, rtol))
-
-
 def step_plan(output_times, interval: float = 0.0, sync: bool = False) -> list[tuple[float, bool]]:
     """The times the steps must end on, ``(time, is an output time)`` in order: every output
     time and, with ``sync``, every multiple of the regularisation ``interval`` up to the
@@ -154,82 +145,181 @@ def step_plan(output_times, interval: float = 0.0, sync: bool = False) -> list[t
     return stops
 
 
-def simulate(model: Model, stepper: Integrator, dt: float, output_times, on_output, max_steps: int = 10_000_000,
-             tol: float | None = None, atol: float | None = None, stats: dict | None = None,
-             remesh_sync: bool = False, on_step: Callable[[float, int], None] | None = None) -> int:
-    """March ``model`` with ``stepper`` to each output time, calling ``on_output(t, y)`` there.
+@dataclass(frozen=True)
+class Steps:
+    """How :func:`simulate` steps.
 
-    Fixed steps (``tol`` None or 0): between two stops the step is ``span / ceil(span / dt)``
-    (never above ``dt``), so every output time is hit exactly. Adaptive steps (``tol`` > 0,
-    integrators with an embedded error estimate, ``esdirk3`` and ``esdirk4``): the first
+    Attributes:
+        dt: the largest step (fixed steps: every step ≤ dt; adaptive: the first and largest).
+        tol: > 0: adaptive steps on the integrator's embedded error estimate, ``rtol = tol``
+            (integrators with an estimate); 0: fixed steps.
+        atol: the adaptive steps' absolute tolerance (None: ``tol``).
+        sync: the regularisation times ``k · every`` are stops too (:func:`step_plan`).
+        max_steps: a guard against a run that never ends.
+    """
+
+    dt: float
+    tol: float = 0.0
+    atol: float | None = None
+    sync: bool = False
+    max_steps: int = 10_000_000
+
+    def __post_init__(self):
+        if not np.isfinite(self.dt) or self.dt <= 0:
+            raise ValueError(f"dt must be finite and > 0, got {self.dt}")
+
+    @property
+    def adaptive(self) -> bool:
+        return self.tol is not None and self.tol > 0
+
+
+@dataclass(frozen=True)
+class Instant:
+    """Where a system without points is: only its time (the ``where`` of :class:`Model`)."""
+
+    t: float = 0.0
+
+
+class Clock:
+    """The motion of a system without points: time passes, nothing moves."""
+
+    moving = False
+
+    def move(self, where: Instant, t: float) -> Instant:
+        return where if t == where.t else Instant(t)
+
+
+@dataclass
+class Course:
+    """Where the state lives and how it gets from one time to the next.
+
+    Attributes:
+        start: where the state lives at t = 0: a particle cloud
+            (:class:`~mmsph_core.convection.cloud.Cloud`), or an :class:`Instant`.
+        motion: takes ``where`` to another time (``motion.move(where, t)``): the loop moves
+            the points explicitly before each step, to every time the integrator asks for.
+        regulariser: maps ``(where, y)`` to new ones when due (``due(where)``,
+            ``apply(where, y, history, previous)``, ``every``), or None.
+    """
+
+    start: object = field(default_factory=Instant)
+    motion: Motion = field(default_factory=Clock)
+    regulariser: Regularisation | None = None
+
+    @property
+    def every(self) -> float:
+        return float(self.regulariser.every) if self.regulariser is not None else 0.0
+
+
+class _Stages:
+    """The system an integrator steps in one step: ``operator(t)`` of the model where the
+    loop moved the points to for each of the step's stage times (nothing moves here)."""
+
+    def __init__(self, model: Model, where: dict):
+        self.model, self.where = model, where
+
+    def operator(self, t: float):
+        return self.model.operator(self.where[t])
+
+
+def simulate(model: Model, stepper: Integrator, steps: Steps, output_times, on_output,
+             course: Course | None = None, on_step: Callable[[float, int], None] | None = None) -> dict:
+    """March ``model`` with ``stepper`` to each output time, calling ``on_output(where, y)``
+    there (``where.t`` is the time).
+
+    Fixed steps (``steps.tol`` 0): between two stops the step is ``span / ceil(span / dt)``
+    (never above ``dt``), so every output time is hit exactly. Adaptive steps (``tol`` >
+    0, integrators with an embedded error estimate, ``esdirk3`` and ``esdirk4``): the first
     step is ``dt`` and every step at most ``dt``; a :class:`StepController` (PI, mixed norm
     with ``rtol = tol``, ``atol`` = ``tol`` unless given) sizes the others and rejects steps
     whose error norm exceeds 1; the step before a stop is cut (or stretched by at most
-    10 %) to end on it exactly. ``stats`` (a dict, optional) receives ``accepted``,
-    ``rejected``. ``on_step(t, steps)`` (optional) is called after every accepted step
-    (progress reports).
+    10 %) to end on it exactly. ``on_step(t, steps)`` (optional) is called after every
+    accepted step (progress reports).
 
-    ``remesh_sync``: the regularisation times ``k · model.remesh_every`` are stops too
-    (:func:`step_plan`), so the regularisation schedule, hence the phase of the remesh
-    cycle at each output time, does not depend on ``dt``. Without it a regularisation
-    happens at the end of the first step past the interval: the effective interval is the
-    interval rounded up to whole steps and changes with ``dt`` (measured: IDO-SPH's err_T
-    varies by a factor 5 within one remesh cycle, which made its err_T at a fixed output
-    time look dt-dependent).
+    Before each step the loop moves the points (``course.motion``) to every time the
+    integrator will ask an operator for (:meth:`Integrator.stage_times`), in that order;
+    the integrator then sees the model's operators there and nothing else.
+
+    ``steps.sync``: the regularisation times ``k · every`` are stops too (:func:`step_plan`),
+    so the regularisation schedule, hence the phase of the remesh cycle at each output
+    time, does not depend on ``dt``. Without it a regularisation happens at the end of the
+    first step past the interval: the effective interval is the interval rounded up to
+    whole steps and changes with ``dt`` (measured: IDO-SPH's err_T varies by a factor 5
+    within one remesh cycle, which made its err_T at a fixed output time look
+    dt-dependent).
 
     After each step the model checks its state (a non-finite state raises
     :class:`SimulationError` with the time, the first bad particle and its neighbourhood
-    diagnostics; outputs already delivered stay delivered) and regularises itself when it
-    says it is due, taking the integrator's history and giving back the new one.
+    diagnostics; outputs already delivered stay delivered) and the regulariser, when it
+    says it is due, maps the points and the state to new ones, taking the integrator's
+    history and giving back the new one.
 
     Returns
     -------
-    int : number of (accepted) steps taken
+    dict : ``steps`` (accepted steps), ``accepted``, ``rejected``
     """
-    if not np.isfinite(dt) or dt <= 0:
-        raise ValueError(f"dt must be finite and > 0, got {dt}")
     times = [float(t) for t in output_times]
     if any(b < a for a, b in zip(times, times[1:])) or (times and times[0] < 0):
         raise ValueError(f"output_times must be >= 0 and increasing, got {times}")
-    adaptive = tol is not None and tol > 0
-    if adaptive and stepper.embedded_order <= 0:
+    if steps.adaptive and stepper.embedded_order <= 0:
         raise ValueError(f"adaptive steps (tol > 0) need an integrator with an error estimate; allowed: {list(EMBEDDED)},"
                          f" got {stepper.name!r}")
+    course = course if course is not None else Course()
     stepper.reset()
-    stops = step_plan(times, float(model.remesh_every or 0.0), remesh_sync)
-    state = _March(model, stepper, on_step, max_steps)
-    if adaptive:
-        ctl = StepController(tol, atol, order=stepper.embedded_order)
-        state.adaptive(stops, dt, ctl, on_output)
-        if stats is not None:
-            stats.update(accepted=ctl.n_accepted, rejected=ctl.n_rejected)
-    else:
-        state.fixed(stops, dt, on_output)
-        if stats is not None:
-            stats.update(accepted=state.steps, rejected=0)
-    return state.steps
+    stops = step_plan(times, course.every, steps.sync)
+    state = _March(model, stepper, course, on_step, steps.max_steps)
+    if steps.adaptive:
+        ctl = StepController(steps.tol, steps.atol, order=stepper.embedded_order)
+        state.adaptive(stops, steps.dt, ctl, on_output)
+        return {"steps": state.steps, "accepted": ctl.n_accepted, "rejected": ctl.n_rejected}
+    state.fixed(stops, steps.dt, on_output)
+    return {"steps": state.steps, "accepted": state.steps, "rejected": 0}
 
 
 class _March:
-    """One run of :func:`simulate`: the state, the step count, and what follows a step."""
+    """One run of :func:`simulate`: where the state lives, the state, the step count, and
+    what follows a step."""
 
-    def __init__(self, model, stepper, on_step, max_steps):
-        self.model, self.stepper, self.on_step, self.max_steps = model, stepper, on_step, max_steps
-        self.y = model.initial_state()
-        self.t = 0.0
+    def __init__(self, model, stepper, course, on_step=None, max_steps=10_000_000):
+        self.model, self.stepper, self.course = model, stepper, course
+        self.on_step, self.max_steps = on_step, max_steps
+        self.where = course.start
+        self.y = model.initial_state(self.where)
         self.steps = 0
 
-    def _accept(self, t, y):
-        """The step ended at t with state y: check it, regularise if due, count it."""
-        model = self.model
-        model.check_finite(t, y)
-        if model.regularise_due(t):
-            y, history = model.regularise(t, y, self.stepper.history())
+    @property
+    def t(self) -> float:
+        return self.where.t
+
+    def step(self, h: float):
+        """``(where, y)`` after one step of length h from the current state (not accepted yet)."""
+        path = {self.t: self.where}
+        cur = self.where
+        for ti in self.stepper.stage_times(self.t, h):
+            if ti not in path:
+                cur = self.course.motion.move(cur, ti)
+                path[ti] = cur
+        y = self.stepper.step(_Stages(self.model, path), self.t, h, self.y)
+        return path[self.t + h], y
+
+    def at(self, where, t_end: float):
+        """``where`` at ``t_end``, which it may miss in the last bit (``t + (t_end − t)``)."""
+        return where if where.t == t_end else self.course.motion.move(where, t_end)
+
+    def _accept(self, where, y, t_end: float):
+        """The step ended at ``where`` with state y: check it, regularise if due, count it.
+        ``t_end`` is the stop the step was aimed at (``t + (t_end − t)`` can differ from it
+        in the last bit: the points are then moved on to it)."""
+        where = self.at(where, t_end)
+        self.model.check_finite(where, y)
+        reg = self.course.regulariser
+        if reg is not None and reg.due(where):
+            where, y, history = reg.apply(where, y, self.stepper.history(), previous=self.where)
             self.stepper.set_history(history)
-        self.t, self.y = t, y
+        self.where, self.y = where, y
         self.steps += 1
         if self.on_step is not None:
-            self.on_step(t, self.steps)
+            self.on_step(where.t, self.steps)
 
     def _count(self, extra: int = 0):
         if self.steps + extra > self.max_steps:
@@ -243,11 +333,11 @@ class _March:
                 h = span / k
                 for i in range(k):
                     t_next = t_out if i == k - 1 else self.t + h
-                    y = self.stepper.step(self.model, self.t, t_next - self.t, self.y)
-                    self._accept(t_next, y)
+                    where, y = self.step(t_next - self.t)
+                    self._accept(where, y, t_next)
                     self._count()
             if is_output:
-                on_output(self.t, self.y)
+                on_output(self.where, self.y)
 
     def adaptive(self, stops, dt, ctl, on_output):
         h = dt
@@ -256,53 +346,55 @@ class _March:
                 rest = t_out - self.t
                 last = h * 1.1 >= rest
                 h_try = rest if last else h
-                y_new = self.stepper.step(self.model, self.t, h_try, self.y)
+                where, y_new = self.step(h_try)
                 err = ctl.norm(self.stepper.error, self.y, y_new) if np.all(np.isfinite(y_new)) else np.inf
                 try:
                     ok, h_next = ctl.judge(err, h_try)
                 except RuntimeError as e:
                     raise SimulationError(str(e), {"time": self.t}) from None
                 if ok:
-                    self._accept(t_out if last else self.t + h_try, y_new)
+                    self._accept(where, y_new, t_out if last else self.t + h_try)
                     h = min(dt, max(h_next, h) if last else h_next)
                 else:
                     h = h_next
                 self._count(ctl.n_rejected)
             if is_output:
-                on_output(self.t, self.y)
+                on_output(self.where, self.y)
 
 
 def first_interval_error(model: Model, stepper: Integrator, span: float, k: int, tol: float,
-                         measured: slice = slice(None)) -> float:
+                         measured: slice = slice(None), course: Course | None = None) -> float:
     """The largest embedded error norm (:meth:`StepController.norm`, ``rtol = atol = tol``,
     over the state components ``measured``) of ``k`` equal steps of ``stepper`` from the
-    model's initial state to ``span`` (``inf`` if the state goes non-finite)."""
+    model's initial state to ``span`` (``inf`` if the state goes non-finite); the points
+    move as in a run (``course``), nothing is regularised."""
     if stepper.embedded_order <= 0:
         raise ValueError(f"the error estimate needs an integrator with one; allowed: {list(EMBEDDED)},"
                          f" got {stepper.name!r}")
     ctl = StepController(tol)
     stepper.reset()
-    y, t, worst = model.initial_state(), 0.0, 0.0
+    march = _March(model, stepper, course if course is not None else Course())
+    worst = 0.0
     for i in range(k):
-        t1 = span if i == k - 1 else t + span / k
-        y1 = stepper.step(model, t, t1 - t, y)
+        t1 = span if i == k - 1 else march.t + span / k
+        where, y1 = march.step(t1 - march.t)
         if not np.all(np.isfinite(y1)):
             return float("inf")
-        worst = max(worst, ctl.norm(stepper.error[measured], y[measured], y1[measured]))
-        y, t = y1, t1
+        worst = max(worst, ctl.norm(stepper.error[measured], march.y[measured], y1[measured]))
+        march.where, march.y = march.at(where, t1), y1
     return worst
 
 
-def auto_steps(build: Callable[[float], tuple[Model, Integrator]], interval: float, tol: float,
-               k_max: int = 64, measured: slice = slice(None)) -> tuple[int, float, Model, Integrator]:
-    """``(k, norm, model, stepper)``: the fewest steps a power of 2 up to ``k_max``, for which the first
+def auto_steps(build: Callable[[float], tuple], interval: float, tol: float,
+               k_max: int = 64, measured: slice = slice(None)) -> tuple[int, float, tuple]:
+    """``(k, norm, built)``: the fewest steps a power of 2 up to ``k_max``, for which the first
     ``interval`` marched in ``k`` equal steps has an embedded error norm ≤ 1 at ``tol``
-    (:func:`first_interval_error`), and that norm; ``build(dt)`` makes a fresh model and its
-    integrator for steps of ``dt``; ``measured``: the state components the norm covers. If
-    even ``k_max`` steps miss the tolerance, ``k_max``. The model and integrator of the
-    accepted march are returned too: rewound (``model.rewind()``), they run the case with
-    what the march built (a reset cloud's operators of the first interval, the solver's
-    first uses).
+    (:func:`first_interval_error`), and that norm; ``build(dt)`` makes a fresh ``(model,
+    integrator, course)`` for steps of ``dt``; ``measured``: the state components the norm
+    covers. If even ``k_max`` steps miss the tolerance, ``k_max``. What the accepted march
+    was built from is returned too (``built``): a run from the course's start with it
+    reuses what the march built (a reset cloud's operators of the first interval, kept in
+    the cloud's cache; the solver's first uses).
 
     A whole number of steps per interval keeps what repeats every interval (a reset cloud's
     operators and their kept factors) repeating; measured (n = 32, ESDIRK4, U = 1 … 400,
@@ -311,9 +403,8 @@ def auto_steps(build: Callable[[float], tuple[Model, Integrator]], interval: flo
     """
     k, norm = 1, float("inf")
     while True:
-        model, stepper = build(interval / k)
-        norm = first_interval_error(model, stepper, interval, k, tol, measured)
+        built = build(interval / k)
+        norm = first_interval_error(built[0], built[1], interval, k, tol, measured, built[2])
         if norm <= 1.0 or k >= k_max:
-            return k, norm, model, stepper
+            return k, norm, built
         k *= 2
-

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mmsph_core.basis import parse_target
-from mmsph_core.methods import Method, canonical_target, register_method
+from mmsph_core.methods import LeastSquaresSettings, Method, canonical_target, register_method
 from mmsph_core.operator import Operator
 
 __all__ = ["PeerUnavailable", "have_pycompadre", "Pycompadre", "PYCOMPADRE_TARGETS", "PYCOMPADRE_HINT", "PYCOMPADRE_DIMS",
@@ -208,6 +208,7 @@ class Pycompadre(Method):
     walls: bool = False
     dims: tuple[int, ...] = PYCOMPADRE_DIMS
     min_order: int = 2
+    settings_type = LeastSquaresSettings
 
     def unavailable(self):
         return None if have_pycompadre() else f"pycompadre is not installed ({PYCOMPADRE_HINT})"
@@ -240,7 +241,8 @@ class Pycompadre(Method):
     def warm_up(self, dim, order):
         return warm_up(order, dim) if order >= 2 and dim in PYCOMPADRE_DIMS and have_pycompadre() else 0.0
 
-    def build(self, points, targets, settings):
+    def build(self, points, targets, settings=None):
+        settings = self.settings() if settings is None else settings
         if settings.boundary is not None:
             raise ValueError("the pycompadre peer is not wired for mirror walls")
         for t in targets:

@@ -30,19 +30,17 @@ Example::
 from __future__ import annotations
 
 import difflib
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Callable, ClassVar
+from typing import TYPE_CHECKING, Any, Callable, ClassVar, Protocol
 
 from pipeline.variables import VARIABLES, VarMeta
 
 if TYPE_CHECKING:  # pragma: no cover
     import xarray as xr
 
-    from pipeline.spec import Spec
-
 __all__ = [
-    "REQUIRED", "Param", "Case", "VarMeta", "Scene", "SCENES", "register_scene", "param_table",
+    "REQUIRED", "Param", "Registered", "SweepView", "Case", "VarMeta", "Scene", "SCENES", "register_scene", "param_table",
     "at_least", "greater_than", "at_most", "between",
 ]
 
@@ -55,6 +53,48 @@ class _Required:
 
 
 REQUIRED: Any = _Required()
+
+
+class SweepView(Protocol):
+    """What a scene sees of a spec when it remarks on it (:meth:`Scene.warnings`): the
+    keys the spec gave, each key's values, and its cases (a :class:`pipeline.spec.Spec`
+    is one; the spec is handed its scene, the scene never imports the spec)."""
+
+    given: set[str]
+
+    def values(self, key: str) -> tuple: ...
+
+    def cases(self) -> list: ...
+
+
+class Registered(Sequence):
+    """The choices of a parameter read from a registry when asked, not when declared: the
+    keys of ``registry`` (e.g. :data:`mmsph_core.methods.METHODS`) whose entries pass
+    ``keep``. A method registered after the scene was imported is a choice at once."""
+
+    def __init__(self, registry: Mapping, keep: Callable[[Any], bool] | None = None):
+        self._registry, self._keep = registry, keep
+
+    def _names(self) -> tuple:
+        return tuple(k for k, v in self._registry.items() if self._keep is None or self._keep(v))
+
+    def __getitem__(self, i):
+        return self._names()[i]
+
+    def __len__(self) -> int:
+        return len(self._names())
+
+    def __contains__(self, value) -> bool:
+        return value in self._names()
+
+    def __eq__(self, other) -> bool:
+        return tuple(self) == tuple(other) if isinstance(other, (tuple, list, Registered)) else NotImplemented
+
+    def __hash__(self) -> int:
+        return hash(self._names())
+
+    def __repr__(self) -> str:
+        return repr(self._names())
 
 
 @dataclass(frozen=True)
@@ -71,7 +111,8 @@ class Param:
         check: ``check(value) -> str | None``, an error text (e.g. ``"must be >= 1"``) or
             None; for list params it gets the whole list. Helpers: :func:`at_least` etc.
             carry an ``allowed`` text used in error messages.
-        choices: allowed values (for list params: allowed items), e.g. the method names.
+        choices: allowed values (for list params: allowed items), e.g. the method names
+            (:class:`Registered`: read from a registry when asked).
         sweepable: whether the key may appear under ``[sweep]`` (list params may not).
         doc: one-line description, shown in errors, ``mmx scenes`` and as the
             ``long_name`` of the coordinate.
@@ -297,7 +338,7 @@ class Scene:
         :func:`pipeline.spec.choice_hint`)."""
         return None
 
-    def warnings(self, spec: Spec) -> list[str]:
+    def warnings(self, spec: SweepView) -> list[str]:
         """Non-fatal remarks on a valid spec, e.g. ``"sph cannot give fxx: err_fxx will be NaN"``."""
         return []
 

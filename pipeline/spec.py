@@ -90,9 +90,11 @@ class Spec:
 
     @property
     def scene_obj(self) -> Scene:
-        from pipeline.registry import SCENES
-
-        return self._scene or SCENES[self.scene]
+        """The scene the spec was handed when it was read (:func:`spec_from_dict`)."""
+        if self._scene is None:
+            raise ValueError(f"spec {self.name!r} was built without its scene: build it with Spec(..., "
+                             f"_scene=scene) or read it with parse_spec/load_spec")
+        return self._scene
 
     @property
     def params(self) -> dict[str, Any]:

@@ -11,7 +11,7 @@ from mmsph_core.convection.flow import advect
 from mmsph_core.convection.reference import ConvectionReference
 from mmsph_core.integrators import INTEGRATORS, integrator
 from mmsph_core.linsolve import JacobiGMRES, SparseLU
-from mmsph_core.march import SimulationError, simulate
+from mmsph_core.march import Course, SimulationError, Steps, simulate
 from pipeline.cases import run_case
 from pipeline.registry import SCENES
 
@@ -79,15 +79,15 @@ def test_advection_keeps_particles_on_streamlines_and_in_the_box():
 def _steady_errors(method, n, U=10.0):
     dx = 1.0 / n
     if method in ("fd", "ido"):
-        m = grid_model(method, n, U, radius=3.9 * dx, order=5)
+        run = grid_model(method, n, U, radius=3.9 * dx, order=5)
     else:
-        m = particle_model(method, initial_points(n, 0.0, 0), U, radius=3.9 * dx, h=1.3 * dx, order=5, moving=False)
+        run = particle_model(method, initial_points(n, 0.0, 0), U, radius=3.9 * dx, h=1.3 * dx, order=5, moving=False)
     ref = ConvectionReference(U)
-    y = m.steady_state()
-    pts = m.positions(0.0)
+    y = run.model.steady_state(run.start)
+    pts = run.start.x
     T_ref = ref.evaluate(pts, np.inf, ("T",))["T"]
     err_T = np.sqrt(np.mean((y[: n * n] - T_ref) ** 2) / np.mean(T_ref**2))
-    nu_top, nu_bot = m.nusselt(np.inf, y, 4 * n)
+    nu_top, nu_bot = run.model.nusselt(run.start, y, 4 * n)
     nu_ref = ref.nusselt(np.inf)[0]
     return err_T, abs(nu_top - nu_ref) / nu_ref, nu_top - nu_bot
 
@@ -160,17 +160,21 @@ def test_blow_up_is_stopped_with_a_diagnostic_and_earlier_outputs_kept():
 
 
 def test_simulate_rejects_bad_input():
-    m = grid_model("fd", 8, 10.0, radius=0.5)
-    with pytest.raises(ValueError, match="dt"):
-        simulate(m, integrator("bdf2"), 0.0, [0.1], lambda t, y: None)
+    run = grid_model("fd", 8, 10.0, radius=0.5)
+    for dt in (0.0, -1e-3, np.inf, np.nan):
+        with pytest.raises(ValueError, match="dt must be finite and > 0"):
+            Steps(dt)
     with pytest.raises(ValueError, match="increasing"):
-        simulate(m, integrator("bdf2"), 1e-3, [0.1, 0.05], lambda t, y: None)
+        simulate(run.model, integrator("bdf2"), Steps(1e-3), [0.1, 0.05], lambda w, y: None, run.course)
+    with pytest.raises(ValueError, match="adaptive steps"):
+        simulate(run.model, integrator("bdf2"), Steps(1e-3, tol=1e-5), [0.1], lambda w, y: None, run.course)
     assert set(INTEGRATORS) == {"bdf2", "be", "rk2", "esdirk3", "esdirk4"}
-    with pytest.raises(SimulationError):
-        m2 = particle_model("lsq", initial_points(8, 0, 0), 10.0, radius=0.5, h=0.2, moving=False)
-        y = m2.initial_state()
-        y[3] = np.nan
-        m2.check_finite(0.0, y)
+    run2 = particle_model("lsq", initial_points(8, 0, 0), 10.0, radius=0.5, h=0.2, moving=False)
+    y = run2.model.initial_state(run2.start)
+    run2.model.check_finite(run2.start, y)  # a sound state passes
+    y[3] = np.nan
+    with pytest.raises(SimulationError, match="non-finite state at t = 0: first particle 3"):
+        run2.model.check_finite(run2.start, y)
 
 
 def test_phase_reuse_is_bit_identical_and_saves_builds():
@@ -261,7 +265,7 @@ def test_direct_and_iterative_solvers_agree_on_a_moving_cloud():
 @pytest.mark.parametrize("kw,h", [(dict(method="mado"), 0.7), (dict(method="mado", moving=False), 0.7),
                                   (dict(method="mado", regularise="shift"), 1.3),
                                   (dict(method="mado", remesh=0.0), 1.0),
-                                  (dict(method="mado", remesh=0.0, stabilise="off"), 1.3),
+                                  (dict(method="mado", remesh=0.0, stabilise=False), 1.3),
                                   (dict(method="lsq", regularise="none"), 1.3), (dict(method="lsq"), 1.3),
                                   (dict(method="sph"), 1.3), (dict(method="mado", h=1.1), 1.1)])
 def test_h_zero_is_the_methods_measured_support_and_the_case_records_it(kw, h):

@@ -28,13 +28,15 @@ import scipy.sparse as sp
 
 from mmsph_core.integrators import INTEGRATORS
 from mmsph_core.integrators import integrator as _integrator
-from mmsph_core.linsolve import SOLVERS, SparseLU
+from mmsph_core.linsolve import GMRESThenLU, JacobiGMRES, SparseLU
+
+_KINDS = {"iterative": JacobiGMRES, "repeated": GMRESThenLU}
 
 
 def integrator(name, solver="direct", rtol=1e-9):
-    """The integrator ``name`` with a fresh solver of the registered kind ``solver`` (GMRES
-    to relative residual ``rtol``)."""
-    return _integrator(name, SparseLU() if solver == "direct" else SOLVERS[solver](rtol=rtol))
+    """The integrator ``name`` with a fresh solver of the kind ``solver`` (GMRES to relative
+    residual ``rtol``)."""
+    return _integrator(name, SparseLU() if solver == "direct" else _KINDS[solver](rtol=rtol))
 
 T_END = 1.0
 # eigenvalues -1, -6, -25 through a non-orthogonal eigenvector basis

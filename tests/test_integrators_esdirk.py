@@ -22,8 +22,7 @@ import scipy.sparse as sp
 from convection_models import grid_model, particle_model
 from mmsph_core.convection import initial_points
 from mmsph_core.integrators import EMBEDDED, INTEGRATORS
-from mmsph_core.linsolve import SolverTraits
-from mmsph_core.march import StepController, simulate
+from mmsph_core.march import StepController, Steps, simulate
 from test_convection import _spec
 from test_integrators import PATTERNS, T_END, Y0, LinearSystem, exact, integrator, steps
 
@@ -128,26 +127,18 @@ class Fixed:
     def __init__(self, M, c):
         self.M, self.c = sp.csr_matrix(M), np.asarray(c, dtype=float)
 
-    def operator(self, t):
+    def operator(self, at):  # an integrator asks with a time, the time loop with where the state lives
         return self.M, self.c
 
     # enough of the model protocol for simulate()
     def __init_state__(self, y0):
         self.y0 = y0
 
-    def initial_state(self):
+    def initial_state(self, where):
         return self.y0.copy()
 
-    def check_finite(self, t, y):
+    def check_finite(self, where, y):
         assert np.all(np.isfinite(y))
-
-    remesh_every = 0.0
-
-    def plan(self, dt, solves_per_step):
-        return SolverTraits(constant=True)
-
-    def regularise_due(self, t):
-        return False
 
 
 def diffusion(n=20):
@@ -210,12 +201,12 @@ def test_order_on_fixed_grid_convection_operator(name):
     assert_nominal_order(name, grid_model("fd", 8, 20.0, radius=0.3), 0.02, (4, 8, 16, 32))
 
 
-def assert_nominal_order(name, model, T, Ns):
-    """The observed order of ``name`` on the constant operator of ``model`` (against expm)
-    is its nominal order within 15 % at every halving of the step."""
-    M, c = model.operator(0.0)
+def assert_nominal_order(name, run, T, Ns):
+    """The observed order of ``name`` on the constant operator of ``run``'s model (against
+    expm) is its nominal order within 15 % at every halving of the step."""
+    M, c = run.model.operator(run.start)
     sys_ = Fixed(M, c)
-    sys_.__init_state__(model.initial_state())
+    sys_.__init_state__(run.model.initial_state(run.start))
     p = INTEGRATORS[name].order
     orders, errs = fixed_step_errors(name, sys_, T, Ns)
     assert np.all(np.abs(orders - p) <= 0.15 * p), (orders, errs)
@@ -237,10 +228,9 @@ def test_one_lu_serves_every_stage_of_a_constant_operator():
 # ------------------------------------------------------------------ controller
 def adaptive_run(name, sys_, times, tol, dt0):
     got = []
-    stats = {}
     y_out = []
-    simulate(sys_, integrator(name), dt0, times, lambda t, y: (got.append(t), y_out.append(y.copy())), tol=tol,
-             stats=stats)
+    stats = simulate(sys_, integrator(name), Steps(dt0, tol=tol), times,
+                     lambda at, y: (got.append(at.t), y_out.append(y.copy())))
     return got, y_out, stats
 
 
@@ -299,13 +289,13 @@ def test_adaptive_needs_an_embedded_integrator():
     sys_ = diffusion()
     assert set(EMBEDDED) == {"esdirk3", "esdirk4"}
     with pytest.raises(ValueError, match="esdirk3"):
-        simulate(sys_, integrator("bdf2"), 1e-3, [0.01], lambda t, y: None, tol=1e-5)
-    # tol None or 0: fixed steps for every integrator, as before
+        simulate(sys_, integrator("bdf2"), Steps(1e-3, tol=1e-5), [0.01], lambda at, y: None)
+    # tol 0: fixed steps for every integrator, as before
     for name in INTEGRATORS:
         got = []
-        n = simulate(sys_, integrator(name), 1e-4 if name == "rk2" else 1e-3, [0.01], lambda t, y: got.append(t),
-                     tol=0.0)
-        assert got == [0.01] and n == (100 if name == "rk2" else 10)
+        stats = simulate(sys_, integrator(name), Steps(1e-4 if name == "rk2" else 1e-3, tol=0.0), [0.01],
+                         lambda at, y: got.append(at.t))
+        assert got == [0.01] and stats["steps"] == (100 if name == "rk2" else 10)
 
 
 # ------------------------------------------------------------------ the convection scene
@@ -322,8 +312,13 @@ def test_scene_lists_the_integrators_and_rejects_unknown_ones():
     assert [c.params["integrator"] for c in spec.cases()] == ["esdirk4"]
     # chosen by measurement: esdirk4 with the automatic step (dt = 0), esdirk3 with a given dt
     assert _spec("").fixed["integrator"] == "auto" and _spec("").fixed["dt"] == 0.0 and _spec("").fixed["tol"] == 0.0
-    from pipeline.scenes.convection_case import integrator_of
-    assert integrator_of(_spec("").fixed) == "esdirk4" and integrator_of(_spec("dt = 1e-3").fixed) == "esdirk3"
+    from pipeline.registry import SCENES
+    from pipeline.scenes.convection_options import ConvectionCase
+
+    def chosen(spec):
+        return ConvectionCase.of(SCENES["convection"].case(spec.fixed)).steps.integrator_class.name
+
+    assert chosen(_spec("")) == "esdirk4" and chosen(_spec("dt = 1e-3")) == "esdirk3"
     assert _spec("").fixed["remesh_sync"] is True
 
 
@@ -358,19 +353,20 @@ def test_remesh_sync_makes_the_remesh_schedule_independent_of_dt():
     seen = {}
     for sync in (False, True):
         for dt in (5e-4, 2.5e-4):
-            m = particle_model("lsq", initial_points(8, 0, 0), 100.0, radius=3.9 / 8, h=1.3 / 8, order=3,
-                               remesh_every=interval)
+            run = particle_model("lsq", initial_points(8, 0, 0), 100.0, radius=3.9 / 8, h=1.3 / 8, order=3,
+                                 remesh_every=interval)
             times = []
-            orig = m.regularise
+            reg = run.regulariser
+            orig = reg.apply
 
-            def regularise(t, y, history, orig=orig, times=times):
-                times.append(t)
-                return orig(t, y, history)
+            def apply(cloud, y, history=None, previous=None, orig=orig, times=times):
+                times.append(cloud.t)
+                return orig(cloud, y, history, previous)
 
-            m.regularise = regularise
+            reg.apply = apply
             out = []
-            simulate(m, integrator("esdirk3", "iterative"), dt, [0.004, 0.008], lambda t, y: out.append(t),
-                     remesh_sync=sync)
+            simulate(run.model, integrator("esdirk3", "iterative"), Steps(dt, sync=sync), [0.004, 0.008],
+                     lambda at, y: out.append(at.t), run.course)
             assert out == [0.004, 0.008]
             seen[sync, dt] = np.array(times)
     np.testing.assert_allclose(seen[True, 5e-4], interval * np.arange(1, 6), rtol=1e-12)

@@ -28,9 +28,10 @@ def _exact(M, g, b):
 
 
 @pytest.mark.parametrize("method", SOLVERS)
-def test_every_policy_solves_to_rounding(method):
+@pytest.mark.parametrize("constant", [True, False])
+def test_every_registered_solver_solves_to_rounding(method, constant):
     M, b = _operator()
-    s = SOLVERS[method]()
+    s = SOLVERS[method](SolverTraits(constant=constant, steps_per_cycle=0 if constant else 3), 5, 1e-12)
     for g in (1e-4, 3e-4, 1e-4):
         np.testing.assert_allclose(s.solve(M, g, b), _exact(M, g, b), rtol=0, atol=1e-8 * np.abs(b).max())
 
@@ -149,4 +150,5 @@ def test_auto_follows_the_operators_traits():
 def test_the_specs_linear_solver_choices_are_the_solver_registry():
     from pipeline.registry import SCENES
 
-    assert SCENES["convection"].params["linear_solver"].choices == ("auto",) + tuple(SOLVERS)
+    assert SCENES["convection"].params["linear_solver"].choices == tuple(SOLVERS)
+    assert SCENES["convection"].params["linear_solver"].default == "auto" and "auto" in SOLVERS

@@ -99,20 +99,20 @@ def _transport_error(method, n, dt=2e-4, t_end=0.01):
     foot of the backward trajectory: RMS error at t_end."""
     from mmsph_core.integrators import integrator
 
-    model = grid_model(method, n, Flow(20.0, 0.04), radius=3.9 / n)
-    model.material = Material("layer")  # the material block exists; its initial field is replaced below
-    M, c = model.operator(0.0)
+    # the material block exists; its initial field is replaced below
+    run = grid_model(method, n, Flow(20.0, 0.04), radius=3.9 / n, material=Material("layer"))
+    model, start = run.model, run.start
     N = n * n
     nT = model.n_moments * N
-    pts = model.positions(0.0)
+    pts = start.x
     x, z = np.pi * pts[:, 0], np.pi * pts[:, 1]
     moments = {"f": np.cos(x) * np.cos(z), "fx": -np.pi * np.sin(x) * np.cos(z),
                "fy": -np.pi * np.cos(x) * np.sin(z), "fxy": np.pi**2 * np.sin(x) * np.sin(z)}
-    y = np.concatenate([model.initial_state()[:nT]] + [moments[m] for m in model.method.moments(2)])
+    y = np.concatenate([model.initial_state(start)[:nT]] + [moments[m] for m in model.method.moments(2)])
 
     class Material_only:
         def operator(self, t):
-            M, c = model.operator(t)
+            M, c = model.operator(start.moved(start.x, t))
             return M[nT:, nT:], c[nT:]
 
     st = integrator("esdirk4")
@@ -138,11 +138,12 @@ def test_transport_keeps_a_constant_exactly(method):
     n = 12
     flow = Flow(100.0, 0.04)
     if get_method(method).lattice:
-        model = grid_model(method, n, flow, radius=3.9 / n)
+        run = grid_model(method, n, flow, radius=3.9 / n, material=Material("disk"))
     else:
-        model = particle_model(method, initial_points(n, 0.2, 0), flow, radius=3 * 0.7 / n, h=0.7 / n, moving=False)
-    model.material = Material("disk")
-    M, c = model.operator(0.013)
+        run = particle_model(method, initial_points(n, 0.2, 0), flow, radius=3 * 0.7 / n, h=0.7 / n, moving=False,
+                             material=Material("disk"))
+    model = run.model
+    M, c = model.operator(run.start.moved(run.start.x, 0.013))
     nT = model.n_moments * n * n
     ones = EulerianOperator.material_state(np.ones(n * n), model.n_moments)
     rate = M[nT:, nT:] @ ones + c[nT:]

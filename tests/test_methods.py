@@ -12,7 +12,8 @@ import pytest
 
 from mmsph_core import Radius, jitter, lattice
 from mmsph_core.fields import Polynomial
-from mmsph_core.methods import METHODS, BuildSettings, diffusion_target, get_method
+from mmsph_core.methods import (METHODS, GridSettings, LeastSquaresSettings, SPHSettings, diffusion_target,
+                                get_method)
 from mmsph_core.walls import Box, Mirror
 
 TARGETS = ["f", "fx", "fy", "fz", "fxx", "fyy", "fxy", "fyx", "fxxx", "fxyy", "fxxy", "lap", "lap_x",
@@ -26,8 +27,15 @@ def _points(method, dim):
     return pts if method.lattice else jitter(pts, 0.2, 1.0 / n, np.random.default_rng(1)), n
 
 
-def _settings(n, order):
-    return BuildSettings(order=order, neighbors=Radius(3.9 / n), h=1.3 / n, n=n)
+def _settings(method, n, order, boundary=None):
+    """The settings of ``method``'s family at ``n`` per side: support 3.9 dx, h = 1.3 dx."""
+    kind = method.settings_type
+    if kind is LeastSquaresSettings:
+        return LeastSquaresSettings(order=order, neighbors=Radius(3.9 / n), boundary=boundary)
+    if kind is SPHSettings:
+        return SPHSettings(h=1.3 / n, boundary=boundary)
+    assert kind is GridSettings, kind
+    return GridSettings(n=n, order=order, boundary=boundary)
 
 
 CASES = list(itertools.product(METHODS, (1, 2, 3), (2, 3, 5)))
@@ -48,12 +56,12 @@ def test_why_not_agrees_with_build(name, dim, order):
     why = {t: method.why_not(t, dim, order) for t in TARGETS}
     for t in [t for t, w in why.items() if w]:
         with pytest.raises(ValueError) as e:
-            method.build(pts, [t], _settings(n, order))
+            method.build(pts, [t], _settings(method, n, order))
         assert why[t] in str(e.value)
     ok = [t for t, w in why.items() if w is None]
     if not ok:
         return
-    op = method.build(pts, ok, _settings(n, order))
+    op = method.build(pts, ok, _settings(method, n, order))
     assert op.method == name and op.n_moments == method.n_moments(dim) and op.targets == tuple(ok)
     field = Polynomial(dim, 2, np.random.default_rng(0))
     data = np.array([field.target(pts, m) for m in method.moments(dim)])
@@ -74,7 +82,7 @@ def test_moments_are_exact_and_quadratics_are_reproduced_where_the_method_is_con
     field = Polynomial(2, 2, np.random.default_rng(3))
     data = np.array([field.target(pts, m) for m in method.moments(2)])
     targets = [t for t in ("f", "fx", "lap", "fxx") if method.why_not(t, 2, 5) is None]
-    op = method.build(pts, targets, _settings(n, 5))
+    op = method.build(pts, targets, _settings(method, n, 5))
     for k, m in enumerate(method.moments(2)):
         if m in targets and method.consistent:
             np.testing.assert_array_equal(op.apply(m, data), data[k])
@@ -122,7 +130,7 @@ def test_mirror_walls_give_affine_operators_with_the_wall_values(name):
     method = METHODS[name]
     pts, n = _points(method, 2)
     mirror = Mirror.unit(2, {"x-": "even", "x+": "even", "y-": ("odd", 1.0), "y+": ("odd", 0.0)})
-    op = method.build(pts, ["lap"], _settings(n, 5).with_(boundary=mirror))
+    op = method.build(pts, ["lap"], _settings(method, n, 5, boundary=mirror))
     T = 1.0 - pts[:, 1]
     grads = {"f": T, "fx": np.zeros(len(pts)), "fy": -np.ones(len(pts)), "fxy": np.zeros(len(pts))}
     data = np.array([grads[m] for m in method.moments(2)])
@@ -142,5 +150,5 @@ def test_one_target_may_be_given_as_a_string():
     listed = fit(pts, ["lap"], 4, "mado", neighbors=Radius(3.9 / n))
     assert one.targets == ("lap",)
     assert (one.matrices["lap"] != listed.matrices["lap"]).nnz == 0
-    built = get_method("lsq").build(pts, "fxx", _settings(n, 4))
+    built = get_method("lsq").build(pts, "fxx", _settings(get_method("lsq"), n, 4))
     assert built.targets == ("fxx",)

@@ -8,10 +8,11 @@ from convection_models import particle_model
 from mmsph_core.convection import Shift, initial_points
 from mmsph_core.convection.flow import advect
 from mmsph_core.convection.materials import exact_label, initial_label, label_error
-from mmsph_core.convection.shifting import fickian_shift, min_spacing, taylor_correct
+from mmsph_core.convection.regularise import SHIFT_CORRECTIONS, MomentFit
+from mmsph_core.convection.shifting import Fickian, fickian_shift, min_spacing, taylor_correct
 from mmsph_core.integrators import integrator
 from mmsph_core.linsolve import JacobiGMRES
-from mmsph_core.march import simulate
+from mmsph_core.march import Steps, simulate
 from pipeline.cases import run_case
 from test_convection import _case, _spec
 
@@ -122,13 +123,14 @@ def test_a_vanishing_shift_is_the_lagrangian_run_bdf2_history_carried():
     history carried over it give the purely Lagrangian run (to the tiny shift)."""
     pts = initial_points(8, 0.1, 0)
     out = {}
-    shift = Shift(every=0.002, coef=1e-9, radius=3 * 1.3 / 8, h=1.3 / 8)
+    shift = Shift(every=0.002, radius=3 * 1.3 / 8, law=Fickian(coef=1e-9, h=1.3 / 8))
     for name, regulariser in (("lagr", None), ("shift", shift)):
-        m = particle_model("mado", pts, 100.0, radius=3 * 1.3 / 8, h=1.3 / 8, order=5, cond_max=1e6,
-                           regulariser=regulariser)
+        run = particle_model("mado", pts, 100.0, radius=3 * 1.3 / 8, h=1.3 / 8, order=5, cond_max=1e6,
+                             regulariser=regulariser)
         res = []
-        simulate(m, integrator("bdf2", JacobiGMRES()), 5e-4, [0.006], lambda t, y: res.append(y.copy()))
-        out[name] = (res[-1], m.n_remesh)
+        simulate(run.model, integrator("bdf2", JacobiGMRES()), Steps(5e-4), [0.006],
+                 lambda w, y: res.append(y.copy()), run.course)
+        out[name] = (res[-1], regulariser.n_applied if regulariser is not None else 0)
     assert out["shift"][1] == 3 and out["lagr"][1] == 0
     np.testing.assert_allclose(out["shift"][0], out["lagr"][0], rtol=0, atol=1e-6)
 
@@ -151,6 +153,8 @@ def test_unknown_regularisation_is_refused_listing_the_allowed_ones():
     assert "params.regularise" in msg and "'reset'" in msg and "'shift'" in msg
     with pytest.raises(ValueError, match="allowed: fickian, repulsion"):
         Shift(law="move")
+    with pytest.raises(SpecError, match="params.shift_law.*'fickian', 'repulsion'"):
+        _spec('regularise = "shift"\nshift_law = "move"')
     fixed = _spec("").fixed
     assert fixed["regularise"] == "reset" and fixed["regularise_min_distance"] == 0.0 and fixed["label"] is False
     assert "'none'" in msg
@@ -198,10 +202,10 @@ def test_old_default_outputs_are_unchanged(method):
 def test_model_shift_keeps_the_conduction_profile_with_mirror_walls(method, correction):
     """T = 1 − z satisfies the wall parities: both corrections are exact on it, at the walls too."""
     p, delta = _shifted_cloud()
-    shift = Shift(every=1.0, radius=RADIUS, h=1.3 * DX, correction=correction)
-    m = particle_model(method, p, 100.0, radius=RADIUS, h=1.3 * DX, order=5, cond_max=1e6, regulariser=shift)
-    y = m.initial_state()
-    out = shift.moved(m, p, y, delta)
+    shift = Shift(every=1.0, radius=RADIUS, law=Fickian(h=1.3 * DX), correction=SHIFT_CORRECTIONS[correction]())
+    run = particle_model(method, p, 100.0, radius=RADIUS, h=1.3 * DX, order=5, cond_max=1e6, regulariser=shift)
+    y = run.model.initial_state(run.start)
+    out = shift.moved(p, y, delta)
     q = p + delta
     want = 1.0 - q[:, 1]
     np.testing.assert_allclose(out[: len(p)], want, rtol=0, atol=1e-10)
@@ -215,7 +219,7 @@ def test_no_blow_up_warning_when_the_quality_trigger_regularises():
     from pipeline.registry import SCENES
 
     scene = SCENES["convection"]
-    assert any("blow-up" in w for w in scene.warnings(_spec('remesh = 0.0\nstabilise = "off"')))
+    assert any("blow-up" in w for w in scene.warnings(_spec('remesh = 0.0\nstabilise = false')))
     assert any("blow-up" in w for w in scene.warnings(_spec('remesh = 0.0\nmethod = "sph"')))  # no least squares
     assert not any("blow-up" in w for w in scene.warnings(_spec("remesh = 0.0")))  # mado: the sector test
     assert not any("blow-up" in w for w in scene.warnings(_spec('remesh = 0.0\nregularise = "shift"\n'
@@ -252,11 +256,10 @@ def test_reset_interpolation_is_exact_on_polynomials_of_its_order_at_any_support
     images make a polynomial that ignores the boundary conditions inexact there)."""
     n, dx = 16, 1.0 / 16
     radius = 3 * 0.7 * dx
-    m = particle_model("mado", initial_points(n, 0.0, 0), 100.0, radius=radius, h=0.7 * dx, order=5)
-    src, _ = advect(m.positions(0.0), 0.0, 0.5 / (np.pi * 100.0), 100.0)
+    src, _ = advect(initial_points(n, 0.0, 0), 0.0, 0.5 / (np.pi * 100.0), 100.0)
     y = np.concatenate(_quintic(src))
     dst = initial_points(n, 0.0, 0)
-    got = m.interpolate(src, y, dst, radius=scale * radius, cond_max=1e5).reshape(3, -1)
+    got = MomentFit(3, 5)(src, y, dst, radius=scale * radius, cond_max=1e5).reshape(3, -1)
     inner = np.all((dst > 1.6 * scale * radius) & (dst < 1 - 1.6 * scale * radius), axis=1)
     assert inner.sum() >= 16
     for g, e in zip(got, _quintic(dst)):

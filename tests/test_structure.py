@@ -98,10 +98,11 @@ def test_the_core_does_no_io_and_does_not_know_the_pipeline():
         assert not bad, f"{name} imports {sorted(bad)}: the core is numpy/scipy (numba) only"
 
 
-def _import_graph(modules: dict[str, Path]) -> dict[str, set[str]]:
+def _import_graph(modules: dict[str, Path], type_checking: bool = True) -> dict[str, set[str]]:
     """``{module: modules of ``modules`` it imports}``, imports inside functions included,
-    those under ``if TYPE_CHECKING:`` not (they do not run)."""
-    graph = {name: {m for m in _imported_names(name, path, modules, False, type_checking=False)
+    and those under ``if TYPE_CHECKING:`` too (``type_checking``: a type-only import is a
+    dependency all the same: the two modules cannot be understood apart)."""
+    graph = {name: {m for m in _imported_names(name, path, modules, False, type_checking=type_checking)
                     if m in modules and m != name}
              for name, path in modules.items()}
     # a package's __init__ importing its own submodules is the usual re-export, not a cycle
@@ -148,7 +149,7 @@ def _describe(graph: dict[str, set[str]], cycles: list[list[str]]) -> str:
                      for c in cycles)
 
 
-def test_imports_have_no_cycles_counting_imports_inside_functions():
+def test_imports_have_no_cycles_counting_imports_inside_functions_and_type_only_ones():
     graph = _import_graph(MODULES)
     # the registry imports the built-in scenes by name (importlib), not by an import statement
     from pipeline.registry import BUILTIN
@@ -157,10 +158,11 @@ def test_imports_have_no_cycles_counting_imports_inside_functions():
     assert not cycles, "import cycles: " + _describe(graph, cycles)
 
 
-def test_the_cycle_check_finds_a_cycle_through_a_function(tmp_path):
+def test_the_cycle_check_finds_a_cycle_through_a_function_and_a_type_only_import(tmp_path):
     """The check above can fail: ``a`` imports ``b`` at module level and ``b`` imports
     ``a`` inside a function; ``c`` and ``d`` import each other only under
-    ``if TYPE_CHECKING:`` (its ``else:`` runs), and the package's __init__ re-exports."""
+    ``if TYPE_CHECKING:`` (a cycle of type-only imports: the check counts it; without
+    type-only imports, only the ``else:`` runs), and the package's __init__ re-exports."""
     files = {
         "__init__.py": "from . import a, b, c, d\n",
         "a.py": "from pkg import b\n",
@@ -177,9 +179,13 @@ def test_the_cycle_check_finds_a_cycle_through_a_function(tmp_path):
         (tmp_path / "pkg" / name).write_text(text)
     modules = {("pkg" if n == "__init__.py" else "pkg." + n[:-3]): tmp_path / "pkg" / n for n in files}
     graph = _import_graph(modules)
-    assert graph["pkg"] == set() and graph["pkg.c"] == graph["pkg.d"] == set()
-    assert _cycles(graph) == [["pkg.a", "pkg.b"], ["pkg.e", "pkg.f"]]
-    assert _describe(graph, _cycles(graph)) == "pkg.a -> pkg.b, pkg.b -> pkg.a; pkg.e -> pkg.f, pkg.f -> pkg.e"
+    assert graph["pkg"] == set() and graph["pkg.c"] == {"pkg", "pkg.d"} and graph["pkg.d"] == {"pkg.c"}
+    assert _cycles(graph) == [["pkg.a", "pkg.b"], ["pkg.c", "pkg.d"], ["pkg.e", "pkg.f"]]
+    assert _describe(graph, _cycles(graph)) == ("pkg.a -> pkg.b, pkg.b -> pkg.a; pkg.c -> pkg.d, pkg.d -> pkg.c; "
+                                                "pkg.e -> pkg.f, pkg.f -> pkg.e")
+    run_time = _import_graph(modules, type_checking=False)  # what runs: the type-only imports do not
+    assert run_time["pkg.c"] == run_time["pkg.d"] == set()
+    assert _cycles(run_time) == [["pkg.a", "pkg.b"], ["pkg.e", "pkg.f"]]
 
 
 def test_every_module_imports_alone():
@@ -318,3 +324,117 @@ def test_the_check_finds_a_method_chain(tmp_path):
                    ' or "lsq" in rows or {"a": 1})\n')
     hits = _method_comparisons(bad)
     assert len(hits) == 3, hits
+
+
+# ------------------------------------------------------------------ functions that read
+MAX_FUNCTION_LINES = 80
+MAX_PARAMETERS = 8
+#: the comment a compiled kernel carries on the line above its decorator to be exempt
+EXEMPT = "# limits: compiled kernel"
+
+
+def _is_compiled(node: ast.FunctionDef) -> bool:
+    """Decorated by numba (``@njit``, ``@numba.njit(...)``, ``@jit``)."""
+    for d in node.decorator_list:
+        f = d.func if isinstance(d, ast.Call) else d
+        name = f.attr if isinstance(f, ast.Attribute) else getattr(f, "id", "")
+        if name in ("njit", "jit"):
+            return True
+    return False
+
+
+def _function_limits(path: Path) -> list[str]:
+    """Functions over :data:`MAX_FUNCTION_LINES` lines (the docstring not counted) or with
+    more than :data:`MAX_PARAMETERS` parameters (``self``/``cls`` not counted), except
+    compiled kernels that say why on the line above their first decorator (``# limits:
+    compiled kernel, <reason>``); a comment on a function that is not compiled does not count."""
+    lines = path.read_text().splitlines()
+    hits = []
+    for node in ast.walk(ast.parse("\n".join(lines))):
+        if not isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            continue
+        a = node.args
+        n_par = len(a.posonlyargs) + len(a.args) + len(a.kwonlyargs) + bool(a.vararg) + bool(a.kwarg)
+        if (a.posonlyargs + a.args) and (a.posonlyargs + a.args)[0].arg in ("self", "cls"):
+            n_par -= 1
+        n_lines = node.end_lineno - node.lineno + 1
+        doc = node.body[0] if node.body else None
+        if isinstance(doc, ast.Expr) and isinstance(doc.value, ast.Constant) and isinstance(doc.value.value, str):
+            n_lines -= doc.end_lineno - doc.lineno + 1
+        if n_lines <= MAX_FUNCTION_LINES and n_par <= MAX_PARAMETERS:
+            continue
+        first = min([d.lineno for d in node.decorator_list] + [node.lineno])
+        above = lines[first - 2].strip() if first >= 2 else ""
+        if _is_compiled(node) and above.startswith(EXEMPT) and len(above) > len(EXEMPT) + 5:
+            continue
+        hits.append(f"{path.name}:{node.lineno} {node.name}: {n_lines} lines, {n_par} parameters")
+    return hits
+
+
+def test_every_function_reads_short_with_few_parameters():
+    hits = [h for path in MODULES.values() for h in _function_limits(path)]
+    assert not hits, (f"over {MAX_FUNCTION_LINES} lines or {MAX_PARAMETERS} parameters (group the parameters "
+                      f"in an object, split by role): " + "; ".join(hits))
+
+
+def test_the_function_check_finds_long_and_wide_functions(tmp_path):
+    """The check above can fail: a long function, a wide one, a wide compiled kernel without
+    its reason, a wide ordinary function that pretends to be exempt; not a method whose
+    ``self`` makes the ninth, nor a compiled kernel that says why, nor a long docstring."""
+    body = "\n".join(f"    x{i} = {i}" for i in range(81))
+    nine = ", ".join(f"a{i}" for i in range(9))
+    eight = ", ".join(f"a{i}" for i in range(8))
+    doc = "\n".join(["    \"\"\""] + ["    words"] * 100 + ["    \"\"\""])
+    (tmp_path / "bad.py").write_text(
+        f"def long():\n{body}\n\n"
+        f"def wide({nine}):\n    pass\n\n"
+        f"@njit(cache=True)\ndef kernel({nine}):\n    pass\n\n"
+        f"{EXEMPT}, flat arrays for numba\ndef pretends({nine}):\n    pass\n\n"
+        f"class C:\n    def method(self, {eight}):\n        pass\n\n"
+        f"{EXEMPT}, numba takes flat arrays\n@numba.njit\ndef ok_kernel({nine}):\n    pass\n\n"
+        f"def documented():\n{doc}\n    return 1\n")
+    hits = _function_limits(tmp_path / "bad.py")
+    assert [h.split(":")[1].split()[1] for h in hits] == ["long", "wide", "kernel", "pretends"], hits
+
+
+# ------------------------------------------------------------------ no call-backs into a model
+#: modules whose objects a model hands things to, or that the time loop applies: none of
+#: them may hold or call a model (a regulariser maps a cloud and a state; an operator is
+#: built from points and settings)
+NO_MODEL = ("mmsph_core.convection.regularise", "mmsph_core.convection.shifting", "mmsph_core.convection.cloud",
+            "mmsph_core.convection.transport", "mmsph_core.convection.rhs", "mmsph_core.stabilise",
+            "mmsph_core.operator", "mmsph_core.integrators", "mmsph_core.linsolve")
+MODEL_MODULES = ("mmsph_core.convection.base", "mmsph_core.convection.particles", "mmsph_core.convection.grid_model")
+
+
+def _model_references(path: Path, name: str) -> list[str]:
+    """Where a module names a model: a parameter, variable or attribute called ``model``, or
+    an import of a module that defines the models."""
+    tree = ast.parse(path.read_text())
+    hits = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.arg) and node.arg == "model":
+            hits.append(f"{path.name}:{node.lineno}: parameter 'model'")
+        elif isinstance(node, ast.Name) and node.id == "model":
+            hits.append(f"{path.name}:{node.lineno}: name 'model'")
+        elif isinstance(node, ast.Attribute) and node.attr == "model":
+            hits.append(f"{path.name}:{node.lineno}: attribute '.model'")
+    for m in _imported_names(name, path, MODULES, top_level_only=False):
+        if m in MODEL_MODULES or m.endswith(("ParticleModel", "GridModel", "ConvectionModel")):
+            hits.append(f"{path.name}: imports {m}")
+    return hits
+
+
+def test_no_regulariser_operator_or_cloud_calls_back_into_a_model():
+    hits = [h for name in NO_MODEL for h in _model_references(MODULES[name], name)]
+    assert not hits, "\n".join(hits)
+
+
+def test_the_model_check_finds_a_call_back(tmp_path):
+    """The check above can fail: a regulariser that is handed the model, and an operator
+    that keeps one."""
+    bad = tmp_path / "bad.py"
+    bad.write_text("class Reset:\n    def apply(self, model, t, y):\n        return model.positions(t)\n\n"
+                   "class Op:\n    def __init__(self, owner):\n        self.model = owner\n")
+    hits = sorted(_model_references(bad, "bad"))
+    assert hits == ["bad.py:2: parameter 'model'", "bad.py:3: name 'model'", "bad.py:7: attribute '.model'"], hits

@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..methods import BuildSettings, Method
+from ..methods import GridSettings, LeastSquaresSettings, Method
 from ..points import lattice
 from .base import ConvectionModel
+from .cloud import Cloud
 from .problem import MIRROR_T
 from .rhs import rhs_targets
 
@@ -27,31 +28,35 @@ class GridModel(ConvectionModel):
     method : a registered lattice method (``method.lattice``)
     n : nodes per side
     flow : the prescribed :class:`~.flow.Flow` (a number U: the steady flow of eq 39)
-    settings : the build settings (order, ``fd_order``; ``neighbors``: the radius of the
-        least-squares fit of the Nusselt numbers); the walls are always :data:`MIRROR_T`
+    settings : the :class:`~mmsph_core.methods.GridSettings` (order, ``fd_order``); the
+        walls are always :data:`MIRROR_T`
+    measure : the least-squares fits of the Nusselt numbers (order, ``Radius(re)``, weight)
     material : a :class:`~.materials.Material` transported as an Eulerian indicator, or None
     """
 
     moving = False
-    n_searches = 0  # grid stencils need no neighbour search
 
-    def __init__(self, method: Method, n: int, flow, settings: BuildSettings, material=None):
+    def __init__(self, method: Method, n: int, flow, settings: GridSettings, measure: LeastSquaresSettings,
+                 material=None):
         if not method.lattice:
             raise ValueError(f"{method.name} does not run on the lattice; a grid model takes a lattice method")
-        super().__init__(method, flow, settings.with_(boundary=MIRROR_T, n=n), material)
+        super().__init__(method, flow, settings.with_(boundary=MIRROR_T, n=n), measure, material)
         self.n = n
-        self._x = lattice(n, 2)
 
-    def positions(self, t):
-        return self._x
+    def start(self, carried=None, cache=None) -> Cloud:
+        """The lattice as the cloud at t = 0."""
+        return Cloud.initial(lattice(self.n, 2), carried, cache)
 
-    def _fixed_operators(self):
+    def _fixed_operators(self, cloud: Cloud):
         self.n_refits += 1
-        return self.method.build(self._x, rhs_targets(self.method, moving=False), self.settings)
+        return self.method.build(cloud.x, rhs_targets(self.method, moving=False), self.settings)
 
-    def operator(self, t):
-        return self._eulerian_operator(t)
+    def operator(self, cloud: Cloud):
+        return self._eulerian_operator(cloud)
 
-    def laplacian(self, t, y) -> np.ndarray:
-        self.operator(t)
-        return self._op["lap"](y[: self.n_moments * len(self._x)])
+    def laplacian_operator(self, cloud: Cloud):
+        self.operator(cloud)
+        return self._op
+
+    def laplacian(self, cloud: Cloud, y) -> np.ndarray:
+        return self.laplacian_operator(cloud)["lap"](y[: self.n_moments * cloud.n])

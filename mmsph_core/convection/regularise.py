@@ -1,9 +1,12 @@
 """Regularisers: how a moving cloud is kept usable as the flow strains it.
 
-A regulariser says when it is due (:meth:`Regulariser.due`: every ``every`` time units,
-and, with ``min_distance`` > 0, whenever the smallest particle distance, wall images
-included, falls below ``min_distance · dx``) and what it does (:meth:`Regulariser.apply`:
-the new positions, the moments there, and the integrator's history carried over).
+A regulariser says when it is due (:meth:`Regulariser.due`: every ``every`` time units
+since the cloud's trajectories started, and, with ``min_distance`` > 0, whenever the
+smallest particle distance, wall images included, falls below ``min_distance · dx``) and
+maps a cloud and its state to new ones (:meth:`Regulariser.apply`: ``(cloud, y) →
+(cloud′, y′)``, the integrator's history carried over). It never calls back into a model:
+what it fits with (:class:`MomentFit`: the moments, the order, the weight) and how it
+traces particles back (a :class:`~.cloud.Mover`) are given to it.
 
 * :class:`Reset` puts the particles back on their initial cloud, interpolating the
   moments there (an unanchored order-p least-squares fit through the current particles,
@@ -22,23 +25,60 @@ multistep method continues at second order (no restart).
 """
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..lsq import Fallback, FitOptions, Radius, fit
+from .cloud import Cloud, Mover, PhaseCache
 from .problem import MIRROR_EVEN, MIRROR_T
-from .shifting import fickian_shift, min_spacing, repulsion_shift, taylor_correct
+from .shifting import SHIFT_LAWS, Fickian, min_spacing, taylor_correct
 
-__all__ = ["Regulariser", "Reset", "Shift", "REGULARISATIONS", "SHIFT_LAWS", "SHIFT_CORRECTIONS"]
+__all__ = ["MomentFit", "Regulariser", "Reset", "Shift", "TaylorCorrection", "FitCorrection", "REGULARISATIONS",
+           "SHIFT_LAWS", "SHIFT_CORRECTIONS"]
 
 #: the regularisations (and ``none``: purely Lagrangian) of a spec
 REGULARISATIONS = ("reset", "shift")
-#: shifting laws (:mod:`.shifting`)
-SHIFT_LAWS = ("fickian", "repulsion")
-#: how the moments follow a shift: Taylor expansion about the old position, or the reset's
-#: unanchored least-squares interpolation evaluated at the shifted positions
-SHIFT_CORRECTIONS = ("taylor", "fit")
+
+
+@dataclass
+class MomentFit:
+    """The moments of a method moved from one set of points to another: an unanchored
+    least-squares fit of order ``max(order, 2)`` (values, plus gradients for value+gradient
+    moments) with the mirror images of T (exact on polynomials of that degree, the
+    boundary conditions kept).
+
+    Attributes:
+        n_moments: the moments per point (1: ``T``; 3: ``T, T_x, T_z``).
+        order: the Taylor order of the method's fits.
+        weight: the least-squares weight function.
+        n_reused: fits taken from the cloud's phases instead of fitted again.
+    """
+
+    n_moments: int
+    order: int
+    weight: str = "quadratic"
+    n_reused: int = field(default=0, init=False)
+
+    def __call__(self, src, y, dst, radius: float, cond_max: float, phases: PhaseCache | None = None,
+                 tag=None) -> np.ndarray:
+        """The moments ``y`` at ``src`` evaluated at ``dst``; with ``phases`` and a ``tag`` the
+        fit is kept as a phase and reused when ``src`` and ``dst`` come back bit for bit."""
+        multi = self.n_moments == 3
+        targets = ["f", "fx", "fy"] if multi else ["f"]
+        hit = phases.get(("interp", tag)) if phases is not None and tag is not None else None
+        if hit is not None and np.array_equal(hit[0], src) and np.array_equal(hit[1], dst):
+            op = hit[2]
+            self.n_reused += 1
+        else:
+            op = fit(src, targets, max(self.order, 2), "value+gradient" if multi else "value",
+                     neighbors=Radius(radius), weight=self.weight, target_points=dst, boundary=MIRROR_T,
+                     fallback=Fallback(cond_max=cond_max), options=FitOptions(exact_cond=False))
+            if phases is not None and tag is not None:
+                phases.put(("interp", tag), (src.copy(), dst.copy(), op))
+        mom = np.reshape(y, (op.n_moments, -1))
+        return np.concatenate([op.apply(k, mom) for k in targets])
 
 
 @dataclass
@@ -58,44 +98,68 @@ class Regulariser:
             whose Laplacian damps it least, blew up at t = 0.006); with 1e5 the radius is
             0.9999 and Σ|w| ≤ 4.3 (28 of 256 targets enlarged). The value+gradient (mado)
             interpolation is well conditioned either way (Σ|w| ≤ 1.1).
+        fit: how the moments are interpolated (:class:`MomentFit`; None: values of order 5).
+        support: the operators' support radius (absolute): the radius of the fits of a
+            carried label and of a Taylor correction (0: ``radius``).
+        mover: how particles are traced back to the previous step (a BDF2 history); None:
+            a history is not carried over (the integrator restarts).
     """
 
     every: float = 0.0
     min_distance: float = 0.0
     radius: float = 1.0
     cond_max: float = 1e5
+    fit: MomentFit | None = None
+    support: float = 0.0
+    mover: Mover | None = None
     #: regularisations triggered by the cloud quality (not the interval)
     n_triggered: int = field(default=0, init=False)
+    #: regularisations applied, and their wall time
+    n_applied: int = field(default=0, init=False)
+    seconds: float = field(default=0.0, init=False)
     #: whether the cloud comes back to configurations seen before
     repeats = False
 
     def __post_init__(self):
         if not (self.radius > 0 and np.isfinite(self.radius)):
             raise ValueError(f"the interpolation radius must be finite and > 0, got {self.radius}")
+        if self.fit is None:
+            self.fit = MomentFit(1, 5)
+        if not self.support > 0:
+            self.support = self.radius
 
-    def due(self, model, t: float) -> bool:
-        if self.every > 0 and model.since_regularised(t) >= self.every * (1 - 1e-9):
+    def due(self, cloud: Cloud) -> bool:
+        """Whether the cloud, at the end of a step, is to be regularised."""
+        if self.every > 0 and cloud.t - cloud.t_start >= self.every * (1 - 1e-9):
             return True
-        if self.min_distance > 0 and min_spacing(model.positions(t)) < self.min_distance * model.dx:
+        if self.min_distance > 0 and min_spacing(cloud.x) < self.min_distance * (1.0 / np.sqrt(cloud.n)):
             self.n_triggered += 1
             return True
         return False
 
-    def apply(self, model, t: float, y: np.ndarray, history):
-        """``(x_new, y_new, history_new)`` after regularising ``model`` at time t."""
+    def apply(self, cloud: Cloud, y: np.ndarray, history=None, previous: Cloud | None = None):
+        """``(cloud′, y′, history′)``: the regularised cloud (new trajectories from its time),
+        the moments there and the integrator's history on it (``previous``: the cloud at the
+        start of the last step, where the history's state lives)."""
+        t0 = time.perf_counter()
+        out = self._apply(cloud, y, history, previous)
+        self.n_applied += 1
+        self.seconds += time.perf_counter() - t0
+        return out
+
+    def _apply(self, cloud, y, history, previous):  # pragma: no cover - every regulariser has its own
         raise NotImplementedError
 
-    @staticmethod
-    def _history(model, t, history, correct):
-        """The history on the new cloud: ``correct(x_prev, y_old, back)`` with ``back`` the
-        new positions advected back by the history's step (None when it does not match)."""
-        if history is None or model.previous is None:
+    def _history(self, cloud, history, previous, correct):
+        """The history on the new cloud: ``correct(x_prev, y_old, lag)`` with ``lag`` the
+        history's step (None when it does not match the previous cloud, or there is none)."""
+        if history is None or previous is None or self.mover is None:
             return None
         y_old, dt_old = history
-        t_prev, x_prev = model.previous
-        if abs((t - dt_old) - t_prev) > 1e-12 * max(1.0, abs(t)):
+        t = cloud.t
+        if abs((t - dt_old) - previous.t) > 1e-12 * max(1.0, abs(t)):
             return None
-        return correct(x_prev, y_old, t - t_prev), dt_old
+        return correct(previous.x, y_old, t - previous.t), dt_old
 
 
 @dataclass
@@ -104,23 +168,51 @@ class Reset(Regulariser):
 
     repeats = True
 
-    def apply(self, model, t, y, history):
-        pts = model.positions(t)
-        x0 = model.initial_positions
-        phase = model.phase(t)
-        y_new = model.interpolate(pts, y, x0, self.radius, self.cond_max, tag=("now", phase))
-        if model.label is not None:
-            op = fit(pts, ["f"], 2, "value", neighbors=Radius(model.radius), weight=model.settings.weight,
+    def _apply(self, cloud, y, history, previous):
+        pts, x0, phase = cloud.x, cloud.home, cloud.phase
+        phases = cloud.cache.phases
+        y_new = self.fit(pts, y, x0, self.radius, self.cond_max, phases, tag=("now", phase))
+        carried = dict(cloud.carried)
+        if "label" in carried:
+            op = fit(pts, ["f"], 2, "value", neighbors=Radius(self.support), weight=self.fit.weight,
                      target_points=x0, boundary=MIRROR_EVEN, fallback=Fallback(cond_max=self.cond_max),
                      options=FitOptions(exact_cond=False))
-            model.label = (op.apply("f", model.label) >= 0.5).astype(float)
+            carried["label"] = (op.apply("f", carried["label"]) >= 0.5).astype(float)
 
         def correct(x_prev, y_old, lag):
-            back, _ = model.flow.advect_back(x0, t, round(lag, 12), model.max_cfl)
-            return model.interpolate(x_prev, y_old, back, self.radius, self.cond_max,
-                                     tag=("old", phase, round(history[1], 15)))
+            back = self.mover.back(x0, cloud.t, round(lag, 12))
+            return self.fit(x_prev, y_old, back, self.radius, self.cond_max, phases,
+                            tag=("old", phase, round(history[1], 15)))
 
-        return x0.copy(), y_new, self._history(model, t, history, correct)
+        hist = self._history(cloud, history, previous, correct)
+        return cloud.restarted(x0.copy(), carried), y_new, hist
+
+
+@dataclass(frozen=True)
+class TaylorCorrection:
+    """The moments after a shift by a Taylor expansion about the old position (IDO-SPH: T
+    to second order with the carried gradient and the fitted Hessian, T_x, T_z with the
+    Hessian; value-only methods: the fitted gradient and Hessian), to ``order``
+    (:func:`~.shifting.taylor_correct`)."""
+
+    order: int = 2
+
+    def __call__(self, shift: "Shift", pts, y, delta):
+        return taylor_correct(pts, y, delta, shift.fit.n_moments, order=shift.fit.order, radius=shift.support,
+                              weight=shift.fit.weight, boundary=MIRROR_T, taylor_order=self.order,
+                              fallback=Fallback(cond_max=shift.cond_max))
+
+
+@dataclass(frozen=True)
+class FitCorrection:
+    """The moments after a shift by the reset's interpolation evaluated at the shifted positions."""
+
+    def __call__(self, shift: "Shift", pts, y, delta):
+        return shift.fit(pts, y, pts + delta, shift.radius, shift.cond_max)
+
+
+#: how the moments follow a shift, by name (the ``shift_correction`` choices of a spec)
+SHIFT_CORRECTIONS = {"taylor": TaylorCorrection, "fit": FitCorrection}
 
 
 @dataclass
@@ -128,57 +220,40 @@ class Shift(Regulariser):
     """Shift the particles; correct their moments (see the module docstring).
 
     Attributes:
-        law: ``fickian`` (``δr = −coef h² ∇C``, ``sweeps`` passes, ``|δr| ≤ cap·dx``) or
-            ``repulsion`` (a soft-sphere push of pairs closer than dx).
-        coef, cap, sweeps: the law's coefficient, the largest shift in dx, the passes.
-        h: smoothing length of the shifting kernel (absolute).
-        kernel: the shifting kernel (Fickian).
-        correction: ``taylor`` (IDO-SPH: T to second order with the carried gradient and the
-            fitted Hessian, T_x, T_z with the Hessian; value-only methods: the fitted
-            gradient and Hessian, to ``taylor_order``) or ``fit`` (the reset's
-            interpolation at the shifted positions).
-        taylor_order: order of the Taylor correction.
+        law: how far each particle moves (:class:`~.shifting.Fickian`: ``δr = −coef h² ∇C``,
+            or :class:`~.shifting.Repulsion`: a soft-sphere push of pairs closer than dx).
+        correction: how the moments follow (:class:`TaylorCorrection`, :class:`FitCorrection`).
     """
 
-    law: str = "fickian"
-    coef: float = 0.5
-    cap: float = 0.25
-    sweeps: int = 3
-    h: float = 1.0
-    kernel: str = "cubic"
-    correction: str = "taylor"
-    taylor_order: int = 2
+    law: Fickian | object = field(default_factory=Fickian)
+    correction: TaylorCorrection | FitCorrection = field(default_factory=TaylorCorrection)
     #: largest shift applied, fraction of dx
     max_shift: float = field(default=0.0, init=False)
 
     def __post_init__(self):
         super().__post_init__()
-        if self.law not in SHIFT_LAWS:
-            raise ValueError(f"unknown shift law {self.law!r}; allowed: {', '.join(SHIFT_LAWS)}")
-        if self.correction not in SHIFT_CORRECTIONS:
-            raise ValueError(f"unknown shift correction {self.correction!r}; allowed: {', '.join(SHIFT_CORRECTIONS)}")
+        if not callable(getattr(self.law, "displacement", None)):
+            raise ValueError(f"Shift(law={self.law!r}): a shifting law, allowed: {', '.join(SHIFT_LAWS)} "
+                             f"({', '.join(c.__name__ + '()' for c in SHIFT_LAWS.values())})")
+        if not isinstance(self.correction, tuple(SHIFT_CORRECTIONS.values())):
+            raise ValueError(f"Shift(correction={self.correction!r}): allowed: {', '.join(SHIFT_CORRECTIONS)} "
+                             f"({', '.join(c.__name__ + '()' for c in SHIFT_CORRECTIONS.values())})")
 
-    def moved(self, model, pts, y, delta):
+    def moved(self, pts, y, delta):
         """The moments ``y`` of particles at ``pts`` after they moved by ``delta``."""
-        if self.correction == "fit":
-            return model.interpolate(pts, y, pts + delta, self.radius, self.cond_max)
-        return taylor_correct(pts, y, delta, model.n_moments, order=model.order, radius=model.radius,
-                              weight=model.settings.weight, boundary=MIRROR_T, taylor_order=self.taylor_order,
-                              fallback=Fallback(cond_max=self.cond_max))
+        return self.correction(self, pts, y, delta)
 
-    def apply(self, model, t, y, history):
-        pts = model.positions(t)
-        if self.law == "fickian":
-            delta = fickian_shift(pts, self.h, model.dx, coef=self.coef, cap=self.cap, sweeps=self.sweeps,
-                                  kernel=self.kernel)
-        else:
-            delta = repulsion_shift(pts, model.dx, coef=self.coef, cap=self.cap, sweeps=self.sweeps)
-        self.max_shift = max(self.max_shift, float(np.max(np.linalg.norm(delta, axis=1))) / model.dx)
-        y_new = self.moved(model, pts, y, delta)
+    def _apply(self, cloud, y, history, previous):
+        pts = cloud.x
+        dx = 1.0 / np.sqrt(cloud.n)
+        delta = self.law.displacement(pts, dx)
+        self.max_shift = max(self.max_shift, float(np.max(np.linalg.norm(delta, axis=1))) / dx)
+        y_new = self.moved(pts, y, delta)
         x_new = pts + delta
 
         def correct(x_prev, y_old, lag):
-            back, _ = model.flow.advect_back(x_new, t, lag, model.max_cfl)
-            return self.moved(model, x_prev, y_old, back - x_prev)
+            back = self.mover.back(x_new, cloud.t, lag)
+            return self.moved(x_prev, y_old, back - x_prev)
 
-        return x_new, y_new, self._history(model, t, history, correct)
+        hist = self._history(cloud, history, previous, correct)
+        return cloud.restarted(x_new), y_new, hist

@@ -21,6 +21,8 @@ identity: whatever a particle carries (a material label) moves only by the shift
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -29,7 +31,7 @@ from ..walls import Box
 from ..weights import kernel as sph_kernel
 from .problem import BOX
 
-__all__ = ["fickian_shift", "repulsion_shift", "taylor_correct", "min_spacing"]
+__all__ = ["fickian_shift", "repulsion_shift", "taylor_correct", "min_spacing", "Fickian", "Repulsion", "SHIFT_LAWS"]
 
 
 def _pair_sum(x: np.ndarray, reach: float, radial, box: Box) -> np.ndarray:
@@ -158,3 +160,34 @@ def taylor_correct(points: np.ndarray, y: np.ndarray, delta: np.ndarray, n_momen
     if taylor_order >= 2:
         out = out + 0.5 * (d["fxx"] * dxs**2 + 2 * d["fxy"] * dxs * dzs + d["fyy"] * dzs**2)
     return out
+
+
+@dataclass(frozen=True)
+class Fickian:
+    """The Fickian shifting law (:func:`fickian_shift`): ``coef``, the cap in dx, the
+    passes, the kernel's smoothing length ``h`` (absolute) and the kernel."""
+
+    coef: float = 0.5
+    cap: float = 0.25
+    sweeps: int = 3
+    h: float = 1.0
+    kernel: str = "cubic"
+
+    def displacement(self, points: np.ndarray, dx: float) -> np.ndarray:
+        return fickian_shift(points, self.h, dx, coef=self.coef, cap=self.cap, sweeps=self.sweeps, kernel=self.kernel)
+
+
+@dataclass(frozen=True)
+class Repulsion:
+    """The soft-sphere repulsion law (:func:`repulsion_shift`): ``coef``, the cap in dx, the passes."""
+
+    coef: float = 0.5
+    cap: float = 0.25
+    sweeps: int = 3
+
+    def displacement(self, points: np.ndarray, dx: float) -> np.ndarray:
+        return repulsion_shift(points, dx, coef=self.coef, cap=self.cap, sweeps=self.sweeps)
+
+
+#: the shifting laws by name (the ``shift_law`` choices of a spec)
+SHIFT_LAWS = {"fickian": Fickian, "repulsion": Repulsion}

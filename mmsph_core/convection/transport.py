@@ -35,14 +35,17 @@ class EulerianOperator:
 
     Parameters
     ----------
-    model : the grid or fixed-cloud model (its method, flow, settings, points)
+    method : the registered method
+    settings : its build settings (the material's are the same with all walls even)
+    flow : the prescribed :class:`~.flow.Flow`
+    points : (N, 2) the points
     op : the method's operators for T on the points (the targets of :func:`.rhs.rhs_targets`)
     material : a :class:`~.materials.Material` to transport, or None
     """
 
-    def __init__(self, model, op, material=None):
-        self.model = model
-        pts, method, flow = model.positions(0.0), model.method, model.flow
+    def __init__(self, method, settings, flow: Flow, points, op, material=None):
+        self.flow = flow
+        pts = points
         unit = Flow(flow.peclet)  # the steady flow: amplitude 1
         full = semi_discrete(op, method, pts, unit, 0.0, moving=False)
         if flow.steady:
@@ -53,13 +56,13 @@ class EulerianOperator:
         self._material = None
         if material is not None:
             op_c = method.build(pts, rhs_targets(method, moving=False, diffusion=False),
-                                model.settings.with_(boundary=MIRROR_EVEN))
+                                settings.with_(boundary=MIRROR_EVEN))
             self._material = semi_discrete(op_c, method, pts, unit, 0.0, moving=False, diffusion=False)
         self._cache: dict[float, tuple] = {}
 
     def __call__(self, t: float):
         """``(M, c)`` at time t (one constant pair in a steady flow)."""
-        flow = self.model.flow
+        flow = self.flow
         key = 0.0 if flow.steady else float(t)
         if key not in self._cache:
             a = flow.amplitude(t)

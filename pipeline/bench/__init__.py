@@ -29,7 +29,7 @@ module             role
 Each family exposes a plain ``run`` function (``derivatives``: ``run_2d``, ``run_3d``) with
 typed arguments that returns its rows and writes its CSV; :mod:`pipeline.cli_bench` is
 only their command line. Every least-squares build goes through the method registry
-(``get_method(name).build(points, targets, BuildSettings(...))``).
+(``get_method(name).build(points, targets, LeastSquaresSettings(...))``).
 
 The CSVs go to ``results/bench/`` (not ``results/tables/``: every CSV there must be an mmx
 sweep table that ``mmx check`` can recompute, and timings are not reproducible).

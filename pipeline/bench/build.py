@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mmsph_core import Box, BuildSettings, FitOptions, Nearest, Radius, get_method
+from mmsph_core import Box, FitOptions, LeastSquaresSettings, Nearest, Radius, get_method
 from mmsph_core.diagnostics import rel_l2
 from mmsph_core.fields import SinSin
 from mmsph_core.points import jitter, lattice
@@ -180,7 +180,7 @@ class Build:
         load0 = load_average()
         pts = points(self.n, self.noise, dim=self.dim)
         support = SUPPORT if v.support is None else v.support
-        settings = BuildSettings(order=self.order, options=options)
+        settings = LeastSquaresSettings(order=self.order, options=options)
         t0 = time.perf_counter()
         t_compile = lsq.compile_kernels(options)  # numba: compile or load from the cache, before any timer
         if self.dim == 2:
@@ -228,7 +228,7 @@ class Build:
         warm = time.perf_counter() - t0
         targets = ("fxx", "lap")
         if v.own_search:
-            # pycompadre's own k-d tree search is not a neighbourhood of BuildSettings (the
+            # pycompadre's own k-d tree search is not a neighbourhood of LeastSquaresSettings (the
             # registered peer builds on mmx's lists): its build is called directly
             base = resident_mb()
             g, h, t_build = peers.gmls_build(pts, re, self.order, None, self.knn_eps)
@@ -238,10 +238,10 @@ class Build:
             del g, h
         else:
             t0 = time.perf_counter()
-            nb = BuildSettings(neighbors=Nearest(v.k) if v.k is not None else Radius(re)).neighborhood(pts)
+            nb = LeastSquaresSettings(neighbors=Nearest(v.k) if v.k is not None else Radius(re)).neighborhood(pts)
             t_search = time.perf_counter() - t0
             base = resident_mb()
-            op = method.build(pts, targets, BuildSettings(order=self.order, neighbors=nb))
+            op = method.build(pts, targets, LeastSquaresSettings(order=self.order, neighbors=nb))
             t_build = op.timings["weights"]
             t_lists = t_search + op.timings["neighbors"]  # the search and the lists in pycompadre's layout
             radius, mean_nb = float(np.median(nb.radius)), float(nb.counts().mean())

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mmsph_core import BuildSettings, Fallback, FitOptions, Radius, get_method
+from mmsph_core import Fallback, FitOptions, LeastSquaresSettings, Radius, get_method
 from pipeline.bench.build import ORDER, Build, Variant
 from pipeline.bench.fresh import measure
 from pipeline.bench.report import median, write_csv
@@ -48,7 +48,7 @@ def qr_against_cholesky(repeats: int) -> list[dict]:
     ref = P.target(pts, "fxx")
     rows = []
     for solver in ("qr", "cholesky"):
-        settings = BuildSettings(order=6, neighbors=Radius(5.0 / n), fallback=Fallback(cond_max=1e12),
+        settings = LeastSquaresSettings(order=6, neighbors=Radius(5.0 / n), fallback=Fallback(cond_max=1e12),
                                  options=FitOptions(solver=solver))
         times, op = [], None
         for _ in range(repeats):

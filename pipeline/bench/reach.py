@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mmsph_core import BuildSettings, Fallback, FitError, Radius, get_method
+from mmsph_core import Fallback, FitError, LeastSquaresSettings, Radius, get_method
 from mmsph_core.diagnostics import rel_l2
 from pipeline.bench.build import ORDER, Build, Variant, points, sinsin
 from pipeline.bench.fresh import measure
@@ -62,7 +62,7 @@ def run(target: float = 1e-8, ns: Sequence[int] = NS,
             mom, fxx_ex, _ = sinsin(pts)
             hits = []
             for sup in supports:
-                settings = BuildSettings(order=ORDER, neighbors=Radius(sup / n), fallback=Fallback(policy.fallback))
+                settings = LeastSquaresSettings(order=ORDER, neighbors=Radius(sup / n), fallback=Fallback(policy.fallback))
                 t0 = time.perf_counter()
                 try:
                     op = get_method(method).build(pts, ["fxx"], settings)

@@ -103,56 +103,34 @@ from __future__ import annotations
 
 import numpy as np
 
-from mmsph_core.convection import convection_methods
-from mmsph_core.convection.materials import MATERIALS
-from mmsph_core.convection.regularise import REGULARISATIONS, SHIFT_CORRECTIONS, SHIFT_LAWS
-from mmsph_core.integrators import EMBEDDED, INTEGRATORS
-from mmsph_core.linsolve import SOLVERS
-from mmsph_core.methods import get_method
-from pipeline.params import shared
 from pipeline.progress import report
-from pipeline.scene import Param, Scene, at_least, between, greater_than, param_table, register_scene
-from pipeline.scenes.convection_case import lagrangian, output_times, run_convection, stabilises
+from pipeline.scene import Scene, register_scene
+from pipeline.scenes.convection_case import run_convection
+from pipeline.scenes.convection_options import PARAMS, ConvectionCase
 from pipeline.variables import VarMeta
 
-METHODS = convection_methods()  # from the registry: the methods with mirror walls in 2-D
 
-def _check_times(v):
-    if not v:
-        return "must list at least one output time"
-    if any(not isinstance(t, (int, float)) or isinstance(t, bool) or not np.isfinite(t) or t < 0 for t in v):
-        return "must be finite numbers >= 0"
-    if any(b <= a for a, b in zip(v, v[1:])):
-        return "must be strictly increasing"
-    return None
-
-
-_check_times.allowed = "an increasing list of times >= 0"  # type: ignore[attr-defined]
-
-
-def _grid(p) -> bool:
-    return get_method(p["method"]).lattice
-
-
-def _lagrangian_without_regularisation(p, given) -> bool:
+def _lagrangian_without_regularisation(cc: ConvectionCase, given) -> bool:
     """Purely Lagrangian without the sector test (off, or a method without least squares)."""
-    return (lagrangian(p) and not _grid(p) and p["peclet"] > 0
-            and not (stabilises(p) and get_method(p["method"]).uses_neighbors))
+    return (cc.lagrangian and not cc.lattice and cc.flow.peclet > 0
+            and not (cc.stabilises and cc.method.the_method.uses_neighbors))
 
 
-def _remesh_h_unused(p, given) -> bool:
-    fits = p["regularise"] == "reset" or (p["regularise"] == "shift" and p["shift_correction"] == "fit")
-    return p.get("remesh_h", 0.0) > 0 and not (p["moving"] and p["remesh"] > 0 and fits and not _grid(p))
+def _remesh_h_unused(cc: ConvectionCase, given) -> bool:
+    rg = cc.regularise
+    fits = rg.regularise == "reset" or (rg.regularise == "shift" and rg.shift_correction == "fit")
+    return rg.remesh_h > 0 and not (cc.cloud.moving and rg.remesh > 0 and fits and not cc.lattice)
 
 
 #: (rule, warning): a spec gets the warning when one of its cases meets the rule
 WARNINGS = (
-    (lambda p, given: _grid(p) and p["noise"] > 0,
+    (lambda cc, given: cc.lattice and cc.cloud.noise > 0,
      "fd and ido run on the regular lattice: noise is ignored for them"),
-    (lambda p, given: _grid(p) and p["moving"] and "moving" in given,
+    (lambda cc, given: cc.lattice and cc.cloud.moving and "moving" in given,
      "fd and ido are Eulerian on the grid: moving = true does not apply to them (their cases record moving = 0);"
      " IDO-SPH, the moving multi-moment method, is method = 'mado' with moving = true"),
-    (lambda p, given: (_grid(p) or not p["moving"]) and p["regularise"] != "reset" and "regularise" in given,
+    (lambda cc, given: (cc.lattice or not cc.cloud.moving) and cc.regularise.regularise != "reset"
+     and "regularise" in given,
      "regularise applies to moving particles only: fd, ido and fixed clouds ignore it"),
     (_lagrangian_without_regularisation,
      "moving particles without remeshing and without the sector test (stabilise off, or classic SPH): the"
@@ -167,48 +145,7 @@ WARNINGS = (
 class Convection(Scene):
     name = "convection"
     version = "4"  # 2: rounded phase times, GMRES rtol 1e-9, estimated max_cond, n_searches and skin; 3: per-method h; 4: dt = 0 automatic, reversing flows, materials for every method, the sector test
-    params = param_table(
-        shared("method", default="mado", choices=METHODS, doc="discretisation (Table 1)"),
-        shared("n", default=32, check=at_least(4)),
-        Param("peclet", float, default=100.0, check=at_least(0), doc="velocity amplitude U (Peclet number)", units="1"),
-        Param("period", float, default=0.0, check=at_least(0), doc="reversing flow: the velocity times cos(pi t / period), every particle back at its start at t = period; 0 = the steady flow", units="1"),
-        Param("moving", bool, default=True, doc="Lagrangian moving particles (true) or fixed cloud (false)"),
-        shared("noise", default=0.0, doc="initial jitter as a fraction of the spacing"),
-        shared("seed"),
-        shared("h", default=0.0, check=at_least(0), doc="smoothing length in particle spacings; 0 = the method's measured default (mado 0.7 on fixed and reset clouds, 1.0 on purely Lagrangian clouds with the sector test, 1.3 when shifted; every other method 1.3)"),
-        shared("support"),
-        shared("order", check=between(2, 8)),
-        shared("weight"),
-        shared("kernel"),
-        Param("fd_order", int, default=4, choices=(2, 4), doc="order of the fd stencils", units="1"),
-        Param("dt", float, default=0.0, check=at_least(0), doc="largest time step; 0 = automatic: a whole number of steps per half strain time 0.5/(pi U) (the remesh interval of reset clouds), the fewest (a power of 2) whose first interval's embedded error estimate is within dt_tol", units="1"),
-        Param("steps_per_interval", int, default=0, check=at_least(0), doc="with dt = 0: this many steps per half strain time instead of the estimate's choice (0 = choose)", units="1"),
-        Param("dt_tol", float, default=1.5e-5, check=greater_than(0), doc="tolerance of the automatic step (rtol = atol of the embedded estimate; 1.5e-5 chosen by measurement, table dt_auto)", units="1"),
-        Param("time_reference", int, default=0, check=at_least(0), doc="also run the case with this many esdirk4 steps per half strain time and report the time error against it (time_err_T, time_err_nu); 0 = off", units="1"),
-        Param("integrator", str, default="auto", choices=("auto",) + tuple(INTEGRATORS), doc="time integrator; auto: esdirk4 with the automatic step, esdirk3 with a given dt (L-stable, one-step, so nothing is interpolated at a remeshing); bdf2, be and the explicit rk2 for comparison"),
-        Param("linear_solver", str, default="auto", choices=("auto",) + tuple(SOLVERS), doc="solver of the implicit stages: sparse LU (the factors of each repeated operator kept), Jacobi-preconditioned GMRES, or repeated (GMRES at an operator's first use, its LU kept from the second); auto: LU on fixed clouds and grids, repeated on reset moving clouds (their operators come back every remesh cycle), GMRES on shifted or purely Lagrangian ones"),
-        Param("tol", float, default=0.0, check=at_least(0), doc="error tolerance of adaptive time steps (esdirk3, esdirk4); 0 = fixed steps <= dt", units="1"),
-        Param("remesh", float, default=0.5, check=at_least(0), doc="remesh interval in strain times 1/(pi U); 0 = never", units="1"),
-        Param("remesh_sync", bool, default=True, doc="end steps exactly at the remesh times k * interval, so the remesh schedule does not depend on dt (false: remesh after the first step past the interval, so the schedule moves with dt)"),
-        Param("remesh_h", float, default=0.0, check=at_least(0), doc="smoothing length of the reset interpolation in particle spacings (radius support * remesh_h * dx); 0 = the operators' h (table remesh_support: wider fits help err_T at one n only)", units="1"),
-        Param("remesh_cond_max", float, default=1e5, check=greater_than(1), doc="condition limit of the remeshing interpolation (larger radius above it)", units="1"),
-        Param("regularise", str, default="reset", choices=REGULARISATIONS + ("none",), doc="regularisation of moving clouds: reset onto the initial cloud, shift the particles (Fickian) with a Taylor correction of the moments, or none (purely Lagrangian, the same as remesh = 0)"),
-        Param("regularise_min_distance", float, default=0.0, check=between(0.0, 1.0), doc="also regularise when the smallest particle distance falls below this fraction of dx (0 = off)", units="1"),
-        Param("shift_law", str, default="fickian", choices=SHIFT_LAWS, doc="shifting law: fickian (dr = -C h^2 grad C) or repulsion (soft-sphere push of pairs closer than dx)"),
-        Param("shift_correction", str, default="taylor", choices=SHIFT_CORRECTIONS, doc="moments after a shift: Taylor expansion about the old position, or the reset's unanchored least-squares fit evaluated at the shifted positions"),
-        Param("shift_h", float, default=1.3, check=greater_than(0), doc="smoothing length of the shifting kernel in particle spacings (the concentration C of the Fickian law)", units="1"),
-        Param("shift_coef", float, default=0.5, check=greater_than(0), doc="Fickian shifting coefficient C of dr = -C h^2 grad C", units="1"),
-        Param("shift_max", float, default=0.25, check=between(0.0, 1.0), doc="cap of the shift length as a fraction of dx", units="1"),
-        Param("shift_sweeps", int, default=3, check=at_least(1), doc="Fickian passes per shift", units="1"),
-        Param("label", (bool, str), default=False, choices=(False, True) + MATERIALS, doc="carry a material and measure its misclassified area: \"layer\" (or true: 1 below z = 0.5 + 0.1 sin 2 pi x at t = 0) or \"disk\" (radius 0.15 centred at (0.5, 0.75)); moving particles carry it, fd, ido and fixed clouds advect it as an Eulerian indicator with their own operators; false = none"),
-        Param("stabilise", str, default="auto", choices=("auto", "sector", "off"), doc="refit the least-squares stencils that fail the own-block sector test with a larger radius, so the diffusion block of a strained cloud stays stable (exact on polynomials still); auto: on purely Lagrangian clouds (regularise = none or remesh = 0), off elsewhere"),
-        Param("skin", float, default=0.0, check=at_least(0), doc="neighbour-list skin in spacings: lists for re + skin are reused until a particle has moved skin/2 (0 = search at every build)", units="1"),
-        Param("reuse", bool, default=True, doc="reuse the operators of each phase of the remesh cycle (the same operators; results agree to rounding; steady flow)"),
-        Param("cond_max", float, default=1e6, check=greater_than(1), doc="largest accepted condition number of a least-squares system", units="1"),
-        Param("time_unit", str, default="absolute", choices=("absolute", "period"), doc="output_times in time units, or in periods of the reversing flow (then the time coordinate is the fraction of the period, the same for every period swept)"),
-        Param("output_times", list, default=[0.01, 0.05, 0.1], check=_check_times, sweepable=False, item_type=(int, float),
-              doc="times at which to measure and store the particles"),
-    )
+    params = PARAMS  # from the typed parts of pipeline.scenes.convection_options
     summary_dims = ("time", "particle")  # particle fields too: the profile figures need them
     share_keys = ("peclet", "period")
     rtol = 1e-5
@@ -280,45 +217,30 @@ class Convection(Scene):
     }
 
     def check_case(self, case):
-        integ = case["integrator"]
-        if case.get("tol", 0.0) > 0 and integ not in EMBEDDED + ("auto",):
-            return (f"tol > 0 (adaptive steps) needs an integrator with an embedded error estimate: one of "
-                    f"{', '.join(EMBEDDED)}, not {integ!r}")
-        if case["dt"] == 0 and case.get("steps_per_interval", 0) == 0 and integ not in EMBEDDED + ("auto",):
-            return (f"dt = 0 chooses the step from an embedded error estimate: it needs integrator 'auto' or one of "
-                    f"{', '.join(EMBEDDED)}, not {integ!r} (or give dt, or steps_per_interval)")
-        if case.get("time_unit", "absolute") == "period" and case["period"] == 0:
-            return "time_unit = 'period' gives the output times in periods of a reversing flow: it needs period > 0"
-        if case["dt"] > 0 and case.get("steps_per_interval", 0) > 0:
-            return "steps_per_interval applies to dt = 0 (the automatic step): give one of dt and steps_per_interval"
-        if case["regularise"] == "none" and case["regularise_min_distance"] > 0:
-            return ("regularise = 'none' (purely Lagrangian) cannot have a cloud-quality trigger: set "
-                    "regularise_min_distance = 0, or regularise = 'reset' or 'shift'")
-        m = get_method(case["method"])
-        if not m.lattice and m.n_moments(2) > 1 and case["order"] < 3:
-            return (f"method {m.name!r} evolves the gradient moments with the gradient of the Laplacian, a third "
-                    "derivative: it needs order >= 3")
-        return None
+        return ConvectionCase.of(case).problem()
 
     def warnings(self, spec):
         """One line per rule that some case of the spec meets (the rules in :data:`WARNINGS`)."""
         given = spec.given
-        points = [case.params if hasattr(case, "params") else case for case in spec.cases()]
-        return [text for rule, text in WARNINGS if any(rule(p, given) for p in points)]
+        cases = [ConvectionCase.of(self.case(case.params if hasattr(case, "params") else case))
+                 for case in spec.cases()]
+        return [text for rule, text in WARNINGS if any(rule(cc, given) for cc in cases)]
 
     def is_fast(self, case):
-        return case["n"] <= 16 and max(output_times(case)) <= 0.05
+        cc = ConvectionCase.of(self.case(case))
+        return cc.cloud.n <= 16 and max(cc.output_times()) <= 0.05
 
     def cost(self, case):
-        steps = max(output_times(case)) / (case["dt"] or 0.25 / (np.pi * max(case["peclet"], 1.0)))
-        return case["n"] ** 2 * steps * get_method(case["method"]).step_cost
+        cc = ConvectionCase.of(self.case(case))
+        steps = max(cc.output_times()) / (cc.steps.dt or 0.25 / (np.pi * max(cc.flow.peclet, 1.0)))
+        return cc.cloud.n ** 2 * steps * cc.method.the_method.step_cost
 
     def expected_order(self, case, variable):
         return None
 
     # ---------------------------------------------------------------- run
     def run(self, case, cache):
-        t_end = max(output_times(case))
+        t_end = max(ConvectionCase.of(case).output_times())
 
         def progress(t, steps):
             report(t, t_end, f"t = {t:.4g} of {t_end:.4g}, {steps} step{'s' if steps != 1 else ''}")

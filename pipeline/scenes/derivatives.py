@@ -36,12 +36,12 @@ from mmsph_core import Box, FitError, jitter, lattice
 from mmsph_core.basis import parse_target
 from mmsph_core.diagnostics import rel_l2, rounding_floor
 from mmsph_core.fields import make_field
-from mmsph_core.methods import METHODS, BuildSettings, get_method
+from mmsph_core.methods import METHODS, get_method
 from mmsph_core.operator import Operator
 from pipeline import peers  # noqa: F401  (registers the pycompadre peer among the methods)
 from pipeline.memory import PeakMemory
-from pipeline.params import build_settings, shared
-from pipeline.scene import Param, Scene, at_least, between, param_table, register_scene
+from pipeline.params import Resolution, shared
+from pipeline.scene import Param, Registered, Scene, at_least, between, param_table, register_scene
 from pipeline.variables import VarMeta
 
 
@@ -72,9 +72,17 @@ def _check_targets(v):
 _check_targets.allowed = "names such as 'fx', 'fxx', 'fxy', 'lap', 'lap_x'"  # type: ignore[attr-defined]
 
 
-def settings(case, dx: float) -> BuildSettings:
-    """What a case asks of its method's build (every method reads what it needs)."""
-    return build_settings(case, dx)
+def resolution(case, dx: float) -> Resolution:
+    """How finely a case asks its method to discretise (exact condition numbers, no fd_order:
+    the fd stencils' order follows ``order``, the largest accepted condition number 1e10)."""
+    return Resolution(order=case["order"], dx=dx, h=case["h"], support=case["support"], weight=case["weight"],
+                      kernel=case["kernel"], k=case["k"], cond_max=1e10, fallback=case["fallback"],
+                      solver=case["solver"], n=case["n"])
+
+
+def settings(case, dx: float):
+    """The settings of the case's method (its family's: least squares, kernel sums, lattice)."""
+    return resolution(case, dx).settings(get_method(case["method"]))
 
 
 @register_scene
@@ -82,7 +90,7 @@ class Derivatives(Scene):
     name = "derivatives"
     version = "1"
     params = param_table(
-        shared("method", choices=tuple(METHODS), doc="derivative operator (Table 1; peers: pycompadre)"),
+        shared("method", choices=Registered(METHODS), doc="derivative operator (Table 1; peers: pycompadre)"),
         shared("n", doc="particles per side (N = n**dim)"),
         shared("h"),
         shared("noise"),

@@ -66,7 +66,7 @@ from mmsph_core.operator import FitError
 from mmsph_core.stabilise import stabilised_build
 from mmsph_core.points import POINT_SETS, point_set
 from mmsph_core.walls import Box, Mirror, Parity
-from pipeline.params import build_settings, shared
+from pipeline.params import Resolution, shared
 from pipeline.scene import Param, Scene, at_least, between, greater_than, param_table, register_scene
 from pipeline.variables import VarMeta
 
@@ -170,8 +170,8 @@ class Stability(Scene):
         Param("period", float, default=0.04, check=greater_than(0.0), doc="P of the reversing flow (points = reversing)", units="1"),
         Param("phase", float, default=0.5, check=between(0.0, 1.0),
               doc="the reversing cloud at t = phase * period (0.5: most strained; points = reversing)", units="1"),
-        Param("stabilise", bool, default=False,
-              doc="refit the stencils that fail the sector test with a larger radius, as purely Lagrangian runs do"),
+        shared("stabilise", doc="refit the stencils that fail the sector test with a larger radius, as purely "
+                                "Lagrangian runs do"),
         shared("seed"),
     )
     share_keys = ("points", "n", "noise", "seed", "peclet", "period", "phase")
@@ -248,7 +248,10 @@ class Stability(Scene):
         # the reversing cloud's operator is built as a convection run builds it: condition
         # numbers estimated, not recomputed from singular values (this decides which stencils
         # the fallback enlarges, and so the spectrum)
-        settings = build_settings(case, dx, boundary=Mirror(BOX, parity), exact_cond=case["points"] != REVERSING)
+        res = Resolution(order=case["order"], dx=dx, h=case["h"], support=case["support"], weight=case["weight"],
+                         kernel=case["kernel"], cond_max=case["cond_max"], fallback=case["fallback"],
+                         exact_cond=case["points"] != REVERSING, n=case["n"])
+        settings = res.settings(method, boundary=Mirror(BOX, parity))
         targets = method.diffusion_targets(2)
         op = method.build(pts, targets, settings)
         flagged = 0

@@ -1,12 +1,15 @@
-"""The methods of the paper's Table 1 as registered objects.
+"""A method of the paper's Table 1 as an object, and the registry of methods.
 
 A :class:`Method` knows what the method *is*: its data (the moments it carries: ``f``, or
 ``f`` and ``∇f``, or the IDO moments ``f, f_x, f_y, f_xy``), whether it needs the regular
 lattice, in which dimensions it exists, which targets it can give and why not
 (:meth:`Method.why_not`), its expected order of accuracy, and how to build its operators
-(:meth:`Method.build` → :class:`~mmsph_core.operator.Operator`). Everything that used to
-be an ``if method == ...`` chain is a lookup here; scenes take their choices from
-:data:`METHODS`, and tests parametrize over it, so a new method is covered by adding it.
+(:meth:`Method.build` → :class:`~mmsph_core.operator.Operator`) from the settings of its
+family (:attr:`Method.settings_type`: least squares, kernel sums, the lattice each have
+their own). Everything that used to be an ``if method == ...`` chain is a lookup here;
+scenes take their choices from :data:`METHODS`, and tests parametrize over it, so a new
+method is one module (its class, and its settings if no family's fit) and one
+:func:`register_method` line.
 
 ===========  ========================  ======================  ==================================
 name         Table 1 cell              data (moments)          operator
@@ -19,22 +22,23 @@ name         Table 1 cell              data (moments)          operator
 ===========  ========================  ======================  ==================================
 
 (The columns B and C differ only in whether the points move; that is the convection
-scene's ``moving`` parameter, not a different operator.) Peers for benchmarks register
-themselves the same way (``pipeline.peers`` registers ``pycompadre``).
+scene's ``moving`` parameter, not a different operator.) The families are in
+:mod:`.least_squares`, :mod:`.kernel_sums` and :mod:`.lattice`; peers for benchmarks
+register themselves the same way (``pipeline.peers`` registers ``pycompadre``).
 """
 from __future__ import annotations
 
 import difflib
 from dataclasses import dataclass
+from typing import Any, ClassVar
 
 import numpy as np
 import scipy.sparse as sp
 
-from .basis import parse_target
-from .operator import Operator
-from .settings import BuildSettings
+from ..basis import parse_target
+from ..operator import Operator
 
-__all__ = ["BuildSettings", "Method", "METHODS", "PAPER_H", "register_method", "get_method", "canonical_target",
+__all__ = ["Method", "METHODS", "PAPER_H", "AXES", "register_method", "get_method", "canonical_target",
            "diffusion_target"]
 
 AXES = "xyz"
@@ -74,7 +78,7 @@ class Method:
         walls: it can take mirror walls (:class:`~mmsph_core.walls.Mirror`).
         consistent: exact on polynomials up to its order (classic SPH is not).
         uses_neighbors: it fits on neighbour lists (a scene may share one search between
-            the methods of a cloud: ``BuildSettings.neighborhood``).
+            the methods of a cloud: ``LeastSquaresSettings.neighborhood``).
         min_order: smallest Taylor order it accepts.
         data: what its moments are, in words.
         lattice_h: the smoothing length (in particle spacings) it runs at by default on
@@ -100,6 +104,12 @@ class Method:
     lattice_h: float = 1.3
     lagrangian_h: float = 1.3
     step_cost: float = 4e-6
+    #: the type of the settings the method builds from (each family has its own)
+    settings_type: ClassVar[type] = object
+
+    def settings(self, **values) -> Any:
+        """The method's settings (an instance of :attr:`settings_type`) with ``values``."""
+        return self.settings_type(**values)
 
     # ---------------------------------------------------------------- data
     def moments(self, dim: int) -> tuple[str, ...]:
@@ -141,7 +151,7 @@ class Method:
         """Why this machine cannot run the method (an optional package missing), or None."""
         return None
 
-    def settings_problem(self, settings: "BuildSettings") -> str | None:
+    def settings_problem(self, settings) -> str | None:
         """Why the method cannot build with these settings (e.g. a weight it does not
         have), or None."""
         return None
@@ -152,10 +162,15 @@ class Method:
         returns the seconds it took (0 when there is nothing to do or it was done)."""
         return 0.0
 
-    def build(self, points: np.ndarray, targets, settings: BuildSettings = BuildSettings()) -> Operator:
-        """Operators of ``targets`` (names, or one name) on ``points`` (a target the method cannot give raises
-        ``ValueError`` with :meth:`why_not`'s reason). Targets that are moments of the
-        method are exact selections of its data."""
+    def build(self, points: np.ndarray, targets, settings=None) -> Operator:
+        """Operators of ``targets`` (names, or one name) on ``points`` from ``settings`` (an
+        instance of :attr:`settings_type`; None: its defaults). A target the method cannot
+        give raises ``ValueError`` with :meth:`why_not`'s reason; targets that are moments
+        of the method are exact selections of its data."""
+        settings = self.settings() if settings is None else settings
+        if not isinstance(settings, self.settings_type):
+            raise ValueError(f"{self.name} builds from {self.settings_type.__name__}(...) "
+                             f"(get_method({self.name!r}).settings(...)), got {type(settings).__name__}")
         pts = np.asarray(points, dtype=float)
         if pts.ndim != 2:
             raise ValueError(f"points must have shape (N, d), got {pts.shape}")
@@ -164,7 +179,7 @@ class Method:
         if not targets:
             raise ValueError("no targets requested")
         for t in targets:
-            why = self.why_not(t, dim, settings.order)
+            why = self.why_not(t, dim, settings.order)  # every settings type has an order
             if why:
                 raise ValueError(f"{self.name} cannot give {t!r}: {why}")
         moments = {canonical_target(m, dim): k for k, m in enumerate(self.moments(dim))}
@@ -188,164 +203,8 @@ class Method:
     #: whether :meth:`_build` itself handles targets that are moments (least squares do)
     _builds_moments = False
 
-    def _build(self, points: np.ndarray, targets: list[str], settings: BuildSettings) -> Operator:
+    def _build(self, points: np.ndarray, targets: list[str], settings) -> Operator:
         raise NotImplementedError
-
-
-# ----------------------------------------------------------------------------- least squares
-@dataclass(frozen=True)
-class LeastSquares(Method):
-    """Weighted least squares on the points (``fit``): value sampling (``lsq``) or value
-    and gradient sampling (``mado``)."""
-
-    sampling: str = "value"
-    uses_neighbors: bool = True
-    _builds_moments = True
-
-    def moments(self, dim):
-        if self.sampling == "value":
-            return ("f",)
-        return ("f",) + tuple("f" + AXES[k] for k in range(dim))
-
-    def _why_not(self, target, key, dim, order):
-        deg = max(sum(a) for a, _ in key)
-        if deg > order:
-            return f"{self.name} of order {order} gives derivatives up to order {order}; {target} needs {deg}"
-        return None
-
-    def expected_order(self, target, dim, order):
-        try:
-            deg = max(sum(a) for a in parse_target(target, dim))
-        except ValueError:
-            return None
-        return float(order + 1 - deg)
-
-    def warm_up(self, dim, order):
-        from .lsq import compile_kernels
-
-        return compile_kernels()
-
-    def _build(self, points, targets, s):
-        from .lsq import fit
-
-        if s.neighbors is None:
-            raise ValueError(f"{self.name} needs neighbours: BuildSettings(neighbors=Radius(re) or Nearest(k))")
-        return fit(points, targets, s.order, self.sampling, neighbors=s.neighbors, weight=s.weight,
-                   boundary=s.boundary, fallback=s.fallback, options=s.options, method=self.name, only=s.only)
-
-
-# ----------------------------------------------------------------------------- classic SPH
-@dataclass(frozen=True)
-class ClassicSPH(Method):
-    """Classic SPH sums (eqs 34-36): values, first derivatives and the Brookshaw Laplacian.
-    Its ``f`` is the kernel interpolant of eq 34, not the data itself."""
-
-    uses_neighbors: bool = False
-    _builds_moments = True
-
-    def _why_not(self, target, key, dim, order):
-        allowed = ("f",) + tuple("f" + AXES[k] for k in range(dim)) + ("lap",)
-        if key not in {canonical_target(t, dim) for t in allowed}:
-            return f"classic SPH gives only {', '.join(allowed)}"
-        return None
-
-    def _build(self, points, targets, s):
-        from .sph import sph_operators
-
-        if s.h is None:
-            raise ValueError("classic SPH needs the smoothing length h")
-        dim = points.shape[1]
-        box, parity = (s.boundary.box, s.boundary.parity) if s.boundary is not None else (None, None)
-        # the sums are built by name; a target spelled otherwise (``fxx`` is ``lap`` in 1-D) maps to it
-        names = {canonical_target(t, dim): t for t in ("f",) + tuple("f" + AXES[k] for k in range(dim)) + ("lap",)}
-        own = {t: names[canonical_target(t, dim)] for t in targets}
-        op = sph_operators(points, sorted(set(own.values())), h=s.h, kernel=s.kernel, box=box, parity=parity)
-        op.matrices = {t: op.matrices[own[t]] for t in targets}
-        op.offsets = {t: op.offsets[own[t]] for t in targets}
-        return op
-
-
-# ----------------------------------------------------------------------------- grid methods
-def _lattice_n(points: np.ndarray, s: BuildSettings, name: str) -> int:
-    n = s.n if s.n is not None else int(round(len(points) ** (1.0 / points.shape[1])))
-    if n ** points.shape[1] != len(points):
-        raise ValueError(f"{name} runs on the regular lattice of n^dim nodes; got {len(points)} points")
-    return n
-
-
-@dataclass(frozen=True)
-class FiniteDifferences(Method):
-    """Central finite differences on the cell-centred lattice (eqs 4-6), order 2 or 4;
-    one-sided closures of the same order at the walls, or mirror ghost nodes."""
-
-    lattice: bool = True
-
-    def _why_not(self, target, key, dim, order):
-        if target != "lap" and not (target.startswith("f") and len(target) >= 2
-                                    and all(c in AXES[:dim] for c in target[1:])):
-            return "fd gives 'lap' and single derivatives ('fx', 'fxy', ...)"
-        return None
-
-    @staticmethod
-    def stencil_order(order: int, fd_order: int | None = None) -> int:
-        return fd_order if fd_order is not None else (4 if order >= 4 else 2)
-
-    def expected_order(self, target, dim, order):
-        return float(self.stencil_order(order))
-
-    def _build(self, points, targets, s):
-        import time
-
-        from .grid import fd_operators
-
-        t0 = time.perf_counter()
-        n = _lattice_n(points, s, self.name)
-        parity = s.boundary.parity.rules if s.boundary is not None else None
-        ops = fd_operators(n, points.shape[1], targets, order=self.stencil_order(s.order, s.fd_order),
-                           closure="mirror" if s.boundary is not None else "one-sided", parity=parity)
-        return Operator(self.name, points.shape[1], 1, {t: A for t, (A, c) in ops.items()},
-                        {t: c for t, (A, c) in ops.items()},
-                        timings={"neighbors": 0.0, "weights": time.perf_counter() - t0})
-
-
-@dataclass(frozen=True)
-class IDO(Method):
-    """IDO on the cell-centred lattice (eqs 17-20; Aoki 1997 in 2-D): the quintic Hermite
-    scheme, 4th order, carrying f and its gradient (2-D: also f_xy)."""
-
-    lattice: bool = True
-    dims: tuple[int, ...] = (1, 2)
-
-    def moments(self, dim):
-        return ("f", "fx") if dim == 1 else ("f", "fx", "fy", "fxy")
-
-    def _why_not(self, target, key, dim, order):
-        from .grid import IDO_TARGETS
-
-        names = IDO_TARGETS[dim]
-        if key not in {canonical_target(t, dim) for t in names}:
-            return f"ido in {dim}-D gives only {', '.join(self.moments(dim) + tuple(names))}"
-        return None
-
-    def expected_order(self, target, dim, order):
-        return 4.0
-
-    def _build(self, points, targets, s):
-        import time
-
-        from .grid import IDO_TARGETS, ido_operators
-
-        t0 = time.perf_counter()
-        dim = points.shape[1]
-        n = _lattice_n(points, s, self.name)
-        by_key = {canonical_target(t, dim): t for t in IDO_TARGETS[dim]}
-        names = {t: by_key[canonical_target(t, dim)] for t in targets}
-        parity = s.boundary.parity.rules if s.boundary is not None else None
-        ops = ido_operators(n, dim, sorted(set(names.values())),
-                            closure="mirror" if s.boundary is not None else "one-sided", parity=parity)
-        return Operator(self.name, dim, self.n_moments(dim), {t: ops[names[t]][0] for t in targets},
-                        {t: ops[names[t]][1] for t in targets},
-                        timings={"neighbors": 0.0, "weights": time.perf_counter() - t0})
 
 
 # ----------------------------------------------------------------------------- registry
@@ -373,21 +232,3 @@ def get_method(name: str) -> Method:
         raise KeyError(f"unknown method {name!r}{hint} registered: {', '.join(METHODS)}") from None
 
 
-for _m in (
-    FiniteDifferences("fd", "finite differences", "A-a: regular grid, values", step_cost=1e-7),
-    IDO("ido", "IDO (interpolated differential operator)", "A-b: regular grid, values and gradients",
-        step_cost=1e-6),
-    LeastSquares("lsq", "least squares (LSQ-FD, LSQ-SPH)", "B-a / C-a: least squares, values",
-                 min_order=1, sampling="value", step_cost=2e-6),
-    # mado's small support: U = 100, t = 0.3, order 5 (table support_h): reset IDO-SPH has
-    # err_T 3.2e-3 / 2.7e-4 at n = 16 / 32 with h = 0.7 against 8.0e-3 / 2.1e-3 at 1.3, in
-    # 0.45 of the time; 0.6 blew up from a jittered start, so 0.7 keeps a margin. Purely
-    # Lagrangian with the sector test, reversing flow P = 0.04, err_T at t = P: 9.2e-3 /
-    # 3.4e-4 at n = 16 / 32 with h = 1.0 against 2.7e-2 / 8.6e-4 at 1.3, in a quarter of the
-    # time at n = 32 (h = 0.85: 3.6e-3 / 2.4e-4, at 4 times the time of 1.0)
-    LeastSquares("mado", "multi-moment least squares (MADO, IDO-SPH)",
-                 "B-b / C-b: least squares, values and gradients", min_order=2, sampling="value+gradient",
-                 data="values and gradients", lattice_h=0.7, lagrangian_h=1.0, step_cost=4e-6),
-    ClassicSPH("sph", "classic SPH", "baseline: kernel sums", consistent=False, step_cost=1e-6),
-):
-    register_method(_m)
