@@ -23,7 +23,7 @@ import scipy.sparse as sp
 
 from .integrators import EMBEDDED, Integrator
 
-__all__ = ["Model", "Motion", "Regularisation", "SimulationError", "StepController", "Steps", "Course", "Instant",
+__all__ = ["Model", "Motion", "Regularisation", "SimulationError", "Gains", "StepController", "Steps", "Course", "Instant",
            "Clock", "simulate", "step_plan", "first_interval_error", "auto_steps"]
 
 
@@ -71,6 +71,18 @@ class Regularisation(Protocol):
         ``(y_{n−1}, Δt_{n−1})``, or None; ``previous`` where the last step started)."""
 
 
+@dataclass(frozen=True)
+class Gains:
+    """The step controller's constants: the safety factor, the bounds on a step's growth
+    factor, and the PI exponents (``beta2 = 0``: the I controller)."""
+
+    safety: float = 0.9
+    min_factor: float = 0.2
+    max_factor: float = 5.0
+    beta1: float = 0.7
+    beta2: float = 0.4
+
+
 class StepController:
     """Step sizes from an embedded error estimate: PI control with a safety factor.
 
@@ -83,16 +95,15 @@ class StepController:
     against a step-size collapse.
     """
 
-    def __init__(self, rtol: float, atol: float | None = None, order: int = 2, safety: float = 0.9,
-                 min_factor: float = 0.2, max_factor: float = 5.0, beta1: float = 0.7, beta2: float = 0.4,
+    def __init__(self, rtol: float, atol: float | None = None, order: int = 2, gains: Gains = Gains(),
                  dt_min: float = 1e-12):
         if not (rtol > 0 and np.isfinite(rtol)):
             raise ValueError(f"tol must be finite and > 0, got {rtol}")
         self.rtol = float(rtol)
         self.atol = float(rtol if atol is None else atol)
         self.q = int(order) + 1
-        self.safety, self.min_factor, self.max_factor = safety, min_factor, max_factor
-        self.beta1, self.beta2 = beta1, beta2
+        self.safety, self.min_factor, self.max_factor = gains.safety, gains.min_factor, gains.max_factor
+        self.beta1, self.beta2 = gains.beta1, gains.beta2
         self.dt_min = dt_min
         self.reset()
 

@@ -291,24 +291,10 @@ def find_neighbors(sources: np.ndarray, targets: np.ndarray | None = None, radiu
         if target_ids is None or len(target_ids) != len(tgt):
             raise ValueError("exclude_self with explicit targets needs target_ids (one source index per target)")
         target_ids = np.asarray(target_ids)
-    n_t = len(tgt)
-    dim = src.shape[1]
-    if mirror and box is None:
-        raise ValueError("mirror=True needs a box")
     if mirror:
-        # an image of a point outside the box lands inside it: the lists would be garbage
-        if box.dim != dim:
-            raise ValueError(f"the box is {box.dim}-D but the points are {dim}-D")
-        span = float(np.max(np.asarray(box.hi) - np.asarray(box.lo)))
-        for what, p in (("sources", src), ("targets", tgt)):
-            out = ~box.contains(p, tol=1e-12 * span)
-            if out.any():
-                i = int(np.flatnonzero(out)[0])
-                raise ValueError(f"{int(out.sum())} {what} lie outside the box {list(box.lo)}..{list(box.hi)} "
-                                 f"(mirror images need every point inside); first: point {i} at {p[i].tolist()}")
+        _check_inside(box, src, tgt)
     if (radius is None) == (k is None):
         raise ValueError("give exactly one of radius or k")
-
     if k is not None:
         if k < 1:
             raise ValueError(f"k must be >= 1, got {k}")
@@ -321,75 +307,114 @@ def find_neighbors(sources: np.ndarray, targets: np.ndarray | None = None, radiu
             if nb is not None:
                 return nb
         dist, _ = tree0.query(tgt, k=kk)
-        dist = np.atleast_2d(dist.reshape(n_t, -1))
+        dist = np.atleast_2d(dist.reshape(len(tgt), -1))
         radius = dist[:, -1] * 1.0001 + 1e-300
-    radius = np.broadcast_to(np.asarray(radius, dtype=float), (n_t,)).copy()
+    radius = np.broadcast_to(np.asarray(radius, dtype=float), (len(tgt),)).copy()
     if not np.all(np.isfinite(radius)) or np.any(radius <= 0):
         raise ValueError("radius must be finite and > 0 for every target")
+    ext = _Extended.of(src, box if mirror else None, float(radius.max()))
+    rows, cols, self_free = _pairs(tgt, ext, radius, same)
+    if exclude_self and not self_free:
+        src_of = cols if ext.idx is None else ext.idx[cols]
+        is_self = src_of == target_ids[rows]
+        if ext.flip is not None:
+            is_self &= ext.flip[cols] == 0
+        keep = ~is_self
+        rows, cols = rows[keep], cols[keep]
+    return _lists(tgt, ext, rows, cols, radius, len(src))
 
-    if mirror:
-        ipos, iidx, iflip = box.images(src, float(radius.max()))
-        ext = np.concatenate([src, ipos])
-        ext_idx = np.concatenate([np.arange(len(src)), iidx])
-        ext_flip = np.concatenate([np.zeros(len(src), np.int8), iflip])
-    else:
-        ext, ext_idx, ext_flip = src, None, None
-    n_ext = len(ext)
-    self_free = False  # True when the lists cannot contain a target itself
-    if np.all(radius == radius[0]) and (same or 4 * n_t >= n_ext):
-        # one radius and many targets: all pairs of one tree (fast, in C), then oriented from
-        # target to neighbour (a few targets, e.g. refits of enlarged points, query a tree instead)
-        r0 = radius[0] * (1 - 1e-12)
-        if same:
-            pairs = cKDTree(ext).query_pairs(r0, output_type="ndarray")
-            a, b = pairs[:, 0], pairs[:, 1]
-            n_real = len(src)
-            # a < b always; real-real pairs go both ways, real-image pairs from the real point
-            if n_ext == n_real:
-                key = np.concatenate([a * n_ext + b, b * n_ext + a])
-            else:
-                rr = b < n_real
-                ri = (a < n_real) & ~rr
-                key = np.concatenate([a[rr] * n_ext + b[rr], b[rr] * n_ext + a[rr], a[ri] * n_ext + b[ri]])
-            self_free = True  # query_pairs never pairs a point with itself; an image is not the point
-        else:
-            both = np.concatenate([tgt, ext])
-            pairs = cKDTree(both).query_pairs(r0, output_type="ndarray")
-            a, b = pairs[:, 0], pairs[:, 1]
-            keep = (a < n_t) & (b >= n_t)
-            key = a[keep] * n_ext + (b[keep] - n_t)
-        del pairs, a, b
-        # one sort of (target, source) keys groups the lists by target, each in source order
-        # (deterministic whatever order the tree reports the pairs in)
-        key.sort()
-        rows = key // n_ext
-        cols = key - rows * n_ext
-        del key
-    else:
-        tree = cKDTree(ext)
+
+def _check_inside(box: Box | None, src: np.ndarray, tgt: np.ndarray) -> None:
+    """Mirror images need a box of the points' dimension with every point inside it (an
+    image of a point outside the box lands inside it: the lists would be garbage)."""
+    if box is None:
+        raise ValueError("mirror=True needs a box")
+    dim = src.shape[1]
+    if box.dim != dim:
+        raise ValueError(f"the box is {box.dim}-D but the points are {dim}-D")
+    span = float(np.max(np.asarray(box.hi) - np.asarray(box.lo)))
+    for what, p in (("sources", src), ("targets", tgt)):
+        out = ~box.contains(p, tol=1e-12 * span)
+        if out.any():
+            i = int(np.flatnonzero(out)[0])
+            raise ValueError(f"{int(out.sum())} {what} lie outside the box {list(box.lo)}..{list(box.hi)} "
+                             f"(mirror images need every point inside); first: point {i} at {p[i].tolist()}")
+
+
+@dataclass(frozen=True)
+class _Extended:
+    """The sources and their mirror images within ``reach`` of the walls: positions, the
+    real source of each (None: no images) and its flip mask."""
+
+    pos: np.ndarray
+    n_real: int
+    idx: np.ndarray | None = None
+    flip: np.ndarray | None = None
+
+    @classmethod
+    def of(cls, src: np.ndarray, box: Box | None, reach: float) -> "_Extended":
+        if box is None:
+            return cls(src, len(src))
+        ipos, iidx, iflip = box.images(src, reach)
+        return cls(np.concatenate([src, ipos]), len(src), np.concatenate([np.arange(len(src)), iidx]),
+                   np.concatenate([np.zeros(len(src), np.int8), iflip]))
+
+
+def _pairs(tgt: np.ndarray, ext: _Extended, radius: np.ndarray, same: bool):
+    """``(rows, cols, self_free)``: every (target, extended source) pair closer than the
+    target's radius, sorted by target then source; ``self_free`` when no pair can be a
+    target with itself."""
+    n_t, n_ext = len(tgt), len(ext.pos)
+    if not (np.all(radius == radius[0]) and (same or 4 * n_t >= n_ext)):
+        tree = cKDTree(ext.pos)
         lists = tree.query_ball_point(tgt, radius * (1 - 1e-12))
         counts = np.fromiter((len(l) for l in lists), dtype=np.int64, count=n_t)
         rows = np.repeat(np.arange(n_t), counts)
         cols = np.fromiter(itertools.chain.from_iterable(lists), dtype=np.int64, count=int(counts.sum()))
+        return rows, cols, False
+    # one radius and many targets: all pairs of one tree (fast, in C), then oriented from
+    # target to neighbour (a few targets, e.g. refits of enlarged points, query a tree instead)
+    r0 = radius[0] * (1 - 1e-12)
+    if same:
+        pairs = cKDTree(ext.pos).query_pairs(r0, output_type="ndarray")
+        a, b = pairs[:, 0], pairs[:, 1]
+        n_real = ext.n_real
+        # a < b always; real-real pairs go both ways, real-image pairs from the real point
+        if n_ext == n_real:
+            key = np.concatenate([a * n_ext + b, b * n_ext + a])
+        else:
+            rr = b < n_real
+            ri = (a < n_real) & ~rr
+            key = np.concatenate([a[rr] * n_ext + b[rr], b[rr] * n_ext + a[rr], a[ri] * n_ext + b[ri]])
+    else:
+        both = np.concatenate([tgt, ext.pos])
+        pairs = cKDTree(both).query_pairs(r0, output_type="ndarray")
+        a, b = pairs[:, 0], pairs[:, 1]
+        keep = (a < n_t) & (b >= n_t)
+        key = a[keep] * n_ext + (b[keep] - n_t)
+    del pairs, a, b
+    # one sort of (target, source) keys groups the lists by target, each in source order
+    # (deterministic whatever order the tree reports the pairs in)
+    key.sort()
+    rows = key // n_ext
+    cols = key - rows * n_ext
+    # query_pairs never pairs a point with itself; an image is not the point
+    return rows, cols, same
 
-    if exclude_self and not self_free:
-        src_of = cols if ext_idx is None else ext_idx[cols]
-        is_self = src_of == target_ids[rows]
-        if ext_flip is not None:
-            is_self &= ext_flip[cols] == 0
-        keep = ~is_self
-        rows, cols = rows[keep], cols[keep]
+
+def _lists(tgt: np.ndarray, ext: _Extended, rows, cols, radius, n_src: int) -> Neighborhood:
+    """The flat lists of the pairs ``(rows, cols)`` (sorted by row)."""
+    n_t = len(tgt)
     counts = np.bincount(rows, minlength=n_t)
-    del rows
     # rows are sorted: the target of every entry is a repeat of the targets
-    offsets = np.take(ext, cols, axis=0)
+    offsets = np.take(ext.pos, cols, axis=0)
     offsets -= np.repeat(tgt, counts, axis=0)
     indptr = np.zeros(n_t + 1, np.int64)
     np.cumsum(counts, out=indptr[1:])
-    if ext_idx is None:
+    if ext.idx is None:
         indices = cols.astype(np.int64, copy=False)
         flips = np.zeros(len(cols), np.int8)
     else:
-        indices = ext_idx[cols].astype(np.int64, copy=False)
-        flips = ext_flip[cols]
-    return Neighborhood(indptr, indices, offsets, flips, radius, len(src))
+        indices = ext.idx[cols].astype(np.int64, copy=False)
+        flips = ext.flip[cols]
+    return Neighborhood(indptr, indices, offsets, flips, radius, n_src)

@@ -42,8 +42,14 @@ from scipy.spatial import cKDTree
 from .lsq import Radius
 from .operator import FitDiagnostics, Operator
 
-__all__ = ["own_blocks", "cluster_blocks", "sector_scores", "replace_rows", "Stabilised", "stabilised",
+__all__ = ["applies", "own_blocks", "cluster_blocks", "sector_scores", "replace_rows", "Stabilised", "stabilised",
            "stabilised_build"]
+
+
+def applies(method) -> bool:
+    """Whether the sector test applies to ``method``: it refits least-squares stencils, so
+    methods that fit on neighbour lists (lsq, mado); classic SPH and the grids have none."""
+    return bool(method.uses_neighbors)
 
 
 def own_blocks(op: Operator, targets, rows: np.ndarray | None = None) -> np.ndarray:

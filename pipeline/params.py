@@ -4,7 +4,7 @@ A scene takes a shared parameter with :func:`shared` (or, in a typed part,
 :func:`pipeline.options.from_param` of ``SHARED[name]``), changing only what differs in
 that scene (its default, its bounds, the methods it offers), so the name, type, units and
 meaning of ``method``, ``n``, ``h``, ``noise``, ``order``, ``seed``, ``support``,
-``weight``, ``kernel`` and ``stabilise`` are the same everywhere.
+``weight``, ``kernel``, ``fallback``, ``solver`` and ``stabilise`` are the same everywhere.
 
 :class:`Resolution` is how finely a scene asks a method to discretise (order, spacing,
 smoothing length, support, weight, kernel, the least-squares policy); each scene's part
@@ -18,7 +18,8 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from typing import Callable
 
-from mmsph_core.lsq import Fallback, FitOptions, Nearest, Radius
+from mmsph_core.lsq import FALLBACKS, Fallback, FitOptions, Nearest, Radius
+from mmsph_core.lsq import SOLVERS as LSQ_SOLVERS
 from mmsph_core.methods import GridSettings, LeastSquaresSettings, Method, SPHSettings
 from mmsph_core.walls import Mirror
 from mmsph_core.weights import KERNELS, WEIGHTS
@@ -38,6 +39,9 @@ SHARED: dict[str, Param] = {p.name: p for p in (
           units="1"),
     Param("weight", str, default="quadratic", choices=tuple(WEIGHTS), doc="least-squares weight function"),
     Param("kernel", str, default="cubic", choices=tuple(KERNELS), doc="classic SPH kernel"),
+    Param("fallback", str, default="enlarge", choices=FALLBACKS,
+          doc="what to do with ill-conditioned neighbourhoods: enlarge their radius, or stop with an error"),
+    Param("solver", str, default="qr", choices=LSQ_SOLVERS, doc="least-squares solver"),
     Param("stabilise", bool, default=False, choices=(False, True),
           doc="apply the own-block sector test of mmsph_core.stabilise: least-squares stencils whose diffusion "
               "block has an eigenvalue outside the left 45 degree sector are refitted with a larger radius"),

@@ -9,7 +9,7 @@ from mmsph_core import (Box, Fallback, FitError, FitOptions, Mirror, Nearest, Pa
 from mmsph_core.basis import monomial_table, value_rows
 from mmsph_core.lsq.compiled import kernels
 from mmsph_core.lsq.dense import householder
-from mmsph_core.lsq.sampling import design
+from mmsph_core.lsq.sampling import Problem, design
 from mmsph_core.weights import weight
 
 HAVE_NUMBA = kernels() is not None
@@ -84,7 +84,8 @@ def test_condition_estimate_is_a_faithful_two_norm(accel, support):
              options=FitOptions(compiled=accel))
     nb = find_neighbors(pts, radius=op.diagnostics.radius)
     alphas = multi_indices(2, 5, 1)
-    Bt, sw, npos, kmax = design(nb.offsets, nb.radius, nb.counts(), 2, 5, 1, [-1], weight("quadratic"), False)
+    problem = Problem(alphas, (-1,), weight("quadratic"), np.eye(len(alphas))[:, :1])
+    Bt, sw, npos, kmax = design(nb.offsets, nb.radius, nb.counts(), problem, False)
     sv = np.linalg.svd(np.swapaxes(np.asarray(Bt), 1, 2), compute_uv=False)
     exact = sv[:, 0] / sv[:, len(alphas) - 1]
     ratio = op.diagnostics.cond / exact

@@ -12,6 +12,7 @@ from mmsph_core.convection.regularise import SHIFT_CORRECTIONS, MomentFit
 from mmsph_core.convection.shifting import Fickian, fickian_shift, min_spacing, taylor_correct
 from mmsph_core.integrators import integrator
 from mmsph_core.linsolve import JacobiGMRES
+from mmsph_core.lsq import LeastSquaresSettings, Radius
 from mmsph_core.march import Steps, simulate
 from pipeline.cases import run_case
 from test_convection import _case, _spec
@@ -19,6 +20,7 @@ from test_convection import _case, _spec
 N_SIDE = 16
 DX = 1.0 / N_SIDE
 RADIUS = 3 * 1.3 * DX
+FITS = LeastSquaresSettings(order=5, neighbors=Radius(RADIUS))  # the Taylor correction's fits
 
 
 def _quad(p):
@@ -54,7 +56,7 @@ def test_mado_taylor_correction_is_exact_on_polynomials_of_its_degree(taylor_ord
     p, delta = _shifted_cloud()
     assert np.max(np.linalg.norm(delta, axis=1)) > 0.1 * DX  # a real shift
     y = np.concatenate(poly(p))
-    out = taylor_correct(p, y, delta, 3, order=5, radius=RADIUS, taylor_order=taylor_order).reshape(3, -1)
+    out = taylor_correct(p, y, delta, 3, FITS, taylor_order=taylor_order).reshape(3, -1)
     want = poly(p + delta)
     for k in range(3 if taylor_order == 2 else 1):  # order 1 keeps the gradients (exact: constant)
         np.testing.assert_allclose(out[k], want[k], rtol=0, atol=1e-10)
@@ -67,7 +69,7 @@ def test_mado_second_order_correction_is_not_exact_on_cubics():
     p, delta = _shifted_cloud()
     f = p[:, 0] ** 3
     y = np.concatenate([f, 3 * p[:, 0] ** 2, np.zeros(len(p))])
-    out = taylor_correct(p, y, delta, 3, order=5, radius=RADIUS)[: len(p)]
+    out = taylor_correct(p, y, delta, 3, FITS)[: len(p)]
     err = np.abs(out - (p[:, 0] + delta[:, 0]) ** 3)
     np.testing.assert_allclose(err, np.abs(delta[:, 0]) ** 3, rtol=1e-6, atol=1e-12)  # exactly δ³
     assert err.max() > 1e-6
@@ -77,10 +79,10 @@ def test_mado_second_order_correction_is_not_exact_on_cubics():
 def test_value_only_taylor_correction_is_exact_on_polynomials_of_its_degree(taylor_order, poly):
     p, delta = _shifted_cloud()
     T = poly(p)[0]
-    out = taylor_correct(p, T, delta, 1, order=5, radius=RADIUS, taylor_order=taylor_order)
+    out = taylor_correct(p, T, delta, 1, FITS, taylor_order=taylor_order)
     np.testing.assert_allclose(out, poly(p + delta)[0], rtol=0, atol=1e-10)
     if taylor_order == 1:  # and not on quadratics
-        out = taylor_correct(p, _quad(p)[0], delta, 1, order=5, radius=RADIUS, taylor_order=1)
+        out = taylor_correct(p, _quad(p)[0], delta, 1, FITS, taylor_order=1)
         assert np.max(np.abs(out - _quad(p + delta)[0])) > 1e-6
 
 

@@ -17,6 +17,7 @@ import numpy as np
 from ..linsolve import SolverTraits
 from ..lsq import Radius
 from ..methods import LeastSquaresSettings, Method
+from ..stabilise import applies as stabilise_applies
 from ..stabilise import stabilised_build
 from .base import ConvectionModel
 from .cloud import Cloud
@@ -42,8 +43,8 @@ class ParticleModel(ConvectionModel):
     material : a :class:`~.materials.Material` transported as an Eulerian indicator on a
         fixed cloud (moving particles carry their label on the cloud instead); None: none
     stabilise : refit the stencils that fail the own-block sector test with a larger radius
-        (:mod:`mmsph_core.stabilise`; least-squares methods): the diffusion block of a
-        strained cloud keeps its eigenvalues in the left half plane
+        (:mod:`mmsph_core.stabilise`; where it applies, least-squares methods): the
+        diffusion block of a strained cloud keeps its eigenvalues in the left half plane
     """
 
     def __init__(self, method: Method, flow, settings, measure: LeastSquaresSettings | None = None, *,
@@ -60,7 +61,7 @@ class ParticleModel(ConvectionModel):
         self._recent: list[tuple[Cloud, object, np.ndarray, object]] = []  # (cloud, M, c, op), the latest two
         self._last_op = None
         self.n_reused = 0
-        self.stabilise = bool(stabilise)
+        self.stabilise = bool(stabilise) and stabilise_applies(method)
         #: stencils refitted with a larger radius by the sector test, summed over builds
         self.n_stabilised = 0
         self.max_radius_factor = 1.0
@@ -81,7 +82,7 @@ class ParticleModel(ConvectionModel):
         settings = self.settings if nb is None else self.settings.with_(neighbors=nb)
         targets = rhs_targets(self.method, self.moving)
         op = self.method.build(pts, targets, settings)
-        if self.stabilise and self.method.uses_neighbors:
+        if self.stabilise:
             op, report = stabilised_build(self.method, pts, targets, self.settings, op)
             self.n_stabilised += report.n_flagged
             self.max_radius_factor = max(self.max_radius_factor, report.max_factor)

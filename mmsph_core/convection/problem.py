@@ -17,7 +17,7 @@ from ..methods import METHODS
 from ..points import jitter, lattice
 from ..walls import Box, Mirror, Parity
 
-__all__ = ["T_BOTTOM", "T_TOP", "BOX", "PARITY_T", "MIRROR_T", "MIRROR_EVEN", "initial_points", "initial_moments",
+__all__ = ["T_BOTTOM", "T_TOP", "BOX", "PARITY_T", "MIRROR_T", "PARITY_T_HOMOGENEOUS", "MIRROR_EVEN", "initial_points", "initial_moments",
            "convection_methods"]
 
 T_BOTTOM, T_TOP = 1.0, 0.0
@@ -25,6 +25,8 @@ BOX = Box.unit(2)
 #: the mirror rules of T: Dirichlet plates odd about their value, insulated side walls even
 PARITY_T = Parity({"x-": "even", "x+": "even", "y-": ("odd", T_BOTTOM), "y+": ("odd", T_TOP)})
 MIRROR_T = Mirror(BOX, PARITY_T)
+#: the same walls with the plates' values 0 (the linear part of an operator: its spectrum)
+PARITY_T_HOMOGENEOUS = Parity({"x-": "even", "x+": "even", "y-": ("odd", 0.0), "y+": ("odd", 0.0)})
 #: the mirror walls of a passive field with no flux through any wall (a material indicator)
 MIRROR_EVEN = Mirror(BOX, Parity({"x-": "even", "x+": "even", "y-": "even", "y+": "even"}))
 

@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..lsq import Fallback, FitOptions, Radius, fit
+from ..lsq.options import LeastSquaresSettings
 from .cloud import Cloud, Mover, PhaseCache
 from .problem import MIRROR_EVEN, MIRROR_T
 from .shifting import SHIFT_LAWS, Fickian, min_spacing, taylor_correct
@@ -198,9 +199,9 @@ class TaylorCorrection:
     order: int = 2
 
     def __call__(self, shift: "Shift", pts, y, delta):
-        return taylor_correct(pts, y, delta, shift.fit.n_moments, order=shift.fit.order, radius=shift.support,
-                              weight=shift.fit.weight, boundary=MIRROR_T, taylor_order=self.order,
-                              fallback=Fallback(cond_max=shift.cond_max))
+        fits = LeastSquaresSettings(order=shift.fit.order, neighbors=Radius(shift.support), weight=shift.fit.weight,
+                                    boundary=MIRROR_T, fallback=Fallback(cond_max=shift.cond_max))
+        return taylor_correct(pts, y, delta, shift.fit.n_moments, fits, taylor_order=self.order)
 
 
 @dataclass(frozen=True)

@@ -26,7 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..lsq import FitOptions, Radius, fit
+from ..lsq import FitOptions, fit
+from ..lsq.options import LeastSquaresSettings
 from ..walls import Box
 from ..weights import kernel as sph_kernel
 from .problem import BOX
@@ -122,24 +123,23 @@ def repulsion_shift(points: np.ndarray, dx: float, coef: float = 0.5, cap: float
     return _total(x0, x, lim, box)
 
 
-def taylor_correct(points: np.ndarray, y: np.ndarray, delta: np.ndarray, n_moments: int, *, order: int,
-                   radius: float, weight: str = "quadratic", boundary=None, taylor_order: int = 2,
-                   fallback=None) -> np.ndarray:
+def taylor_correct(points: np.ndarray, y: np.ndarray, delta: np.ndarray, n_moments: int,
+                   fits: LeastSquaresSettings, taylor_order: int = 2) -> np.ndarray:
     """The moments ``y`` (stacked ``T`` or ``T, T_x, T_z``) of particles at ``points`` moved by ``delta``.
 
     ``n_moments`` 1: ``T + ∇T·δ`` (``taylor_order`` 1) ``+ ½ δᵀHδ`` (2), ∇T and H from an
     anchored order-``order`` least-squares fit of the values. ``n_moments`` 3 (IDO-SPH):
     ``T + ∇T·δ`` with the carried gradient (1) ``+ ½ δᵀHδ`` with the fitted (value+gradient)
     Hessian (2), and ``∇T + Hδ`` for the gradient moments (``taylor_order`` 2; with 1 they
-    are kept). Exact on polynomials of degree ``taylor_order``.
+    are kept). Exact on polynomials of degree ``taylor_order``. ``fits``: the settings of
+    the least-squares fits (order, ``neighbors=Radius(re)``, weight, walls, fallback).
     """
     pts = np.asarray(points, float)
     N = len(pts)
     dxs, dzs = delta[:, 0], delta[:, 1]
     multi = n_moments == 3
-    kw = dict(neighbors=Radius(radius), weight=weight, boundary=boundary, options=FitOptions(exact_cond=False))
-    if fallback is not None:
-        kw["fallback"] = fallback
+    order = fits.order
+    kw = dict(settings=fits.with_(options=FitOptions(exact_cond=False)))
     if multi:
         mom = np.reshape(y, (3, N))
         T, Tx, Tz = mom

@@ -87,9 +87,9 @@ from __future__ import annotations
 from ..operator import FitDiagnostics, FitError, Operator
 from .compiled import use_compiled
 from .driver import fit
-from .options import FALLBACKS, SOLVERS, Fallback, FitOptions, Nearest, Radius
+from .options import FALLBACKS, SOLVERS, Fallback, FitOptions, LeastSquaresSettings, Nearest, Radius
 from .sampling import SAMPLINGS
 from .warmup import compile_kernels
 
 __all__ = ["fit", "compile_kernels", "use_compiled", "FitOptions", "Radius", "Nearest", "Fallback", "FitError",
-           "FitDiagnostics", "Operator", "SAMPLINGS", "FALLBACKS", "SOLVERS"]
+           "FitDiagnostics", "Operator", "SAMPLINGS", "FALLBACKS", "SOLVERS", "LeastSquaresSettings"]

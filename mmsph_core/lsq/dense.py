@@ -14,7 +14,7 @@ import numpy as np
 from ..basis import monomial_recurrence, n_monomials
 from .compiled import kernels
 from .options import SOLVERS
-from .sampling import design, entries, gmap_arrays, kernel_arrays, sqrt_weights
+from .sampling import Problem, design, entries, gmap_arrays, kernel_arrays, sqrt_weights
 
 __all__ = ["COND_STEPS", "COND_RTOL", "CSNE_COND", "LANES", "householder", "lower", "forward", "tri_inverse",
            "norm2", "settle", "apply_q", "csne", "solve_lanes", "solve_chunk", "exact_top"]
@@ -156,11 +156,13 @@ def csne(Bt, Linv, C):
     return a
 
 
-def solve_lanes(offsets, radius, counts, dim, order, lo, smps, wfun, C, limit):
+def solve_lanes(problem: Problem, offsets, radius, counts, C):
     """:func:`solve_chunk` for small systems: one compiled pass per group of LANES targets
     (design, Householder QR, condition estimate and stencils side by side in SIMD lanes,
     in cache). The few targets whose estimate is not settled get their R again from the
     plain path for the exact singular values (:func:`settle`)."""
+    dim, order, lo, smps, wfun, limit = (problem.dim, problem.order, problem.lo, problem.smps, problem.wfun,
+                                         problem.limit)
     nc = len(counts)
     L = len(smps)
     T = C.shape[2]
@@ -177,7 +179,7 @@ def solve_lanes(offsets, radius, counts, dim, order, lo, smps, wfun, C, limit):
     def lower_of(u):
         u = np.flatnonzero(u)
         ent = entries(np.r_[starts, starts[-1] + counts[-1]], u, counts)
-        Bt, _, _, _ = design(offsets[ent], radius[u], counts[u], dim, order, lo, smps, wfun, True)
+        Bt, _, _, _ = design(offsets[ent], radius[u], counts[u], problem, True)
         h, _ = householder(Bt, inplace=True)
         return lower(h)
 
@@ -186,28 +188,25 @@ def solve_lanes(offsets, radius, counts, dim, order, lo, smps, wfun, C, limit):
     return coef, cond, npos
 
 
-def solve_chunk(offsets, radius, counts, alphas, smps, wfun, C0, solver, limit=1e15, *, compiled: bool,
-                lanes_max_rows: int):
-    """Batched weighted least squares for one chunk of targets.
+def solve_chunk(problem: Problem, offsets, radius, counts):
+    """Batched weighted least squares for one chunk of targets of ``problem``.
 
     Returns the stencil coefficients (nc, T, L, kmax) over the samples, the condition
-    numbers (nc,), and the neighbour counts with positive weight (nc,). ``compiled``: use
-    the numba kernels (:func:`~.compiled.use_compiled` decides); systems of at most
-    ``lanes_max_rows`` sample rows then go through :func:`solve_lanes`.
+    numbers (nc,), and the neighbour counts with positive weight (nc,). ``problem.compiled``:
+    use the numba kernels (:func:`~.compiled.use_compiled` decides); systems of at most
+    ``problem.lanes_max_rows`` sample rows then go through :func:`solve_lanes`.
     """
-    accel = compiled
+    accel, solver, limit, C0 = problem.compiled, problem.solver, problem.limit, problem.C0
     nc = len(counts)
-    dim = offsets.shape[1]
-    deg = alphas.sum(axis=1)
-    order, lo = int(deg.max()), int(deg.min())
-    M = len(alphas)
-    L = len(smps)
+    deg = problem.degrees
+    M = len(problem.alphas)
+    L = len(problem.smps)
     T = C0.shape[1]
     # per-target scaling back from u_alpha = re^|alpha| D^alpha f
     C = C0[None, :, :] * radius[:, None, None] ** -deg[None, :, None].astype(float)
-    if accel and solver == "qr" and L * (int(counts.max()) if nc else 0) <= lanes_max_rows:
-        return solve_lanes(offsets, radius, counts, dim, order, lo, smps, wfun, C, limit)
-    Bt, sw, npos, kmax = design(offsets, radius, counts, dim, order, lo, smps, wfun, accel)
+    if accel and solver == "qr" and L * (int(counts.max()) if nc else 0) <= problem.lanes_max_rows:
+        return solve_lanes(problem, offsets, radius, counts, C)
+    Bt, sw, npos, kmax = design(offsets, radius, counts, problem, accel)
     m = Bt.shape[2]
     good = npos * L >= M
     if solver == "qr":
@@ -253,7 +252,7 @@ def solve_chunk(offsets, radius, counts, alphas, smps, wfun, C0, solver, limit=1
     return coef, cond, npos
 
 
-def exact_top(conds, rounds, alphas, smps, wfun):
+def exact_top(conds, rounds, problem: Problem):
     """Replace the estimates near the largest condition number by exact ones (in place).
 
     Estimates are lower bounds within a factor 0.7 of κ₂ (seen: 0.78), so every target that
@@ -264,8 +263,6 @@ def exact_top(conds, rounds, alphas, smps, wfun):
     if not fin.any():
         return
     top = fin & (conds >= 0.5 * conds[fin].max())
-    deg = alphas.sum(axis=1)
-    order, lo = int(deg.max()), int(deg.min())
     done = np.zeros(len(conds), bool)
     for cur, pending in reversed(rounds):  # the last pass a target was solved in is its final one
         want = top[pending] & ~done[pending]
@@ -273,7 +270,7 @@ def exact_top(conds, rounds, alphas, smps, wfun):
             continue
         locs = np.flatnonzero(want)
         sub = cur.subset(locs)
-        Bt, _, _, _ = design(sub.offsets, sub.radius, sub.counts(), cur.dim, order, lo, smps, wfun, False)
+        Bt, _, _, _ = design(sub.offsets, sub.radius, sub.counts(), problem, False)
         h, _ = householder(np.ascontiguousarray(Bt), inplace=True)
         sv = np.linalg.svd(lower(h), compute_uv=False)
         with np.errstate(divide="ignore", invalid="ignore"):

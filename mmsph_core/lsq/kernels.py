@@ -15,6 +15,7 @@ import numpy as np
 jit = numba.njit(nogil=True, cache=True, fastmath={"reassoc", "contract", "nsz", "arcp"})
 
 
+# limits: compiled kernel, numba takes flat arrays and scalars, not objects
 @jit
 def monomials(offs, e, inv_r, sw_e, parent, axis, inv_power, s, mono):
     # √w · s^α/α! of neighbour entry e (s = offset / re), every α up to the order
@@ -25,6 +26,7 @@ def monomials(offs, e, inv_r, sw_e, parent, axis, inv_power, s, mono):
         mono[r] = mono[parent[r]] * (s[axis[r]] * inv_power[r])
 
 
+# limits: compiled kernel, numba takes flat arrays and scalars, not objects
 @jit
 def design(offs, starts, counts, inv_r, sw, parent, axis, inv_power, first, gmap, kmax, Bt):
     nc = counts.shape[0]
@@ -147,6 +149,8 @@ def post_qr(h, tau, C, steps, x, est, change):
                     xt[i] -= acc * hj[i]
 
 
+# one pass of design, QR, condition estimate and stencils, the intermediates kept in cache
+# limits: compiled kernel, numba takes flat arrays and scalars, not objects; split, it would write them to memory
 @jit
 def lanes(offs, starts, counts, inv_r, sw, parent, axis, inv_power, first, gmap, kmax, M, C, steps, coef, est, change):
     # design, QR, condition estimate and stencils of W targets at a time, each in one lane

@@ -7,17 +7,22 @@
   conditioned (raise, or enlarge its radius a few times).
 * :class:`FitOptions` — how the fit is computed (solver, threads, compiled kernels, chunks);
   none of it changes the operator beyond rounding, except ``solver``.
+* :class:`LeastSquaresSettings` — all of a fit's settings in one value: the order, the
+  neighbours, the weight, the walls, the fallback, the options, ``only``.
 
 There is no module-level configuration: everything a fit depends on is in its arguments.
 """
 from __future__ import annotations
 
 import numbers
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-__all__ = ["Radius", "Nearest", "Fallback", "FitOptions", "FALLBACKS", "SOLVERS"]
+from ..neighbors import Neighborhood, find_neighbors
+from ..walls import Mirror
+
+__all__ = ["Radius", "Nearest", "Fallback", "FitOptions", "LeastSquaresSettings", "FALLBACKS", "SOLVERS"]
 
 FALLBACKS = ("enlarge", "error")
 SOLVERS = ("qr", "cholesky")
@@ -152,3 +157,78 @@ class FitOptions:
         for name in ("sort_by_count", "exact_cond"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise ValueError(f"FitOptions({name}={getattr(self, name)!r}): must be True or False")
+
+
+_NEIGHBORS = "Radius(re), Nearest(k), a precomputed Neighborhood, a float re (a Radius) or None"
+
+
+@dataclass(frozen=True)
+class LeastSquaresSettings:
+    """What a least-squares build is given, typed.
+
+    Attributes:
+        order: Taylor order p of the fits (lsq ≥ 1, mado ≥ 2).
+        neighbors: how neighbours are found: :class:`~mmsph_core.lsq.Radius` (absolute
+            support radius ``re``, scalar or per point), :class:`~mmsph_core.lsq.Nearest`
+            (the k nearest) or a precomputed :class:`~mmsph_core.neighbors.Neighborhood`
+            to reuse. A number with a decimal point is a ``Radius``; a whole number is
+            refused (it could be a count or a radius).
+        weight: the weight function (:data:`mmsph_core.weights.WEIGHTS`).
+        fallback: what happens to ill-conditioned systems (:class:`~mmsph_core.lsq.Fallback`:
+            enlarge or raise, and ``cond_max``).
+        options: how a fit is computed (:class:`~mmsph_core.lsq.FitOptions`: solver,
+            threads, compiled kernels, exact condition numbers).
+        boundary: mirror walls (:class:`~mmsph_core.walls.Mirror`), or None: one-sided
+            neighbourhoods.
+        only: fit just the stencils of these points (anchored, with a ``Radius``), every
+            other row zero (a refit of a few stencils); None: all.
+    """
+
+    order: int = 5
+    neighbors: Radius | Nearest | Neighborhood | None = None
+    weight: str = "quadratic"
+    fallback: Fallback = Fallback()
+    options: FitOptions = FitOptions()
+    boundary: Mirror | None = None
+    only: np.ndarray | None = None
+
+    def __post_init__(self):
+        nb = self.neighbors
+        if _is_int(nb):
+            raise ValueError(f"neighbors={nb!r}: a whole number could be a count or a radius; say which: "
+                             f"Nearest({nb!r}) (the {nb!r} nearest points) or Radius({nb!r}) (the absolute support "
+                             f"radius); a number with a decimal point is a radius")
+        if _is_real(nb):
+            object.__setattr__(self, "neighbors", Radius(float(nb)))
+            nb = self.neighbors
+        if not (nb is None or isinstance(nb, (Radius, Nearest, Neighborhood))):
+            raise ValueError(f"LeastSquaresSettings(neighbors={nb!r}): allowed are {_NEIGHBORS}")
+        for name, kind in (("fallback", Fallback), ("options", FitOptions)):
+            if not isinstance(getattr(self, name), kind):
+                raise ValueError(f"LeastSquaresSettings({name}={getattr(self, name)!r}): must be a {kind.__name__}")
+        if self.boundary is not None and not isinstance(self.boundary, Mirror):
+            raise ValueError(f"LeastSquaresSettings(boundary={self.boundary!r}): must be a Mirror or None")
+
+    def with_(self, **changes) -> "LeastSquaresSettings":
+        return replace(self, **changes)
+
+    @property
+    def radius(self) -> float:
+        """The (largest) absolute support radius of a ``Radius`` or precomputed neighbourhood."""
+        nb = self.neighbors
+        if isinstance(nb, Radius):
+            return float(np.max(nb.value))
+        if isinstance(nb, Neighborhood):
+            return float(np.max(nb.radius))
+        raise ValueError(f"the support radius needs neighbors=Radius(re) or a Neighborhood, got {nb!r}")
+
+    def neighborhood(self, points: np.ndarray) -> Neighborhood:
+        """The neighbour lists these settings ask for on ``points`` (searched unless given)."""
+        nb = self.neighbors
+        if isinstance(nb, Neighborhood):
+            return nb
+        if isinstance(nb, Nearest):
+            return find_neighbors(points, k=nb.k)
+        if isinstance(nb, Radius):
+            return find_neighbors(points, radius=nb.value)
+        raise ValueError(f"no neighbours given: LeastSquaresSettings(neighbors=...) takes {_NEIGHBORS}")

@@ -8,6 +8,8 @@ here (numpy, or the compiled ``design`` kernel); see :mod:`mmsph_core.lsq` for t
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 from functools import lru_cache
 
 import numpy as np
@@ -15,7 +17,7 @@ import numpy as np
 from ..basis import monomial_recurrence, monomial_table, multi_indices, n_monomials, parse_target
 from . import compiled
 
-__all__ = ["SAMPLINGS", "SAMPLING_ALIASES", "canonical", "samplings", "target_table", "gradient_map",
+__all__ = ["Problem", "SAMPLINGS", "SAMPLING_ALIASES", "canonical", "samplings", "target_table", "gradient_map",
            "sqrt_weights", "design", "kernel_arrays", "gmap_arrays", "entries"]
 
 SAMPLINGS = ("value", "value+gradient")
@@ -111,13 +113,58 @@ def sqrt_weights(offsets, radius, counts, wfun):
     return inv_r, starts, kmax, full, flat, s, sf, swf, sw, npos
 
 
-def design(offsets, radius, counts, dim, order, lo, smps, wfun, use_kernels):
+@dataclass(frozen=True, eq=False)
+class Problem:
+    """What every chunk of one fit shares: the unknowns (multi-indices ``alphas``), the
+    samplings per neighbour, the weight function, the target table ``C0`` (unknowns ×
+    targets), the dense solver and its condition limit, and the compiled paths.
+
+    Attributes:
+        alphas: (M, d) multi-indices of the unknowns.
+        smps: the samplings (value; value and gradient components).
+        wfun: the weight function of ``r / re``.
+        C0: (M, T) the targets as combinations of the unknowns (scaled).
+        solver: ``qr`` or ``cholesky``.
+        limit: the largest accepted condition number.
+        compiled: use the numba kernels.
+        lanes_max_rows: systems of at most this many sample rows go through the lane kernel.
+    """
+
+    alphas: np.ndarray
+    smps: tuple
+    wfun: object
+    C0: np.ndarray
+    solver: str = "qr"
+    limit: float = 1e15
+    compiled: bool = False
+    lanes_max_rows: int = 64
+
+    @property
+    def dim(self) -> int:
+        return int(self.alphas.shape[1])
+
+    @property
+    def degrees(self) -> np.ndarray:
+        return self.alphas.sum(axis=1)
+
+    @property
+    def order(self) -> int:
+        return int(self.degrees.max())
+
+    @property
+    def lo(self) -> int:
+        """The lowest degree among the unknowns (anchored data fix the lower ones)."""
+        return int(self.degrees.min())
+
+
+def design(offsets, radius, counts, problem: Problem, use_kernels: bool):
     """Weighted design matrices of one chunk, transposed: ``Bt`` (nc, M, m), rows = unknowns.
 
     Columns of target c: value samples of its kmax neighbour slots, then each gradient
     component; padded slots are zero; ``m = max(L·kmax, M)``. Also returns ``√w`` (nc, kmax)
     and the number of neighbours with positive weight.
     """
+    dim, order, lo, smps, wfun = problem.dim, problem.order, problem.lo, problem.smps, problem.wfun
     nc = len(counts)
     L = len(smps)
     n_full = n_monomials(dim, order, 0)

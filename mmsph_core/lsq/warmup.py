@@ -16,6 +16,7 @@ from ..basis import multi_indices
 from ..weights import weight as get_weight
 from .compiled import use_compiled
 from .dense import solve_chunk
+from .sampling import Problem
 from .options import FitOptions
 
 __all__ = ["compile_kernels"]
@@ -63,8 +64,8 @@ def compile_kernels(options: FitOptions | None = None) -> float:
                     alphas = multi_indices(dim, order, 1 if len(smps) == 1 else 2)
                     C0 = np.eye(len(alphas))[:, :1]
                     for rows in (10**9, 0):  # the lane kernel; design + LAPACK QR + post_qr
-                        solve_chunk(offsets, radius, counts, alphas, smps, wfun, C0, "qr", compiled=True,
-                                    lanes_max_rows=rows)
+                        problem = Problem(alphas, tuple(smps), wfun, C0, "qr", compiled=True, lanes_max_rows=rows)
+                        solve_chunk(problem, offsets, radius, counts)
                 st.compiled = True
         st.warm = True
         return time.perf_counter() - t0

@@ -112,8 +112,7 @@ from pipeline.variables import VarMeta
 
 def _lagrangian_without_regularisation(cc: ConvectionCase, given) -> bool:
     """Purely Lagrangian without the sector test (off, or a method without least squares)."""
-    return (cc.lagrangian and not cc.lattice and cc.flow.peclet > 0
-            and not (cc.stabilises and cc.method.the_method.uses_neighbors))
+    return cc.lagrangian and not cc.lattice and cc.flow.peclet > 0 and not cc.stabilises
 
 
 def _remesh_h_unused(cc: ConvectionCase, given) -> bool:

@@ -226,7 +226,7 @@ def _counts(cc: ConvectionCase, run: Run, stats, blown: tuple) -> dict:
 def _stabilised(cc: ConvectionCase, run: Run) -> dict:
     """What the sector test did (stencils refitted, the largest factor on a radius), where it ran."""
     model = run.model
-    if cc.stabilises and not cc.lattice and model.method.uses_neighbors:
+    if cc.stabilises:
         return {"n_stabilised": model.n_stabilised, "max_radius_factor": model.max_radius_factor}
     return {}
 

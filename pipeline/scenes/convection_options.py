@@ -15,6 +15,7 @@ from mmsph_core.convection.regularise import REGULARISATIONS, SHIFT_CORRECTIONS,
 from mmsph_core.integrators import EMBEDDED, INTEGRATORS, Integrator
 from mmsph_core.linsolve import SOLVERS, SolverTraits, make_solver
 from mmsph_core.methods import PAPER_H, Method, get_method
+from mmsph_core.stabilise import applies as stabilise_applies
 from pipeline.options import Part, from_param, option, params_of
 from pipeline.params import SHARED, Resolution
 from pipeline.scene import at_least, between, greater_than
@@ -317,9 +318,10 @@ class ConvectionCase:
     @property
     def stabilises(self) -> bool:
         """Whether the stencils get the sector test: ``stabilise = true``, or ``auto`` on
-        purely Lagrangian clouds."""
+        purely Lagrangian clouds, for a method it applies to (least squares on particles)."""
         choice = self.regularise.stabilise
-        return choice is True or (choice == "auto" and self.lagrangian)
+        wanted = choice is True or (choice == "auto" and self.lagrangian)
+        return wanted and not self.lattice and stabilise_applies(self.method.the_method)
 
     @property
     def resets(self) -> bool:

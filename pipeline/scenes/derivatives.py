@@ -36,7 +36,7 @@ from mmsph_core import Box, FitError, jitter, lattice
 from mmsph_core.basis import parse_target
 from mmsph_core.diagnostics import rel_l2, rounding_floor
 from mmsph_core.fields import make_field
-from mmsph_core.methods import METHODS, get_method
+from mmsph_core.methods import METHODS, LeastSquaresSettings, get_method
 from mmsph_core.operator import Operator
 from pipeline import peers  # noqa: F401  (registers the pycompadre peer among the methods)
 from pipeline.memory import PeakMemory
@@ -107,9 +107,9 @@ class Derivatives(Scene):
         Param("k", int, default=0, check=at_least(0),
               doc="least squares on the k nearest neighbours instead of the radius re (0: the radius)", units="1"),
         shared("weight"),
-        Param("fallback", str, default="enlarge", choices=("enlarge", "error"), doc="what to do with ill-conditioned neighbourhoods"),
+        shared("fallback"),
         shared("kernel"),
-        Param("solver", str, default="qr", choices=("qr", "cholesky"), doc="least-squares solver"),
+        shared("solver"),
     )
     share_keys = ("dim", "n", "noise", "seed", "h", "support", "k")
     conventions = __doc__.split("Conventions (also written to every summary's ``conventions`` attribute):")[1].strip()
@@ -299,7 +299,7 @@ class Derivatives(Scene):
 
     def _build(self, method, pts, targets, case, dx, cache) -> Operator:
         s = settings(case, dx)
-        if not method.uses_neighbors:
+        if not (method.uses_neighbors and isinstance(s, LeastSquaresSettings)):
             return method.build(pts, targets, s)
         # methods that fit on neighbour lists share one search per cloud and radius (or k)
         nb_key = ("nb_k", case["k"]) if case["k"] else ("nb", case["support"] * case["h"] * dx)

@@ -59,23 +59,25 @@ import scipy.linalg as sla
 import scipy.sparse.linalg as spla
 
 from mmsph_core.convection import Flow
-from mmsph_core.convection.problem import initial_points
+from mmsph_core.convection.problem import BOX, PARITY_T, PARITY_T_HOMOGENEOUS, initial_points
 from mmsph_core.diagnostics import rel_l2
 from mmsph_core.methods import METHODS, get_method
 from mmsph_core.operator import FitError
-from mmsph_core.stabilise import stabilised_build
 from mmsph_core.points import POINT_SETS, point_set
-from mmsph_core.walls import Box, Mirror, Parity
+from mmsph_core.stabilise import applies as stabilise_applies
+from mmsph_core.stabilise import stabilised_build
+from mmsph_core.walls import Mirror
 from pipeline.params import Resolution, shared
-from pipeline.scene import Param, Scene, at_least, between, greater_than, param_table, register_scene
+from pipeline.scene import Param, Registered, Scene, at_least, between, greater_than, param_table, register_scene
 from pipeline.variables import VarMeta
 
 REVERSING = "reversing"
-#: the methods that run on scattered points with mirror walls
-STRESS_METHODS = tuple(name for name, m in METHODS.items() if not m.lattice and m.walls and 2 in m.dims)
-BOX = Box.unit(2)
-PARITY = Parity({"x-": "even", "x+": "even", "y-": ("odd", 1.0), "y+": ("odd", 0.0)})
-HOMOGENEOUS = Parity({"x-": "even", "x+": "even", "y-": ("odd", 0.0), "y+": ("odd", 0.0)})
+#: the methods that run on scattered points with mirror walls (read from the registry when asked)
+STRESS_METHODS = Registered(METHODS, lambda m: not m.lattice and m.walls and 2 in m.dims)
+#: the walls of the convection scene's T: Dirichlet plates odd (values 1 and 0), side walls even
+PARITY = PARITY_T
+#: the same with the plates at 0: the linear part, whose spectrum is measured
+HOMOGENEOUS = PARITY_T_HOMOGENEOUS
 DENSE_LIMIT = 3000  # dense eigenvalues (dt_pred) up to this many unknowns
 
 
@@ -144,6 +146,49 @@ def measured_dt(M, rng, steps: int = 400, growth: float = 10.0, hi: float = 1.0)
     return lo
 
 
+def dense_spectrum(M0) -> tuple[float, float]:
+    """``(max_real_eig, dt_pred)`` from every eigenvalue (LAPACK)."""
+    ev = sla.eigvals(M0.toarray())
+    return float(ev.real.max()), predicted_dt(ev)
+
+
+def arpack_spectrum(M0) -> tuple[float, float]:
+    """``(max_real_eig, NaN)``: the six eigenvalues of largest real part (ARPACK, tol 1e-8);
+    the step limit needs them all."""
+    ev = spla.eigs(M0, k=6, which="LR", return_eigenvectors=False, maxiter=20000, tol=1e-8)
+    return float(ev.real.max()), float("nan")
+
+
+def _spectrum_of(case, n_unknowns: int):
+    """``(measure, text)``: how the case's spectrum is measured (None: it is not) and what
+    the case attribute ``spectrum`` says."""
+    limit = case["spectrum_limit"]
+    if not case["spectrum"]:
+        return None, "off"
+    if 0 < limit < n_unknowns:
+        return None, f"skipped: {n_unknowns} unknowns > spectrum_limit = {limit}"
+    if n_unknowns <= DENSE_LIMIT:
+        return dense_spectrum, "dense"
+    return arpack_spectrum, "arpack"
+
+
+def _hyperviscous(M, c, M0, k: float):
+    """``L − k L·L`` of the operator ``(M, c)`` and of its homogeneous part ``M0`` (the
+    inner ``L`` is the homogeneous one: ``∇²f`` vanishes on the plates)."""
+    c = c - k * (M0 @ c)
+    M = (M - k * (M0 @ M)).tocsr()
+    M0 = (M0 - k * (M0 @ M0)).tocsr()
+    return M, c, M0
+
+
+def _laplacian(op, M, c, pts, eps: float) -> np.ndarray:
+    """∇² of the test field by the case's operator (with hyperviscosity, the modified one)."""
+    mom = _field(pts)[0]
+    if eps > 0:
+        return (M @ mom[: op.n_moments].ravel() + c)[: len(pts)]
+    return op.apply("lap", mom[: op.n_moments])
+
+
 @register_scene
 class Stability(Scene):
     name = "stability"
@@ -159,7 +204,7 @@ class Stability(Scene):
         shared("support"),
         shared("weight"),
         shared("kernel"),
-        Param("fallback", str, default="enlarge", choices=("enlarge", "error"), doc="ill-conditioned neighbourhoods"),
+        shared("fallback"),
         Param("cond_max", float, default=1e10, check=greater_than(1), doc="accepted condition number", units="1"),
         Param("spectrum", bool, default=True, doc="compute eigenvalues and explicit step limits"),
         Param("spectrum_limit", int, default=0, check=at_least(0),
@@ -224,7 +269,7 @@ class Stability(Scene):
             out.append(f"{', '.join(unused)} appl{'ies' if len(unused) == 1 else 'y'} to points = "
                        f"'{REVERSING}' only: the other point sets ignore {'it' if len(unused) == 1 else 'them'}")
         if True in spec.values("stabilise"):
-            plain = [m for m in spec.values("method") if not get_method(m).uses_neighbors]
+            plain = [m for m in spec.values("method") if not stabilise_applies(get_method(m))]
             if plain:
                 out.append(f"stabilise applies to the least-squares methods: {', '.join(plain)} "
                            f"ignore{'s' if len(plain) == 1 else ''} it")
@@ -255,7 +300,7 @@ class Stability(Scene):
         targets = method.diffusion_targets(2)
         op = method.build(pts, targets, settings)
         flagged = 0
-        if case["stabilise"] and method.uses_neighbors:
+        if case["stabilise"] and stabilise_applies(method):
             op, report = stabilised_build(method, pts, targets, settings, op)
             flagged = report.n_flagged
         block = op.block(targets)
@@ -282,33 +327,15 @@ class Stability(Scene):
             message, kind = str(e), type(e).__name__
             spectrum = "skipped: the fit failed"
         else:
-            mom, lap = _field(pts)
-            M0, limit = None, case["spectrum_limit"]
-            if case["spectrum"] and 0 < limit < M.shape[0]:
-                spectrum = f"skipped: {M.shape[0]} unknowns > spectrum_limit = {limit}"
-            elif case["spectrum"]:
-                spectrum = "dense" if M.shape[0] <= DENSE_LIMIT else "arpack"
-            if eps > 0 or spectrum in ("dense", "arpack"):
-                _, M0, _, _ = self._build(case, pts, HOMOGENEOUS)
+            measure, spectrum = _spectrum_of(case, M.shape[0])
+            M0 = self._build(case, pts, HOMOGENEOUS)[1] if (eps > 0 or measure is not None) else None
             if eps > 0:  # L -> L - eps dx² L·L; the inner L acts on ∇²f, which vanishes on the plates
-                k = eps * dx * dx
-                c = c - k * (M0 @ c)
-                M = (M - k * (M0 @ M)).tocsr()
-                M0 = (M0 - k * (M0 @ M0)).tocsr()
-                got = (M @ mom[: op.n_moments].ravel() + c)[: len(pts)]
-            else:
-                got = op.apply("lap", mom[: op.n_moments])
-            out["err_lap"] = rel_l2(got, lap)
+                M, c, M0 = _hyperviscous(M, c, M0, eps * dx * dx)
+            out["err_lap"] = rel_l2(_laplacian(op, M, c, pts, eps), _field(pts)[1])
             d = op.diagnostics
             out.update(n_fallback=d.n_fallback, min_neighbors=d.min_neighbors, max_cond=d.max_cond)
-            if spectrum in ("dense", "arpack"):
-                if spectrum == "dense":
-                    ev = sla.eigvals(M0.toarray())
-                    out["max_real_eig"] = float(ev.real.max())
-                    out["dt_pred"] = predicted_dt(ev)
-                else:
-                    ev = spla.eigs(M0, k=6, which="LR", return_eigenvectors=False, maxiter=20000, tol=1e-8)
-                    out["max_real_eig"] = float(ev.real.max())
+            if measure is not None:
+                out["max_real_eig"], out["dt_pred"] = measure(M0)
                 scale = float(np.abs(M0.diagonal()).max()) or 1.0
                 out["dt_meas"] = measured_dt(M0, np.random.default_rng(case["seed"] + 1), hi=4.0 / scale)
         out["dt_pred_dx2"] = out["dt_pred"] / dx**2
