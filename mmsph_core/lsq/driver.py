@@ -12,11 +12,11 @@ from .. import threads
 from ..basis import multi_indices
 from ..neighbors import KNearest, Neighborhood, check_points, find_neighbors
 from ..operator import FitDiagnostics, FitError, Operator
+from ..walls import Mirror
 from ..weights import weight as get_weight
 from .assemble import Assembler
 from .compiled import use_compiled
 from .dense import exact_top, solve_chunk
-from ..walls import Mirror
 from .options import Fallback, FitOptions, LeastSquaresSettings, Nearest, Radius
 from .sampling import Problem, canonical, entries, samplings, target_table
 
