@@ -184,18 +184,39 @@ def _selected(scene, cases, all_cases: bool) -> tuple[set[str], str]:
     return {cheapest.id}, "cheapest"
 
 
-def check_table(path: str | Path, all_cases: bool = False) -> TableCheck:
-    """Recompute and compare one table (see module docstring)."""
+class Recomputed:
+    """The cases recomputed so far, by scene, scene version and case id, with their values
+    (:func:`pipeline.tables.flat_values`): a case that several tables hold (the stability
+    tables share their baseline rows, fig1a and methods share fig1a's) is computed once
+    for all of them. Results are deterministic, so a shared value is the value each table
+    would have recomputed. ``n_reused`` counts the cases taken from here."""
+
+    def __init__(self):
+        self._values: dict[tuple, dict] = {}
+        self.n_reused = 0
+
+    def values(self, scene_name: str, scene, case) -> dict:
+        key = (scene_name, scene.version, case.id)
+        if key in self._values:
+            self.n_reused += 1
+        else:
+            self._values[key] = flat_values(run_case(scene_name, case.params))
+        return self._values[key]
+
+
+def check_table(path: str | Path, all_cases: bool = False, recomputed: Recomputed | None = None) -> TableCheck:
+    """Recompute and compare one table (see module docstring); ``recomputed``: the cases
+    computed for other tables of the same check, reused where this table holds them."""
     path = Path(path)
     t_start = time.perf_counter()
     res = TableCheck(path, subset="all" if all_cases else "fast")
     try:
-        return _check_table(path, all_cases, res)
+        return _check_table(path, all_cases, res, recomputed if recomputed is not None else Recomputed())
     finally:
         res.seconds = time.perf_counter() - t_start
 
 
-def _check_table(path: Path, all_cases: bool, res: TableCheck) -> TableCheck:
+def _check_table(path: Path, all_cases: bool, res: TableCheck, recomputed: Recomputed) -> TableCheck:
     try:
         table = read_table(path)
     except TableError as e:
@@ -245,9 +266,8 @@ def _check_table(path: Path, all_cases: bool, res: TableCheck) -> TableCheck:
             if why:
                 res.skipped.append(f"{label}: {why}")
             continue
-        ds = run_case(spec.scene, case.params)
+        values = recomputed.values(spec.scene, scene, case)
         res.n_checked += 1
-        values = flat_values(ds)
         scalars = set(values)
         stored_row = dict(zip(value_cols, row[len(keys):]))
         for col, stored in stored_row.items():
@@ -293,10 +313,11 @@ def check_tables(tables_dir: str | Path | None = None, all_cases: bool = False,
                              f"{', '.join(sorted(have)) or 'none'}")
         paths = [have[Path(n).stem] for n in dict.fromkeys(names)]
     out = []
+    recomputed = Recomputed()  # a case that several tables hold is computed once
     for p in paths:
         if progress:
             progress(p)
-        out.append(check_table(p, all_cases=all_cases))
+        out.append(check_table(p, all_cases=all_cases, recomputed=recomputed))
     return CheckReport(out)
 
 

@@ -125,3 +125,27 @@ def test_an_integer_stored_as_float_text_matches_exactly_and_only_exactly():
     assert _compare("0.0", 1, 1e-5, 0.0) == "exact comparison"
     assert _compare("2.5", 2, 1e-5, 0.0) == "exact comparison"
     assert _compare("mado", "lsq", 1e-5, 0.0) == "exact comparison"
+
+
+def test_a_case_two_tables_hold_is_recomputed_once(tmp_path, monkeypatch, toy_log):
+    """Two tables sharing the cases a = 1, 2 (method plus): one ``mmx check`` of both
+    computes each shared case once and compares it with both tables; a drift in one table
+    is still reported in that table alone."""
+    _table(tmp_path, monkeypatch)
+    other = TOY_SPEC.replace('name = "toyrun"', 'name = "toyother"').replace(
+        'method = ["plus", "times"]\na = [1, 2, 4, 8]', 'method = ["plus"]\na = [1, 2]')
+    (tmp_path / "other.toml").write_text(other)
+    res = mmx("sweep", tmp_path / "other.toml", "--out", tmp_path / "run2", "--table", "--tables", tmp_path / "tables")
+    assert res.exit_code == 0, res.output
+    toy_log.unlink()
+    res = mmx("check", "--tables", tmp_path / "tables")
+    assert res.exit_code == 0, res.output
+    computed = [(c["method"], c["a"]) for c in logged_cases(toy_log)]
+    # toyrun's fast rows (a <= 4: six cases), then toyother's two, both among them
+    assert sorted(computed) == sorted({(m, a) for m in ("plus", "times") for a in (1, 2, 4)}), computed
+    stored = tmp_path / "tables" / "toyother.csv"
+    stored.write_text(stored.read_text().replace("0.125", "0.126"))  # err_u of a = 2: 0.5 / 2**2
+    res = mmx("check", "--tables", tmp_path / "tables")
+    assert res.exit_code == 1
+    assert "FAILED: " in res.output and "toyother.csv" in res.output.split("FAILED: ")[1].split("\n")[0]
+    assert "OK: " in res.output and "toyrun.csv" in res.output.split("OK: ")[1].split("\n")[0], res.output
