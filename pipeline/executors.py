@@ -39,9 +39,11 @@ handing a point to the executor means.
 from __future__ import annotations
 
 import contextvars
+import signal
 import threading
 import traceback as _traceback
 import uuid
+from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Iterable, Iterator, Union
 
@@ -54,10 +56,64 @@ from pipeline.points import SweepPoint
 if TYPE_CHECKING:  # pragma: no cover
     from distributed import Client
 
-__all__ = ["Result", "SerialExecutor", "DaskExecutor", "Abandoned", "POLL"]
+__all__ = ["Result", "SerialExecutor", "DaskExecutor", "Abandoned", "POLL", "CtrlC"]
 
 Result = Union[xr.Dataset, CaseFailure]
 """What an executor yields with each point: the case's Dataset, or why there is none."""
+
+
+# ----------------------------------------------------------------------------- Ctrl-C
+class CtrlC:
+    """How a sweep takes Ctrl-C (SIGINT) in the main thread: never lost, never inside a file.
+
+    Python raises KeyboardInterrupt wherever the main thread happens to be, and two places
+    lose it: a finalizer or a callback from C code, where Python discards the exception
+    (the sweep ran on to its end), and a library in the middle of its own locking (xarray's
+    netCDF writes and reads: a lock left held that the write's cleanup then waited for, so
+    the sweep hung). While :meth:`active`, a SIGINT is first recorded; outside
+    :meth:`deferred` blocks it then raises KeyboardInterrupt at once, as before (a wait
+    for a case ends within :data:`POLL`); inside one (the file I/O) it is raised when the
+    block ends; and :meth:`check` raises it again if it was discarded. In another thread
+    than the main one, or when SIGINT has a handler of someone else's, nothing changes.
+    """
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._depth = 0
+
+    @contextmanager
+    def active(self) -> Iterator["CtrlC"]:
+        """Take SIGINT for the block (main thread, default handler only)."""
+        mine = (threading.current_thread() is threading.main_thread()
+                and signal.getsignal(signal.SIGINT) is signal.default_int_handler)
+        previous = signal.signal(signal.SIGINT, self._handler) if mine else None
+        try:
+            yield self
+        finally:
+            if mine:
+                signal.signal(signal.SIGINT, previous)
+
+    def _handler(self, signum, frame) -> None:
+        self.requested = True
+        if self._depth == 0:
+            raise KeyboardInterrupt
+
+    @contextmanager
+    def deferred(self, then_check: bool = True) -> Iterator[None]:
+        """A block that a SIGINT does not interrupt; it is raised when the block ends
+        (unless ``then_check`` is false: the block finished the sweep's work)."""
+        self._depth += 1
+        try:
+            yield
+        finally:
+            self._depth -= 1
+        if then_check:
+            self.check()
+
+    def check(self) -> None:
+        """Raise KeyboardInterrupt if a SIGINT came (and was not raised, or was discarded)."""
+        if self.requested and self._depth == 0:
+            raise KeyboardInterrupt
 
 
 # ----------------------------------------------------------------------------- serial

@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING, Callable, Iterator
 import xarray as xr
 
 from pipeline.cases import CaseFailure, run_case, store_case, stored_case, summary_part
-from pipeline.executors import Abandoned, DaskExecutor, SerialExecutor
+from pipeline.executors import Abandoned, CtrlC, DaskExecutor, SerialExecutor
 from pipeline.folders import FolderInUse, check_out_dir, default_out
 from pipeline.spec import Spec, SweepPoint, drop_unavailable
 from pipeline.store import case_path, ensure_writable, remove_stale_tmp, write_atomic
@@ -240,6 +240,7 @@ def run_sweep(spec: Spec, out: str | Path | None = None, *,
     storing: dict[str, tuple[Path, int | None]] = {}  # case id -> (file, inode before)
     done = 0
     started: dict[str, float] = {}  # case id -> time of its running/submitted report
+    ctrl_c = CtrlC()  # a SIGINT is never lost, and never lands inside a file's I/O
 
     def report(kind: str, case: SweepPoint | None = None, seconds: float | None = None) -> None:
         if progress:
@@ -256,7 +257,8 @@ def run_sweep(spec: Spec, out: str | Path | None = None, *,
         (the serial one asks for the next only when the last is done)."""
         nonlocal running
         for case in cases:
-            stored = stored_case(out_dir, case, scene, note)
+            with ctrl_c.deferred():
+                stored = stored_case(out_dir, case, scene, note)
             if stored is None:
                 if executor.started == "running":
                     running = case
@@ -272,9 +274,10 @@ def run_sweep(spec: Spec, out: str | Path | None = None, *,
         """Write a computed case; ``computed`` lists it once its file is in place."""
         path = case_path(out_dir, case)
         storing[case.id] = (path, _inode(path))
-        stored = store_case(ds, path, case, scene, spec.name)
-        computed.append(case.id)
-        del storing[case.id]
+        with ctrl_c.deferred():
+            stored = store_case(ds, path, case, scene, spec.name)
+            computed.append(case.id)
+            del storing[case.id]
         return stored
 
     def interrupted(abandoned: threading.Thread | None = None) -> SweepInterrupted:
@@ -290,7 +293,7 @@ def run_sweep(spec: Spec, out: str | Path | None = None, *,
         report("start")
         # closing: an interrupt while this loop stores a case also cancels the
         # executor's remaining work (Dask tasks)
-        with closing(executor.run(spec.scene, to_compute())) as results:
+        with ctrl_c.active(), closing(executor.run(spec.scene, to_compute())) as results:
             for case, result in results:
                 running = None
                 if isinstance(result, CaseFailure):
@@ -301,13 +304,16 @@ def run_sweep(spec: Spec, out: str | Path | None = None, *,
                     parts[case.index] = summary_part(store(result, case), scene)
                     del result
                     finished("computed", case)
+                ctrl_c.check()
         rank = {c.id: i for i, c in enumerate(cases)}
         computed.sort(key=rank.__getitem__)
         if failures:
             raise SweepFailed(out_dir, sorted(failures, key=lambda f: rank[f.case.id]),
                               computed, reused, messages)
         summary = assemble_summary(spec, parts)
-        summary_path = write_atomic(summary, out_dir / "summary.nc")
+        # a Ctrl-C during this write comes after the last case: the summary is finished
+        with ctrl_c.active(), ctrl_c.deferred(then_check=False):
+            summary_path = write_atomic(summary, out_dir / "summary.nc")
     except Abandoned as e:
         raise interrupted(e.thread) from None
     except SweepInterrupted:

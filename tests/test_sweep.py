@@ -5,6 +5,7 @@ from __future__ import annotations
 import re
 import signal
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -421,3 +422,93 @@ def test_interrupted_forced_sweep_says_to_resume_with_force(toy_spec, tmp_path):
     line = interrupt_line(e, spec, other, out, table=False, tables=None, force=True)
     assert line == (f"interrupted: 2 of 6 cases kept in {out / 'cases'}; resume with: "
                     f"mmx sweep {other} --out {out} --force")
+
+
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")  # the discarded interrupt
+def test_ctrl_c_that_lands_in_a_finalizer_still_stops_the_sweep(toy_spec, tmp_path):
+    """Python discards an exception raised inside a finalizer (``__del__``, a weakref
+    callback): a Ctrl-C whose KeyboardInterrupt is raised there must still stop the sweep
+    (it once ran to the end and exited 0)."""
+    from pipeline.runner import SweepInterrupted
+
+    class Dropped:
+        def __del__(self):
+            signal.raise_signal(signal.SIGINT)  # the handler runs here, inside the finalizer
+
+    def progress(ev: SweepEvent) -> None:
+        if ev.kind == "computed" and ev.done == 2:
+            Dropped()
+
+    with pytest.raises(SweepInterrupted) as err:
+        run_sweep(load_spec(toy_spec), tmp_path / "run", progress=progress)
+    assert len(err.value.kept) == 2 and err.value.total == 8
+    assert not (tmp_path / "run" / "summary.nc").exists()
+
+
+def test_ctrl_c_while_a_case_file_is_written_lets_the_write_finish(toy_spec, tmp_path, monkeypatch):
+    """A SIGINT that arrives while a case file is being written stops the sweep after the
+    file is complete: it is kept, and no temporary file is left."""
+    import pipeline.cases as cases
+    from pipeline.runner import SweepInterrupted
+
+    original = cases.write_atomic
+    written = []
+
+    def write_atomic(ds, path):
+        if len(written) == 2:
+            signal.raise_signal(signal.SIGINT)
+        out = original(ds, path)
+        written.append(path)
+        return out
+
+    monkeypatch.setattr(cases, "write_atomic", write_atomic)
+    out = tmp_path / "run"
+    with pytest.raises(SweepInterrupted) as err:
+        run_sweep(load_spec(toy_spec), out)
+    assert len(written) == 3 and len(err.value.kept) == 3
+    assert sorted(p.name for p in (out / "cases").iterdir()) == sorted(p.name for p in written)
+    for p in written:
+        xr.load_dataset(p)  # complete files
+
+
+INJECT = """\
+import signal, sys
+sys.path.insert(0, {tests!r})
+import conftest  # the toy scene
+import xarray.backends.locks as locks
+from pipeline.runner import SweepInterrupted, run_sweep
+from pipeline.spec import parse_spec
+
+original, count, at = locks.acquire, [0], [0]
+
+def acquire(lock, blocking=True):
+    got = original(lock, blocking)
+    count[0] += 1
+    if count[0] == at[0]:
+        signal.raise_signal(signal.SIGINT)  # Ctrl-C just after xarray took this lock
+    return got
+
+locks.acquire = acquire
+for k in range(1, {last} + 1):
+    count[0], at[0] = 0, k
+    try:
+        run_sweep(parse_spec(conftest.TOY_SPEC), {out!r} + f"/{{k}}")
+        print(k, "completed", flush=True)
+    except SweepInterrupted as e:
+        print(k, "interrupted", len(e.kept), flush=True)
+"""
+
+
+def test_ctrl_c_inside_the_netcdf_library_never_hangs_the_sweep(tmp_path):
+    """A SIGINT just after xarray took one of its file locks, at each of the first 60 lock
+    acquisitions of a sweep (writing and reading back the first case files): the sweep
+    ends interrupted every time. It used to deadlock there, the interrupt leaving a lock
+    held that the cleanup of the write then waited for."""
+    script = tmp_path / "inject.py"
+    last = 60
+    script.write_text(INJECT.format(tests=str(Path(__file__).parent), last=last, out=str(tmp_path)))
+    res = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=60,
+                         env=mmx_env(), cwd=tmp_path)
+    lines = res.stdout.splitlines()
+    assert res.returncode == 0 and len(lines) == last, (res.stdout, res.stderr)
+    assert all(line.split()[1] == "interrupted" for line in lines), res.stdout
