@@ -167,16 +167,21 @@ def plot_cmd(
     """Regenerate the figures of a run from its NetCDF summary alone (PNG and PDF).
 
     By default the figures go next to the run (DIR/figures/), so plotting a scratch run
-    leaves the checkout's results/figures/ untouched.
+    leaves the checkout's results/figures/ untouched. A figure the summary cannot give
+    (one that needs a key the sweep did not vary, or a variable it did not record) is skipped with one line saying
+    why; the others are still written.
     """
     from pipeline.plots import make_figures
 
+    skipped: list[str] = []
     try:
-        paths = make_figures(run, out)
+        paths = make_figures(run, out, skipped=skipped)
     except user_errors() as e:
         fail(e)
     for p in paths:
         typer.echo(f"wrote {p}")
+    for note in skipped:
+        typer.echo(f"skipped {note}")
 
 
 @app.command("check")

@@ -248,3 +248,113 @@ def test_nusselt_figure_has_an_error_panel_and_a_legend_that_matches_its_markers
     assert errors == [1e-3, 2e-3, 1e-2, 2e-2]
     assert "o top" not in ax.get_ylabel()
     plt.close(fig)
+
+
+# ------------------------------------------------------------------ odd materials runs
+ODD_SWEEPS = {
+    # one method, purely Lagrangian (no reset), only jittered starts, one output time, two seeds
+    "lagrangian": ('[sweep]\nseed = [0, 1]\n[params]\nmethod = "mado"\nregularise = "none"\nnoise = 0.2\n'
+                   "period = 0.04\noutput_times = [0.5]\n"),
+    # a grid and a particle method, no reset case, jittered only, two periods
+    "periods": ('[sweep]\nmethod = ["ido", "mado"]\nperiod = [0.02, 0.04]\n[params]\nregularise = "none"\n'
+                "noise = 0.2\noutput_times = [0.5, 1.0]\n"),
+    # one grid method on the lattice, reset (ignored by it), one time
+    "grid": '[sweep]\nn = [6, 8]\n[params]\nmethod = "ido"\nperiod = 0.04\noutput_times = [0.5]\n',
+}
+
+
+@pytest.fixture(scope="module")
+def odd_runs(tmp_path_factory):
+    from pipeline.runner import run_sweep
+    from pipeline.spec import parse_spec
+
+    base = tmp_path_factory.mktemp("odd")
+    runs = {}
+    for name, body in ODD_SWEEPS.items():
+        head = (f'name = "{name}"\nscene = "convection"\n')
+        text = head + body.replace("[params]\n", '[params]\nlabel = "disk"\ntime_unit = "period"\npeclet = 100.0\n')
+        if "n = [" not in text:
+            text = text.replace("[params]\n", "[params]\nn = 6\n")
+        run_sweep(parse_spec(text, base / f"{name}.toml"), base / name)
+        runs[name] = base / name
+    return runs
+
+
+def _plot(run, monkeypatch=None):
+    from typer.testing import CliRunner
+
+    from pipeline.cli import app
+
+    return CliRunner().invoke(app, ["plot", str(run)])
+
+
+@pytest.mark.parametrize("name", sorted(ODD_SWEEPS))
+def test_plot_draws_every_figure_of_an_odd_materials_run_and_exits_0(odd_runs, name):
+    """mmx plot used to end in a TypeError on a materials run without a lattice start
+    (noise = 0), losing every figure; each odd run now gives all its figures."""
+    res = _plot(odd_runs[name])
+    assert res.exit_code == 0, res.output
+    assert "skipped" not in res.output and "Traceback" not in res.output, res.output
+    written = {p.stem for p in (odd_runs[name] / "figures").glob("*.png")}
+    want = {f"{name}_profiles", f"{name}_nusselt", f"{name}_materials"}
+    if name == "periods":
+        want.add(f"{name}_materials_P0.02")  # one figure per period; the middle one has the plain name
+    if name == "grid":
+        want |= {f"{name}_err_vs_N", f"{name}_time_vs_err"}
+    assert written == want, written
+
+
+def _top_row(fig):
+    return [ax for ax in fig.axes[:4]]
+
+
+@pytest.mark.parametrize("name,panels", [("lagrangian", ["IDO-SPH, purely Lagrangian", "exact"]),
+                                         ("periods", ["grid IDO", "IDO-SPH, purely Lagrangian", "exact"]),
+                                         ("grid", ["grid IDO", "exact"])])
+def test_materials_figure_draws_the_panels_it_has_left_to_right_and_says_which_start(odd_runs, name, panels):
+    from pipeline.plots.materials import materials_figures
+    from pipeline.store import open_summary
+
+    ds = open_summary(odd_runs[name])
+    figures = {k: fn() for k, fn in materials_figures(ds, name).items()}
+    for key, fig in figures.items():
+        top = _top_row(fig)
+        shown = [ax.get_title() for ax in top if ax.get_visible()]
+        assert [ax.get_visible() for ax in top] == [True] * len(panels) + [False] * (4 - len(panels))
+        assert [t.split(" (")[0].split(" at ")[0] for t in shown] == panels, shown
+        period = float(key.rpartition("_P")[2]) if "_P" in key else (0.04 if name != "periods" else 0.04)
+        assert f"P = {period:g}" in fig._suptitle.get_text()
+        start = "lattice start" if name == "grid" else "jittered start (noise 0.2"
+        assert start in fig._suptitle.get_text(), fig._suptitle.get_text()
+        if name == "lagrangian":
+            assert "seed = 0" in shown[0]
+        assert all(" P" in t for t in shown)  # the time in periods
+    if name == "periods":
+        assert sorted(figures) == ["periods_materials", "periods_materials_P0.02"]
+    plt.close("all")
+
+
+def test_times_in_periods_are_labelled_as_periods(odd_runs):
+    from pipeline.store import open_summary
+
+    figs = convection_figure_set(open_summary(odd_runs["periods"]), "periods")
+    ax, err_ax = figs["periods_nusselt"].axes
+    assert ax.get_xlabel() == err_ax.get_xlabel() == "t / P (periods of the reversing flow)"
+    assert "profiles at t = 1 P" in figs["periods_profiles"]._suptitle.get_text()
+    plt.close("all")
+
+
+def test_a_figure_that_cannot_be_drawn_is_skipped_with_a_line_and_the_others_are_written(
+        odd_runs, monkeypatch, tmp_path):
+    import pipeline.plots.convection as conv
+
+    def broken(ds):
+        raise RuntimeError("no Nusselt numbers here")
+
+    monkeypatch.setattr(conv, "nusselt_figure", broken)
+    res = _plot(odd_runs["lagrangian"])
+    assert res.exit_code == 0, res.output
+    assert ("skipped lagrangian_nusselt: it could not be drawn from this summary (RuntimeError: no Nusselt "
+            "numbers here)") in res.output
+    assert "wrote" in res.output and "lagrangian_materials.png" in res.output and "Traceback" not in res.output
+    assert plt.get_fignums() == []  # the half-drawn figure was closed too

@@ -50,10 +50,14 @@ def default_figures_dir(dir_or_file: str | Path) -> Path:
     return find_summary(dir_or_file).parent / "figures"
 
 
-def make_figures(dir_or_file: str | Path, out: str | Path | None = None) -> list[Path]:
+def make_figures(dir_or_file: str | Path, out: str | Path | None = None,
+                 skipped: list[str] | None = None) -> list[Path]:
     """Draw the figures of a stored summary (run folder or ``.nc`` file) into ``out``
     (default :func:`default_figures_dir`: ``figures/`` next to the summary); returns the
-    files written."""
+    files written. A figure the summary cannot give is left out with a note ``"NAME: why"``
+    in ``skipped`` and the others are drawn; :class:`PlotError` if none could be."""
+    from pipeline.plots.common import skipped_into
+
     ds = open_summary(dir_or_file)
     scene = ds.attrs["scene"]
     fn = PLOTS.get(scene)
@@ -64,6 +68,17 @@ def make_figures(dir_or_file: str | Path, out: str | Path | None = None) -> list
         raise PlotError(f"no figures are registered for scene {scene!r} "
                         f"(registered: {', '.join(sorted(PLOTS)) or 'none'})")
     folder = ensure_writable(Path(out) if out is not None else default_figures_dir(dir_or_file))
-    return fn(ds, folder, str(ds.attrs.get("title", scene)))
-
-
+    notes: list[str] = []
+    try:
+        with skipped_into(notes):
+            paths = fn(ds, folder, str(ds.attrs.get("title", scene)))
+    except PlotError:
+        raise
+    except Exception as e:  # a summary the figures cannot read: one paragraph, no traceback
+        raise PlotError(f"the figures of {find_summary(dir_or_file)} could not be drawn "
+                        f"({type(e).__name__}: {e})") from None
+    if skipped is not None:
+        skipped.extend(notes)
+    if not paths and notes:
+        raise PlotError(f"no figure could be drawn from {find_summary(dir_or_file)}: " + "; ".join(notes))
+    return paths

@@ -3,11 +3,14 @@ panels, saving as PNG and PDF (Agg backend). Figures are drawn from stored summa
 never from solver objects."""
 from __future__ import annotations
 
+import contextvars
 import itertools
 import json
 import textwrap
+import warnings
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Iterator, Sequence
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -15,7 +18,61 @@ import xarray as xr
 
 
 __all__ = ["observed_order", "at_roundoff", "order_text", "convergence_figure", "front_figure",
-           "save_figure", "save_figures", "swept_keys", "fixed_params", "scalar_vars", "swept_ticks"]
+           "save_figure", "save_figures", "swept_keys", "fixed_params", "scalar_vars", "swept_ticks",
+           "Skip", "draw", "skipped_into", "time_text", "time_label"]
+
+#: where :func:`draw` notes the figures it skipped (``"NAME: why"``); None: a warning
+_SKIPPED: contextvars.ContextVar[list | None] = contextvars.ContextVar("mmx_skipped_figures", default=None)
+
+
+class Skip(Exception):
+    """Raised by a figure function: this summary cannot give the figure (the reason, in words)."""
+
+
+@contextmanager
+def skipped_into(notes: list) -> Iterator[list]:
+    """Within the block, the notes of the figures :func:`draw` skips go to ``notes``."""
+    token = _SKIPPED.set(notes)
+    try:
+        yield notes
+    finally:
+        _SKIPPED.reset(token)
+
+
+def draw(figures: dict, name: str, fn: Callable[..., plt.Figure], *args, **kwargs) -> None:
+    """``figures[name] = fn(*args, **kwargs)``; a figure that cannot be drawn from the summary
+    (:class:`Skip`, or any error of ``fn``) is left out with one note ``"NAME: why"`` (to the
+    collector of :func:`skipped_into`, else a warning), so that the other figures are still drawn."""
+    before = set(plt.get_fignums())
+    try:
+        figures[name] = fn(*args, **kwargs)
+        return
+    except Skip as e:
+        why = str(e)
+    except Exception as e:  # noqa: BLE001 - one figure must not cost the others
+        why = f"it could not be drawn from this summary ({type(e).__name__}: {e})"
+    for num in set(plt.get_fignums()) - before:  # the half-drawn figure
+        plt.close(num)
+    notes = _SKIPPED.get()
+    if notes is None:
+        warnings.warn(f"figure {name} skipped: {why}", stacklevel=2)
+    else:
+        notes.append(f"{name}: {why}")
+
+
+def _in_periods(ds: xr.Dataset) -> bool:
+    return fixed_params(ds).get("time_unit") == "period"
+
+
+def time_text(ds: xr.Dataset, t: float) -> str:
+    """``t = 0.05``, or ``t = 0.5 P`` when the summary's times are in periods (``time_unit = "period"``)."""
+    return f"t = {t:g} P" if _in_periods(ds) else f"t = {t:g}"
+
+
+def time_label(ds: xr.Dataset) -> str:
+    """The label of a time axis: ``t``, or ``t / P (periods of the reversing flow)``."""
+    return "t / P (periods of the reversing flow)" if _in_periods(ds) else "t"
+
 
 def save_figure(fig: plt.Figure, out_dir: Path, name: str) -> list[Path]:
     """Save ``fig`` as ``name.png`` and ``name.pdf``; close it."""
@@ -260,7 +317,7 @@ def front_figure(ds: xr.Dataset, var: str, seconds: str, *, along: str = "n", ti
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel(xlabel)
-    ax.set_ylabel(var if time_index is None else f"{var} at t = {float(ds['time'].values[time_index]):g}")
+    ax.set_ylabel(var if time_index is None else f"{var} at {time_text(ds, float(ds['time'].values[time_index]))}")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7)
     ax.set_title(textwrap.shorten(title or f"{var} against {seconds}", 110)

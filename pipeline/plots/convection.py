@@ -25,8 +25,9 @@ import numpy as np
 import xarray as xr
 
 from pipeline.plots import register_plot
-from pipeline.plots.common import LABEL_FLOOR, label_drawn, convergence_figure, front_figure, save_figures, swept_keys
-from pipeline.plots.materials import has_materials, materials_figure
+from pipeline.plots.common import (LABEL_FLOOR, convergence_figure, draw, front_figure, label_drawn, save_figures,
+                                   swept_keys, time_label, time_text)
+from pipeline.plots.materials import has_materials, materials_figures
 
 MAX_PROFILE_ROWS = 8
 
@@ -63,7 +64,7 @@ def profiles_figure(ds: xr.Dataset, time_index: int = -1):
         else:
             cases = cases[:MAX_PROFILE_ROWS]
     varying = _varying(ds)
-    t = float(ds["time"].values[time_index])
+    t = time_text(ds, float(ds["time"].values[time_index]))
     fig, axes = plt.subplots(len(cases), 3, figsize=(13, 3.4 * len(cases)), squeeze=False)
     for row, (coords, d) in enumerate(cases):
         d = d.isel(time=time_index)
@@ -94,7 +95,7 @@ def profiles_figure(ds: xr.Dataset, time_index: int = -1):
         ax.set_ylabel("z")
         ax.set_title(f"T field, Nu {float(d['nu_top']):.4f} (ref {float(d['nu_ref']):.4f})", fontsize=9)
         fig.colorbar(sc, ax=ax, fraction=0.046).set_label("T")
-    fig.suptitle(f"{ds.attrs.get('title', '')}: profiles at t = {t:g} (paper Figs. 2-3)")
+    fig.suptitle(f"{ds.attrs.get('title', '')}: profiles at {t} (paper Figs. 2-3)")
     fig.tight_layout()
     return fig
 
@@ -133,13 +134,13 @@ def nusselt_figure(ds: xr.Dataset):
     keys = [Line2D([], [], color="0.35", marker="o", mfc="none", ls="-", label="top plate"),
             Line2D([], [], color="0.35", marker="x", ls=":", label="bottom plate"),
             Line2D([], [], color="k", ls="--", label="reference (Galerkin)")]
-    ax.set_xlabel("t")
+    ax.set_xlabel(time_label(ds))
     ax.set_ylabel("Nu")
     ax.grid(alpha=0.3)
     ax.legend(handles=cases + keys, fontsize=7, ncol=2)
     ax.set_title("Nusselt numbers", fontsize=9)
     ax_err.set_yscale("log")
-    ax_err.set_xlabel("t")
+    ax_err.set_xlabel(time_label(ds))
     ax_err.set_ylabel("|Nu - Nu_ref| / Nu_ref")
     ax_err.grid(True, which="both", alpha=0.3)
     ax_err.legend(handles=cases + keys[:2], fontsize=7, ncol=2)
@@ -157,7 +158,7 @@ def regularise_figure(ds: xr.Dataset, time_index: int = -1):
     """Reset against shifting against the grid (module docstring): two front panels and
     one label panel per particle case at the largest n (at most four)."""
     last = ds.isel(time=time_index)
-    t = float(ds["time"].values[time_index])
+    t = time_text(ds, float(ds["time"].values[time_index]))
     seconds = "time_run" if "time_run" in ds else "time_total"
     keys = [k for k in swept_keys(last) if k in last.dims and k != "n"]
     label_cases = []  # the largest n at which each particle case still has a label
@@ -200,7 +201,7 @@ def regularise_figure(ds: xr.Dataset, time_index: int = -1):
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel(f"wall time [s] ({seconds}; labels: n)")
-        ax.set_ylabel(f"{var} at t = {t:g}" + (f" (0 drawn at {LABEL_FLOOR:g})" if "label" in var else ""))
+        ax.set_ylabel(f"{var} at {t}" + (f" (0 drawn at {LABEL_FLOOR:g})" if "label" in var else ""))
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7)
     axes[0].set_title("temperature error against cost", fontsize=9)
@@ -219,7 +220,7 @@ def regularise_figure(ds: xr.Dataset, time_index: int = -1):
         ax.set_ylabel("z")
         ax.legend(fontsize=7, loc="upper right")
         name = ", ".join(f"{k_}={v}" for k_, v in coords.items() if k_ in keys)
-        ax.set_title(f"{name}, n={int(d['n']) if 'n' in d.coords else ''}: label at t = {t:g}, "
+        ax.set_title(f"{name}, n={int(d['n']) if 'n' in d.coords else ''}: label at {t}, "
                      f"misclassified {float(d['label_error']):.3f}", fontsize=8)
     fig.suptitle(f"{ds.attrs.get('title', '')}: reset, shifting and the grid", fontsize=10)
     fig.tight_layout()
@@ -227,26 +228,28 @@ def regularise_figure(ds: xr.Dataset, time_index: int = -1):
 
 
 def convection_figure_set(ds: xr.Dataset, stem: str) -> dict[str, plt.Figure]:
-    """The figures of a ``convection`` summary, ``{file name: Figure}`` (module docstring)."""
+    """The figures of a ``convection`` summary, ``{file name: Figure}`` (module docstring);
+    one that this summary cannot give is left out with a note (:func:`~pipeline.plots.common.draw`)."""
     figures = {}
     if "particle" in ds.dims and "T" in ds:
-        figures[f"{stem}_profiles"] = profiles_figure(ds)
-    figures[f"{stem}_nusselt"] = nusselt_figure(ds)
+        draw(figures, f"{stem}_profiles", profiles_figure, ds)
+    draw(figures, f"{stem}_nusselt", nusselt_figure, ds)
     last = ds.isel(time=-1)
-    t_last = float(ds["time"].values[-1])
+    t_last = time_text(ds, float(ds["time"].values[-1]))
     if "n" in ds.dims and ds.sizes["n"] > 1:
         variables = [v for v in ("err_T", "err_lapT", "err_nu", "lapT_scatter") if v in last]
-        figures[f"{stem}_err_vs_N"] = convergence_figure(
-            last, variables, "n", xlabel="particles per side n", reference=False,
-            title=f"{ds.attrs.get('title', '')}: errors at t = {t_last:g}")
-        figures[f"{stem}_time_vs_err"] = front_figure(
-            ds, "err_T", "time_run" if "time_run" in ds else "time_total", time_index=-1,
-            xlabel="wall time of the simulation [s] (time_run: scoring and reference excluded)",
-            title=f"{ds.attrs.get('title', '')}: err_T at t = {t_last:g} against wall time")
+        draw(figures, f"{stem}_err_vs_N", convergence_figure,
+             last, variables, "n", xlabel="particles per side n", reference=False,
+             title=f"{ds.attrs.get('title', '')}: errors at {t_last}")
+        draw(figures, f"{stem}_time_vs_err", front_figure,
+             ds, "err_T", "time_run" if "time_run" in ds else "time_total", time_index=-1,
+             xlabel="wall time of the simulation [s] (time_run: scoring and reference excluded)",
+             title=f"{ds.attrs.get('title', '')}: err_T at {t_last} against wall time")
     if has_materials(ds):
-        figures[f"{stem}_materials"] = materials_figure(ds)
+        for name, fn in materials_figures(ds, stem).items():
+            draw(figures, name, fn)
     elif "label_carried" in ds and "particle" in ds.dims:
-        figures[f"{stem}_regularise"] = regularise_figure(ds)
+        draw(figures, f"{stem}_regularise", regularise_figure, ds)
     return figures
 
 

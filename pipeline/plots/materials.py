@@ -3,14 +3,19 @@
 ``<name>_materials`` (convection summaries with a material and a reversing flow, e.g.
 ``experiments/materials.toml``): the top row shows the material at the largest
 deformation (the first output time, P/2 in ``time_unit = "period"``) for grid IDO, reset
-and purely Lagrangian IDO-SPH beside the exact one (points coloured by their label,
-misclassified ones in black), at the largest n, the middle period and the lattice start;
-the bottom row the misclassified area at that time and at the last one (P), and err_T at
-P, against the run time, one line per method and regularisation over n (labels: n).
+and purely Lagrangian IDO-SPH, those of them the summary has, left to right, beside the
+exact one (points coloured by their label, misclassified ones in black), at the largest
+n and the lattice start (noise 0; without one, the smallest noise swept, said in the
+titles); the bottom row the misclassified area at that time and at the last one (P),
+and err_T at P, against the run time, one line per method and regularisation over n
+(labels: n). One figure per period: with several periods swept the middle one is
+``<name>_materials`` and every other period P its own ``<name>_materials_P<P>``
+(:func:`materials_figures`).
 """
 from __future__ import annotations
 
 import itertools
+from typing import Callable
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -19,7 +24,7 @@ import xarray as xr
 from mmsph_core.methods import get_method
 from pipeline.plots.common import LABEL_FLOOR, label_drawn, fixed_params, swept_keys
 
-__all__ = ["has_materials", "materials_figure"]
+__all__ = ["has_materials", "materials_figure", "materials_figures"]
 
 #: the panels of the top row: (title, selection of method and regularise)
 PANELS = (("grid IDO", {"method": "ido"}), ("IDO-SPH, reset", {"method": "mado", "regularise": "reset"}),
@@ -66,6 +71,18 @@ def _middle(values):
     return values[len(values) // 2]
 
 
+def materials_figures(ds: xr.Dataset, stem: str) -> dict[str, Callable[[], plt.Figure]]:
+    """``{file name: draw}``, one figure per period of the summary (module docstring): the
+    middle period is ``<stem>_materials``, every other period P ``<stem>_materials_P<P>``."""
+    periods = sorted(float(p) for p in _param(ds, "period", 0.0))
+    middle = _middle(periods)
+    out = {f"{stem}_materials": lambda: materials_figure(ds, middle)}
+    for p in periods:
+        if p != middle:
+            out[f"{stem}_materials_P{p:g}"] = (lambda p=p: materials_figure(ds, p))
+    return out
+
+
 def _material_panel(ax, d: xr.Dataset, title: str, exact: bool = False):
     ok = np.isfinite(d["label_carried"].values)
     x, z = d["px"].values[ok], d["pz"].values[ok]
@@ -86,32 +103,38 @@ def _material_panel(ax, d: xr.Dataset, title: str, exact: bool = False):
     ax.set_title(title, fontsize=9)
 
 
-def materials_figure(ds: xr.Dataset) -> plt.Figure:
-    """The figure of the module docstring."""
+def materials_figure(ds: xr.Dataset, period: float | None = None) -> plt.Figure:
+    """The figure of the module docstring for one ``period`` (default: the middle one swept)."""
     t0, t1 = float(ds["time"].values[0]), float(ds["time"].values[-1])
-    unit = "P" if fixed_params(ds).get("time_unit") == "period" else ""
+    unit = " P" if fixed_params(ds).get("time_unit") == "period" else ""
     n_max = max(int(v) for v in _param(ds, "n", 0))
-    period = _middle(float(p) for p in _param(ds, "period", 0.0))
-    base = {"n": n_max, "period": period, "noise": 0.0}
+    if period is None:
+        period = _middle(float(p) for p in _param(ds, "period", 0.0))
+    noise = min(float(v) for v in _param(ds, "noise", 0.0))  # the lattice start if there is one
+    start = "lattice start" if noise == 0 else f"jittered start (noise {noise:g}, the smallest in the summary)"
+    base = {"n": n_max, "period": period, "noise": noise}
     fig, grid = plt.subplots(2, 4, figsize=(18, 9.2))
     shown = None
-    for ax, (title, want) in zip(grid[0][:3], PANELS):
+    top = iter(grid[0])  # the panels the summary has, left to right: no empty slot
+    for title, want in PANELS:
         d = _select(ds, {**base, **want})
         if d is None or "label_carried" not in d:
-            ax.set_visible(False)
             continue
         d = d.isel(time=0).squeeze(drop=True)
-        if any(dim != "particle" for dim in d["label_carried"].dims):  # a key left unswept here
-            d = d.isel({dim: 0 for dim in d["label_carried"].dims if dim != "particle"})
-        _material_panel(ax, d, f"{title} (n = {n_max}, P = {period:g}) at t = {t0:g}{unit}")
+        first = ""
+        others = [dim for dim in d["label_carried"].dims if dim != "particle"]
+        if others:  # another swept key (e.g. seed): its first value
+            first = ", " + ", ".join(f"{dim} = {d[dim].values[0]}" for dim in others)
+            d = d.isel({dim: 0 for dim in others})
+        _material_panel(next(top), d, f"{title} (n = {n_max}, P = {period:g}{first}) at t = {t0:g}{unit}")
         shown = d if shown is None else shown
     if shown is not None:
-        _material_panel(grid[0][3], shown, f"exact at t = {t0:g}{unit}", exact=True)
-    else:
-        grid[0][3].set_visible(False)
+        _material_panel(next(top), shown, f"exact at t = {t0:g}{unit}", exact=True)
+    for ax in top:
+        ax.set_visible(False)
     seconds = "time_run" if "time_run" in ds else "time_total"
     keys = [k for k in swept_keys(ds) if k in ds.dims and k not in ("n", "time", "particle", "period", "noise")]
-    sub = _select(ds, {"period": period, "noise": 0.0})
+    sub = _select(ds, {"period": period, "noise": noise})
     for ax, ti, t, var in ((grid[1][0], 0, t0, "label_error"), (grid[1][1], -1, t1, "label_error"),
                            (grid[1][2], -1, t1, "err_T")):
         for k, combo in enumerate(itertools.product(*(list(sub[key].values) for key in keys))):
@@ -135,10 +158,12 @@ def materials_figure(ds: xr.Dataset) -> plt.Figure:
         ax.set_xlabel(f"run time [s] ({seconds}; labels: n)")
         what = "misclassified area" if var == "label_error" else "err_T"
         ax.set_ylabel(f"{what} at t = {t:g}{unit}" + (f" (0 drawn at {LABEL_FLOOR:g})" if var == "label_error" else ""))
-        ax.set_title(f"{what} against cost, P = {period:g}, lattice start", fontsize=9)
+        ax.set_title(f"{what} against cost", fontsize=9)
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=6)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=6)
     grid[1][3].set_visible(False)
-    fig.suptitle(f"{ds.attrs.get('title', '')}: a material in a reversing flow", fontsize=10)
+    fig.suptitle(f"{ds.attrs.get('title', '')}: a material in a reversing flow, P = {period:g}, {start}",
+                 fontsize=10)
     fig.tight_layout()
     return fig
