@@ -267,9 +267,25 @@ class ClassicSPH(Method):
 
 # ----------------------------------------------------------------------------- grid methods
 def _lattice_n(points: np.ndarray, s: BuildSettings, name: str) -> int:
-    n = s.n if s.n is not None else int(round(len(points) ** (1.0 / points.shape[1])))
-    if n ** points.shape[1] != len(points):
+    """The lattice size n of ``points``, which must be the cell-centred lattice of the unit
+    box in its order (:func:`~mmsph_core.points.lattice`): a grid method's operators are
+    that lattice's, whatever points they are given."""
+    from .points import lattice
+
+    dim = points.shape[1]
+    n = s.n if s.n is not None else int(round(len(points) ** (1.0 / dim)))
+    if n ** dim != len(points):
         raise ValueError(f"{name} runs on the regular lattice of n^dim nodes; got {len(points)} points")
+    own = lattice(n, dim)
+    off = np.abs(points - own).max(axis=1) > 1e-9 / n
+    if off.any():
+        k = int(np.flatnonzero(off)[0])
+        raise ValueError(
+            f"{name} runs on the cell-centred lattice of the unit box, x_i = (i + 1/2)/n in C order "
+            f"(mmsph_core.lattice({n}, {dim})), and its operators are that lattice's; these {len(points)} "
+            f"points are not it ({int(off.sum())} differ): point {k} is at {tuple(float(v) for v in points[k])}, "
+            f"the lattice's is at {tuple(float(v) for v in own[k])}. Scattered points take a least-squares "
+            "method ('lsq', 'mado') or classic SPH ('sph').")
     return n
 
 
@@ -363,13 +379,34 @@ def register_method(method: Method) -> Method:
     return method
 
 
+#: the paper's Table 1 names that are not methods here: (the name with case, '-', '_' and
+#: spaces ignored, a regular expression; what it is in the library)
+TABLE1_NAMES: tuple[tuple[str, str], ...] = (
+    (r"idosph", "IDO-SPH is get_method('mado') on moving points (in the convection scene: method = \"mado\" "
+                "with moving = true)"),
+    (r"lsqsph", "LSQ-SPH is get_method('lsq') on moving points (in the convection scene: method = \"lsq\" "
+                "with moving = true)"),
+    (r"lsqfd", "LSQ-FD is get_method('lsq') on fixed points"),
+    (r"(lsq|leastsquares)ido", "MADO, the least-squares IDO, is get_method('mado') on fixed points"),
+    (r"(classic|naive)sph", "classic SPH is get_method('sph')"),
+)
+
+
 def get_method(name: str) -> Method:
-    """The registered method ``name``; ``KeyError`` with a did-you-mean otherwise."""
+    """The registered method ``name``; ``KeyError`` with what a Table-1 name is here
+    (:data:`TABLE1_NAMES`) or a did-you-mean otherwise."""
     try:
         return METHODS[name]
     except KeyError:
-        close = difflib.get_close_matches(name, list(METHODS), n=1)
-        hint = f"; did you mean {close[0]!r}?" if close else ""
+        import re
+
+        norm = re.sub(r"[\s_\-]", "", str(name)).lower()
+        paper = next((text for pattern, text in TABLE1_NAMES if re.fullmatch(pattern, norm)), None)
+        if paper is not None:
+            hint = f": {paper}."
+        else:
+            close = difflib.get_close_matches(name, list(METHODS), n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
         raise KeyError(f"unknown method {name!r}{hint} registered: {', '.join(METHODS)}") from None
 
 

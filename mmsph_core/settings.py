@@ -18,7 +18,7 @@ from .walls import Mirror
 
 __all__ = ["BuildSettings"]
 
-_NEIGHBORS = "Radius(re), Nearest(k), a precomputed Neighborhood, a number re (a Radius) or None"
+_NEIGHBORS = "Radius(re), Nearest(k), a precomputed Neighborhood, a float re (a Radius) or None"
 
 
 @dataclass(frozen=True)
@@ -32,7 +32,7 @@ class BuildSettings:
         neighbors: how the least-squares methods find neighbours: :class:`~mmsph_core.lsq.Radius`
             (absolute support radius ``re``, scalar or per point), :class:`~mmsph_core.lsq.Nearest`
             (the k nearest) or a precomputed :class:`~mmsph_core.neighbors.Neighborhood`
-            to reuse; a plain number is a Radius.
+            to reuse; a plain float is a Radius (a whole number is refused: a count or a radius?).
         weight: least-squares weight function (:data:`mmsph_core.weights.WEIGHTS`).
         fallback: what happens to ill-conditioned least-squares systems
             (:class:`~mmsph_core.lsq.Fallback`: enlarge or raise, and ``cond_max``).
@@ -62,6 +62,10 @@ class BuildSettings:
 
     def __post_init__(self):
         nb = self.neighbors
+        if isinstance(nb, numbers.Integral) and not isinstance(nb, bool):
+            from .lsq.driver import whole_number_neighbors
+
+            raise ValueError(f"BuildSettings: {whole_number_neighbors(nb)}")
         if isinstance(nb, numbers.Real) and not isinstance(nb, bool):
             object.__setattr__(self, "neighbors", Radius(float(nb)))
         elif not (nb is None or isinstance(nb, (Radius, Nearest, Neighborhood))):

@@ -65,6 +65,22 @@ def test_fit_with_bad_neighbors_says_what_is_allowed(neighbors, match):
         fit(PTS, ["fxx"], 3, neighbors=neighbors)
 
 
+@pytest.mark.parametrize("k", [30, np.int64(30)])
+def test_a_whole_number_of_neighbours_is_refused_not_read_as_a_radius(k):
+    """``neighbors=30`` reads as 30 neighbours, but a plain number is a radius: every stencil
+    then held every point (err 5.4e-2 against 1.1e-4 with Nearest(30)). A whole number is
+    refused, naming both meanings; a float stays an absolute radius."""
+    from mmsph_core.methods import BuildSettings
+
+    with pytest.raises(TypeError, match=r"neighbors=30 is a whole number.*Nearest\(30\).*Radius\(30\.0\)"):
+        fit(PTS, ["fxx"], 3, "lsq", neighbors=k)
+    with pytest.raises(ValueError, match=r"neighbors=30 is a whole number.*Nearest\(30\).*Radius\(30\.0\)"):
+        BuildSettings(neighbors=k)
+    assert BuildSettings(neighbors=RE).neighbors.value == RE
+    counted = fit(PTS, ["fxx"], 3, "lsq", neighbors=Nearest(30))
+    assert np.median(counted.diagnostics.n_neighbors) == 30  # (a tie at the 30th distance counts too)
+
+
 def test_fit_with_bad_groups_says_what_is_allowed():
     with pytest.raises(TypeError, match=r"fallback must be a Fallback\(policy='enlarge'\|'error'"):
         fit(PTS, ["fxx"], 3, neighbors=RE, fallback="error")

@@ -6,6 +6,7 @@ covered by these tests without writing any.
 from __future__ import annotations
 
 import itertools
+import re
 
 import numpy as np
 import pytest
@@ -112,6 +113,38 @@ def test_diffusion_targets_follow_the_moments():
 def test_unknown_method_names_a_close_one():
     with pytest.raises(KeyError, match="did you mean 'mado'"):
         get_method("madoo")
+
+
+@pytest.mark.parametrize("name, says", [
+    ("idosph", r"IDO-SPH is get_method\('mado'\) on moving points"),
+    ("IDO-SPH", r"IDO-SPH is get_method\('mado'\) on moving points"),
+    ("lsqsph", r"LSQ-SPH is get_method\('lsq'\) on moving points"),
+    ("lsq-fd", r"LSQ-FD is get_method\('lsq'\) on fixed points"),
+])
+def test_the_papers_table_1_names_get_what_they_are_here_not_a_close_spelling(name, says):
+    """``get_method("idosph")`` was answered "did you mean 'sph'?", classic SPH."""
+    with pytest.raises(KeyError) as err:
+        get_method(name)
+    assert re.search(says, err.value.args[0]) and "did you mean" not in err.value.args[0], err.value.args[0]
+
+
+@pytest.mark.parametrize("name", [m for m in METHODS if METHODS[m].lattice])
+@pytest.mark.parametrize("where", ["random", "jittered", "shuffled", "other box"])
+def test_grid_methods_refuse_points_that_are_not_their_lattice(name, where):
+    """fd and ido built an operator on any n^dim points (relative error 1e3 on random
+    points) without a word; only the cell-centred lattice of the unit box, in its order,
+    is theirs."""
+    n = 12
+    rng = np.random.default_rng(0)
+    pts = {"random": rng.uniform(0, 1, (n * n, 2)),
+           "jittered": jitter(lattice(n, 2), 0.2, 1.0 / n, rng),
+           "shuffled": lattice(n, 2)[rng.permutation(n * n)],
+           "other box": lattice(n, 2, 0.0, 2.0)}[where]
+    method = get_method(name)
+    with pytest.raises(ValueError, match=rf"{name} runs on the cell-centred lattice .* point \d+ is at "):
+        method.build(pts, ["lap"], _settings(n, 5))
+    op = method.build(lattice(n, 2), ["lap"], _settings(n, 5))  # its own lattice: built
+    assert op.matrices["lap"].shape[0] == n * n
 
 
 @pytest.mark.parametrize("name", [m for m in METHODS if 2 in METHODS[m].dims and METHODS[m].walls])

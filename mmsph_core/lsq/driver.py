@@ -22,14 +22,25 @@ from .sampling import canonical, entries, samplings, target_table
 
 __all__ = ["fit"]
 
-_NEIGHBORS_ALLOWED = ("Radius(re) (or a plain number re: the absolute support radius), Nearest(k) "
+_NEIGHBORS_ALLOWED = ("Radius(re) (or a plain float re: the absolute support radius), Nearest(k) "
                       "or a precomputed Neighborhood")
 
 
+def whole_number_neighbors(k) -> str:
+    """Why ``neighbors=k``, a whole number, is refused: it reads as a count but a plain
+    number is a radius."""
+    return (f"neighbors={k} is a whole number, which could mean {k} neighbours or a support radius of {k}: "
+            f"give Nearest({k}) for the {k} nearest neighbours, or Radius({float(k)!r}) (or the float "
+            f"{float(k)!r}) for an absolute support radius")
+
+
 def _neighbors(neighbors) -> Radius | Nearest | Neighborhood:
-    """``neighbors=`` as a Radius, Nearest or Neighborhood (a plain number is a Radius)."""
+    """``neighbors=`` as a Radius, Nearest or Neighborhood (a plain float is a Radius; a whole
+    number is refused: a count or a radius?)."""
     if isinstance(neighbors, (Radius, Nearest, Neighborhood)):
         return neighbors
+    if isinstance(neighbors, numbers.Integral) and not isinstance(neighbors, bool):
+        raise TypeError(whole_number_neighbors(neighbors))
     if isinstance(neighbors, numbers.Real) and not isinstance(neighbors, bool):
         return Radius(float(neighbors))
     if neighbors is None:
@@ -62,7 +73,8 @@ def fit(points: np.ndarray, targets, order: int, sampling: str = "value", *, nei
     order : Taylor order p ≥ 1 (≥ 2 for value+gradient)
     sampling : ``"value"`` or ``"value+gradient"`` (aliases ``"lsq"``, ``"mado"``)
     neighbors : :class:`Radius` (absolute support radius ``re``, scalar or per target; a plain
-        number means ``Radius(number)``), :class:`Nearest` (the k nearest sources) or a
+        float means ``Radius(float)``; a whole number is refused, it could be a count),
+        :class:`Nearest` (the k nearest sources) or a
         precomputed :class:`~mmsph_core.neighbors.Neighborhood` (must match the points,
         the targets and the boundary)
     weight : weight function name (:data:`mmsph_core.weights.WEIGHTS`)
