@@ -128,7 +128,8 @@ def table_cmd(
     columns: Optional[list[str]] = typer.Option(
         None, "--columns", "-c", metavar="PATTERN", show_default=False,
         help="Show the columns matching PATTERN (shell-style: 'nu_*', 'err_T@*', '*'); "
-             "repeat for more [default: the errors err_*, at the last output time]."),
+             "repeat for more [default: the scene's headline columns, the errors err_* (and a "
+             "material's label_error), at the last output time]."),
 ) -> None:
     """Print the table of a stored summary: one row per case, the swept keys and the main
     numeric columns (to 3 digits).

@@ -268,6 +268,8 @@ class Scene:
             are ordered so that equal share-key values run consecutively.
         conventions: text stored as the ``conventions`` attribute of the summary.
         rtol, atol: tolerance of ``mmx check`` for non-integer variables.
+        headline: shell-style patterns of the columns ``mmx table`` shows by default
+            (those the summary has; the errors ``err_*`` unless a scene names more).
     """
 
     name: ClassVar[str] = ""
@@ -279,6 +281,7 @@ class Scene:
     conventions: ClassVar[str] = ""
     rtol: ClassVar[float] = 1e-6
     atol: ClassVar[float] = 0.0
+    headline: ClassVar[tuple[str, ...]] = ("err_*",)
 
     def check_case(self, case: dict[str, Any]) -> str | None:
         """Error text if this combination of (individually valid) values is impossible."""

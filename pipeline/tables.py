@@ -189,12 +189,12 @@ def table_folder(spec_path: str | Path | None, tables: str | Path | None,
 
 
 def _select(columns: list[str], patterns: list[str] | None, timing: set[str],
-            numeric: set[str]) -> list[str]:
+            numeric: set[str], headline: tuple[str, ...] = ("err_*",)) -> list[str]:
     """The value columns :func:`table_text` shows (see there)."""
     if patterns:
         return [c for c in columns if any(fnmatch.fnmatchcase(c, p) for p in patterns)]
     shown = [c for c in columns if c not in timing and c in numeric]
-    errors = [c for c in shown if c.startswith("err_")]
+    errors = [c for c in shown if any(fnmatch.fnmatchcase(c.partition("@")[0], p) for p in headline)]
     if errors:
         shown = errors
     last: dict[str, str] = {}  # a variable along time: its last output time only
@@ -214,9 +214,10 @@ def table_text(summary: str | Path | xr.Dataset, columns: list[str] | None = Non
     """A stored summary as aligned text for the terminal (``mmx table DIR``).
 
     Rows are the cases (the swept keys first); the value columns are those matching one
-    of the ``fnmatch`` patterns ``columns``, by default the errors (``err_*``, a variable
-    along time at its last output time only) or, in a summary without any, every numeric
-    column but the timings. Numbers to 3 significant digits; a last line names the
+    of the ``fnmatch`` patterns ``columns``, by default the scene's headline columns
+    (:attr:`pipeline.scene.Scene.headline`: the errors ``err_*``, and a convection run's
+    ``label_error``; a variable along time at its last output time only) or, in a summary
+    without any, every numeric column but the timings. Numbers to 3 significant digits; a last line names the
     columns left out.
     """
     ds = summary if isinstance(summary, xr.Dataset) else open_summary(summary)
@@ -228,7 +229,10 @@ def table_text(summary: str | Path | xr.Dataset, columns: list[str] | None = Non
     cells = {c: [_cell(ds, c, keys, i) for i in indices] for c in cols}
     numeric = {c for c, vs in cells.items()
                if all(np.asarray(v).dtype.kind in "iuf" for v in vs)}
-    shown = _select(cols, columns, timing, numeric)
+    from pipeline.registry import SCENES
+
+    scene = SCENES.get(ds.attrs.get("scene", ""))
+    shown = _select(cols, columns, timing, numeric, scene.headline if scene is not None else ("err_*",))
     head = keys + shown
     body = [[_text_cell(coord_vals[k][i]) for k, i in zip(keys, index)]
             + [_text_cell(cells[c][r]) for c in shown] for r, index in enumerate(indices)]

@@ -475,6 +475,25 @@ def test_table_prints_the_swept_keys_and_the_errors_and_writes_nothing(toy_spec,
     assert mmx("table", tmp_path / "nothing").exit_code == 2
 
 
+def test_table_shows_the_headline_columns_a_scene_names():
+    """A materials run is about its misclassified area: the convection scene names
+    ``label_error`` a headline column beside the errors, so the default view shows it."""
+    from pipeline.tables import table_text
+
+    t = np.array([0.5, 1.0])
+    ds = xr.Dataset({"err_T": (("method", "time"), [[1e-3, 2e-3], [3e-3, 4e-3]]),
+                     "label_error": (("method", "time"), [[0.0, 0.0], [0.012, 0.0]]),
+                     "n_steps": (("method",), [64, 128])},
+                    coords={"method": ["ido", "mado"], "time": t})
+    ds.attrs = {"scene": "convection", "title": "disk", "swept_keys": json.dumps(["method"])}
+    lines = table_text(ds).splitlines()
+    assert lines[1].split() == ["method", "err_T@time=1.0", "label_error@time=1.0"]
+    assert lines[4].split() == ["mado", "0.004", "0"]
+    # without a label the view is the errors alone, as before
+    lines = table_text(ds.drop_vars("label_error")).splitlines()
+    assert lines[1].split() == ["method", "err_T@time=1.0"]
+
+
 def test_table_out_may_not_write_the_stored_tables_for_a_spec_outside_the_checkout(
         toy_spec, tmp_path, monkeypatch):
     from pipeline import tables

@@ -212,6 +212,8 @@ class Convection(Scene):
     summary_dims = ("time", "particle")  # particle fields too: the profile figures need them
     share_keys = ("peclet", "period")
     rtol = 1e-5
+    #: a carried material's misclassified area is what a materials run is about
+    headline = ("err_*", "label_error")
     #: relative tolerance of the stored mean GMRES iteration count: a Krylov solve that meets
     #: its tolerance at k or at k + 1 iterations turns on rounding, so a run's mean moves by
     #: a fraction of an iteration between processes (measured: 58.57 in a two-worker sweep
