@@ -27,11 +27,18 @@ class FolderInUse(OutputError):
     that record no name), ``given`` (the spec that was to run there).
     """
 
-    def __init__(self, out_dir: Path, owner: str, evidence: str, given: Spec):
+    def __init__(self, out_dir: Path, owner: str, evidence: str, given: Spec, inside: Path | None = None):
         self.out_dir = Path(out_dir)
         self.owner = owner
         self.given = given
         where = f" ({given.path})" if given.path else ""
+        if inside is not None:  # a folder inside another run folder
+            super().__init__(
+                f"{out_dir} is inside the run folder {inside} of spec {owner}, whose cases/ and figures/ "
+                f"belong to that run: running spec {given.name!r}{where} there would mix its files into "
+                f"them, so nothing was written. Give it a folder of its own with --out (its default is "
+                f"{default_out(given)}), or add --force to run it there anyway.")
+            return
         super().__init__(
             f"run folder {out_dir} holds the results of spec {owner} ({evidence}), not of "
             f"spec {given.name!r}{where} (scene {given.scene!r}); running {given.name!r} "
@@ -53,6 +60,38 @@ def _nc_attrs(path: Path, names: tuple[str, ...]) -> dict[str, str] | None:
         return None
 
 
+def _owner(folder: Path) -> str | None:
+    """The spec whose run ``folder`` is (its summary's title, else its case files' spec
+    name), ``"a spec of scene S"`` when they name none, or None if it is no run folder."""
+    summary = folder / "summary.nc"
+    if summary.is_file():
+        got = _nc_attrs(summary, ("title", "scene"))
+        if got and "title" in got:
+            return f"{got['title']!r}"
+    cases = folder / "cases"
+    if cases.is_dir():
+        for path in sorted(cases.glob("*.nc")):
+            got = _nc_attrs(path, (SPEC_ATTR, "mmx_scene"))
+            if got and "mmx_scene" in got:
+                return f"{got[SPEC_ATTR]!r}" if SPEC_ATTR in got else f"of scene {got['mmx_scene']!r}"
+    return None
+
+
+def _inside_a_run(spec: Spec, out_dir: Path, force: bool) -> list[str]:
+    """Refuse a folder inside another run folder (its ``cases/``, ``figures/`` or deeper):
+    :class:`FolderInUse` unless ``force``; the note of what ``force`` overrode, else []."""
+    for parent in Path(out_dir).resolve().parents:
+        owner = _owner(parent)
+        if owner is None:
+            continue
+        shown = next((p for p in Path(out_dir).parents if p.resolve() == parent), parent)
+        if not force:
+            raise FolderInUse(out_dir, owner, "", spec, inside=shown)
+        return [f"--force: running spec {spec.name!r} in {out_dir}, inside the run folder {shown} of spec "
+                f"{owner}"]
+    return []
+
+
 def check_out_dir(spec: Spec, out: str | Path, *, force: bool = False) -> list[str]:
     """Refuse to run ``spec`` into a folder that holds another spec's results.
 
@@ -67,6 +106,9 @@ def check_out_dir(spec: Spec, out: str | Path, *, force: bool = False) -> list[s
     returns notes on what ``force`` overrode. Writes nothing.
     """
     out_dir = Path(out)
+    note = _inside_a_run(spec, out_dir, force)
+    if note:
+        return note
     summary = out_dir / "summary.nc"
     if summary.is_file():
         got = _nc_attrs(summary, ("title", "scene", "spec_path"))

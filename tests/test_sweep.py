@@ -341,6 +341,33 @@ def test_sweep_into_another_specs_folder_is_refused(toy_spec, tmp_path, toy_log)
     assert _files(out) == before
 
 
+@pytest.mark.parametrize("inside", ["cases", "figures", "figures/deeper"])
+def test_sweep_into_a_folder_inside_another_run_is_refused(toy_spec, tmp_path, toy_log, inside):
+    """``--out results/runs/disk16/cases`` (or ``.../figures``) wrote another spec's summary
+    and cases into that run's folders; a folder inside a run folder is refused like the
+    run folder itself (exit 2, nothing written), unless --force."""
+    out = tmp_path / "run"
+    assert cli("sweep", toy_spec, "--out", out).exit_code == 0
+    before = _files(out)
+    other = tmp_path / "other.toml"
+    other.write_text(OTHER)
+    res = cli("sweep", other, "--out", out / inside)
+    assert res.exit_code == 2, res.output
+    msg = res.output.strip()
+    assert "\n" not in msg and "Traceback" not in msg
+    assert f"{out / inside} is inside the run folder {out}" in msg and "spec 'toyrun'" in msg, msg
+    assert "--force" in msg
+    assert _files(out) == before and not (out / "figures").exists()
+    assert len(logged_cases(toy_log)) == 8
+    with pytest.raises(FolderInUse):
+        run_sweep(load_spec(other), out / inside)
+    assert _files(out) == before
+    # the same spec inside its own folder: refused as well (its cases would nest)
+    assert cli("sweep", toy_spec, "--out", out / inside).exit_code == 2
+    forced = cli("sweep", other, "--out", out / inside, "--force")
+    assert forced.exit_code == 0, forced.output
+
+
 def test_folder_without_summary_is_judged_by_its_case_files(toy_spec, tmp_path):
     out = tmp_path / "run"
     assert cli("sweep", toy_spec, "--out", out).exit_code == 0
