@@ -267,3 +267,44 @@ def test_direct_and_iterative_solvers_agree_on_a_moving_cloud():
 def test_h_zero_is_the_methods_measured_support_and_the_case_records_it(kw, h):
     ds = run_case("convection", _case(n=8, peclet=100.0, output_times=[0.001], dt=5e-4, **kw))
     assert ds.attrs["h_used"] == h
+
+
+def _warnings(text):
+    from pipeline.spec import parse_spec
+
+    spec = parse_spec(f'name = "w"\nscene = "convection"\n{text}\n')
+    return SCENES["convection"].warnings(spec)
+
+
+def test_a_parameter_that_applies_to_some_method_of_the_spec_does_not_warn():
+    """The natural comparison (ido and mado, moving = true, regularise = "none") printed two
+    warnings on every run: grid methods do not move, nothing to regularise. A fixed value
+    that applies to some case of the spec is no warning; one that applies to none, or a
+    swept one that makes a grid method run the same case twice, still is."""
+    both = '[sweep]\nmethod = ["ido", "mado"]\n[params]\n'
+    assert _warnings(both + 'moving = true\nregularise = "none"\nnoise = 0.2') == []
+    only_grid = _warnings('[params]\nmethod = "ido"\nmoving = true\nregularise = "none"\nnoise = 0.2')
+    assert [w.split(":")[0] for w in only_grid] == [
+        "fd and ido run on the regular lattice", "fd and ido are Eulerian on the grid",
+        "regularise applies to moving particles only"]
+    twice = _warnings('[sweep]\nmethod = ["ido", "mado"]\nregularise = ["none", "reset"]\nnoise = [0.0, 0.2]\n')
+    assert [w.split(":")[0] for w in twice] == ["fd and ido run on the regular lattice",
+                                                "regularise applies to moving particles only"]
+
+
+def test_the_blow_up_warning_is_for_least_squares_without_the_sector_test_only():
+    """Classic SPH on purely Lagrangian particles was warned to blow up; the stored tables
+    show it reaching the end (materials: every reversing run to t = P; fig2_3: t = 0.3 in the
+    steady flow). Least squares without the sector test do blow up (t = 0.006 at U = 100)."""
+    from pathlib import Path
+
+    from pipeline.spec import load_spec
+
+    root = Path(__file__).resolve().parent.parent
+    for name in ("materials", "fig2_3"):
+        spec = load_spec(root / "experiments" / f"{name}.toml")
+        assert not any("blow-up" in w for w in SCENES["convection"].warnings(spec)), name
+    assert not any("blow-up" in w for w in _warnings('[params]\nmethod = "sph"\nregularise = "none"'))
+    off = _warnings('[params]\nmethod = "mado"\nregularise = "none"\nstabilise = "off"')
+    assert any("expect a blow-up" in w for w in off), off
+    assert not any("blow-up" in w for w in _warnings('[params]\nmethod = "mado"\nregularise = "none"'))

@@ -216,7 +216,8 @@ def test_no_blow_up_warning_when_the_quality_trigger_regularises():
 
     scene = SCENES["convection"]
     assert any("blow-up" in w for w in scene.warnings(_spec('remesh = 0.0\nstabilise = "off"')))
-    assert any("blow-up" in w for w in scene.warnings(_spec('remesh = 0.0\nmethod = "sph"')))  # no least squares
+    # classic SPH does not blow up without remeshing (its stored runs reach the end)
+    assert not any("blow-up" in w for w in scene.warnings(_spec('remesh = 0.0\nmethod = "sph"')))
     assert not any("blow-up" in w for w in scene.warnings(_spec("remesh = 0.0")))  # mado: the sector test
     assert not any("blow-up" in w for w in scene.warnings(_spec('remesh = 0.0\nregularise = "shift"\n'
                                                                  'regularise_min_distance = 0.3')))

@@ -134,10 +134,12 @@ def _grid(p) -> bool:
     return get_method(p["method"]).lattice
 
 
-def _lagrangian_without_regularisation(p, given) -> bool:
-    """Purely Lagrangian without the sector test (off, or a method without least squares)."""
-    return (lagrangian(p) and not _grid(p) and p["peclet"] > 0
-            and not (stabilises(p) and get_method(p["method"]).uses_neighbors))
+def _lagrangian_least_squares_without_the_test(p, given) -> bool:
+    """Purely Lagrangian least squares without the sector test (``stabilise = "off"``).
+    Classic SPH is not one: its Laplacian stays stable on a strained cloud (the stored
+    materials runs reach t = P, fig2_3's t = 0.3 in the steady flow), only its scatter grows."""
+    return (lagrangian(p) and get_method(p["method"]).uses_neighbors and p["peclet"] > 0
+            and not stabilises(p))
 
 
 def _remesh_h_unused(p, given) -> bool:
@@ -145,17 +147,24 @@ def _remesh_h_unused(p, given) -> bool:
     return p.get("remesh_h", 0.0) > 0 and not (p["moving"] and p["remesh"] > 0 and fits and not _grid(p))
 
 
-#: (rule, warning): a spec gets the warning when one of its cases meets the rule
-WARNINGS = (
-    (lambda p, given: _grid(p) and p["noise"] > 0,
+#: (parameter, whether a case ignores the value it has, warning): a spec gets the warning
+#: when it gives the parameter and some case ignores it, and either no case uses it or it is
+#: swept (a grid method then runs one case twice); a value that applies to some method of the
+#: spec, as ``moving = true`` to mado beside ido, is no warning
+IGNORED = (
+    ("noise", lambda p: _grid(p) and p["noise"] > 0,
      "fd and ido run on the regular lattice: noise is ignored for them"),
-    (lambda p, given: _grid(p) and p["moving"] and "moving" in given,
+    ("moving", lambda p: _grid(p) and p["moving"],
      "fd and ido are Eulerian on the grid: moving = true does not apply to them (their cases record moving = 0);"
      " IDO-SPH, the moving multi-moment method, is method = 'mado' with moving = true"),
-    (lambda p, given: (_grid(p) or not p["moving"]) and p["regularise"] != "reset" and "regularise" in given,
+    ("regularise", lambda p: (_grid(p) or not p["moving"]) and p["regularise"] != "reset",
      "regularise applies to moving particles only: fd, ido and fixed clouds ignore it"),
-    (_lagrangian_without_regularisation,
-     "moving particles without remeshing and without the sector test (stabilise off, or classic SPH): the"
+)
+
+#: (rule, warning): a spec gets the warning when one of its cases meets the rule
+WARNINGS = (
+    (_lagrangian_least_squares_without_the_test,
+     "moving least-squares particles without remeshing and without the sector test (stabilise = 'off'): the"
      " stencils degrade as the flow strains the cloud; expect a blow-up after a few strain times"),
     (_remesh_h_unused,
      "remesh_h is used only by moving particles that are reset (or shifted with shift_correction = 'fit'):"
@@ -303,10 +312,16 @@ class Convection(Scene):
         return None
 
     def warnings(self, spec):
-        """One line per rule that some case of the spec meets (the rules in :data:`WARNINGS`)."""
+        """One line per parameter the spec gives that its cases ignore (:data:`IGNORED`), and
+        per rule that some case of the spec meets (:data:`WARNINGS`)."""
         given = spec.given
         points = [case.params if hasattr(case, "params") else case for case in spec.cases()]
-        return [text for rule, text in WARNINGS if any(rule(p, given) for p in points)]
+        out = []
+        for key, ignores, text in IGNORED:
+            hit = [ignores(p) for p in points]
+            if key in given and any(hit) and (key in spec.sweep or all(hit)):
+                out.append(text)
+        return out + [text for rule, text in WARNINGS if any(rule(p, given) for p in points)]
 
     def is_fast(self, case):
         return case["n"] <= 16 and max(output_times(case)) <= 0.05
