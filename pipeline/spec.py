@@ -179,8 +179,20 @@ def _suggest(key: str, allowed: list[str]) -> str:
     return f" Did you mean {close[0]!r}?" if close else ""
 
 
+def _written(v: Any) -> str:
+    """A value as a spec writes it: booleans ``true``/``false`` (TOML), lists and tables
+    of such values alike, the rest by ``repr``."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_written(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{k} = {_written(x)}" for k, x in v.items()) + "}"
+    return repr(v)
+
+
 def _short(v: Any, limit: int = 60) -> str:
-    r = repr(v)
+    r = _written(v)
     return r if len(r) <= limit else r[: limit - 3] + "..."
 
 
@@ -218,7 +230,9 @@ def spec_from_dict(data: Any, path: str | None = None, text: str = "") -> Spec:
                   "name and a table.", key="scene")
     if not isinstance(scene_name, str) or scene_name not in SCENES:
         what = "missing" if scene_name is None else f"unknown scene {_short(scene_name)}"
-        raise err(f"{what}; allowed: {choices}", key="scene")
+        close = difflib.get_close_matches(scene_name, sorted(SCENES), n=1) if isinstance(scene_name, str) else []
+        hint = f"; did you mean {close[0]!r}?" if close else ";"
+        raise err(f"{what}{hint} allowed: {choices}", key="scene")
     scene = SCENES[scene_name]
     description = data.get("description", "")
     if not isinstance(description, str):
@@ -289,7 +303,7 @@ def spec_from_dict(data: Any, path: str | None = None, text: str = "") -> Spec:
         except Exception as e:  # a scene check must not crash the loader
             problem = f"the scene's consistency check failed ({type(e).__name__}: {e})"
         if problem:
-            keys = ", ".join(f"{k}={v!r}" for k, v in case.coords.items())
+            keys = ", ".join(f"{k}={_written(v)}" for k, v in case.coords.items())
             raise err(f"impossible combination{' at ' + keys if keys else ''}: {problem}",
                       key="sweep" if case.coords else "params")
     return spec
@@ -416,7 +430,7 @@ def drop_unavailable(spec: Spec) -> tuple[Spec, list[str]]:
         for v in values:
             why = scene.unavailable_value(key, v)
             if why:
-                notes.append(f"skipping the cases with {key} = {v!r}: {why}")
+                notes.append(f"skipping the cases with {key} = {_written(v)}: {why}")
             else:
                 keep.append(v)
         if not keep:
@@ -425,7 +439,7 @@ def drop_unavailable(spec: Spec) -> tuple[Spec, list[str]]:
     for key, v in spec.fixed.items():
         why = scene.unavailable_value(key, v)
         if why:
-            raise SpecError(f"{key} = {v!r} cannot run here: {why}", path=spec.path, key=key)
+            raise SpecError(f"{key} = {_written(v)} cannot run here: {why}", path=spec.path, key=key)
     if not notes:
         return spec, notes
     return dataclasses.replace(spec, sweep=sweep), notes

@@ -5,6 +5,7 @@ import datetime as dt
 import hashlib
 import json
 import math
+import re
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -162,6 +163,32 @@ BAD_SPECS = {
     "impossible combination": (_replace("b = 0.5", "b = -1.0"), "sweep", "needs b >= 0"),
     "date value": (_replace("b = 0.5", "b = 1979-05-27"), "params.b", "a number"),
 }
+
+
+@pytest.mark.parametrize("params, says", [
+    ("output_times = [0.2, 0.1]", "must be strictly increasing; allowed: a list of integers or numbers in "
+                                  "increasing order, each >= 0 (times at"),
+    ("n = true", "got true (a boolean); allowed: an integer >= 4"),
+    ('label = "cube"', "unknown choice 'cube'; allowed: one of false, true, 'layer', 'disk'"),
+    ("moving = 1", "got 1 (an integer); allowed: true or false"),
+])
+def test_convection_spec_errors_read_as_sentences_and_spell_booleans_as_toml(params, says):
+    """Words were missing ("a list of integers or numbers an increasing list of times"), and
+    booleans must read as a spec writes them (true, false), never Python's True, False."""
+    with pytest.raises(SpecError) as info:
+        parse_spec(f'name = "x"\nscene = "convection"\n[params]\n{params}\n', path="e.toml")
+    msg = str(info.value)
+    assert says in msg, msg
+    assert not re.search(r"\b(True|False)\b", msg), msg
+
+
+def test_a_misspelt_scene_gets_a_did_you_mean_as_mmx_scenes_gives():
+    with pytest.raises(SpecError) as info:
+        parse_spec('name = "x"\nscene = "convectoin"\n', path="e.toml")
+    assert "unknown scene 'convectoin'; did you mean 'convection'? allowed: " in str(info.value)
+    with pytest.raises(SpecError) as info:
+        parse_spec('name = "x"\nscene = "zzz"\n', path="e.toml")
+    assert "did you mean" not in str(info.value)
 
 
 @pytest.mark.parametrize("case", sorted(BAD_SPECS), ids=sorted(BAD_SPECS))

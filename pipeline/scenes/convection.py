@@ -127,7 +127,7 @@ def _check_times(v):
     return None
 
 
-_check_times.allowed = "an increasing list of times >= 0"  # type: ignore[attr-defined]
+_check_times.allowed = "in increasing order, each >= 0"  # type: ignore[attr-defined]
 
 
 def _grid(p) -> bool:
