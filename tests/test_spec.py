@@ -182,6 +182,17 @@ def test_convection_spec_errors_read_as_sentences_and_spell_booleans_as_toml(par
     assert not re.search(r"\b(True|False)\b", msg), msg
 
 
+@pytest.mark.parametrize("params, says", [
+    ('targets = ["fq"]', "; allowed: a list of strings naming targets such as 'fx'"),
+    ('function = "cos"', "unknown function 'cos'; allowed: a string 'sinsin' or 'poly:D' (D a whole number"),
+])
+def test_derivatives_spec_errors_say_what_is_allowed_once_and_in_words(params, says):
+    with pytest.raises(SpecError) as info:
+        parse_spec(f'name = "x"\nscene = "derivatives"\n[params]\n{params}\n', path="e.toml")
+    msg = str(info.value)
+    assert says in msg and msg.count("; allowed:") == 1, msg
+
+
 def test_a_misspelt_scene_gets_a_did_you_mean_as_mmx_scenes_gives():
     with pytest.raises(SpecError) as info:
         parse_spec('name = "x"\nscene = "convectoin"\n', path="e.toml")

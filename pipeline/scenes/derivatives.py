@@ -49,11 +49,11 @@ def _check_function(v):
     try:
         make_field(v, 2)
     except ValueError as e:
-        return str(e)
+        return str(e).split("; allowed")[0]  # what is allowed the spec's error says once
     return None
 
 
-_check_function.allowed = "'sinsin' or 'poly:D'"  # type: ignore[attr-defined]
+_check_function.allowed = "'sinsin' or 'poly:D' (D a whole number >= 0)"  # type: ignore[attr-defined]
 
 
 def _check_targets(v):
@@ -69,7 +69,7 @@ def _check_targets(v):
     return None
 
 
-_check_targets.allowed = "names such as 'fx', 'fxx', 'fxy', 'lap', 'lap_x'"  # type: ignore[attr-defined]
+_check_targets.allowed = "naming targets such as 'fx', 'fxx', 'fxy', 'lap', 'lap_x'"  # type: ignore[attr-defined]
 
 
 def settings(case, dx: float) -> BuildSettings:
