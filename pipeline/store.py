@@ -62,16 +62,33 @@ def ensure_writable(folder: Path) -> Path:
     return folder
 
 
+def _umask() -> int:
+    """This process's umask (read without changing it where Linux tells it)."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except OSError:
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 def write_atomic(ds: xr.Dataset, path: Path) -> Path:
     """Write ``ds`` to a temporary file in the same folder, then ``os.replace`` it onto ``path``.
 
     A reader therefore sees either the old file or the complete new one, never a partial file.
+    The file gets the mode any new file of the user gets (``0666`` less the umask), not the
+    temporary file's ``0600``.
     """
     path = Path(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix="." + path.stem + "-", suffix=TMP_SUFFIX)
     os.close(fd)
     try:
         ds.to_netcdf(tmp, engine="netcdf4")
+        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
     except BaseException:
         try:

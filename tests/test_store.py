@@ -1,6 +1,7 @@
 """Case files, atomic writes, run_case, and resuming a sweep killed midway."""
 from __future__ import annotations
 
+import os
 import pickle
 import subprocess
 import time
@@ -135,3 +136,22 @@ def test_summary_assembly_matches_direct_computation(toy_spec, tmp_path):
         direct = run_case("toy", c.params)
         np.testing.assert_array_equal(ds["series"].sel(c.coords).values, direct["series"].values)
         assert ds["err_u"].sel(c.coords).item() == direct["err_u"].item()
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o002, 0o077])
+def test_every_file_a_run_writes_follows_the_umask(toy_spec, tmp_path, umask):
+    """Case files and summary.nc were written 0600 (a temporary file's mode) while the
+    figures followed the umask: a folder shared by a group was half unreadable."""
+    old = os.umask(umask)
+    try:
+        out = tmp_path / "run"
+        res = CliRunner().invoke(app, ["sweep", str(toy_spec), "--out", str(out), "--table"])
+        assert res.exit_code == 0, res.output
+        assert CliRunner().invoke(app, ["plot", str(out)]).exit_code == 0
+        files = [p for p in out.rglob("*") if p.is_file()]
+    finally:
+        os.umask(old)
+    kinds = {p.suffix for p in files}
+    assert {".nc", ".png", ".pdf", ".csv"} <= kinds, kinds
+    modes = {str(p.relative_to(out)): oct(p.stat().st_mode & 0o777) for p in files}
+    assert set(modes.values()) == {oct(0o666 & ~umask)}, modes
