@@ -2,10 +2,12 @@
 
 The command parses its options and calls :func:`pipeline.runner.run_sweep` (serially, or
 on a Dask cluster from :func:`pipeline.distributed.dask_client`). Its progress
-(:class:`SweepDisplay`) goes to standard error: in a terminal a bar naming the running
-case and how far that case is (what the scene reports through :mod:`pipeline.progress`,
-e.g. ``t = 0.012 of 0.3, 40 steps``), redrawn at most four times a second; in a log (not a
-terminal) one whole line per finished case: its label, what happened and its seconds. On
+(:class:`SweepDisplay`) goes to standard error: a first line naming the cases and the
+run folder (absolute), then one whole line per finished case (its label, what happened and
+its seconds), and in a terminal below them a bar naming the running case and how far that
+case is (what the scene reports through :mod:`pipeline.progress`, e.g. ``t = 0.012 of 0.3,
+40 steps``, or the one-off ``compiling kernels``), redrawn at most four times a second; in a
+log (not a terminal) instead a line every 30 s from inside a long case. On
 Ctrl-C it prints one line (how many cases were kept, the command that resumes) and exits
 with :data:`INTERRUPTED`, at once if a case thread is still inside native code. It is
 registered on the app in :mod:`pipeline.cli`; nothing heavy is imported before the
@@ -73,8 +75,10 @@ def sweep_cmd(
     check` and the tests recompute for a spec in the checkout's experiments/ (its header
     names the spec relative to the checkout), DIR/<name>.csv for any other spec.
 
-    Progress goes to standard error: in a terminal a bar with the running case and how far
-    it is; otherwise one line per finished case (label, computed/reused/failed, seconds).
+    Progress goes to standard error: a first line with the number of cases and the run
+    folder (the default results/runs/<name> is under the current directory), one line per
+    finished case (label, computed/reused/failed, seconds), and in a terminal a bar with
+    the running case and how far it is (in a log: a line every 30 s inside a long case).
 
     With --workers or --scheduler each case runs as a Dask task; the workers return
     the results and this process writes the case files (atomically, as results arrive),
@@ -120,12 +124,16 @@ def sweep_cmd(
 
     distributed = workers is not None or scheduler is not None
     display = SweepDisplay(s.name, s.n_cases, err_console(), distributed=distributed)
+    # said once the run folder is accepted, before any case
+    display.first_line = (f"{s.name}: {plural(s.n_cases, 'case')} into {out_dir.resolve()}"
+                          + (f" ({out_dir} under the current directory; --out chooses another folder)"
+                             if out is None else ""))
     reported = False  # the interrupt line was printed
     try:
         if not distributed:
             try:
                 # the scene's reports from inside a case reach the bar (serial cases only)
-                with listening(display.inside if display.terminal else None):
+                with listening(display.inside):
                     result = run_sweep(s, out, progress=display.on_event, log=display.log,
                                        force=force)
             finally:
@@ -175,16 +183,18 @@ def sweep_cmd(
 class SweepDisplay:
     """The progress of ``mmx sweep`` on ``console`` (standard error).
 
-    In a terminal (``console.is_terminal``) a rich bar: the spec's name, cases done of
+    One line per finished case, ``[k/N] <label>: computed in 1.2 s`` (``reused``, ``failed
+    after ...``), printed whole, and the notes of :meth:`log`. In a terminal
+    (``console.is_terminal``) they stay above a rich bar: the spec's name, cases done of
     ``total``, the elapsed time and what is happening (``running <label>`` and, from
     :meth:`inside`, how far that case is, which also moves the bar on by that fraction of
-    a case), redrawn at most four times a second. Otherwise
-    (a log file, a pipe) one line per finished case, ``[k/N] <label>: computed in 1.2 s``
-    (``reused``, ``failed after ...``), printed whole, and the notes of :meth:`log`.
+    a case), redrawn at most four times a second. In a log (a file, a pipe) a running case
+    gets a line every :attr:`HEARTBEAT` seconds instead.
     """
 
     REFRESH = 4.0  # redraws per second of the bar
     MIN_INTERVAL = 0.2  # seconds between two updates from inside a case
+    HEARTBEAT = 30.0  # seconds between two lines from inside a running case in a log
 
     def __init__(self, name: str, total: int, console: "Console", *, distributed: bool = False,
                  terminal: bool | None = None):
@@ -195,6 +205,9 @@ class SweepDisplay:
         self._lock = threading.Lock()
         self._running = ""  # label of the case running in this process
         self._last = 0.0  # time of the last inside update shown
+        self._beat = 0.0  # time of the case's start or of its last line in a log
+        self._started = 0.0  # time the running case started
+        self.first_line = ""  # said at the start event (the run folder is ready)
         self._in_flight = 0
         self._done = 0  # cases finished
         self._shown = False
@@ -213,6 +226,8 @@ class SweepDisplay:
     def on_event(self, ev) -> None:
         """A :class:`pipeline.runner.SweepEvent` (called in the sweep's thread)."""
         if ev.kind == "start":
+            if self.first_line:
+                self.log(self.first_line)
             if self._progress is not None:
                 self._progress.start()
                 self._progress.start_task(self._task)
@@ -228,9 +243,10 @@ class SweepDisplay:
             with self._lock:
                 self._running = label if ev.kind == "running" else ""
                 self._last = 0.0
+                self._beat = self._started = time.monotonic()
+        if ev.kind in ("computed", "reused", "failed"):
+            self._line(ev, label)  # in a terminal above the bar, so that the lines remain
         if self._progress is None:
-            if ev.kind in ("computed", "reused", "failed"):
-                self._line(ev, label)
             return
         if ev.kind == "submitted":
             text = f"{self._in_flight} on the cluster"
@@ -248,18 +264,25 @@ class SweepDisplay:
             what = ev.kind
         else:
             what = f"{ev.kind} {'in' if ev.kind == 'computed' else 'after'} {seconds:.1f} s"
-        typer.echo(f"[{ev.done}/{ev.total}] {label}: {what}", err=True)
+        self.log(f"[{ev.done}/{ev.total}] {label}: {what}")
 
     def inside(self, done: float, total: float, text: str) -> None:
         """A report from inside the running case (:func:`pipeline.progress.report`; called
-        in the case's thread): shown beside its label, at most every
-        :attr:`MIN_INTERVAL` seconds."""
+        in the case's thread): in a terminal shown beside its label, at most every
+        :attr:`MIN_INTERVAL` seconds; in a log one line every :attr:`HEARTBEAT` seconds
+        (``[k/N] <label>: running for 31 s, t = 0.012 of 0.3, 40 steps``)."""
         now = time.monotonic()
         with self._lock:
             if not self._running or now - self._last < self.MIN_INTERVAL:
                 return
             self._last = now
             label = self._running
+            beat = self._progress is None and now - self._beat >= self.HEARTBEAT
+            if beat:
+                self._beat = now
+        if beat:
+            what = text or f"{done:.4g} of {total:.4g}"
+            self.log(f"[{self._done + 1}/{self.total}] {label}: running for {now - self._started:.0f} s, {what}")
         if self._progress is not None:
             what = text or f"{done:.4g} of {total:.4g}"
             # the bar moves on by the running case's fraction too

@@ -11,7 +11,7 @@ import contextvars
 from contextlib import contextmanager
 from typing import Callable, Iterator
 
-__all__ = ["report", "listening", "Listener"]
+__all__ = ["report", "listening", "Listener", "COMPILING", "before_warm_up"]
 
 #: ``listener(done, total, text)``: ``done`` out of ``total`` (any unit, e.g. simulated time)
 Listener = Callable[[float, float, str], None]
@@ -34,3 +34,18 @@ def listening(listener: Listener | None) -> Iterator[None]:
         yield
     finally:
         _LISTENER.reset(token)
+
+
+COMPILING = "compiling kernels, once (numba keeps them on this machine: later runs load them in 0.2-0.4 s)"
+"""What the progress line says while a process compiles, or loads, the least-squares kernels."""
+
+
+def before_warm_up(compiles: bool = True) -> None:
+    """Report :data:`COMPILING` before a scene warms a method up, if that will compile the
+    kernels (``compiles``: the method fits least squares) and this process has not yet."""
+    if not compiles or _LISTENER.get() is None:
+        return
+    from mmsph_core.lsq.warmup import kernels_ready
+
+    if not kernels_ready():
+        report(0.0, 1.0, COMPILING)

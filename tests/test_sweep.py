@@ -17,6 +17,7 @@ from conftest import FAILING_A, MMX_CMD, TOY_SPEC, ToyScene, logged_cases, mmx_e
 from pipeline.cases import run_case
 from pipeline.cli import app
 from pipeline.executors import SerialExecutor
+from pipeline.registry import SCENES
 from pipeline.runner import FolderInUse, SweepEvent, run_sweep
 from pipeline.spec import case_id, load_spec, parse_spec
 from pipeline.store import SPEC_ATTR, case_path
@@ -121,10 +122,48 @@ def test_sweep_log_has_one_whole_line_per_finished_case(toy_spec, tmp_path):
     assert all(re.fullmatch(r"\[\d/8\] method=\w+ a=\d b=0.12345678901234566: computed in \d+\.\d s", line)
                for line in finished), finished
     assert lines[-1] == f"wrote {tmp_path / 'run' / 'summary.nc'} (8 computed, 0 reused)"
-    assert len(lines) == 9 and not any("━" in line or "running" in line for line in lines)
+    assert lines[0] == f"toyrun: 8 cases into {tmp_path / 'run'}"  # where the results go, first
+    assert len(lines) == 10 and not any("━" in line or "running" in line for line in lines)
     res = CliRunner().invoke(app, ["sweep", str(spec), "--out", str(tmp_path / "run")], env=narrow)
     lines = res.output.splitlines()
-    assert lines[0] == "[1/8] method=plus a=1 b=0.12345678901234566: reused (stored file)" and len(lines) == 9
+    assert lines[1] == "[1/8] method=plus a=1 b=0.12345678901234566: reused (stored file)" and len(lines) == 10
+
+
+def test_the_first_line_of_a_sweep_says_where_its_results_go(toy_spec, tmp_path, monkeypatch):
+    """A sweep from another directory writes results/runs/<name> under the current one:
+    its first line names the folder, absolute, and says so."""
+    monkeypatch.chdir(tmp_path)
+    res = CliRunner().invoke(app, ["sweep", str(toy_spec)])
+    assert res.exit_code == 0, res.output
+    assert res.output.splitlines()[0] == (
+        f"toyrun: 8 cases into {tmp_path / 'results' / 'runs' / 'toyrun'} (results/runs/toyrun under the "
+        "current directory; --out chooses another folder)")
+    assert (tmp_path / "results" / "runs" / "toyrun" / "summary.nc").is_file()
+
+
+def test_a_long_case_in_a_log_gets_a_line_every_30_s(monkeypatch):
+    """In a log nothing was said inside a running case: a long one was silent until it ended."""
+    import io
+
+    from rich.console import Console
+
+    from pipeline.cli_sweep import SweepDisplay
+    from pipeline.points import SweepPoint
+
+    clock = [1000.0]
+    monkeypatch.setattr(time, "monotonic", lambda: clock[0])
+    lines: list[str] = []
+    display = SweepDisplay("conv", 4, Console(file=io.StringIO()), terminal=False)
+    monkeypatch.setattr(display, "log", lines.append)
+    point = SweepPoint("0" * 16, (0, 0), {"method": "mado", "n": 16}, {}, "convection")
+    display.on_event(SweepEvent("start", 0, 4))
+    display.on_event(SweepEvent("running", 0, 4, point))
+    for t in range(1, 95):  # a report every second for 94 s
+        clock[0] = 1000.0 + t
+        display.inside(t, 100, f"t = {t} of 100")
+    assert lines == [f"[1/4] method=mado n=16: running for {s} s, t = {s} of 100" for s in (30, 60, 90)]
+    display.on_event(SweepEvent("computed", 1, 4, point, 94.0))
+    assert lines[-1] == "[1/4] method=mado n=16: computed in 94.0 s"
 
 
 def test_sweep_display_in_a_terminal_shows_the_running_case_and_how_far_it_is():
@@ -204,7 +243,8 @@ def test_sweep_in_a_terminal_shows_the_progress_inside_a_case(tmp_path):
     text = b"".join(chunks).decode(errors="replace")
     assert proc.returncode == 0, text
     assert "running n=1  tick " in text and "of 6" in text and "running n=2" in text, text
-    assert "[1/2]" not in text  # the lines are for logs
+    # the finished cases' lines remain above the bar
+    assert re.search(r"\[1/2\] n=1: computed in \d+\.\d s", text) and "[2/2] n=2: computed in" in text, text
 
 
 def test_serial_executor_takes_each_point_only_when_the_last_is_done(tmp_path, monkeypatch):
@@ -539,3 +579,23 @@ def test_ctrl_c_inside_the_netcdf_library_never_hangs_the_sweep(tmp_path):
     lines = res.stdout.splitlines()
     assert res.returncode == 0 and len(lines) == last, (res.stdout, res.stderr)
     assert all(line.split()[1] == "interrupted" for line in lines), res.stdout
+
+
+@pytest.mark.parametrize("scene, case", [
+    ("derivatives", {"method": "mado", "n": 8}),
+    ("convection", {"method": "fd", "n": 4, "dt": 1e-3, "output_times": [0.002]}),
+])
+def test_the_one_off_compile_shows_in_the_progress_line(scene, case, monkeypatch):
+    """A new machine's first case spends most of its time compiling the kernels (14 s of
+    15.4 s measured): the progress line says so, once per process."""
+    import mmsph_core.lsq.warmup as warmup
+    from pipeline.progress import COMPILING, listening
+
+    monkeypatch.setattr(warmup, "_STATE", warmup._State())  # as in a new process
+    heard = []
+    params = {k: p.default for k, p in SCENES[scene].params.items()} | case
+    with listening(lambda done, total, text: heard.append(text)):
+        run_case(scene, params)
+        run_case(scene, params)
+    assert heard.count(COMPILING) == 1 and heard[0] == COMPILING, heard
+    assert "compiling kernels, once" in COMPILING

@@ -18,7 +18,7 @@ from .compiled import use_compiled
 from .dense import solve_chunk
 from .options import FitOptions
 
-__all__ = ["compile_kernels"]
+__all__ = ["compile_kernels", "kernels_ready"]
 
 
 class _State:
@@ -31,6 +31,14 @@ class _State:
 
 
 _STATE = _State()
+
+
+def kernels_ready(options: FitOptions | None = None) -> bool:
+    """Whether :func:`compile_kernels` has nothing left to do in this process (it would
+    return 0 at once)."""
+    st = _STATE
+    with st.lock:
+        return st.warm and (st.compiled or not use_compiled(options))
 
 
 def compile_kernels(options: FitOptions | None = None) -> float:

@@ -19,6 +19,7 @@ from mmsph_core.lsq import compile_kernels
 from mmsph_core.march import SimulationError, auto_steps, simulate, stepper_for
 from mmsph_core.methods import PAPER_H, get_method
 from pipeline.params import build_settings
+from pipeline.progress import before_warm_up
 
 if TYPE_CHECKING:  # pragma: no cover
     import xarray as xr
@@ -264,6 +265,7 @@ def run_convection(case, cache, progress=None) -> xr.Dataset:
     # every method fits least squares (the Nusselt numbers; remeshing, the particle
     # operators): compiling or loading the kernels is a one-off cost of the process,
     # done before the timers and recorded apart (attribute time_compile)
+    before_warm_up()
     t_compile = compile_kernels()
     t_start = time.perf_counter()  # the reference is not part of a method's cost
     dt, k_steps, norm, built = resolve_dt(case)

@@ -41,6 +41,7 @@ from mmsph_core.operator import Operator
 from pipeline import peers  # noqa: F401  (registers the pycompadre peer among the methods)
 from pipeline.memory import PeakMemory
 from pipeline.params import build_settings, shared
+from pipeline.progress import before_warm_up
 from pipeline.scene import Param, Scene, at_least, between, param_table, register_scene
 from pipeline.variables import VarMeta
 
@@ -214,6 +215,7 @@ class Derivatives(Scene):
         method = get_method(case["method"])
         # compilation and the peer's start-up are one-off costs of the process, not of the
         # case: done before the first timer, recorded apart (attribute time_compile)
+        before_warm_up(method.uses_neighbors)
         t_compile = method.warm_up(dim, case["order"])
         t_start = time.perf_counter()
         dx = 1.0 / n

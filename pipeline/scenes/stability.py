@@ -67,6 +67,7 @@ from mmsph_core.stabilise import stabilised_build
 from mmsph_core.points import POINT_SETS, point_set
 from mmsph_core.walls import Box, Mirror, Parity
 from pipeline.params import build_settings, shared
+from pipeline.progress import before_warm_up
 from pipeline.scene import Param, Scene, at_least, between, greater_than, param_table, register_scene
 from pipeline.variables import VarMeta
 
@@ -262,6 +263,7 @@ class Stability(Scene):
         # compiling or loading the least-squares kernels is a one-off cost of the process:
         # before the timer, recorded apart (attribute time_compile)
         import xarray as xr  # here, not at import: mmx scenes and validate stay light
+        before_warm_up(get_method(case["method"]).uses_neighbors)
         t_compile = get_method(case["method"]).warm_up(2, case["order"])
         t0 = time.perf_counter()
         rng = np.random.default_rng(case["seed"])
