@@ -19,7 +19,7 @@ import xarray as xr
 from pipeline.registry import SCENES
 from pipeline.scene import Scene
 from pipeline.points import SweepPoint
-from pipeline.store import SPEC_ATTR, case_attrs, case_path, read_case, write_atomic
+from pipeline.store import SPEC_ATTR, SPEC_PATH_ATTR, case_attrs, case_path, read_case, write_atomic
 
 __all__ = ["SceneError", "run_case", "summary_part", "stored_case", "store_case", "CaseFailure",
            "drop_cache"]
@@ -102,13 +102,16 @@ def stored_case(out_dir: Path, case: SweepPoint, scene: Scene,
 
 
 def store_case(ds: xr.Dataset, path: Path, case: SweepPoint, scene: Scene,
-                spec_name: str) -> xr.Dataset:
+                spec_name: str, spec_path: str | Path | None = None) -> xr.Dataset:
     """Write a computed case atomically and read it back (the summary is built from files).
 
     The file also records the spec's name (:data:`pipeline.store.SPEC_ATTR`), which
-    :func:`pipeline.folders.check_out_dir` reads; it does not take part in reuse."""
+    :func:`pipeline.folders.check_out_dir` reads, and its file (``SPEC_PATH_ATTR``), which
+    tells how to finish an interrupted sweep; they do not take part in reuse."""
     ds = ds.copy()
     ds.attrs[SPEC_ATTR] = spec_name
+    if spec_path:
+        ds.attrs[SPEC_PATH_ATTR] = str(Path(spec_path).resolve())
     write_atomic(ds, path)
     got = read_case(path, case, scene.version)
     if got.dataset is None:  # pragma: no cover - the file was just written

@@ -275,7 +275,7 @@ def run_sweep(spec: Spec, out: str | Path | None = None, *,
         path = case_path(out_dir, case)
         storing[case.id] = (path, _inode(path))
         with ctrl_c.deferred():
-            stored = store_case(ds, path, case, scene, spec.name)
+            stored = store_case(ds, path, case, scene, spec.name, spec.path)
             computed.append(case.id)
             del storing[case.id]
         return stored

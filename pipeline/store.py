@@ -25,7 +25,7 @@ from pipeline.accessor import MmxAccessor  # noqa: F401  (registers ds.mmx; re-e
 from pipeline.points import SweepPoint, canonical_json, case_hash, case_id
 
 __all__ = ["OutputError", "StoreError", "ensure_writable", "write_atomic", "case_path",
-           "read_case", "CaseRead", "case_attrs", "remove_stale_tmp", "open_summary", "find_summary", "CASE_ATTRS", "SPEC_ATTR",
+           "read_case", "CaseRead", "case_attrs", "remove_stale_tmp", "open_summary", "find_summary", "CASE_ATTRS", "SPEC_ATTR", "SPEC_PATH_ATTR",
            "TMP_SUFFIX"]
 
 TMP_SUFFIX = ".nc.tmp"
@@ -35,6 +35,9 @@ SPEC_ATTR = "mmx_spec"
 """Global attribute of a case file: the name of the spec whose sweep wrote it (used to
 tell whose results a run folder holds; not part of the reuse check, and older files lack
 it)."""
+SPEC_PATH_ATTR = "mmx_spec_path"
+"""Global attribute of a case file: the absolute path of that spec's file, when it had one
+(says how to finish an interrupted sweep; not part of the reuse check)."""
 
 
 class OutputError(Exception):
@@ -175,9 +178,36 @@ def find_summary(dir_or_file: str | Path) -> Path:
     if p.is_dir():
         p = p / "summary.nc"
     if not p.is_file():
-        raise StoreError(f"no summary file at {p} (give a run folder containing "
-                         "summary.nc, or a .nc file)")
+        unfinished = _unfinished(p.parent) if p.name == "summary.nc" else ""
+        raise StoreError(f"no summary file at {p}" + (unfinished or " (give a run folder containing "
+                                                      "summary.nc, or a .nc file)"))
     return p
+
+
+def _unfinished(folder: Path) -> str:
+    """What to say of a run folder with case files and no summary: whose sweep it was, how
+    many cases it kept, and the command that finishes it ("" if it holds no case file)."""
+    import netCDF4
+
+    files = sorted((folder / "cases").glob("*.nc")) if (folder / "cases").is_dir() else []
+    name = spec_path = None
+    for f in files:
+        try:
+            with netCDF4.Dataset(f, "r") as nc:
+                attrs = set(nc.ncattrs())
+                name = nc.getncattr(SPEC_ATTR) if SPEC_ATTR in attrs else name
+                spec_path = nc.getncattr(SPEC_PATH_ATTR) if SPEC_PATH_ATTR in attrs else spec_path
+        except Exception:  # noqa: BLE001 - an unreadable case file is recomputed by the sweep
+            continue
+        if name is not None:
+            break
+    if not files:
+        return ""
+    whose = f" of spec {name!r}" if name else ""
+    spec = spec_path or "SPEC"
+    return (f": the sweep{whose} into {folder} did not finish ({len(files)} of its cases are stored in "
+            f"{folder / 'cases'}; it was interrupted, or some of its cases failed). mmx sweep {spec} --out "
+            f"{folder} finishes it, reusing the stored cases, and writes the summary")
 
 
 def open_summary(dir_or_file: str | Path) -> xr.Dataset:

@@ -475,6 +475,32 @@ def test_table_prints_the_swept_keys_and_the_errors_and_writes_nothing(toy_spec,
     assert mmx("table", tmp_path / "nothing").exit_code == 2
 
 
+def test_table_and_plot_of_an_interrupted_run_say_so_and_how_to_finish_it(toy_spec, tmp_path):
+    """``mmx table`` on a run folder whose sweep stopped said only "no summary file": it now
+    says the sweep did not finish, how many cases are kept, and the command that finishes it."""
+    from pipeline.runner import SweepInterrupted, run_sweep
+
+    out = tmp_path / "run"
+
+    def stop_after_three(ev):
+        if ev.kind == "computed" and ev.done == 3:
+            raise KeyboardInterrupt
+
+    with pytest.raises(SweepInterrupted):
+        run_sweep(load_spec(toy_spec), out, progress=stop_after_three)
+    for cmd in ("table", "plot"):
+        res = mmx(cmd, out)
+        assert res.exit_code == 2, res.output
+        msg = res.output.strip()
+        assert "\n" not in msg and "Traceback" not in msg
+        assert (f"no summary file at {out / 'summary.nc'}: the sweep of spec 'toyrun' into {out} did not "
+                f"finish (3 of its cases are stored in {out / 'cases'};") in msg, msg
+        assert f"mmx sweep {toy_spec.resolve()} --out {out} finishes it" in msg, msg
+    # an empty folder is no run at all: the message says what to give
+    (tmp_path / "empty").mkdir()
+    assert "give a run folder containing summary.nc" in mmx("table", tmp_path / "empty").output
+
+
 def test_table_shows_the_headline_columns_a_scene_names():
     """A materials run is about its misclassified area: the convection scene names
     ``label_error`` a headline column beside the errors, so the default view shows it."""
