@@ -188,3 +188,51 @@ def test_every_file_the_readmes_link_exists():
         assert links, readme
         missing = [link for link in links if not link.startswith("http") and not (readme.parent / link).exists()]
         assert not missing, (readme, missing)
+
+
+#: how the documents name the integrators
+INTEGRATOR_TITLES = {"esdirk3": "ESDIRK3(2)4L[2]SA", "esdirk4": "ESDIRK4(3)6L[2]SA", "bdf2": "BDF2",
+                     "be": "backward Euler", "rk2": "Heun"}
+DOCS = ("README.md", "docs/method.md", "results/README.md")
+
+
+def _bullet(text: str, head: str) -> str:
+    """The bullet of ``text`` that starts with ``head`` (up to the next bullet or blank line)."""
+    start = text.index(head)
+    ends = [i for i in (text.find("\n- ", start), text.find("\n\n", start)) if i > 0]
+    return " ".join(text[start:min(ends, default=len(text))].split())
+
+
+def test_the_documented_time_stepping_defaults_are_the_codes():
+    """docs/method.md named ESDIRK3(2)4L[2]SA the default and the docs spoke of "the BDF2
+    history" after the defaults had become ESDIRK4 with the automatic step (dt = 0) and
+    ESDIRK3 with a given dt, one-step methods without a history."""
+    from mmsph_core.integrators import INTEGRATORS
+    from pipeline.registry import SCENES
+    from pipeline.scene_text import toml_value
+    from pipeline.scenes.convection_case import integrator_of
+
+    params = SCENES["convection"].params
+    default = {k: p.default for k, p in params.items()}
+    auto, given = integrator_of(default), integrator_of(dict(default, dt=1e-3))
+    assert default["dt"] == 0 and set(INTEGRATOR_TITLES) == set(INTEGRATORS)
+    method = _bullet((ROOT / "docs/method.md").read_text(), "- **Time stepping.**")
+    assert method.startswith(f"- **Time stepping.** {INTEGRATOR_TITLES[auto]} by default"), method
+    assert f"with a given `dt`, {INTEGRATOR_TITLES[given]}" in method, method
+    readme = _bullet((ROOT / "README.md").read_text(), "- **Time integration** (convection)")
+    assert f"by default (`dt = 0`) the step is chosen per case: a whole number k of {INTEGRATOR_TITLES[auto]} steps" \
+        in readme, readme
+    assert f"A given `dt` keeps the fixed steps `≤ dt` with {INTEGRATOR_TITLES[given]}" in readme, readme
+    for key in ("dt_tol", "remesh_sync", "integrator", "linear_solver"):
+        for value in re.findall(rf"`(?:rtol = atol = )?{key} =\s+([^`]+)`", readme):
+            want = params[key].default
+            same = float(value) == want if isinstance(want, float) else value == toml_value(want)
+            assert same, (key, value, want)
+    for name in DOCS:
+        text = " ".join((ROOT / name).read_text().split())
+        for integ, title in INTEGRATOR_TITLES.items():
+            if integ not in (auto, given):  # no other integrator is called the default
+                assert f"{title} by default" not in text and f"{title} is the default" not in text, (name, title)
+        if INTEGRATORS[auto].name != "bdf2":  # the defaults carry no history between steps
+            assert "the BDF2 history" not in text.replace("The BDF2", "the BDF2"), name
+    assert "the BDF2 history" not in SCENES["convection"].conventions

@@ -52,8 +52,8 @@ Conventions (also written to every summary's ``conventions`` attribute):
   expansion about the old position (mado: T to second order with the carried gradient
   and the fitted Hessian, T_x, T_z with the Hessian; lsq, sph: the fitted gradient and
   Hessian; ``shift_correction = "fit"``: the reset's unanchored order-p interpolation
-  evaluated at the shifted positions instead); the BDF2 history is corrected alike (no
-  restart). ``shift_law = "repulsion"``: a soft-sphere push
+  evaluated at the shifted positions instead); with ``integrator = "bdf2"`` its previous
+  state is corrected alike (no restart). ``shift_law = "repulsion"``: a soft-sphere push
   ``δr_i = shift_coef dx Σ (1 − r_ij/dx)² e_ij`` of pairs closer than dx instead. Particles keep their
   identity. Triggers: the interval ``remesh`` and, with ``regularise_min_distance`` > 0,
   the cloud quality: whenever the smallest particle distance (wall images included)
