@@ -234,6 +234,36 @@ def test_one_lu_serves_every_stage_of_a_constant_operator():
     assert st.n_stage_evals == 1 + 5 * 5
 
 
+# ------------------------------------------------------------------ the automatic step
+@pytest.mark.parametrize("tol", [1e-4, 1e-5, 1e-6])
+def test_auto_steps_takes_the_fewest_power_of_two_steps_whose_first_interval_meets_the_tolerance(tol):
+    """k is the fewest of 1, 2, 4, ... whose first interval has an embedded error norm <= 1
+    (half as many steps miss it), and the norm returned is that of k steps; the returned
+    model and integrator are those of the accepted march."""
+    from mmsph_core.march import auto_steps, first_interval_error, stepper_for
+
+    built = []
+
+    def build(dt):
+        sys_ = diffusion()
+        sys_.rewind = lambda: None
+        stepper = stepper_for(sys_, "esdirk4", dt, "direct")
+        built.append((sys_, stepper))
+        return sys_, stepper
+
+    interval = 0.05
+    k, norm, model, stepper = auto_steps(build, interval, tol)
+
+    def norm_of(k_):
+        sys_, st = build(interval / k_)
+        return first_interval_error(sys_, st, interval, k_, tol)
+
+    assert 2 <= k < 64 and k & (k - 1) == 0, k
+    assert norm == pytest.approx(norm_of(k), rel=1e-12) and norm <= 1.0
+    assert norm_of(k // 2) > 1.0, (k, norm_of(k // 2))
+    assert (model, stepper) == built[int(np.log2(k))]  # the march that was accepted
+
+
 # ------------------------------------------------------------------ controller
 def adaptive_run(name, sys_, times, tol, dt0):
     got = []
@@ -328,7 +358,7 @@ def test_scene_lists_the_integrators_and_rejects_unknown_ones():
 
 
 @pytest.mark.parametrize("integ,tol", [("esdirk3", 0.0), ("esdirk3", 1e-6), ("be", 0.0)])
-def test_moving_remeshed_run_with_one_step_methods(integ, tol):
+def test_moving_remeshed_run_with_one_step_methods(integ, tol, monkeypatch):
     """IDO-SPH, moving, remeshed 4 times: one-step methods carry no history over a
     remeshing (be crashed there before); the result agrees with bdf2's to its time error."""
     from pipeline.cases import run_case
@@ -336,6 +366,15 @@ def test_moving_remeshed_run_with_one_step_methods(integ, tol):
 
     kw = dict(method="mado", n=8, peclet=100.0, output_times=[0.004, 0.008], dt=5e-4, h=1.3, remesh_sync=False)
     ref = run_case("convection", _case(**kw, integrator="bdf2"))
+    decided = []  # the controller's verdicts, step by step
+    judge = StepController.judge
+
+    def judged(self, err, dt):
+        ok, new = judge(self, err, dt)
+        decided.append(ok)
+        return ok, new
+
+    monkeypatch.setattr(StepController, "judge", judged)
     ds = run_case("convection", _case(**kw, integrator=integ, tol=tol))
     assert int(ds.blew_up) == 0 and int(ds.n_remesh) == int(ref.n_remesh) == 4
     if tol > 0:
@@ -343,7 +382,9 @@ def test_moving_remeshed_run_with_one_step_methods(integ, tol):
         # rejected), which made the run more accurate than bdf2 at dt (measured err_T 6.6e-3
         # against 3.4e-2 at t = 0.008)
         assert int(ds.n_steps) > int(ref.n_steps) == 16, (int(ds.n_steps), int(ref.n_steps))
-        assert isinstance(ds.attrs["n_rejected"], (int, np.integer)) and ds.attrs["n_rejected"] >= 0
+        # the case records what the controller decided: its rejections and its accepted steps
+        assert ds.attrs["n_rejected"] == decided.count(False) >= 1, (ds.attrs["n_rejected"], decided)
+        assert int(ds.n_steps) == decided.count(True)
         assert np.all(ds.err_T.values < 0.5 * ref.err_T.values), (ds.err_T.values, ref.err_T.values)
     else:
         np.testing.assert_allclose(ds.err_T.values, ref.err_T.values, rtol=0.15)
