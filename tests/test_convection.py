@@ -308,3 +308,21 @@ def test_the_blow_up_warning_is_for_least_squares_without_the_sector_test_only()
     off = _warnings('[params]\nmethod = "mado"\nregularise = "none"\nstabilise = "off"')
     assert any("expect a blow-up" in w for w in off), off
     assert not any("blow-up" in w for w in _warnings('[params]\nmethod = "mado"\nregularise = "none"'))
+
+
+def test_the_automatic_steps_accepted_probe_is_rewound_and_its_builds_reused():
+    """dt = 0 marches the first interval to choose k; the accepted probe's model runs the
+    case from its start (rewound), keeping the reset cloud's operators of that interval: the
+    run builds what the same case with k given builds, and gives its results."""
+    from pipeline.scenes.convection_case import resolve_dt
+
+    kw = dict(method="mado", n=8, peclet=100.0, output_times=[0.002, 0.004])
+    auto = run_case("convection", _case(**kw))
+    k = int(auto.steps_per_interval_used)
+    given = run_case("convection", _case(**kw, steps_per_interval=k))
+    assert int(auto.n_refits) == int(given.n_refits) and int(auto.n_steps) == int(given.n_steps), (
+        int(auto.n_refits), int(given.n_refits))
+    np.testing.assert_allclose(auto["T"].values, given["T"].values, rtol=0, atol=1e-9)
+    dt, k2, norm, (model, stepper) = resolve_dt(_case(**kw))
+    assert k2 == k and model.since_regularised(0.0) == 0.0
+    np.testing.assert_array_equal(model.positions(0.0), initial_points(8, 0.0, 0))
