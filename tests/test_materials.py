@@ -252,3 +252,60 @@ def test_the_stabilised_operator_is_a_fit_with_the_grown_radii():
         assert diff <= 1e-12 * abs(once.matrices[t]).max(), (t, diff)
         np.testing.assert_allclose(stab.offsets[t], once.offsets[t], rtol=0, atol=1e-12 * np.abs(once.offsets[t]).max())
     np.testing.assert_allclose(stab.diagnostics.radius, grown["r"], rtol=1e-12)
+
+
+# ------------------------------------------------------------------ the indicator's start
+@pytest.mark.parametrize("shape", ["disk", "layer"])
+def test_a_materials_level_function_is_its_shape_and_its_derivatives_are_exact(shape):
+    """``level`` is negative exactly inside the shape (``initial``), the disk's is the
+    signed distance (−0.15 at the centre (0.5, 0.75), unit gradient), and d_x, d_z, d_xz are
+    the derivatives of d (central differences agree to 1e-6)."""
+    m = Material(shape)
+    pts = initial_points(64, 0.3, 1)
+    lv = m.level(pts)
+    np.testing.assert_array_equal(lv["d"] < 0, m.initial(pts) == 1)
+    h = 1e-5
+    shifted = {(a, b): m.level(pts + np.array([a * h, b * h]))["d"] for a in (-1, 0, 1) for b in (-1, 0, 1)}
+    np.testing.assert_allclose(lv["dx"], (shifted[1, 0] - shifted[-1, 0]) / (2 * h), rtol=0, atol=1e-6)
+    np.testing.assert_allclose(lv["dz"], (shifted[0, 1] - shifted[0, -1]) / (2 * h), rtol=0, atol=1e-6)
+    dxz = (shifted[1, 1] - shifted[1, -1] - shifted[-1, 1] + shifted[-1, -1]) / (4 * h * h)
+    np.testing.assert_allclose(lv["dxz"], dxz, rtol=1e-4, atol=1e-3)
+    if shape == "disk":
+        assert m.level(np.array([[0.5, 0.75]]) + 1e-12)["d"][0] == pytest.approx(-0.15)
+        np.testing.assert_allclose(np.hypot(lv["dx"], lv["dz"]), 1.0, rtol=1e-12)
+
+
+@pytest.mark.parametrize("method", ["fd", "ido"])
+def test_a_grid_method_starts_from_the_material_smoothed_over_one_spacing_and_classifies_at_one_half(method):
+    """The Eulerian indicator starts smoothed over one spacing with its exact derivative
+    moments (Material.smooth), so that classified at ½ it is the material exactly; a value
+    just below ½ is outside, ½ and above inside."""
+    n = 24
+    model = grid_model(method, n, Flow(100.0, 0.04), radius=3.9 / n)
+    model.material = Material("disk")
+    pts = model.positions(0.0)
+    N = n * n
+    y = model.initial_state()
+    nT = model.n_moments * N
+    smooth = Material("disk").smooth(pts, 1.0 / n)
+    for k, moment in enumerate(model.method.moments(2)):
+        np.testing.assert_array_equal(y[nT + k * N: nT + (k + 1) * N], smooth[moment])
+    start = y[nT:nT + N]
+    assert np.any((start > 0.05) & (start < 0.95))  # smooth across the interface, not a step
+    np.testing.assert_array_equal(model.material_label(0.0, y), Material("disk").initial(pts))
+    probe = y.copy()
+    probe[nT:nT + 4] = [0.45, 0.4999, 0.5, 0.55]
+    np.testing.assert_array_equal(model.material_label(0.0, probe)[:4], [0.0, 0.0, 1.0, 1.0])
+
+
+def test_the_reversing_reference_is_what_an_independent_solver_gives():
+    """The Galerkin reference of the reversing flow against IDO on the grid (n = 16, the
+    automatic step), which knows nothing of the Galerkin system: err_T at P/2 and at P is
+    IDO's spatial error (measured 1.4e-4 and 1.6e-4, table materials), far below what a
+    flow that does not reverse would give."""
+    from pipeline.cases import run_case
+
+    ds = run_case("convection", _case(method="ido", n=16, peclet=100.0, period=0.04, time_unit="period",
+                                      output_times=[0.5, 1.0]))
+    assert int(ds.blew_up) == 0
+    assert np.all(ds["err_T"].values < 1e-3), ds["err_T"].values
