@@ -251,3 +251,18 @@ def test_the_report_names_row_atols_and_column_rtols_apart():
     assert text.startswith("tolerance: rtol 1e-5, atol 0; 1 value (max_real_eig) with their row's own atol (3e-7")
     assert "2 values (gmres_iterations) within their column's own rtol (0.05)" in text
     assert _tolerance_text(TableCheck(Path("t.csv"), rtol=1e-6, atol=0.0)) == "tolerance: rtol 1e-6, atol 0"
+
+
+def test_a_value_whose_row_widens_both_atol_and_rtol_is_named_with_its_atol_and_its_rtol():
+    """A value is in the row-atol group when its atol is its row's own, whatever its rtol
+    (the split is on atol), and that group then names the other rtol too."""
+    from pathlib import Path
+
+    from pipeline.check import TableCheck, _tolerance_text
+
+    t = TableCheck(Path("t.csv"), rtol=1e-5, atol=0.0,
+                   widened={"a: gmres_iterations": (0.05, 2e-9), "b: gmres_iterations": (0.05, 0.0)})
+    text = _tolerance_text(t)
+    assert text == ("tolerance: rtol 1e-5, atol 0; 1 value (gmres_iterations) with their row's own atol "
+                    "(2e-9, rtol 0.05, from what the row records: a rounding floor, a spectrum's size); 1 value "
+                    "(gmres_iterations) within their column's own rtol (0.05)"), text
