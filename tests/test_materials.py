@@ -40,11 +40,29 @@ def test_particles_return_to_their_start_at_one_period():
         Flow(100.0, -1.0)
 
 
-def test_steady_flow_is_the_old_advection_bit_for_bit():
-    from mmsph_core.convection.flow import advect
+def _paths(x0, t0, t1, flow: Flow):
+    """The particles' positions at t1, integrated independently of mmx's RK4 substeps: scipy's
+    DOP853 on dx/dt = u(x) a(t) to rtol 1e-12 (a = cos(πt/P), or 1 for the steady flow)."""
+    from scipy.integrate import solve_ivp
 
+    from mmsph_core.convection.flow import velocity
+
+    def rhs(t, y):
+        u, w = velocity(y.reshape(-1, 2), flow.peclet, allow_outside=True)
+        return flow.amplitude(t) * np.stack([u, w], axis=1).ravel()
+
+    sol = solve_ivp(rhs, (t0, t1), x0.ravel(), method="DOP853", rtol=1e-12, atol=1e-14)
+    return sol.y[:, -1].reshape(-1, 2)
+
+
+def test_steady_flow_moves_particles_along_the_exact_paths():
+    """The steady flow's advection (RK4 substeps with π U Δt ≤ 0.02: ~1e-11 per unit
+    strain) against an independent integration of the paths: 1e-8 after 0.02 time units (6
+    strain times, measured 1.8e-9); a wrong RK4 weight is off by far more."""
     x0 = initial_points(8, 0.1, 0)
-    np.testing.assert_array_equal(Flow(100.0).advect(x0, 0.01, 0.03)[0], advect(x0, 0.01, 0.03, 100.0)[0])
+    got, out = Flow(100.0).advect(x0, 0.01, 0.03)
+    assert out == 0
+    np.testing.assert_allclose(got, _paths(x0, 0.01, 0.03, Flow(100.0)), rtol=0, atol=1e-8)
 
 
 def test_reversing_reference_converges_between_two_accuracies_and_truncations():

@@ -135,16 +135,25 @@ def test_hyperviscosity_on_the_mado_block_operator_is_consistent():
     assert abs(float(hv.err_lap) - expected) < 0.05 * expected
 
 
-def test_the_reversing_cloud_is_the_convection_start_at_phases_0_and_1():
+def test_the_reversing_cloud_is_the_convection_start_moved_along_its_exact_paths():
+    """At phases 0 and 1 the convection start itself; at 0.25 and 0.5 (the most strained) the
+    start moved by the reversing flow, against an independent integration of the paths
+    (scipy's DOP853 on dx/dt = u(x) cos(πt/P), rtol 1e-12) to 1e-8 (measured 1.3e-9)."""
     from mmsph_core.convection import initial_points
+    from mmsph_core.convection.flow import Flow
     from pipeline.scenes.stability import _points
+    from test_materials import _paths
 
     start = initial_points(16, 0.2, 3)
     for phase, tol in ((0.0, 0.0), (1.0, 1e-9)):
         pts = _points(_case(points="reversing", n=16, noise=0.2, seed=3, phase=phase), None)
         assert np.abs(pts - start).max() <= tol
-    mid = _points(_case(points="reversing", n=16, noise=0.2, seed=3, phase=0.5), None)
-    assert np.abs(mid - start).max() > 0.1  # P = 0.04 at U = 100: strained by then
+    flow = Flow(100.0, 0.04)
+    for phase in (0.25, 0.5):
+        pts = _points(_case(points="reversing", n=16, noise=0.2, seed=3, phase=phase, peclet=100.0, period=0.04),
+                      None)
+        assert np.abs(pts - start).max() > 0.05  # moved
+        np.testing.assert_allclose(pts, _paths(start, 0.0, phase * 0.04, flow), rtol=0, atol=1e-8)
 
 
 def test_the_sector_test_removes_the_growing_mode_of_the_most_strained_cloud():
