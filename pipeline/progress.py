@@ -36,7 +36,7 @@ def listening(listener: Listener | None) -> Iterator[None]:
         _LISTENER.reset(token)
 
 
-COMPILING = "compiling kernels, once (numba keeps them on this machine: later runs load them in 0.2-0.4 s)"
+COMPILING = "compiling kernels, once (numba keeps them on this machine: later runs load them in 0.2-0.5 s)"
 """What the progress line says while a process compiles, or loads, the least-squares kernels."""
 
 
