@@ -491,8 +491,19 @@ def test_interrupted_forced_sweep_says_to_resume_with_force(toy_spec, tmp_path):
                     f"mmx sweep {other} --out {out} --force")
 
 
+@pytest.fixture
+def sigint_raises():
+    """SIGINT raises KeyboardInterrupt in this process, as in an interactive ``mmx`` (a test
+    run in the background of a shell inherits SIGINT ignored)."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 @pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")  # the discarded interrupt
-def test_ctrl_c_that_lands_in_a_finalizer_still_stops_the_sweep(toy_spec, tmp_path):
+def test_ctrl_c_that_lands_in_a_finalizer_still_stops_the_sweep(toy_spec, tmp_path, sigint_raises):
     """Python discards an exception raised inside a finalizer (``__del__``, a weakref
     callback): a Ctrl-C whose KeyboardInterrupt is raised there must still stop the sweep
     (it once ran to the end and exited 0)."""
@@ -512,7 +523,7 @@ def test_ctrl_c_that_lands_in_a_finalizer_still_stops_the_sweep(toy_spec, tmp_pa
     assert not (tmp_path / "run" / "summary.nc").exists()
 
 
-def test_ctrl_c_while_a_case_file_is_written_lets_the_write_finish(toy_spec, tmp_path, monkeypatch):
+def test_ctrl_c_while_a_case_file_is_written_lets_the_write_finish(toy_spec, tmp_path, monkeypatch, sigint_raises):
     """A SIGINT that arrives while a case file is being written stops the sweep after the
     file is complete: it is kept, and no temporary file is left."""
     import pipeline.cases as cases
@@ -574,8 +585,10 @@ def test_ctrl_c_inside_the_netcdf_library_never_hangs_the_sweep(tmp_path):
     script = tmp_path / "inject.py"
     last = 60
     script.write_text(INJECT.format(tests=str(Path(__file__).parent), last=last, out=str(tmp_path)))
+    # SIGINT must not be ignored in the child (it is in a background job of a shell)
     res = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=60,
-                         env=mmx_env(), cwd=tmp_path)
+                         env=mmx_env(), cwd=tmp_path,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     lines = res.stdout.splitlines()
     assert res.returncode == 0 and len(lines) == last, (res.stdout, res.stderr)
     assert all(line.split()[1] == "interrupted" for line in lines), res.stdout
