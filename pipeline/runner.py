@@ -205,7 +205,9 @@ def run_sweep(spec: Spec, out: str | Path | None = None, *,
 
     KeyboardInterrupt (Ctrl-C) becomes :class:`SweepInterrupted`, raised within about
     0.1 s also while a case is in native code; the cases stored so far are kept, no
-    summary is written.
+    summary is written. A SIGINT that arrives while a case file is written or read takes
+    effect once that file is done, and one that Python discarded (raised in a finalizer)
+    still stops the sweep (:class:`pipeline.executors.CtrlC`).
 
     Raises :class:`pipeline.store.OutputError` if ``out`` cannot be written.
     """
