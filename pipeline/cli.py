@@ -128,7 +128,8 @@ def table_cmd(
     columns: Optional[list[str]] = typer.Option(
         None, "--columns", "-c", metavar="PATTERN", show_default=False,
         help="Show the columns matching PATTERN (shell-style: 'nu_*', 'err_T@*', '*'); "
-             "repeat for more [default: the errors err_*, at the last output time]."),
+             "repeat for more [default: the scene's headline columns, the errors err_* (and a "
+             "material's label_error), at the last output time]."),
 ) -> None:
     """Print the table of a stored summary: one row per case, the swept keys and the main
     numeric columns (to 3 digits).
@@ -167,16 +168,21 @@ def plot_cmd(
     """Regenerate the figures of a run from its NetCDF summary alone (PNG and PDF).
 
     By default the figures go next to the run (DIR/figures/), so plotting a scratch run
-    leaves the checkout's results/figures/ untouched.
+    leaves the checkout's results/figures/ untouched. A figure the summary cannot give
+    (one that needs a key the sweep did not vary, or a variable it did not record) is skipped with one line saying
+    why; the others are still written.
     """
     from pipeline.plots import make_figures
 
+    skipped: list[str] = []
     try:
-        paths = make_figures(run, out)
+        paths = make_figures(run, out, skipped=skipped)
     except user_errors() as e:
         fail(e)
     for p in paths:
         typer.echo(f"wrote {p}")
+    for note in skipped:
+        typer.echo(f"skipped {note}")
 
 
 @app.command("check")

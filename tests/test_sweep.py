@@ -5,6 +5,7 @@ from __future__ import annotations
 import re
 import signal
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -16,6 +17,7 @@ from conftest import FAILING_A, MMX_CMD, TOY_SPEC, ToyScene, logged_cases, mmx_e
 from pipeline.cases import run_case
 from pipeline.cli import app
 from pipeline.executors import SerialExecutor
+from pipeline.registry import SCENES
 from pipeline.runner import FolderInUse, SweepEvent, run_sweep
 from pipeline.spec import case_id, load_spec, parse_spec
 from pipeline.store import SPEC_ATTR, case_path
@@ -120,10 +122,48 @@ def test_sweep_log_has_one_whole_line_per_finished_case(toy_spec, tmp_path):
     assert all(re.fullmatch(r"\[\d/8\] method=\w+ a=\d b=0.12345678901234566: computed in \d+\.\d s", line)
                for line in finished), finished
     assert lines[-1] == f"wrote {tmp_path / 'run' / 'summary.nc'} (8 computed, 0 reused)"
-    assert len(lines) == 9 and not any("━" in line or "running" in line for line in lines)
+    assert lines[0] == f"toyrun: 8 cases into {tmp_path / 'run'}"  # where the results go, first
+    assert len(lines) == 10 and not any("━" in line or "running" in line for line in lines)
     res = CliRunner().invoke(app, ["sweep", str(spec), "--out", str(tmp_path / "run")], env=narrow)
     lines = res.output.splitlines()
-    assert lines[0] == "[1/8] method=plus a=1 b=0.12345678901234566: reused (stored file)" and len(lines) == 9
+    assert lines[1] == "[1/8] method=plus a=1 b=0.12345678901234566: reused (stored file)" and len(lines) == 10
+
+
+def test_the_first_line_of_a_sweep_says_where_its_results_go(toy_spec, tmp_path, monkeypatch):
+    """A sweep from another directory writes results/runs/<name> under the current one:
+    its first line names the folder, absolute, and says so."""
+    monkeypatch.chdir(tmp_path)
+    res = CliRunner().invoke(app, ["sweep", str(toy_spec)])
+    assert res.exit_code == 0, res.output
+    assert res.output.splitlines()[0] == (
+        f"toyrun: 8 cases into {tmp_path / 'results' / 'runs' / 'toyrun'} (results/runs/toyrun under the "
+        "current directory; --out chooses another folder)")
+    assert (tmp_path / "results" / "runs" / "toyrun" / "summary.nc").is_file()
+
+
+def test_a_long_case_in_a_log_gets_a_line_every_30_s(monkeypatch):
+    """In a log nothing was said inside a running case: a long one was silent until it ended."""
+    import io
+
+    from rich.console import Console
+
+    from pipeline.cli_sweep import SweepDisplay
+    from pipeline.points import SweepPoint
+
+    clock = [1000.0]
+    monkeypatch.setattr(time, "monotonic", lambda: clock[0])
+    lines: list[str] = []
+    display = SweepDisplay("conv", 4, Console(file=io.StringIO()), terminal=False)
+    monkeypatch.setattr(display, "log", lines.append)
+    point = SweepPoint("0" * 16, (0, 0), {"method": "mado", "n": 16}, {}, "convection")
+    display.on_event(SweepEvent("start", 0, 4))
+    display.on_event(SweepEvent("running", 0, 4, point))
+    for t in range(1, 95):  # a report every second for 94 s
+        clock[0] = 1000.0 + t
+        display.inside(t, 100, f"t = {t} of 100")
+    assert lines == [f"[1/4] method=mado n=16: running for {s} s, t = {s} of 100" for s in (30, 60, 90)]
+    display.on_event(SweepEvent("computed", 1, 4, point, 94.0))
+    assert lines[-1] == "[1/4] method=mado n=16: computed in 94.0 s"
 
 
 def test_sweep_display_in_a_terminal_shows_the_running_case_and_how_far_it_is():
@@ -203,7 +243,8 @@ def test_sweep_in_a_terminal_shows_the_progress_inside_a_case(tmp_path):
     text = b"".join(chunks).decode(errors="replace")
     assert proc.returncode == 0, text
     assert "running n=1  tick " in text and "of 6" in text and "running n=2" in text, text
-    assert "[1/2]" not in text  # the lines are for logs
+    # the finished cases' lines remain above the bar
+    assert re.search(r"\[1/2\] n=1: computed in \d+\.\d s", text) and "[2/2] n=2: computed in" in text, text
 
 
 def test_serial_executor_takes_each_point_only_when_the_last_is_done(tmp_path, monkeypatch):
@@ -340,6 +381,33 @@ def test_sweep_into_another_specs_folder_is_refused(toy_spec, tmp_path, toy_log)
     assert _files(out) == before
 
 
+@pytest.mark.parametrize("inside", ["cases", "figures", "figures/deeper"])
+def test_sweep_into_a_folder_inside_another_run_is_refused(toy_spec, tmp_path, toy_log, inside):
+    """``--out results/runs/disk16/cases`` (or ``.../figures``) wrote another spec's summary
+    and cases into that run's folders; a folder inside a run folder is refused like the
+    run folder itself (exit 2, nothing written), unless --force."""
+    out = tmp_path / "run"
+    assert cli("sweep", toy_spec, "--out", out).exit_code == 0
+    before = _files(out)
+    other = tmp_path / "other.toml"
+    other.write_text(OTHER)
+    res = cli("sweep", other, "--out", out / inside)
+    assert res.exit_code == 2, res.output
+    msg = res.output.strip()
+    assert "\n" not in msg and "Traceback" not in msg
+    assert f"{out / inside} is inside the run folder {out}" in msg and "spec 'toyrun'" in msg, msg
+    assert "--force" in msg
+    assert _files(out) == before and not (out / "figures").exists()
+    assert len(logged_cases(toy_log)) == 8
+    with pytest.raises(FolderInUse):
+        run_sweep(load_spec(other), out / inside)
+    assert _files(out) == before
+    # the same spec inside its own folder: refused as well (its cases would nest)
+    assert cli("sweep", toy_spec, "--out", out / inside).exit_code == 2
+    forced = cli("sweep", other, "--out", out / inside, "--force")
+    assert forced.exit_code == 0, forced.output
+
+
 def test_folder_without_summary_is_judged_by_its_case_files(toy_spec, tmp_path):
     out = tmp_path / "run"
     assert cli("sweep", toy_spec, "--out", out).exit_code == 0
@@ -421,3 +489,126 @@ def test_interrupted_forced_sweep_says_to_resume_with_force(toy_spec, tmp_path):
     line = interrupt_line(e, spec, other, out, table=False, tables=None, force=True)
     assert line == (f"interrupted: 2 of 6 cases kept in {out / 'cases'}; resume with: "
                     f"mmx sweep {other} --out {out} --force")
+
+
+@pytest.fixture
+def sigint_raises():
+    """SIGINT raises KeyboardInterrupt in this process, as in an interactive ``mmx`` (a test
+    run in the background of a shell inherits SIGINT ignored)."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")  # the discarded interrupt
+def test_ctrl_c_that_lands_in_a_finalizer_still_stops_the_sweep(toy_spec, tmp_path, sigint_raises):
+    """Python discards an exception raised inside a finalizer (``__del__``, a weakref
+    callback): a Ctrl-C whose KeyboardInterrupt is raised there must still stop the sweep
+    (it once ran to the end and exited 0)."""
+    from pipeline.runner import SweepInterrupted
+
+    class Dropped:
+        def __del__(self):
+            signal.raise_signal(signal.SIGINT)  # the handler runs here, inside the finalizer
+
+    def progress(ev: SweepEvent) -> None:
+        if ev.kind == "computed" and ev.done == 2:
+            Dropped()
+
+    with pytest.raises(SweepInterrupted) as err:
+        run_sweep(load_spec(toy_spec), tmp_path / "run", progress=progress)
+    assert len(err.value.kept) == 2 and err.value.total == 8
+    assert not (tmp_path / "run" / "summary.nc").exists()
+
+
+def test_ctrl_c_while_a_case_file_is_written_lets_the_write_finish(toy_spec, tmp_path, monkeypatch, sigint_raises):
+    """A SIGINT that arrives while a case file is being written stops the sweep after the
+    file is complete: it is kept, and no temporary file is left."""
+    import pipeline.cases as cases
+    from pipeline.runner import SweepInterrupted
+
+    original = cases.write_atomic
+    written = []
+
+    def write_atomic(ds, path):
+        if len(written) == 2:
+            signal.raise_signal(signal.SIGINT)
+        out = original(ds, path)
+        written.append(path)
+        return out
+
+    monkeypatch.setattr(cases, "write_atomic", write_atomic)
+    out = tmp_path / "run"
+    with pytest.raises(SweepInterrupted) as err:
+        run_sweep(load_spec(toy_spec), out)
+    assert len(written) == 3 and len(err.value.kept) == 3
+    assert sorted(p.name for p in (out / "cases").iterdir()) == sorted(p.name for p in written)
+    for p in written:
+        xr.load_dataset(p)  # complete files
+
+
+INJECT = """\
+import signal, sys
+sys.path.insert(0, {tests!r})
+import conftest  # the toy scene
+import xarray.backends.locks as locks
+from pipeline.runner import SweepInterrupted, run_sweep
+from pipeline.spec import parse_spec
+
+original, count, at = locks.acquire, [0], [0]
+
+def acquire(lock, blocking=True):
+    got = original(lock, blocking)
+    count[0] += 1
+    if count[0] == at[0]:
+        signal.raise_signal(signal.SIGINT)  # Ctrl-C just after xarray took this lock
+    return got
+
+locks.acquire = acquire
+for k in range(1, {last} + 1):
+    count[0], at[0] = 0, k
+    try:
+        run_sweep(parse_spec(conftest.TOY_SPEC), {out!r} + f"/{{k}}")
+        print(k, "completed", flush=True)
+    except SweepInterrupted as e:
+        print(k, "interrupted", len(e.kept), flush=True)
+"""
+
+
+def test_ctrl_c_inside_the_netcdf_library_never_hangs_the_sweep(tmp_path):
+    """A SIGINT just after xarray took one of its file locks, at each of the first 60 lock
+    acquisitions of a sweep (writing and reading back the first case files): the sweep
+    ends interrupted every time. It used to deadlock there, the interrupt leaving a lock
+    held that the cleanup of the write then waited for."""
+    script = tmp_path / "inject.py"
+    last = 60
+    script.write_text(INJECT.format(tests=str(Path(__file__).parent), last=last, out=str(tmp_path)))
+    # SIGINT must not be ignored in the child (it is in a background job of a shell)
+    res = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=60,
+                         env=mmx_env(), cwd=tmp_path,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    lines = res.stdout.splitlines()
+    assert res.returncode == 0 and len(lines) == last, (res.stdout, res.stderr)
+    assert all(line.split()[1] == "interrupted" for line in lines), res.stdout
+
+
+@pytest.mark.parametrize("scene, case", [
+    ("derivatives", {"method": "mado", "n": 8}),
+    ("convection", {"method": "fd", "n": 4, "dt": 1e-3, "output_times": [0.002]}),
+])
+def test_the_one_off_compile_shows_in_the_progress_line(scene, case, monkeypatch):
+    """A new machine's first case spends most of its time compiling the kernels (14 s of
+    15.4 s measured): the progress line says so, once per process."""
+    import mmsph_core.lsq.warmup as warmup
+    from pipeline.progress import COMPILING, listening
+
+    monkeypatch.setattr(warmup, "_STATE", warmup._State())  # as in a new process
+    heard = []
+    params = {k: p.default for k, p in SCENES[scene].params.items()} | case
+    with listening(lambda done, total, text: heard.append(text)):
+        run_case(scene, params)
+        run_case(scene, params)
+    assert heard.count(COMPILING) == 1 and heard[0] == COMPILING, heard
+    assert "compiling kernels, once" in COMPILING

@@ -17,7 +17,7 @@ from ..weights import weight as get_weight
 from .assemble import Assembler
 from .compiled import use_compiled
 from .dense import exact_top, solve_chunk
-from .options import Fallback, FitOptions, LeastSquaresSettings, Nearest, Radius
+from .options import Fallback, FitOptions, LeastSquaresSettings, Nearest, Radius, whole_number_neighbors
 from .sampling import Problem, canonical, entries, samplings, target_table
 
 __all__ = ["fit"]
@@ -36,9 +36,7 @@ def _neighbors(neighbors) -> Radius | Nearest | Neighborhood:
     if isinstance(neighbors, (Radius, Nearest, Neighborhood)):
         return neighbors
     if isinstance(neighbors, numbers.Integral) and not isinstance(neighbors, bool):
-        raise TypeError(f"neighbors={neighbors!r}: a whole number could be a count or a radius; say which: "
-                        f"Nearest({neighbors!r}) (the {neighbors!r} nearest points) or Radius({neighbors!r}) (the "
-                        f"absolute support radius); a number with a decimal point is a radius")
+        raise TypeError(whole_number_neighbors(neighbors))
     if isinstance(neighbors, numbers.Real) and not isinstance(neighbors, bool):
         return Radius(float(neighbors))
     if neighbors is None:

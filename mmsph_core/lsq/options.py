@@ -22,7 +22,8 @@ import numpy as np
 from ..neighbors import Neighborhood, find_neighbors
 from ..walls import Mirror
 
-__all__ = ["Radius", "Nearest", "Fallback", "FitOptions", "LeastSquaresSettings", "FALLBACKS", "SOLVERS"]
+__all__ = ["Radius", "Nearest", "Fallback", "FitOptions", "LeastSquaresSettings", "FALLBACKS", "SOLVERS",
+           "whole_number_neighbors"]
 
 FALLBACKS = ("enlarge", "error")
 SOLVERS = ("qr", "cholesky")
@@ -34,6 +35,14 @@ def _is_int(x) -> bool:
 
 def _is_real(x) -> bool:
     return isinstance(x, numbers.Real) and not isinstance(x, bool)
+
+
+def whole_number_neighbors(k) -> str:
+    """Why ``neighbors=k``, a whole number, is refused: it reads as a count but a plain
+    number is a radius."""
+    return (f"neighbors={k} is a whole number, which could mean {k} neighbours or a support radius of {k}: "
+            f"give Nearest({k}) for the {k} nearest neighbours, or Radius({float(k)!r}) (or the float "
+            f"{float(k)!r}) for an absolute support radius")
 
 
 @dataclass(frozen=True, eq=False)
@@ -195,9 +204,7 @@ class LeastSquaresSettings:
     def __post_init__(self):
         nb = self.neighbors
         if _is_int(nb):
-            raise ValueError(f"neighbors={nb!r}: a whole number could be a count or a radius; say which: "
-                             f"Nearest({nb!r}) (the {nb!r} nearest points) or Radius({nb!r}) (the absolute support "
-                             f"radius); a number with a decimal point is a radius")
+            raise ValueError(f"LeastSquaresSettings: {whole_number_neighbors(nb)}")
         if _is_real(nb):
             object.__setattr__(self, "neighbors", Radius(float(nb)))
             nb = self.neighbors

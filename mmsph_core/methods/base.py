@@ -222,13 +222,34 @@ def register_method(method: Method) -> Method:
     return method
 
 
+#: the paper's Table 1 names that are not methods here: (the name with case, '-', '_' and
+#: spaces ignored, a regular expression; what it is in the library)
+TABLE1_NAMES: tuple[tuple[str, str], ...] = (
+    (r"idosph", "IDO-SPH is get_method('mado') on moving points (in the convection scene: method = \"mado\" "
+                "with moving = true)"),
+    (r"lsqsph", "LSQ-SPH is get_method('lsq') on moving points (in the convection scene: method = \"lsq\" "
+                "with moving = true)"),
+    (r"lsqfd", "LSQ-FD is get_method('lsq') on fixed points"),
+    (r"(lsq|leastsquares)ido", "MADO, the least-squares IDO, is get_method('mado') on fixed points"),
+    (r"(classic|naive)sph", "classic SPH is get_method('sph')"),
+)
+
+
 def get_method(name: str) -> Method:
-    """The registered method ``name``; ``KeyError`` with a did-you-mean otherwise."""
+    """The registered method ``name``; ``KeyError`` with what a Table-1 name is here
+    (:data:`TABLE1_NAMES`) or a did-you-mean otherwise."""
     try:
         return METHODS[name]
     except KeyError:
-        close = difflib.get_close_matches(name, list(METHODS), n=1)
-        hint = f"; did you mean {close[0]!r}?" if close else ""
+        import re
+
+        norm = re.sub(r"[\s_\-]", "", str(name)).lower()
+        paper = next((text for pattern, text in TABLE1_NAMES if re.fullmatch(pattern, norm)), None)
+        if paper is not None:
+            hint = f": {paper}."
+        else:
+            close = difflib.get_close_matches(name, list(METHODS), n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
         raise KeyError(f"unknown method {name!r}{hint} registered: {', '.join(METHODS)}") from None
 
 

@@ -53,13 +53,17 @@ def lattice_size(points: np.ndarray, s: GridSettings, name: str) -> int:
     N, dim = points.shape
     n = s.n if s.n is not None else int(round(N ** (1.0 / dim)))
     if n ** dim != N:
-        raise ValueError(f"{name} runs on the regular lattice of n^{dim} nodes; got {N} points, not a power of {dim}"
-                         f" (scattered points need a least-squares method: lsq or mado)")
-    dev = float(np.max(np.abs(points - lattice(n, dim)))) * n
-    if dev > 1e-9:
-        raise ValueError(f"{name} runs on the cell-centred lattice x_i = (i + 1/2)/n of the unit box; these {N} "
-                         f"points are {dev:.3g} spacings off it (scattered points need a least-squares method: "
-                         f"lsq or mado)")
+        raise ValueError(f"{name} runs on the regular lattice of n^dim nodes; got {N} points")
+    own = lattice(n, dim)
+    off = np.abs(points - own).max(axis=1) > 1e-9 / n
+    if off.any():
+        k = int(np.flatnonzero(off)[0])
+        raise ValueError(
+            f"{name} runs on the cell-centred lattice of the unit box, x_i = (i + 1/2)/n in C order "
+            f"(mmsph_core.lattice({n}, {dim})), and its operators are that lattice's; these {N} "
+            f"points are not it ({int(off.sum())} differ): point {k} is at {tuple(float(v) for v in points[k])}, "
+            f"the lattice's is at {tuple(float(v) for v in own[k])}. Scattered points take a least-squares "
+            "method ('lsq', 'mado') or classic SPH ('sph').")
     return n
 
 

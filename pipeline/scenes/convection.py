@@ -52,8 +52,8 @@ Conventions (also written to every summary's ``conventions`` attribute):
   expansion about the old position (mado: T to second order with the carried gradient
   and the fitted Hessian, T_x, T_z with the Hessian; lsq, sph: the fitted gradient and
   Hessian; ``shift_correction = "fit"``: the reset's unanchored order-p interpolation
-  evaluated at the shifted positions instead); the BDF2 history is corrected alike (no
-  restart). ``shift_law = "repulsion"``: a soft-sphere push
+  evaluated at the shifted positions instead); with ``integrator = "bdf2"`` its previous
+  state is corrected alike (no restart). ``shift_law = "repulsion"``: a soft-sphere push
   ``δr_i = shift_coef dx Σ (1 − r_ij/dx)² e_ij`` of pairs closer than dx instead. Particles keep their
   identity. Triggers: the interval ``remesh`` and, with ``regularise_min_distance`` > 0,
   the cloud quality: whenever the smallest particle distance (wall images included)
@@ -103,6 +103,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from mmsph_core.stabilise import applies as stabilise_applies
 from pipeline.progress import report
 from pipeline.scene import Scene, register_scene
 from pipeline.scenes.convection_case import run_convection
@@ -110,9 +111,12 @@ from pipeline.scenes.convection_options import PARAMS, ConvectionCase
 from pipeline.variables import VarMeta
 
 
-def _lagrangian_without_regularisation(cc: ConvectionCase, given) -> bool:
-    """Purely Lagrangian without the sector test (off, or a method without least squares)."""
-    return cc.lagrangian and not cc.lattice and cc.flow.peclet > 0 and not cc.stabilises
+def _lagrangian_least_squares_without_the_test(cc: ConvectionCase, given) -> bool:
+    """Purely Lagrangian least squares without the sector test (``stabilise = false``).
+    Classic SPH is not one: its Laplacian stays stable on a strained cloud (the stored
+    materials runs reach t = P, fig2_3's t = 0.3 in the steady flow), only its scatter grows."""
+    return (cc.lagrangian and not cc.lattice and stabilise_applies(cc.method.the_method) and cc.flow.peclet > 0
+            and not cc.stabilises)
 
 
 def _remesh_h_unused(cc: ConvectionCase, given) -> bool:
@@ -121,18 +125,24 @@ def _remesh_h_unused(cc: ConvectionCase, given) -> bool:
     return rg.remesh_h > 0 and not (cc.cloud.moving and rg.remesh > 0 and fits and not cc.lattice)
 
 
-#: (rule, warning): a spec gets the warning when one of its cases meets the rule
-WARNINGS = (
-    (lambda cc, given: cc.lattice and cc.cloud.noise > 0,
+#: (parameter, whether a case ignores the value it has, warning): a spec gets the warning
+#: when it gives the parameter and some case ignores it, and either no case uses it or it is
+#: swept (a grid method then runs one case twice); a value that applies to some method of the
+#: spec, as ``moving = true`` to mado beside ido, is no warning
+IGNORED = (
+    ("noise", lambda cc: cc.lattice and cc.cloud.noise > 0,
      "fd and ido run on the regular lattice: noise is ignored for them"),
-    (lambda cc, given: cc.lattice and cc.cloud.moving and "moving" in given,
+    ("moving", lambda cc: cc.lattice and cc.cloud.moving,
      "fd and ido are Eulerian on the grid: moving = true does not apply to them (their cases record moving = 0);"
      " IDO-SPH, the moving multi-moment method, is method = 'mado' with moving = true"),
-    (lambda cc, given: (cc.lattice or not cc.cloud.moving) and cc.regularise.regularise != "reset"
-     and "regularise" in given,
+    ("regularise", lambda cc: (cc.lattice or not cc.cloud.moving) and cc.regularise.regularise != "reset",
      "regularise applies to moving particles only: fd, ido and fixed clouds ignore it"),
-    (_lagrangian_without_regularisation,
-     "moving particles without remeshing and without the sector test (stabilise off, or classic SPH): the"
+)
+
+#: (rule, warning): a spec gets the warning when one of its cases meets the rule
+WARNINGS = (
+    (_lagrangian_least_squares_without_the_test,
+     "moving least-squares particles without remeshing and without the sector test (stabilise = false): the"
      " stencils degrade as the flow strains the cloud; expect a blow-up after a few strain times"),
     (_remesh_h_unused,
      "remesh_h is used only by moving particles that are reset (or shifted with shift_correction = 'fit'):"
@@ -148,6 +158,8 @@ class Convection(Scene):
     summary_dims = ("time", "particle")  # particle fields too: the profile figures need them
     share_keys = ("peclet", "period")
     rtol = 1e-5
+    #: a carried material's misclassified area is what a materials run is about
+    headline = ("err_*", "label_error")
     #: relative tolerance of the stored mean GMRES iteration count: a Krylov solve that meets
     #: its tolerance at k or at k + 1 iterations turns on rounding, so a run's mean moves by
     #: a fraction of an iteration between processes (measured: 58.57 in a two-worker sweep
@@ -219,11 +231,17 @@ class Convection(Scene):
         return ConvectionCase.of(case).problem()
 
     def warnings(self, spec):
-        """One line per rule that some case of the spec meets (the rules in :data:`WARNINGS`)."""
+        """One line per parameter the spec gives that its cases ignore (:data:`IGNORED`), and
+        per rule that some case of the spec meets (:data:`WARNINGS`)."""
         given = spec.given
         cases = [ConvectionCase.of(self.case(case.params if hasattr(case, "params") else case))
                  for case in spec.cases()]
-        return [text for rule, text in WARNINGS if any(rule(cc, given) for cc in cases)]
+        out = []
+        for key, ignores, text in IGNORED:
+            hit = [ignores(cc) for cc in cases]
+            if key in given and any(hit) and (key in spec.sweep or all(hit)):
+                out.append(text)
+        return out + [text for rule, text in WARNINGS if any(rule(cc, given) for cc in cases)]
 
     def is_fast(self, case):
         cc = ConvectionCase.of(self.case(case))

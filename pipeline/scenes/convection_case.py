@@ -18,6 +18,7 @@ from mmsph_core.convection.shifting import min_spacing
 from mmsph_core.diagnostics import roughness
 from mmsph_core.lsq import compile_kernels
 from mmsph_core.march import Course, SimulationError, Steps, auto_steps, simulate
+from pipeline.progress import before_warm_up
 from pipeline.scenes.convection_options import ConvectionCase
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -244,6 +245,7 @@ def run_convection(case, cache, progress=None) -> xr.Dataset:
     # every method fits least squares (the Nusselt numbers; remeshing, the particle
     # operators): compiling or loading the kernels is a one-off cost of the process,
     # done before the timers and recorded apart (attribute time_compile)
+    before_warm_up()
     t_compile = compile_kernels()
     t_start = time.perf_counter()  # the reference is not part of a method's cost
     dt, k_steps, norm, run = resolve_dt(cc)

@@ -35,7 +35,7 @@ def check_times(v):
     return None
 
 
-check_times.allowed = "an increasing list of times >= 0"  # type: ignore[attr-defined]
+check_times.allowed = "in increasing order, each >= 0"  # type: ignore[attr-defined]
 
 
 @dataclass(frozen=True)

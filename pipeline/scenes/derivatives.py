@@ -41,6 +41,7 @@ from mmsph_core.operator import Operator
 from pipeline import peers  # noqa: F401  (registers the pycompadre peer among the methods)
 from pipeline.memory import PeakMemory
 from pipeline.params import Resolution, shared
+from pipeline.progress import before_warm_up
 from pipeline.scene import Param, Registered, Scene, at_least, between, param_table, register_scene
 from pipeline.variables import VarMeta
 
@@ -49,11 +50,11 @@ def _check_function(v):
     try:
         make_field(v, 2)
     except ValueError as e:
-        return str(e)
+        return str(e).split("; allowed")[0]  # what is allowed the spec's error says once
     return None
 
 
-_check_function.allowed = "'sinsin' or 'poly:D'"  # type: ignore[attr-defined]
+_check_function.allowed = "'sinsin' or 'poly:D' (D a whole number >= 0)"  # type: ignore[attr-defined]
 
 
 def _check_targets(v):
@@ -69,7 +70,7 @@ def _check_targets(v):
     return None
 
 
-_check_targets.allowed = "names such as 'fx', 'fxx', 'fxy', 'lap', 'lap_x'"  # type: ignore[attr-defined]
+_check_targets.allowed = "naming targets such as 'fx', 'fxx', 'fxy', 'lap', 'lap_x'"  # type: ignore[attr-defined]
 
 
 def resolution(case, dx: float) -> Resolution:
@@ -222,6 +223,7 @@ class Derivatives(Scene):
         method = get_method(case["method"])
         # compilation and the peer's start-up are one-off costs of the process, not of the
         # case: done before the first timer, recorded apart (attribute time_compile)
+        before_warm_up(method.uses_neighbors)
         t_compile = method.warm_up(dim, case["order"])
         t_start = time.perf_counter()
         dx = 1.0 / n

@@ -68,6 +68,7 @@ from mmsph_core.stabilise import applies as stabilise_applies
 from mmsph_core.stabilise import stabilised_build
 from mmsph_core.walls import Mirror
 from pipeline.params import Resolution, shared
+from pipeline.progress import before_warm_up
 from pipeline.scene import Param, Registered, Scene, at_least, between, greater_than, param_table, register_scene
 from pipeline.variables import VarMeta
 
@@ -310,6 +311,7 @@ class Stability(Scene):
         # compiling or loading the least-squares kernels is a one-off cost of the process:
         # before the timer, recorded apart (attribute time_compile)
         import xarray as xr  # here, not at import: mmx scenes and validate stay light
+        before_warm_up(get_method(case["method"]).uses_neighbors)
         t_compile = get_method(case["method"]).warm_up(2, case["order"])
         t0 = time.perf_counter()
         rng = np.random.default_rng(case["seed"])
