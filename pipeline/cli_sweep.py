@@ -20,6 +20,7 @@ import shlex
 import sys
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Optional
 
@@ -32,7 +33,7 @@ if TYPE_CHECKING:  # pragma: no cover
 
     from pipeline.spec import Spec
 
-__all__ = ["sweep_cmd", "interrupt_line", "INTERRUPTED", "SweepDisplay"]
+__all__ = ["sweep_cmd", "interrupt_line", "INTERRUPTED", "SweepDisplay", "Invocation"]
 
 
 def sweep_cmd(
@@ -98,68 +99,22 @@ def sweep_cmd(
     The case that was running is abandoned (this process then ends at once, without
     waiting for it); no half-written file is left.
     """
-    from pipeline.distributed import ClusterError, dask_client
-    from pipeline.progress import listening
-    from pipeline.runner import SweepFailed, check_out_dir, default_out, run_sweep
-    from pipeline.spec import load_spec
-    from pipeline.store import ensure_writable
-    from pipeline.tables import spec_in_checkout, table_folder, write_table
+    from pipeline.distributed import ClusterError
+    from pipeline.runner import SweepFailed
 
-    if workers is not None and scheduler is not None:
-        fail(ValueError("give either --workers or --scheduler, not both"))
-    if workers is not None and workers < 1:
-        fail(ValueError(f"--workers must be a whole number >= 1, not {workers} "
-                         "(leave it out to run every case in this process)"))
-    if scheduler is not None and not scheduler.strip():
-        fail(ValueError("--scheduler needs an address such as tcp://HOST:8786"))
-    try:
-        s = load_spec(spec)
-        out_dir = Path(out) if out is not None else default_out(s)
-        # where the table goes is decided (and refused) before anything runs
-        table_dir = table_folder(s.path, tables, out_dir) if table else None
-    except user_errors() as e:
-        fail(e)
+    how = Invocation(spec, out, table, tables, force, workers, scheduler)
+    how.check()
+    s, folder, table_dir = how.load()
     for w in s.scene_obj.warnings(s):  # as `mmx validate` prints them; the sweep still runs
         typer.echo(f"warning: {w}", err=True)
-
-    distributed = workers is not None or scheduler is not None
-    display = SweepDisplay(s.name, s.n_cases, err_console(), distributed=distributed)
+    display = SweepDisplay(s.name, s.n_cases, err_console(), distributed=how.distributed)
     # said once the run folder is accepted, before any case
-    display.first_line = (f"{s.name}: {plural(s.n_cases, 'case')} into {out_dir.resolve()}"
-                          + (f" ({out_dir} under the current directory; --out chooses another folder)"
+    display.first_line = (f"{s.name}: {plural(s.n_cases, 'case')} into {folder.path.resolve()}"
+                          + (f" ({folder.path} under the current directory; --out chooses another folder)"
                              if out is None else ""))
-    reported = False  # the interrupt line was printed
     try:
-        if not distributed:
-            try:
-                # the scene's reports from inside a case reach the bar (serial cases only)
-                with listening(display.inside):
-                    result = run_sweep(s, out, progress=display.on_event, log=display.log,
-                                       force=force)
-            finally:
-                display.stop()
-        else:
-            # check the run folder before starting or reaching a cluster
-            check_out_dir(s, out_dir, force=force)
-            ensure_writable(out_dir)
-            address = scheduler.strip() if scheduler else None
-            with dask_client(workers=workers, scheduler=address, log=display.log) as client:
-                try:
-                    result = run_sweep(s, out, progress=display.on_event, log=display.log,
-                                       client=client, force=force)
-                except KeyboardInterrupt as e:
-                    # say so now: closing a local cluster takes a few seconds
-                    display.stop()
-                    typer.echo(interrupt_line(e, s, spec, out, table=table, tables=tables,
-                                              force=force), err=True)
-                    reported = True
-                    raise
-                finally:
-                    display.stop()
-        table_path = None
-        if table_dir is not None:
-            name = result.summary.attrs.get("title", s.name)
-            table_path = write_table(result.summary, table_dir / f"{name}.csv")
+        result = _run(how, s, folder, display)
+        table_path = _write_table(result, s, table_dir)
     except (*user_errors(), ClusterError) as e:
         fail(e)
     except SweepFailed as e:
@@ -168,16 +123,111 @@ def sweep_cmd(
         raise typer.Exit(1)
     except KeyboardInterrupt as e:
         display.stop()
-        _report_interrupt(e, s, spec, out, table=table, tables=tables, force=force,
-                          reported=reported)
+        _report_interrupt(e, s, how)
     typer.echo(f"wrote {result.summary_path} ({len(result.computed)} computed, "
                f"{len(result.reused)} reused)")
     if table_path is not None:
-        where = ""
-        if tables is None and not spec_in_checkout(s.path):
-            where = (" (next to the run: the spec is not in the checkout's experiments/, and "
-                     "results/tables holds only the tables the tests recompute)")
-        typer.echo(f"wrote {table_path}{where}")
+        typer.echo(f"wrote {table_path}{_table_where(how, s)}")
+
+
+@dataclass(frozen=True)
+class Invocation:
+    """How ``mmx sweep`` was called: the spec file and the options."""
+
+    spec: Path
+    out: Optional[Path] = None
+    table: bool = False
+    tables: Optional[Path] = None
+    force: bool = False
+    workers: Optional[int] = None
+    scheduler: Optional[str] = None
+
+    @property
+    def distributed(self) -> bool:
+        return self.workers is not None or self.scheduler is not None
+
+    def check(self) -> None:
+        """The cluster options, checked (exit code 2 with what is allowed)."""
+        if self.workers is not None and self.scheduler is not None:
+            fail(ValueError("give either --workers or --scheduler, not both"))
+        if self.workers is not None and self.workers < 1:
+            fail(ValueError(f"--workers must be a whole number >= 1, not {self.workers} "
+                             "(leave it out to run every case in this process)"))
+        if self.scheduler is not None and not self.scheduler.strip():
+            fail(ValueError("--scheduler needs an address such as tcp://HOST:8786"))
+
+    def load(self):
+        """``(spec, run folder, table folder or None)``; a bad spec or table folder is refused
+        (exit code 2) before anything runs."""
+        from pipeline.folders import RunFolder
+        from pipeline.spec import load_spec
+        from pipeline.tables import table_folder
+
+        try:
+            s = load_spec(self.spec)
+            folder = RunFolder.of(s, self.out, force=self.force)
+            # where the table goes is decided (and refused) before anything runs
+            return s, folder, table_folder(s.path, self.tables, folder.path) if self.table else None
+        except user_errors() as e:
+            fail(e)
+
+    def resume(self, forced: bool) -> list[str]:
+        """The command that resumes (``--force`` if it overrode the folder's owner)."""
+        cmd = ["mmx", "sweep", str(self.spec)]
+        if self.out is not None:
+            cmd += ["--out", str(self.out)]
+        if self.table:
+            cmd += ["--table"] + (["--tables", str(self.tables)] if self.tables is not None else [])
+        return cmd + (["--force"] if forced else [])
+
+
+def _run(how: Invocation, s: "Spec", folder, display: "SweepDisplay"):
+    """The sweep, in this process or on a Dask cluster; the display stopped after it."""
+    from pipeline.distributed import dask_client
+    from pipeline.executors import DaskExecutor
+    from pipeline.progress import listening
+    from pipeline.runner import run_sweep
+
+    if not how.distributed:
+        try:
+            # the scene's reports from inside a case reach the bar (serial cases only)
+            with listening(display.inside):
+                return run_sweep(s, folder, progress=display.on_event, log=display.log)
+        finally:
+            display.stop()
+    folder.check(s)  # the run folder before starting or reaching a cluster
+    for note in folder.prepare():
+        display.log(note)
+    address = how.scheduler.strip() if how.scheduler else None
+    with dask_client(workers=how.workers, scheduler=address, log=display.log) as client:
+        try:
+            return run_sweep(s, folder, DaskExecutor(client), progress=display.on_event, log=display.log)
+        except KeyboardInterrupt as e:
+            # say so now: closing a local cluster takes a few seconds
+            display.stop()
+            typer.echo(interrupt_line(e, s, how), err=True)
+            e.reported = True
+            raise
+        finally:
+            display.stop()
+
+
+def _write_table(result, s: "Spec", table_dir: Optional[Path]) -> Optional[Path]:
+    from pipeline.tables import write_table
+
+    if table_dir is None:
+        return None
+    name = result.summary.attrs.get("title", s.name)
+    return write_table(result.summary, table_dir / f"{name}.csv")
+
+
+def _table_where(how: Invocation, s: "Spec") -> str:
+    from pipeline.tables import spec_in_checkout
+
+    if how.tables is None and not spec_in_checkout(s.path):
+        return (" (next to the run: the spec is not in the checkout's experiments/, and "
+                "results/tables holds only the tables the tests recompute)")
+    return ""
 
 
 class SweepDisplay:
@@ -320,43 +370,33 @@ def _hard_exit(code: int) -> None:  # pragma: no cover - ends the process
     os._exit(code)
 
 
-def interrupt_line(e: KeyboardInterrupt, s: Spec, spec_arg: Path, out: Optional[Path], *,
-                   table: bool, tables: Optional[Path], force: bool) -> str:
+def interrupt_line(e: KeyboardInterrupt, s: "Spec", how: Invocation) -> str:
     """``interrupted: K of N cases kept in DIR/cases; resume with: mmx sweep SPEC ...``"""
-    from pipeline.runner import SweepInterrupted, default_out
-    from pipeline.store import case_path
+    from pipeline.folders import RunFolder
+    from pipeline.runner import SweepInterrupted
 
     if isinstance(e, SweepInterrupted):
         out_dir, kept, total, forced = e.out_dir, len(e.kept), e.total, e.forced
     else:  # before or after the cases ran (cluster start, table): count the files
-        out_dir = Path(out) if out is not None else default_out(s)
-        kept = sum(case_path(out_dir, c).exists() for c in s.cases())
-        total, forced = s.n_cases, force
-    cmd = ["mmx", "sweep", str(spec_arg)]
-    if out is not None:
-        cmd += ["--out", str(out)]
-    if table:
-        cmd += ["--table"] + (["--tables", str(tables)] if tables is not None else [])
-    if forced:
-        cmd += ["--force"]
+        folder = RunFolder.of(s, how.out)
+        out_dir = folder.path
+        kept = sum(folder.case_path(c).exists() for c in s.cases())
+        total, forced = s.n_cases, how.force
     return (f"interrupted: {kept} of {plural(total, 'case')} kept in {out_dir / 'cases'}; "
-            f"resume with: {shlex.join(cmd)}")
+            f"resume with: {shlex.join(how.resume(forced))}")
 
 
-def _report_interrupt(e: KeyboardInterrupt, s: Spec, spec_arg: Path, out: Optional[Path], *,
-                      table: bool, tables: Optional[Path], force: bool,
-                      reported: bool = False) -> None:
-    """Print the one line of an interrupted sweep (unless ``reported``) and exit with
-    :data:`INTERRUPTED`; at once (:func:`_hard_exit`) if a case thread is still busy."""
+def _report_interrupt(e: KeyboardInterrupt, s: "Spec", how: Invocation) -> None:
+    """Print the one line of an interrupted sweep (unless it was printed already) and exit
+    with :data:`INTERRUPTED`; at once (:func:`_hard_exit`) if a case thread is still busy."""
     import signal
     import threading
 
     in_main = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if in_main else None
     try:
-        if not reported:
-            typer.echo(interrupt_line(e, s, spec_arg, out, table=table, tables=tables,
-                                      force=force), err=True)
+        if not getattr(e, "reported", False):
+            typer.echo(interrupt_line(e, s, how), err=True)
         abandoned = getattr(e, "abandoned", None)
         if abandoned is not None and abandoned.is_alive():
             _hard_exit(INTERRUPTED)

@@ -10,7 +10,8 @@ the summary. ``started`` names, as a :class:`pipeline.runner.SweepEvent` kind, w
 handing a point to the executor means.
 
 * :class:`SerialExecutor` (``started = "running"``): one point at a time in this
-  process, in the order given, so that consecutive cases share the scene's cache; it
+  process, in the order given, so that consecutive cases share the scene's cache (the
+  executor's own, :attr:`SerialExecutor.caches`); it
   takes the next point only when the previous one is done. Each case runs in a worker
   thread (in a copy of the caller's context, so that a :func:`pipeline.progress.listening`
   around the sweep hears the scene's reports) while the calling (main) thread waits in short timed waits, so Ctrl-C
@@ -19,15 +20,17 @@ handing a point to the executor means.
   the interrupt until it returns. The worker thread only computes. A case that raises
   stops the sweep with its own exception and traceback. On an interrupt while the case
   is still busy, :class:`Abandoned` (a KeyboardInterrupt) carries its thread: it is left
-  to the process's exit, and the scene's cache is dropped so that a later sweep in this
-  process does not share it with that thread.
+  to the process's exit, and the scene's cache is dropped so that a later case does not
+  share it with that thread.
 * :class:`DaskExecutor` (``started = "submitted"``): every point is one Dask task
-  ``run_case(scene, params)``, submitted as it is handed over; the workers only compute
+  (:func:`pipeline.worker.run_on_worker`: ``run_case(scene, params)`` with the worker's
+  scene cache), submitted as it is handed over; the workers only compute
   and return the Dataset, so they need no access to, or shared filesystem with, the run
   folder, there is exactly one writer (the caller), and a file exists only once its
   result reached the client, so the resume rules are the serial ones and results never
-  depend on which worker ran a case. Each worker process has its own scene cache and
-  cases run in no guaranteed order, so scenes must not let results depend on the cache.
+  depend on which worker ran a case. Each worker process keeps its own scene caches (a
+  :class:`pipeline.worker.SceneCaches` plugin) and cases run in no guaranteed order, so
+  scenes must not let results depend on the cache.
   A worker that dies mid-case makes the scheduler run the case again on another worker
   (Dask's ``distributed.scheduler.allowed-failures``, default 3, after which the case
   fails with ``KilledWorker``). A case that raises is not retried (``retries=0``: the
@@ -49,7 +52,7 @@ from typing import TYPE_CHECKING, Any, Iterable, Iterator, Union
 
 import xarray as xr
 
-from pipeline.cases import CaseFailure, drop_cache, run_case
+from pipeline.cases import CaseFailure, run_case
 from pipeline.distributed import one_line
 from pipeline.points import SweepPoint
 
@@ -130,10 +133,11 @@ class Abandoned(KeyboardInterrupt):
         self.thread = thread
 
 
-def _run_in_thread(scene_name: str, point: SweepPoint) -> xr.Dataset:
-    """``run_case(scene_name, point.params)`` in a daemon thread; this thread waits in
-    short timed waits so that KeyboardInterrupt reaches it at once (then
-    :class:`Abandoned` if the case is still busy)."""
+def _run_in_thread(scene_name: str, point: SweepPoint, caches: dict[str, dict]) -> xr.Dataset:
+    """``run_case(scene_name, point.params, caches[scene_name])`` in a daemon thread; this
+    thread waits in short timed waits so that KeyboardInterrupt reaches it at once (then
+    :class:`Abandoned` if the case is still busy, its scene's cache dropped from ``caches``:
+    the abandoned thread may still be using it)."""
     box: dict[str, Any] = {}
     finished = threading.Event()
     # the case runs in this thread's context: what listens here (pipeline.progress) hears
@@ -142,7 +146,7 @@ def _run_in_thread(scene_name: str, point: SweepPoint) -> xr.Dataset:
 
     def work() -> None:
         try:
-            box["result"] = run_case(scene_name, point.params)
+            box["result"] = run_case(scene_name, point.params, caches.setdefault(scene_name, {}))
         except BaseException as e:  # noqa: BLE001 - handed to the waiting thread
             box["error"] = e
         finally:
@@ -156,7 +160,7 @@ def _run_in_thread(scene_name: str, point: SweepPoint) -> xr.Dataset:
             pass
     except KeyboardInterrupt:
         if worker.is_alive():
-            drop_cache(scene_name)
+            caches.pop(scene_name, None)
             raise Abandoned(worker) from None
         raise
     if "error" in box:
@@ -165,14 +169,22 @@ def _run_in_thread(scene_name: str, point: SweepPoint) -> xr.Dataset:
 
 
 class SerialExecutor:
-    """Every point in this process, one at a time, in the order given (see the module)."""
+    """Every point in this process, one at a time, in the order given (see the module).
+
+    Attributes:
+        caches: the scene caches of its cases, one dict per scene (consecutive cases share
+            what a scene keeps there; a new executor starts empty).
+    """
 
     started = "running"
+
+    def __init__(self):
+        self.caches: dict[str, dict] = {}
 
     def run(self, scene_name: str, points: Iterable[SweepPoint]
             ) -> Iterator[tuple[SweepPoint, Result]]:
         for point in points:
-            yield point, _run_in_thread(scene_name, point)
+            yield point, _run_in_thread(scene_name, point, self.caches)
 
 
 # ----------------------------------------------------------------------------- Dask
@@ -223,13 +235,16 @@ class DaskExecutor:
             ) -> Iterator[tuple[SweepPoint, Result]]:
         from distributed import as_completed
 
+        from pipeline.worker import SceneCaches, run_on_worker
+
+        self.client.register_plugin(SceneCaches())  # each worker's scene caches (idempotent by name)
         # Keys unique per sweep: two clients on one scheduler never share a task, and the
         # dashboard groups the tasks as "run_case".
         token = uuid.uuid4().hex[:8]
         pending: dict[Any, SweepPoint] = {}
         try:
             for point in points:
-                future = self.client.submit(run_case, scene_name, point.params, pure=False,
+                future = self.client.submit(run_on_worker, scene_name, point.params, pure=False,
                                             retries=self.retries,
                                             key=f"run_case-{point.id}-{token}")
                 pending[future] = point

@@ -1,17 +1,30 @@
-"""Run folders: where a sweep writes by default, and whose results a folder holds.
+"""Run folders: the rules of what a run folder holds, in one object (:class:`RunFolder`).
 
 A run folder belongs to one spec (:func:`check_out_dir`): a sweep into a folder whose
 ``summary.nc`` (or, without one, whose case files) come from a spec of another name or
-scene is refused with :class:`FolderInUse` unless ``force=True``.
+scene, or into a folder inside another run folder, is refused with :class:`FolderInUse`
+unless ``force=True``. Its ``cases/`` holds one file per case, written atomically and read
+back (:meth:`RunFolder.store`) and reused only if its recorded parameters and scene
+version match (:meth:`RunFolder.stored`); its ``summary.nc`` is written last, from the case
+files.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Callable
 
 from pipeline.spec import Spec
-from pipeline.store import SPEC_ATTR, OutputError
+from pipeline.store import (SPEC_ATTR, SPEC_PATH_ATTR, OutputError, StoreError, case_path, ensure_writable, read_case,
+                            remove_stale_tmp, write_atomic)
 
-__all__ = ["default_out", "FolderInUse", "check_out_dir"]
+if TYPE_CHECKING:  # pragma: no cover
+    import xarray as xr
+
+    from pipeline.points import SweepPoint
+    from pipeline.scene import Scene
+
+__all__ = ["default_out", "FolderInUse", "check_out_dir", "RunFolder"]
 
 
 def default_out(spec: Spec) -> Path:
@@ -151,3 +164,77 @@ def check_out_dir(spec: Spec, out: str | Path, *, force: bool = False) -> list[s
         raise FolderInUse(out_dir, owner, evidence, spec)
     return [f"--force: running spec {spec.name!r} in {out_dir}, which held the results of "
             f"spec {owner} ({evidence})"]
+
+
+@dataclass(frozen=True)
+class RunFolder:
+    """A sweep's run folder and its rules (see the module docstring).
+
+    Attributes:
+        path: the folder.
+        force: run there even if it holds another spec's results (:func:`check_out_dir`).
+    """
+
+    path: Path
+    force: bool = False
+
+    def __post_init__(self):
+        object.__setattr__(self, "path", Path(self.path))
+
+    @classmethod
+    def of(cls, spec: Spec, out: str | Path | None = None, force: bool = False) -> "RunFolder":
+        """The folder ``out``, or the spec's default ``results/runs/<name>/``."""
+        return cls(Path(out) if out is not None else default_out(spec), force)
+
+    @property
+    def cases(self) -> Path:
+        return self.path / "cases"
+
+    @property
+    def summary(self) -> Path:
+        return self.path / "summary.nc"
+
+    def check(self, spec: Spec) -> list[str]:
+        """Whether ``spec`` may run here (:func:`check_out_dir`: :class:`FolderInUse` if not);
+        the notes of what ``force`` overrode. Writes nothing."""
+        return check_out_dir(spec, self.path, force=self.force)
+
+    def prepare(self) -> list[str]:
+        """Create the folder and its ``cases/`` (:class:`~pipeline.store.OutputError` if they
+        cannot be written) and remove unfinished temporary files; the notes of what was
+        removed."""
+        ensure_writable(self.path)
+        ensure_writable(self.cases)
+        return [f"removed unfinished temporary file {p}" for p in remove_stale_tmp(self.cases)]
+
+    def case_path(self, case: "SweepPoint") -> Path:
+        return case_path(self.path, case)
+
+    def stored(self, case: "SweepPoint", scene: "Scene",
+               note: Callable[[str], None] | None = None) -> "xr.Dataset | None":
+        """The stored result of ``case`` if it can be reused, else None (the reason a file
+        was not reused, if there is one, goes to ``note``)."""
+        got = read_case(self.case_path(case), case, scene.version)
+        if got.dataset is None and got.reason and note:
+            note(got.reason)
+        return got.dataset
+
+    def store(self, ds: "xr.Dataset", case: "SweepPoint", scene: "Scene", spec: Spec) -> "xr.Dataset":
+        """Write a computed case atomically and read it back (the summary is built from files).
+
+        The file also records the spec's name (:data:`pipeline.store.SPEC_ATTR`), which
+        :func:`check_out_dir` reads, and its file (``SPEC_PATH_ATTR``), which tells how to
+        finish an interrupted sweep; they do not take part in reuse."""
+        path = self.case_path(case)
+        ds = ds.copy()
+        ds.attrs[SPEC_ATTR] = spec.name
+        if spec.path:
+            ds.attrs[SPEC_PATH_ATTR] = str(Path(spec.path).resolve())
+        write_atomic(ds, path)
+        got = read_case(path, case, scene.version)
+        if got.dataset is None:  # pragma: no cover - the file was just written
+            raise StoreError(f"cannot read back {path}: {got.reason}")
+        return got.dataset
+
+    def write_summary(self, summary: "xr.Dataset") -> Path:
+        return write_atomic(summary, self.summary)

@@ -1,12 +1,13 @@
 """Run a sweep: order the cases, reuse or compute each one, store it, assemble ``summary.nc``.
 
-This module is the orchestration only. :func:`run_sweep` takes the sweep's points in
-:func:`order_cases` order, reuses each stored case it can (the rules are in
-:mod:`pipeline.cases`), hands the others to an executor (:mod:`pipeline.executors`:
-serial in this process by default, or Dask with ``client=``) that yields each point with
-its result as it finishes, and itself writes every case file (atomically), reports
-progress (:class:`SweepEvent`) and assembles the summary (:mod:`pipeline.summary`) from
-the stored case files, either way.
+This module is the orchestration only. :func:`run_sweep` is handed what it uses: the
+spec, the run folder (:class:`~pipeline.folders.RunFolder`: the rules of what a run folder
+holds, reuse and atomic writes included), the executor (:mod:`pipeline.executors`: serial
+in this process by default, or Dask) and where progress goes. It takes the sweep's points
+in :func:`order_cases` order, reuses each stored case the folder can give back, hands the
+others to the executor, which yields each point with its result as it finishes, has the
+folder write every case file, reports progress (:class:`SweepEvent`) and assembles the
+summary (:mod:`pipeline.summary`) from the stored case files, either way.
 
 * A case that fails on Dask is reported and the others kept (:class:`SweepFailed`, no
   summary); serially, the first exception propagates.
@@ -14,8 +15,8 @@ the stored case files, either way.
   how many cases are stored; a serial case still busy is abandoned (its daemon thread is
   left to the process's exit) and no summary is written.
 
-The run folder's rules (:func:`default_out`, :func:`check_out_dir`, :class:`FolderInUse`)
-are in :mod:`pipeline.folders` and re-exported here.
+The run folder's rules (:class:`RunFolder`, :func:`default_out`, :func:`check_out_dir`,
+:class:`FolderInUse`) are in :mod:`pipeline.folders` and re-exported here.
 """
 from __future__ import annotations
 
@@ -24,23 +25,19 @@ import time
 from contextlib import closing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Callable, Iterator
+from typing import Callable, Iterator
 
 import xarray as xr
 
-from pipeline.cases import CaseFailure, run_case, store_case, stored_case, summary_part
+from pipeline.cases import CaseFailure, run_case, summary_part
 from pipeline.executors import Abandoned, CtrlC, DaskExecutor, SerialExecutor
-from pipeline.folders import FolderInUse, check_out_dir, default_out
+from pipeline.folders import FolderInUse, RunFolder, check_out_dir, default_out
 from pipeline.spec import Spec, SweepPoint, drop_unavailable
-from pipeline.store import case_path, ensure_writable, remove_stale_tmp, write_atomic
 from pipeline.summary import assemble_summary
-
-if TYPE_CHECKING:  # pragma: no cover
-    from distributed import Client
 
 # assemble_summary, run_case and the run folder's names are re-exported: callers import them here
 __all__ = ["order_cases", "assemble_summary", "run_sweep", "run_case", "SweepResult", "default_out",
-           "SweepFailed", "SweepInterrupted", "SweepEvent", "ProgressFn", "FolderInUse", "check_out_dir"]
+           "SweepFailed", "SweepInterrupted", "SweepEvent", "ProgressFn", "FolderInUse", "check_out_dir", "RunFolder"]
 
 
 def order_cases(spec: Spec, cases: list[SweepPoint]) -> list[SweepPoint]:
@@ -175,33 +172,28 @@ def _inode(path: Path) -> int | None:
         return None
 
 
-def run_sweep(spec: Spec, out: str | Path | None = None, *,
-              progress: ProgressFn | None = None,
-              log: Callable[[str], None] | None = None,
-              client: "Client | None" = None,
-              retries: int = 0, force: bool = False) -> SweepResult:
-    """Run every case of ``spec`` not already stored under ``out`` and write the summary.
+def run_sweep(spec: Spec, folder: RunFolder | str | Path | None = None,
+              executor: SerialExecutor | DaskExecutor | None = None, progress: ProgressFn | None = None,
+              log: Callable[[str], None] | None = None) -> SweepResult:
+    """Run every case of ``spec`` not already stored in ``folder`` and write the summary.
 
-    Each finished case is written atomically to ``out/cases/<case_id>.nc`` so an
-    interrupted sweep resumes where it stopped; stored cases are reused only if their
-    recorded parameters and scene version match (else, or if unreadable, recomputed with
-    a message). The summary is always assembled from the stored case files, so a resumed
-    sweep gives the same summary as an uninterrupted one.
+    ``folder`` is the :class:`~pipeline.folders.RunFolder` (a path is one, without
+    ``force``; None: the spec's default folder): it must not hold another spec's results
+    (:class:`FolderInUse` before anything is written, unless its ``force``). Each finished
+    case is written atomically to ``cases/<case_id>.nc`` so an interrupted sweep resumes
+    where it stopped; stored cases are reused only if their recorded parameters and scene
+    version match (else, or if unreadable, recomputed with a message). The summary is
+    always assembled from the stored case files, so a resumed sweep gives the same summary
+    as an uninterrupted one.
 
-    ``out`` must not hold another spec's results (:func:`check_out_dir`): that raises
-    :class:`FolderInUse` before anything is written, unless ``force``.
-
-    ``progress`` gets a :class:`SweepEvent` per step: ``start``, then per case
-    ``running`` (before it is computed) and ``computed``, or ``reused``.
-
-    With ``client`` (a :class:`distributed.Client`, e.g. from :func:`pipeline.distributed.dask_client`) the
-    cases to compute are submitted as Dask tasks (:class:`pipeline.executors.DaskExecutor`;
-    ``retries`` is passed to ``Client.submit``: re-runs after an exception; a worker dying
-    is handled by the scheduler's ``allowed-failures`` regardless) and stored by this
-    process as they complete. If any case fails, the others are still completed and
-    stored, and :class:`SweepFailed` is raised instead of writing a summary. Without
-    ``client`` every case runs in this process (:class:`pipeline.executors.SerialExecutor`:
-    in a worker thread, one at a time) and the first exception propagates.
+    ``executor`` computes the cases (default: a :class:`~pipeline.executors.SerialExecutor`,
+    every case in this process, in a worker thread, one at a time, the first exception
+    propagating; a :class:`~pipeline.executors.DaskExecutor` submits them to a cluster and
+    this process stores them as they complete: if any fails, the others are still
+    completed and stored, and :class:`SweepFailed` is raised instead of writing a summary).
+    ``progress`` gets a :class:`SweepEvent` per step: ``start``, then per case ``running``
+    (before it is computed) and ``computed``, or ``reused``; ``log`` the notes
+    (:attr:`SweepResult.messages`).
 
     KeyboardInterrupt (Ctrl-C) becomes :class:`SweepInterrupted`, raised within about
     0.1 s also while a case is in native code; the cases stored so far are kept, no
@@ -209,117 +201,122 @@ def run_sweep(spec: Spec, out: str | Path | None = None, *,
     effect once that file is done, and one that Python discarded (raised in a finalizer)
     still stops the sweep (:class:`pipeline.executors.CtrlC`).
 
-    Raises :class:`pipeline.store.OutputError` if ``out`` cannot be written.
+    Raises :class:`pipeline.store.OutputError` if the folder cannot be written.
     """
     spec, skipped = drop_unavailable(spec)  # before anything is written
-    scene = spec.scene_obj
-    out_dir = Path(out) if out is not None else default_out(spec)
-    overridden = check_out_dir(spec, out_dir, force=force)
-    ensure_writable(out_dir)
-    cases_dir = ensure_writable(out_dir / "cases")
-    messages: list[str] = []
+    if not isinstance(folder, RunFolder):
+        folder = RunFolder.of(spec, folder)
+    overridden = folder.check(spec)  # before anything is written
+    sweep = _Sweep(spec, folder, executor if executor is not None else SerialExecutor(), progress, log)
+    sweep.forced = bool(overridden)
+    for msg in overridden + folder.prepare() + skipped:
+        sweep.note(msg)
+    return sweep.run()
 
-    def note(msg: str) -> None:
-        messages.append(msg)
-        if log:
-            log(msg)
 
-    for msg in overridden:
-        note(msg)
-    for p in remove_stale_tmp(cases_dir):
-        note(f"removed unfinished temporary file {p}")
-    for msg in skipped:
-        note(msg)
+class _Sweep:
+    """One call of :func:`run_sweep`: the cases, what became of each, the reports."""
 
-    executor = SerialExecutor() if client is None else DaskExecutor(client, retries)
-    cases = order_cases(spec, spec.cases())
-    total = len(cases)
-    parts: dict[tuple[int, ...], xr.Dataset] = {}
-    computed: list[str] = []
-    reused: list[str] = []
-    failures: list[CaseFailure] = []
-    running: SweepPoint | None = None  # the case the serial executor is computing
-    storing: dict[str, tuple[Path, int | None]] = {}  # case id -> (file, inode before)
-    done = 0
-    started: dict[str, float] = {}  # case id -> time of its running/submitted report
-    ctrl_c = CtrlC()  # a SIGINT is never lost, and never lands inside a file's I/O
+    def __init__(self, spec, folder, executor, progress, log):
+        self.spec, self.folder, self.executor = spec, folder, executor
+        self.progress, self.log = progress, log
+        self.scene = spec.scene_obj
+        self.cases = order_cases(spec, spec.cases())
+        self.parts: dict[tuple[int, ...], xr.Dataset] = {}
+        self.computed: list[str] = []
+        self.reused: list[str] = []
+        self.failures: list[CaseFailure] = []
+        self.messages: list[str] = []
+        self.running: SweepPoint | None = None  # the case the serial executor is computing
+        self.storing: dict[str, tuple[Path, int | None]] = {}  # case id -> (file, inode before)
+        self.started: dict[str, float] = {}  # case id -> time of its running/submitted report
+        self.done = 0
+        self.forced = False  # force overrode the folder's owner (a rerun needs it again)
+        self.ctrl_c = CtrlC()  # a SIGINT is never lost, and never lands inside a file's I/O
 
-    def report(kind: str, case: SweepPoint | None = None, seconds: float | None = None) -> None:
-        if progress:
-            progress(SweepEvent(kind, done, total, case, seconds))
+    def note(self, msg: str) -> None:
+        self.messages.append(msg)
+        if self.log:
+            self.log(msg)
 
-    def finished(kind: str, case: SweepPoint) -> None:
-        nonlocal done
-        done += 1
-        t0 = started.pop(case.id, None)
-        report(kind, case, None if t0 is None else time.perf_counter() - t0)
+    def report(self, kind: str, case: SweepPoint | None = None, seconds: float | None = None) -> None:
+        if self.progress:
+            self.progress(SweepEvent(kind, self.done, len(self.cases), case, seconds))
 
-    def to_compute() -> Iterator[SweepPoint]:
+    def finished(self, kind: str, case: SweepPoint) -> None:
+        self.done += 1
+        t0 = self.started.pop(case.id, None)
+        self.report(kind, case, None if t0 is None else time.perf_counter() - t0)
+
+    def to_compute(self) -> Iterator[SweepPoint]:
         """The cases without a reusable file, handed over as the executor asks for them
         (the serial one asks for the next only when the last is done)."""
-        nonlocal running
-        for case in cases:
-            with ctrl_c.deferred():
-                stored = stored_case(out_dir, case, scene, note)
+        for case in self.cases:
+            with self.ctrl_c.deferred():
+                stored = self.folder.stored(case, self.scene, self.note)
             if stored is None:
-                if executor.started == "running":
-                    running = case
-                started[case.id] = time.perf_counter()
-                report(executor.started, case)
+                if self.executor.started == "running":
+                    self.running = case
+                self.started[case.id] = time.perf_counter()
+                self.report(self.executor.started, case)
                 yield case
             else:
-                reused.append(case.id)
-                parts[case.index] = summary_part(stored, scene)
-                finished("reused", case)
+                self.reused.append(case.id)
+                self.parts[case.index] = summary_part(stored, self.scene)
+                self.finished("reused", case)
 
-    def store(ds: xr.Dataset, case: SweepPoint) -> xr.Dataset:
+    def store(self, ds: xr.Dataset, case: SweepPoint) -> xr.Dataset:
         """Write a computed case; ``computed`` lists it once its file is in place."""
-        path = case_path(out_dir, case)
-        storing[case.id] = (path, _inode(path))
-        with ctrl_c.deferred():
-            stored = store_case(ds, path, case, scene, spec.name, spec.path)
-            computed.append(case.id)
-            del storing[case.id]
+        path = self.folder.case_path(case)
+        self.storing[case.id] = (path, _inode(path))
+        with self.ctrl_c.deferred():
+            stored = self.folder.store(ds, case, self.scene, self.spec)
+            self.computed.append(case.id)
+            del self.storing[case.id]
         return stored
 
-    def interrupted(abandoned: threading.Thread | None = None) -> SweepInterrupted:
-        kept = set(computed) | set(reused)
+    def interrupted(self, abandoned: threading.Thread | None = None) -> SweepInterrupted:
+        kept = set(self.computed) | set(self.reused)
         # a case interrupted while being stored is kept if its new file is in place
         # (write_atomic renames a complete file onto the path: a new inode)
-        kept |= {cid for cid, (path, before) in storing.items()
-                 if _inode(path) not in (None, before)}
-        return SweepInterrupted(out_dir, [c.id for c in cases if c.id in kept], total,
-                                running, abandoned, forced=bool(overridden))
+        kept |= {cid for cid, (path, before) in self.storing.items() if _inode(path) not in (None, before)}
+        return SweepInterrupted(self.folder.path, [c.id for c in self.cases if c.id in kept], len(self.cases),
+                                self.running, abandoned, forced=self.forced)
 
-    try:
-        report("start")
+    def _results(self) -> None:
+        """Every case computed (or failed) and stored, as the executor yields them."""
         # closing: an interrupt while this loop stores a case also cancels the
         # executor's remaining work (Dask tasks)
-        with ctrl_c.active(), closing(executor.run(spec.scene, to_compute())) as results:
+        with self.ctrl_c.active(), closing(self.executor.run(self.spec.scene, self.to_compute())) as results:
             for case, result in results:
-                running = None
+                self.running = None
                 if isinstance(result, CaseFailure):
-                    failures.append(result)
-                    note(f"case failed: {result.describe()}")
-                    finished("failed", case)
+                    self.failures.append(result)
+                    self.note(f"case failed: {result.describe()}")
+                    self.finished("failed", case)
                 else:
-                    parts[case.index] = summary_part(store(result, case), scene)
+                    self.parts[case.index] = summary_part(self.store(result, case), self.scene)
                     del result
-                    finished("computed", case)
-                ctrl_c.check()
-        rank = {c.id: i for i, c in enumerate(cases)}
-        computed.sort(key=rank.__getitem__)
-        if failures:
-            raise SweepFailed(out_dir, sorted(failures, key=lambda f: rank[f.case.id]),
-                              computed, reused, messages)
-        summary = assemble_summary(spec, parts)
-        # a Ctrl-C during this write comes after the last case: the summary is finished
-        with ctrl_c.active(), ctrl_c.deferred(then_check=False):
-            summary_path = write_atomic(summary, out_dir / "summary.nc")
-    except Abandoned as e:
-        raise interrupted(e.thread) from None
-    except SweepInterrupted:
-        raise
-    except KeyboardInterrupt:
-        raise interrupted() from None
-    return SweepResult(summary, out_dir, summary_path, computed, reused, messages)
+                    self.finished("computed", case)
+                self.ctrl_c.check()
+
+    def run(self) -> SweepResult:
+        try:
+            self.report("start")
+            self._results()
+            rank = {c.id: i for i, c in enumerate(self.cases)}
+            self.computed.sort(key=rank.__getitem__)
+            if self.failures:
+                raise SweepFailed(self.folder.path, sorted(self.failures, key=lambda f: rank[f.case.id]),
+                                  self.computed, self.reused, self.messages)
+            summary = assemble_summary(self.spec, self.parts)
+            # a Ctrl-C during this write comes after the last case: the summary is finished
+            with self.ctrl_c.active(), self.ctrl_c.deferred(then_check=False):
+                summary_path = self.folder.write_summary(summary)
+        except Abandoned as e:
+            raise self.interrupted(e.thread) from None
+        except SweepInterrupted:
+            raise
+        except KeyboardInterrupt:
+            raise self.interrupted() from None
+        return SweepResult(summary, self.folder.path, summary_path, self.computed, self.reused, self.messages)

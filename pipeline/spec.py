@@ -34,7 +34,7 @@ from typing import Any, Iterator
 
 from pipeline.points import SweepPoint, canonical_json, case_hash, case_id
 from pipeline.scene import Param, Scene
-from pipeline.spec_hints import choice_hint
+from pipeline.spec_values import SpecError, coerce, copy_value, first_duplicate, short, written
 
 __all__ = ["SpecError", "Spec", "SweepPoint", "load_spec", "parse_spec", "spec_from_dict",
            "case_id", "case_hash", "canonical_json", "MAX_CASES"]
@@ -48,19 +48,6 @@ TOP_LEVEL = {
     "params": "a table of fixed scene parameters",
 }
 _NAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.\-]{0,99}$")
-_INT64 = (-(2**63), 2**63 - 1)
-
-
-class SpecError(Exception):
-    """A bad spec: one paragraph naming the file, the key and what is allowed."""
-
-    def __init__(self, message: str, *, path: str | Path | None = None, key: str | None = None):
-        self.path = str(path) if path is not None else None
-        self.key = key
-        self.reason = message
-        where = f"spec {self.path}" if self.path else "spec"
-        what = f"key '{key}': " if key else ""
-        super().__init__(f"invalid {where}: {what}{message}")
 
 
 @dataclass(frozen=True)
@@ -181,48 +168,62 @@ def _suggest(key: str, allowed: list[str]) -> str:
     return f" Did you mean {close[0]!r}?" if close else ""
 
 
-def _written(v: Any) -> str:
-    """A value as a spec writes it: booleans ``true``/``false`` (TOML), lists and tables
-    of such values alike, the rest by ``repr``."""
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_written(x) for x in v) + "]"
-    if isinstance(v, dict):
-        return "{" + ", ".join(f"{k} = {_written(x)}" for k, x in v.items()) + "}"
-    return repr(v)
-
-
-def _short(v: Any, limit: int = 60) -> str:
-    r = _written(v)
-    return r if len(r) <= limit else r[: limit - 3] + "..."
-
-
-def spec_from_dict(data: Any, path: str | None = None, text: str = "") -> Spec:
-    """Validate a parsed TOML document. Raises :class:`SpecError` only."""
-    from pipeline.registry import SCENES
+def spec_from_dict(data: Any, path: str | None = None, text: str = "", scenes: Mapping[str, Scene] | None = None
+                   ) -> Spec:
+    """Validate a parsed TOML document; the spec is handed its scene, looked up in
+    ``scenes`` (default: the registry, :data:`pipeline.registry.SCENES`). Raises
+    :class:`SpecError` only."""
+    if scenes is None:
+        from pipeline.registry import SCENES as scenes
 
     def err(msg: str, key: str | None = None) -> SpecError:
         return SpecError(msg, path=path, key=key)
 
     if not isinstance(data, dict):
         raise err("the document must be a TOML table")
+    _check_top_level(data, scenes, err)
+    name = data.get("name")
+    if not isinstance(name, str) or not _NAME_RE.match(name):
+        raise err(f"{'missing' if name is None else 'bad value ' + short(name)}; "
+                  f"allowed: {TOP_LEVEL['name']}, at most 100 characters", key="name")
+    scene = _scene_of(data.get("scene"), scenes, err)
+    description = data.get("description", "")
+    if not isinstance(description, str):
+        raise err(f"must be a string, got {short(description)}", key="description")
+    sweep_in = data.get("sweep", {})
+    if not isinstance(sweep_in, dict):
+        raise err("must be a table ([sweep]) of lists", key="sweep")
+    fixed_in = data.get("params", {})
+    if not isinstance(fixed_in, dict):
+        raise err("must be a table ([params]) of fixed parameter values", key="params")
+    sweep = _swept(sweep_in, scene, err, path)
+    fixed = _fixed(fixed_in, sweep, scene, err, path)
+    n_cases = math.prod(len(v) for v in sweep.values())
+    if n_cases > MAX_CASES:
+        raise err(f"the sweep has {n_cases} cases; at most {MAX_CASES} are allowed",
+                  key="sweep")
+    spec = Spec(name=name, scene=scene.name, description=description, sweep=sweep,
+                fixed=fixed, path=None if path is None else str(path), text=text,
+                sha256=hashlib.sha256(text.encode()).hexdigest(), _scene=scene)
+    _check_cases(spec, scene, err)
+    return spec
+
+
+def _check_top_level(data: dict, scenes: Mapping[str, Scene], err) -> None:
     for k in data:
         if k not in TOP_LEVEL:
             hint = ""
-            if isinstance(k, str) and any(k in s.params for s in SCENES.values()):
+            if isinstance(k, str) and any(k in s.params for s in scenes.values()):
                 hint = " Scene parameters go under [sweep] or [params]."
             raise err(f"unknown top-level key. Allowed: {', '.join(TOP_LEVEL)}."
                       f"{_suggest(str(k), list(TOP_LEVEL))}{hint}", key=str(k))
 
-    name = data.get("name")
-    if not isinstance(name, str) or not _NAME_RE.match(name):
-        raise err(f"{'missing' if name is None else 'bad value ' + _short(name)}; "
-                  f"allowed: {TOP_LEVEL['name']}, at most 100 characters", key="name")
-    scene_name = data.get("scene")
-    choices = ", ".join(repr(s) for s in sorted(SCENES)) or "(none registered)"
+
+def _scene_of(scene_name: Any, scenes: Mapping[str, Scene], err) -> Scene:
+    """The scene a spec names (a ``[scene]`` table, a misspelt or missing name refused)."""
+    choices = ", ".join(repr(s) for s in sorted(scenes)) or "(none registered)"
     if isinstance(scene_name, dict):
-        named = [v for k, v in scene_name.items() if k in ("name", "scene") and v in SCENES]
+        named = [v for k, v in scene_name.items() if k in ("name", "scene") and v in scenes]
         keys = [k for k in scene_name if k not in ("name", "scene")]
         raise err(f"this spec has a [scene] table and no scene name. It needs the line "
                   f'scene = "{named[0] if named else "<name>"}" at the top (before any table; '
@@ -230,190 +231,78 @@ def spec_from_dict(data: Any, path: str | None = None, text: str = "") -> Spec:
                   f"table{' (here: ' + ', '.join(keys) + ')' if keys else ''}: rename "
                   "[scene] to [params]. TOML does not allow `scene` to be both the scene "
                   "name and a table.", key="scene")
-    if not isinstance(scene_name, str) or scene_name not in SCENES:
-        what = "missing" if scene_name is None else f"unknown scene {_short(scene_name)}"
-        close = difflib.get_close_matches(scene_name, sorted(SCENES), n=1) if isinstance(scene_name, str) else []
+    if not isinstance(scene_name, str) or scene_name not in scenes:
+        what = "missing" if scene_name is None else f"unknown scene {short(scene_name)}"
+        close = difflib.get_close_matches(scene_name, sorted(scenes), n=1) if isinstance(scene_name, str) else []
         hint = f"; did you mean {close[0]!r}?" if close else ";"
         raise err(f"{what}{hint} allowed: {choices}", key="scene")
-    scene = SCENES[scene_name]
-    description = data.get("description", "")
-    if not isinstance(description, str):
-        raise err(f"must be a string, got {_short(description)}", key="description")
+    return scenes[scene_name]
 
-    sweep_in = data.get("sweep", {})
-    if not isinstance(sweep_in, dict):
-        raise err("must be a table ([sweep]) of lists", key="sweep")
-    fixed_in = data.get("params", {})
-    if not isinstance(fixed_in, dict):
-        raise err("must be a table ([params]) of fixed parameter values", key="params")
 
-    declared = list(scene.params)
+def _param(scene: Scene, k, key: str, err) -> Param:
+    p = scene.params.get(k)
+    if p is None:
+        declared = list(scene.params)
+        raise err(f"not a parameter of scene {scene.name!r}. Allowed: "
+                  f"{', '.join(declared)}.{_suggest(str(k), declared)}", key=key)
+    return p
+
+
+def _swept(sweep_in: dict, scene: Scene, err, path) -> dict[str, tuple]:
+    """The ``[sweep]`` lists, each value checked, none empty or repeated."""
     sweep: dict[str, tuple] = {}
     for k, values in sweep_in.items():
         key = f"sweep.{k}"
-        p = scene.params.get(k)
-        if p is None:
-            raise err(f"not a parameter of scene {scene_name!r}. Allowed: "
-                      f"{', '.join(declared)}.{_suggest(str(k), declared)}", key=key)
+        p = _param(scene, k, key, err)
         if not p.sweepable:
             raise err(f"{k!r} cannot be swept ({p.doc or 'list-valued'}); give it under "
                       f"[params] as {p.allowed()}", key=key)
         if not isinstance(values, list):
-            raise err(f"must be a list of values, e.g. {k} = [{_short(values)}]; "
+            raise err(f"must be a list of values, e.g. {k} = [{short(values)}]; "
                       f"each value {p.allowed()}", key=key)
         if not values:
             raise err(f"empty list; give at least one value, {p.allowed()}", key=key)
-        out = []
-        for i, v in enumerate(values):
-            out.append(_coerce(p, v, f"{key}[{i}]", path, scene))
-        dup = _first_duplicate(out)
+        out = [coerce(p, v, f"{key}[{i}]", path, scene) for i, v in enumerate(values)]
+        dup = first_duplicate(out)
         if dup is not None:
-            raise err(f"value {_short(dup)} is listed twice; each value of a sweep list "
+            raise err(f"value {short(dup)} is listed twice; each value of a sweep list "
                       f"must be distinct", key=key)
         sweep[k] = tuple(out)
+    return sweep
 
+
+def _fixed(fixed_in: dict, sweep: dict, scene: Scene, err, path) -> dict[str, Any]:
+    """The ``[params]`` values checked, and the defaults of everything not given, in the
+    scene's declaration order."""
     fixed: dict[str, Any] = {}
     for k, v in fixed_in.items():
         key = f"params.{k}"
-        p = scene.params.get(k)
-        if p is None:
-            raise err(f"not a parameter of scene {scene_name!r}. Allowed: "
-                      f"{', '.join(declared)}.{_suggest(str(k), declared)}", key=key)
+        p = _param(scene, k, key, err)
         if k in sweep:
             raise err(f"{k!r} is given both under [sweep] and [params]; keep one", key=key)
-        fixed[k] = _coerce(p, v, key, path, scene)
+        fixed[k] = coerce(p, v, key, path, scene)
     for k, p in scene.params.items():
         if k in sweep or k in fixed:
             continue
         if p.required:
-            raise err(f"required parameter of scene {scene_name!r} is missing; give it "
+            raise err(f"required parameter of scene {scene.name!r} is missing; give it "
                       f"under [params] or [sweep]: {p.allowed()}"
                       f"{' (' + p.doc + ')' if p.doc else ''}", key=f"params.{k}")
-        fixed[k] = _copy(p.default)
-    fixed = {k: fixed[k] for k in declared if k in fixed}
+        fixed[k] = copy_value(p.default)
+    return {k: fixed[k] for k in scene.params if k in fixed}
 
-    n_cases = math.prod(len(v) for v in sweep.values())
-    if n_cases > MAX_CASES:
-        raise err(f"the sweep has {n_cases} cases; at most {MAX_CASES} are allowed",
-                  key="sweep")
-    spec = Spec(name=name, scene=scene_name, description=description, sweep=sweep,
-                fixed=fixed, path=None if path is None else str(path), text=text,
-                sha256=hashlib.sha256(text.encode()).hexdigest(), _scene=scene)
+
+def _check_cases(spec: Spec, scene: Scene, err) -> None:
+    """Every case's combination of values, as the scene judges it."""
     for case in spec.iter_cases():
         try:
             problem = scene.check_case(dict(case.params))
         except Exception as e:  # a scene check must not crash the loader
             problem = f"the scene's consistency check failed ({type(e).__name__}: {e})"
         if problem:
-            keys = ", ".join(f"{k}={_written(v)}" for k, v in case.coords.items())
+            keys = ", ".join(f"{k}={written(v)}" for k, v in case.coords.items())
             raise err(f"impossible combination{' at ' + keys if keys else ''}: {problem}",
                       key="sweep" if case.coords else "params")
-    return spec
-
-
-def _copy(v: Any) -> Any:
-    return list(v) if isinstance(v, (list, tuple)) else v
-
-
-def _first_duplicate(values: list) -> Any:
-    seen = []
-    for v in values:
-        # 1 and 1.0 are the same coordinate; True and 1 never reach here (types checked)
-        if any(type(v) is type(s) and v == s for s in seen):
-            return v
-        seen.append(v)
-    return None
-
-
-def _type_ok(value: Any, types: tuple[type, ...]) -> Any:
-    """Return the value converted to one of ``types``, or raise ``TypeError``."""
-    if isinstance(value, bool):
-        if bool in types:
-            return value
-        raise TypeError
-    if isinstance(value, int):
-        if int in types:
-            if not _INT64[0] <= value <= _INT64[1]:
-                raise OverflowError("is outside the 64-bit integer range")
-            return value
-        if float in types:
-            return float(value)
-        raise TypeError
-    if isinstance(value, float):
-        if float in types:
-            if not math.isfinite(value):
-                raise OverflowError("is not a finite number")
-            return value
-        raise TypeError
-    if isinstance(value, str):
-        if str in types:
-            return value
-        raise TypeError
-    raise TypeError
-
-
-def _coerce(p: Param, value: Any, key: str, path: str | None, scene: Scene | None = None) -> Any:
-    """Type-check, convert and check one value of parameter ``p`` (of ``scene``, whose
-    hints a value that is not a choice gets)."""
-    allowed = p.allowed()
-    doc = f" ({p.doc})" if p.doc else ""
-
-    def err(msg: str, hint: str = "") -> SpecError:
-        return SpecError(f"{msg}; allowed: {allowed}{doc}.{hint}" if hint else
-                         f"{msg}; allowed: {allowed}{doc}", path=path, key=key)
-
-    if list in p.types and isinstance(value, list):
-        item_types = p.item_type if isinstance(p.item_type, tuple) else (
-            (p.item_type,) if p.item_type else (int, float, str, bool))
-        out = []
-        for i, item in enumerate(value):
-            try:
-                item = _type_ok(item, item_types)
-            except OverflowError as e:
-                raise err(f"item {i} ({_short(item)}) {e}") from None
-            except TypeError:
-                raise err(f"item {i} ({_short(item)}) has the wrong type") from None
-            if p.choices is not None and item not in p.choices:
-                raise err(f"item {_short(item)} is not a known choice", choice_hint(scene, p, item))
-            out.append(item)
-        if _first_duplicate(out) is not None:
-            raise err(f"item {_short(_first_duplicate(out))} is listed twice")
-        value = out
-    else:
-        if list in p.types and len(p.types) == 1:
-            raise err(f"got {_short(value)}, which is not a list")
-        try:
-            value = _type_ok(value, tuple(t for t in p.types if t is not list))
-        except OverflowError as e:
-            raise err(f"value {_short(value)} {e}") from None
-        except TypeError:
-            raise err(f"got {_short(value)} ({_toml_type(value)})") from None
-        if p.choices is not None and value not in p.choices:
-            raise err(f"unknown choice {_short(value)}", choice_hint(scene, p, value))
-    if p.check is not None:
-        try:
-            problem = p.check(value)
-        except Exception as e:  # a scene check must not crash the loader
-            problem = f"the check failed ({type(e).__name__}: {e})"
-        if problem:
-            raise err(f"value {_short(value)} is not allowed: {problem}")
-    return value
-
-
-def _toml_type(v: Any) -> str:
-    if isinstance(v, bool):
-        return "a boolean"
-    if isinstance(v, int):
-        return "an integer"
-    if isinstance(v, float):
-        return "a float"
-    if isinstance(v, str):
-        return "a string"
-    if isinstance(v, list):
-        return "a list"
-    if isinstance(v, dict):
-        return "a table"
-    return f"a TOML {type(v).__name__}"
 
 
 def drop_unavailable(spec: Spec) -> tuple[Spec, list[str]]:
@@ -432,7 +321,7 @@ def drop_unavailable(spec: Spec) -> tuple[Spec, list[str]]:
         for v in values:
             why = scene.unavailable_value(key, v)
             if why:
-                notes.append(f"skipping the cases with {key} = {_written(v)}: {why}")
+                notes.append(f"skipping the cases with {key} = {written(v)}: {why}")
             else:
                 keep.append(v)
         if not keep:
@@ -441,7 +330,7 @@ def drop_unavailable(spec: Spec) -> tuple[Spec, list[str]]:
     for key, v in spec.fixed.items():
         why = scene.unavailable_value(key, v)
         if why:
-            raise SpecError(f"{key} = {_written(v)} cannot run here: {why}", path=spec.path, key=key)
+            raise SpecError(f"{key} = {written(v)} cannot run here: {why}", path=spec.path, key=key)
     if not notes:
         return spec, notes
     return dataclasses.replace(spec, sweep=sweep), notes

@@ -239,13 +239,21 @@ def _names_used(path: Path) -> set[str]:
 
 def test_the_executors_only_compute_and_the_runner_alone_stores_cases():
     """The executors know nothing of the run folder, the summary or progress; the runner
-    is the one caller of ``store_case`` (the atomic write of a case file)."""
+    is the one caller of the folder's ``store`` (the atomic write of a case file), and no
+    module keeps a cache at module level (the scene caches are the executors')."""
     folder = {"pipeline.store", "pipeline.folders", "pipeline.summary", "pipeline.runner", "pipeline.spec"}
-    assert not _imports("pipeline.executors", MODULES["pipeline.executors"], False) & folder
-    storing = {"store_case", "stored_case", "write_atomic", "case_path", "summary_part"}
-    assert not _names_used(MODULES["pipeline.executors"]) & storing
-    callers = {name for name, path in MODULES.items() if "store_case" in _names_used(path)}
-    assert callers == {"pipeline.runner"}
+    for executor in ("pipeline.executors", "pipeline.worker"):
+        assert not _imports(executor, MODULES[executor], False) & folder
+        storing = {"store", "stored", "write_atomic", "case_path", "summary_part", "RunFolder"}
+        assert not _names_used(MODULES[executor]) & storing, executor
+    callers = {name for name, path in MODULES.items() if _calls_method(path, "store")}
+    assert callers == {"pipeline.runner"}, callers
+
+
+def _calls_method(path: Path, name: str) -> bool:
+    """Whether the module calls ``x.<name>(...)``."""
+    return any(isinstance(n, ast.Call) and isinstance(n.func, ast.Attribute) and n.func.attr == name
+               for n in ast.walk(ast.parse(path.read_text())))
 
 
 @pytest.mark.parametrize("scene, params", [

@@ -18,7 +18,7 @@ from pipeline.cases import run_case
 from pipeline.cli import app
 from pipeline.executors import SerialExecutor
 from pipeline.registry import SCENES
-from pipeline.runner import FolderInUse, SweepEvent, run_sweep
+from pipeline.runner import FolderInUse, RunFolder, SweepEvent, run_sweep
 from pipeline.spec import case_id, load_spec, parse_spec
 from pipeline.store import SPEC_ATTR, case_path
 
@@ -450,8 +450,8 @@ def test_force_runs_into_another_specs_folder(toy_spec, tmp_path, toy_log):
     assert cli("sweep", other, "--out", out).exit_code == 0
     res = cli("sweep", toy_spec, "--out", out)
     assert res.exit_code == 2 and "spec 'other'" in res.output
-    # the library takes force= as well
-    result = run_sweep(load_spec(toy_spec), out, force=True)
+    # the library takes the folder's force as well
+    result = run_sweep(load_spec(toy_spec), RunFolder(out, force=True))
     assert result.summary.attrs["title"] == "toyrun"
     assert any(m.startswith("--force:") for m in result.messages)
 
@@ -468,6 +468,7 @@ def test_other_scene_in_folder_is_refused(tmp_path):
 
 def test_interrupted_forced_sweep_says_to_resume_with_force(toy_spec, tmp_path):
     from pipeline.cli import interrupt_line
+    from pipeline.cli_sweep import Invocation
     from pipeline.runner import SweepInterrupted
 
     out = tmp_path / "run"
@@ -481,12 +482,12 @@ def test_interrupted_forced_sweep_says_to_resume_with_force(toy_spec, tmp_path):
             raise KeyboardInterrupt  # as Ctrl-C in the main thread would
 
     with pytest.raises(SweepInterrupted) as err:
-        run_sweep(spec, out, progress=stop_after_two, force=True)
+        run_sweep(spec, RunFolder(out, force=True), progress=stop_after_two)
     e = err.value
     assert e.forced and e.total == 6 and len(e.kept) == 2 and e.abandoned is None
     assert set(e.kept) <= {p.stem for p in (out / "cases").glob("*.nc")}
     assert xr.load_dataset(out / "summary.nc").attrs["title"] == "toyrun"  # not replaced
-    line = interrupt_line(e, spec, other, out, table=False, tables=None, force=True)
+    line = interrupt_line(e, spec, Invocation(other, out, force=True))
     assert line == (f"interrupted: 2 of 6 cases kept in {out / 'cases'}; resume with: "
                     f"mmx sweep {other} --out {out} --force")
 
@@ -526,7 +527,7 @@ def test_ctrl_c_that_lands_in_a_finalizer_still_stops_the_sweep(toy_spec, tmp_pa
 def test_ctrl_c_while_a_case_file_is_written_lets_the_write_finish(toy_spec, tmp_path, monkeypatch, sigint_raises):
     """A SIGINT that arrives while a case file is being written stops the sweep after the
     file is complete: it is kept, and no temporary file is left."""
-    import pipeline.cases as cases
+    import pipeline.folders as cases  # where case files are written
     from pipeline.runner import SweepInterrupted
 
     original = cases.write_atomic

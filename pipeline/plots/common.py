@@ -9,6 +9,7 @@ import json
 import textwrap
 import warnings
 from contextlib import contextmanager
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Callable, Iterator, Sequence
 
@@ -17,7 +18,7 @@ import numpy as np
 import xarray as xr
 
 
-__all__ = ["observed_order", "at_roundoff", "order_text", "convergence_figure", "front_figure",
+__all__ = ["observed_order", "at_roundoff", "order_text", "Convergence", "convergence_figure", "front_figure",
            "save_figure", "save_figures", "swept_keys", "fixed_params", "scalar_vars", "swept_ticks",
            "Skip", "draw", "skipped_into", "time_text", "time_label"]
 
@@ -170,14 +171,29 @@ def _label(coords: dict[str, Any], varying: set[str]) -> str:
     return ", ".join(parts) if parts else "all"
 
 
-def convergence_figure(ds: xr.Dataset, variables: Sequence[str], xdim: str, *,
-                       x_of: Callable[[np.ndarray, dict[str, Any]], np.ndarray] | None = None,
-                       xlabel: str | None = None, order_of: Callable[[str, dict], float | None]
-                       | None = None, last: int = 3, reference: bool = True,
-                       show_order: bool = True, xscale: str = "log",
-                       title: str = "") -> plt.Figure:
-    """One panel per variable (log y; ``xscale`` x): value vs ``x_of(xdim values, line
-    coords)`` (default the ``xdim`` values), one line per combination of the other dims.
+@dataclass(frozen=True)
+class Convergence:
+    """How :func:`convergence_figure` draws: the x values of a line (``x_of(xdim values,
+    line coords)``, default the values), the x label, the expected order of a variable on
+    a line (``order_of(variable, line coords)``), the points an observed order is fitted
+    on (``last``), whether to draw reference slopes and observed orders, the x scale and
+    the title."""
+
+    x_of: Callable[[np.ndarray, dict[str, Any]], np.ndarray] | None = None
+    xlabel: str | None = None
+    order_of: Callable[[str, dict], float | None] | None = None
+    last: int = 3
+    reference: bool = True
+    show_order: bool = True
+    xscale: str = "log"
+    title: str = ""
+
+
+def convergence_figure(ds: xr.Dataset, variables: Sequence[str], xdim: str, style: Convergence | None = None,
+                       **given) -> plt.Figure:
+    """One panel per variable (log y; ``style.xscale`` x): value vs ``x_of(xdim values, line
+    coords)`` (default the ``xdim`` values), one line per combination of the other dims;
+    ``style`` is a :class:`Convergence`, or its fields are ``given`` by name.
 
     The legend gives each line's observed order (:func:`observed_order` against
     ``xdim``; :func:`order_text`: none when there are too few points, "round-off" for
@@ -187,45 +203,52 @@ def convergence_figure(ds: xr.Dataset, variables: Sequence[str], xdim: str, *,
     several, the lines expecting it), anchored below the last point of the first such
     line not at round-off. If no line has an expected order, one line of the rounded
     observed order of the first line that has one is drawn instead."""
+    st = style if style is not None else Convergence(**given)
+    if style is not None and given:
+        st = replace(style, **given)
     ncols = min(2, len(variables))
     nrows = -(-len(variables) // ncols)
     fig, axes = plt.subplots(nrows, ncols, figsize=(6.0 * ncols, 4.6 * nrows), squeeze=False)
     for ax in axes.flat[len(variables):]:
         ax.set_visible(False)
     for ax, var in zip(axes.flat, variables):
-        da = ds[var]
-        varying = {d for d in da.dims if d != xdim and da.sizes[d] > 1}
-        drawn = []  # (label, xs, px, ys, expected order or None, at round-off)
-        for k, (coords, line) in enumerate(_lines(da, xdim)):
-            xs = np.asarray(line[xdim].values, dtype=float)
-            ys = np.asarray(line.values, dtype=float)
-            if not np.any(np.isfinite(ys) & (ys > 0)):
-                continue
-            px = x_of(xs, coords) if x_of else xs
-            name = _label(coords, varying)
-            label = name + (order_text(xs, ys, last) if show_order else "")
-            style = ("-", "--", ":", "-.")[(k // 10) % 4]
-            # earlier lines wider, so a line hidden under an identical later one still shows
-            ax.plot(px, ys, marker="o", ls=style, ms=4, lw=max(1.2, 4.0 - 1.0 * k), label=label)
-            expected = order_of(var, coords) if (order_of and reference) else None
-            drawn.append((name, xs, px, ys, expected, at_roundoff(xs, ys, last)))
-        if reference:
-            _reference_lines(ax, drawn, xdim, last)
-        ax.set_xscale(xscale)
-        if xscale == "log":
-            swept_ticks(ax, [v for item in drawn for v in np.asarray(item[2], dtype=float)])
-        ax.set_yscale("log")
-        ax.set_xlabel(xlabel or xdim)
-        units = da.attrs.get("units", "")
-        ax.set_ylabel(f"{var}{' [' + units + ']' if units not in ('', '1') else ''}")
-        ax.set_title(textwrap.fill(str(da.attrs.get("long_name", var)), 60), fontsize=9)
-        ax.grid(True, which="both", alpha=0.3)
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize=7)
-    if title:
-        fig.suptitle(title)
+        _convergence_panel(ax, ds[var], var, xdim, st)
+    if st.title:
+        fig.suptitle(st.title)
     fig.tight_layout()
     return fig
+
+
+def _convergence_panel(ax, da: xr.DataArray, var: str, xdim: str, st: Convergence) -> None:
+    """One panel of :func:`convergence_figure`: the lines of ``da`` against ``xdim``."""
+    varying = {d for d in da.dims if d != xdim and da.sizes[d] > 1}
+    drawn = []  # (label, xs, px, ys, expected order or None, at round-off)
+    for k, (coords, line) in enumerate(_lines(da, xdim)):
+        xs = np.asarray(line[xdim].values, dtype=float)
+        ys = np.asarray(line.values, dtype=float)
+        if not np.any(np.isfinite(ys) & (ys > 0)):
+            continue
+        px = st.x_of(xs, coords) if st.x_of else xs
+        name = _label(coords, varying)
+        label = name + (order_text(xs, ys, st.last) if st.show_order else "")
+        style = ("-", "--", ":", "-.")[(k // 10) % 4]
+        # earlier lines wider, so a line hidden under an identical later one still shows
+        ax.plot(px, ys, marker="o", ls=style, ms=4, lw=max(1.2, 4.0 - 1.0 * k), label=label)
+        expected = st.order_of(var, coords) if (st.order_of and st.reference) else None
+        drawn.append((name, xs, px, ys, expected, at_roundoff(xs, ys, st.last)))
+    if st.reference:
+        _reference_lines(ax, drawn, xdim, st.last)
+    ax.set_xscale(st.xscale)
+    if st.xscale == "log":
+        swept_ticks(ax, [v for item in drawn for v in np.asarray(item[2], dtype=float)])
+    ax.set_yscale("log")
+    ax.set_xlabel(st.xlabel or xdim)
+    units = da.attrs.get("units", "")
+    ax.set_ylabel(f"{var}{' [' + units + ']' if units not in ('', '1') else ''}")
+    ax.set_title(textwrap.fill(str(da.attrs.get("long_name", var)), 60), fontsize=9)
+    ax.grid(True, which="both", alpha=0.3)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7)
 
 
 def _tick_text(v: float) -> str:

@@ -86,6 +86,31 @@ def settings(case, dx: float):
     return resolution(case, dx).settings(get_method(case["method"]))
 
 
+def _points(case, noise: float, cache: dict) -> np.ndarray:
+    """The case's points: the lattice of ``n`` per side, jittered by ``noise``; kept in
+    ``cache`` for the next cases of the same cloud (the sweep orders them so)."""
+    dim, n = case["dim"], case["n"]
+    key = (dim, n, noise, case["seed"])
+    if cache.get("points_key") != key:
+        pts = lattice(n, dim)
+        if noise > 0:
+            pts = jitter(pts, noise, 1.0 / n, np.random.default_rng(case["seed"]))
+        cache.clear()
+        cache["points_key"], cache["points"] = key, pts
+    return cache["points"]
+
+
+def _scores(t: str, got, field, pts, interior, A, moments) -> dict:
+    """``err_<t>`` over every point and the interior (eq 38), and its rounding floor; NaN
+    when the target was not computed (``got`` None)."""
+    if got is None:
+        return {f"err_{t}": np.nan, f"err_{t}_interior": np.nan, f"round_{t}": np.nan}
+    exact = field.target(pts, t)
+    return {f"err_{t}": rel_l2(got, exact),
+            f"err_{t}_interior": rel_l2(got[interior], exact[interior]) if interior.any() else np.nan,
+            f"round_{t}": rounding_floor(A, moments, exact) if A is not None else np.nan}
+
+
 @register_scene
 class Derivatives(Scene):
     name = "derivatives"
@@ -228,14 +253,7 @@ class Derivatives(Scene):
         t_start = time.perf_counter()
         dx = 1.0 / n
         noise = 0.0 if method.lattice else case["noise"]
-        key = (dim, n, noise, case["seed"])
-        if cache.get("points_key") != key:
-            pts = lattice(n, dim)
-            if noise > 0:
-                pts = jitter(pts, noise, dx, np.random.default_rng(case["seed"]))
-            cache.clear()
-            cache["points_key"], cache["points"] = key, pts
-        pts = cache["points"]
+        pts = _points(case, noise, cache)
         field = make_field(case["function"], dim, case["seed"])
         re = case["support"] * case["h"] * dx
         targets = list(case["targets"])
@@ -263,17 +281,8 @@ class Derivatives(Scene):
         interior = Box.unit(dim).distance_to_wall(pts) > re
         data = {}
         for t in targets:
-            if t in results:
-                exact = field.target(pts, t)
-                got = results[t]
-                data[f"err_{t}"] = rel_l2(got, exact)
-                data[f"err_{t}_interior"] = rel_l2(got[interior], exact[interior]) if interior.any() else np.nan
-                A = op.matrices.get(t)
-                data[f"round_{t}"] = rounding_floor(A, moments, exact) if A is not None else np.nan
-            else:
-                data[f"err_{t}"] = np.nan
-                data[f"err_{t}_interior"] = np.nan
-                data[f"round_{t}"] = np.nan
+            data.update(_scores(t, results.get(t), field, pts, interior,
+                                op.matrices.get(t) if op is not None else None, moments if op is not None else None))
         d = op.diagnostics if op is not None else None
         data.update({
             "n_particles": len(pts),
