@@ -309,8 +309,8 @@ def test_a_grid_method_starts_from_the_material_smoothed_over_one_spacing_and_cl
     smooth = Material("disk").smooth(pts, 1.0 / n)
     for k, moment in enumerate(model.method.moments(2)):
         np.testing.assert_array_equal(y[nT + k * N: nT + (k + 1) * N], smooth[moment])
-    start = y[nT:nT + N]
-    assert np.any((start > 0.05) & (start < 0.95))  # smooth across the interface, not a step
+    indicator = y[nT:nT + N]
+    assert np.any((indicator > 0.05) & (indicator < 0.95))  # smooth across the interface, not a step
     np.testing.assert_array_equal(model.material_label(start, y), Material("disk").initial(pts))
     probe = y.copy()
     probe[nT:nT + 4] = [0.45, 0.4999, 0.5, 0.55]

@@ -213,7 +213,8 @@ def test_the_documented_time_stepping_defaults_are_the_codes():
     from pipeline.scenes.convection_options import ConvectionCase
 
     scene = SCENES["convection"]
-    default = {k: p.default for k, p in scene.params.items()}
+    params = scene.params
+    default = {k: p.default for k, p in params.items()}
 
     def integrator_of(case):
         return ConvectionCase.of(scene.case(case)).steps.integrator_class.name

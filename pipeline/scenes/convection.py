@@ -23,7 +23,8 @@ Conventions (also written to every summary's ``conventions`` attribute):
 * ``stabilise``: the own-block sector test (:mod:`mmsph_core.stabilise`): stencils whose
   own block, or the block of the pair they form with their nearest particle, has an
   eigenvalue outside the left 45° sector are refitted with 1.25 times their radius (up to
-  8 times); exact on polynomials still. ``auto``: on purely Lagrangian clouds.
+  8 times); exact on polynomials still. ``true``: on; ``false``: off; ``"auto"`` (the
+  default): on purely Lagrangian clouds. It applies to the least-squares methods.
 * Time integration: fixed steps ≤ ``dt`` that end on every output time and, with
   ``remesh_sync`` (default true), on every remesh time; adaptive steps with ``tol > 0``.
   ``dt = 0`` (the default) chooses the step: ``τ / k`` with τ the half strain time
