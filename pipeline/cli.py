@@ -28,7 +28,7 @@ __all__ = ["app", "main", "validate", "Validation", "USER_ERRORS", "INTERRUPTED"
            "plain_text", "scene_help", "scene_summary", "toml_value"]
 
 # Names re-exported lazily (PEP 562): importing this module, which `mmx --help` and
-# `mmx --version` do, loads neither the scenes nor xarray (tests/test_cli.py checks it).
+# `mmx --version` do, loads neither the scenes nor xarray (tests/pipeline/test_cli.py checks it).
 _LAZY = {"USER_ERRORS": "pipeline.cli_common", "interrupt_line": "pipeline.cli_sweep",
          "plain_text": "pipeline.scene_text", "scene_help": "pipeline.scene_text",
          "scene_summary": "pipeline.scene_text", "toml_value": "pipeline.scene_text"}

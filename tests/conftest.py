@@ -1,7 +1,10 @@
 """Shared fixtures and the toy scene used to test the pipeline.
 
-The toy scene is registered on import of this file. The CLI tests see it directly;
-subprocesses get it through ``MMX_EXTRA_SCENES=<this file>`` (see :func:`mmx_env`).
+The toy scene is registered on import of this file. The tests see it directly;
+subprocesses get it through ``MMX_EXTRA_SCENES=<this file>`` (``support.toy.mmx_env``, which
+also puts ``tests/`` on their ``PYTHONPATH`` for the import of ``support`` below). Its spec
+text, failing value and case log are in ``support/toy.py``; the helpers the test files share
+are the modules of ``support/``.
 
 Environment knobs read by the toy scene at run time:
 
@@ -20,7 +23,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import sys
 import time
 from pathlib import Path
 
@@ -34,9 +36,8 @@ from pipeline.scene import (Param, Scene, at_least, param_table,
                             register_scene)
 from pipeline.variables import VarMeta
 
-HERE = Path(__file__).resolve()
-FAILING_A = 13
-"""The toy scene raises for this value of ``a``."""
+pytest.register_assert_rewrite("support")  # before support is imported: its asserts explain themselves
+from support.toy import FAILING_A, TOY_SPEC  # noqa: E402
 
 
 @register_scene
@@ -118,18 +119,6 @@ def toy_figures(ds, out_dir, stem):
     return save_figure(fig, out_dir, f"{stem}_err_vs_a")
 
 
-TOY_SPEC = """\
-name = "toyrun"
-scene = "toy"
-description = "toy sweep"
-[sweep]
-method = ["plus", "times"]
-a = [1, 2, 4, 8]
-[params]
-b = 0.5
-"""
-
-
 @pytest.fixture
 def toy_spec(tmp_path: Path) -> Path:
     p = tmp_path / "toy.toml"
@@ -143,22 +132,3 @@ def toy_log(tmp_path: Path, monkeypatch) -> Path:
     log = tmp_path / "toy_cases.log"
     monkeypatch.setenv("MMX_TOY_LOG", str(log))
     return log
-
-
-def logged_cases(log: Path) -> list[dict]:
-    if not log.exists():
-        return []
-    return [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
-
-
-def mmx_env(**extra: str) -> dict[str, str]:
-    """Environment for an ``mmx`` subprocess that sees the toy scene."""
-    env = dict(os.environ)
-    env["MMX_EXTRA_SCENES"] = str(HERE)
-    root = str(HERE.parent.parent)
-    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    env.update(extra)
-    return env
-
-
-MMX_CMD = [sys.executable, "-m", "pipeline.cli"]

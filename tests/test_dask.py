@@ -1,15 +1,15 @@
-"""`mmx sweep --workers K` / `--scheduler ADDRESS`: the sweep on Dask distributed.
+"""Topic: ``mmx sweep --workers K`` / ``--scheduler ADDRESS``, the sweep on Dask distributed, end to end.
 
 A real scheduler and two workers (``dask scheduler`` / ``dask worker`` as subprocesses on
 127.0.0.1, with the toy scene visible through MMX_EXTRA_SCENES) are shared by the tests of
 this module; each distributed sweep runs as an ``mmx`` subprocess and its summary is
-compared with a serial (in-process) run of the same spec.
-"""
+compared with a serial (in-process) run of the same spec. (The distributed options and an
+unreachable scheduler, which need no cluster: tests/pipeline/test_cli_sweep.py and
+tests/pipeline/test_distributed.py.)"""
 from __future__ import annotations
 
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -20,27 +20,18 @@ import psutil
 import pytest
 import xarray as xr
 from distributed import Client
-from typer.testing import CliRunner
 
-from conftest import FAILING_A, MMX_CMD, TOY_SPEC, logged_cases, mmx_env
-from pipeline import distributed as dist_mod
 from pipeline.cases import CaseFailure, run_case
-from pipeline.cli import app
 from pipeline.executors import DaskExecutor
 from pipeline.registry import SCENES
 from pipeline.spec import canonical_json, load_spec, parse_spec
 
+from support.cli import cli
+from support.ports import free_port
+from support.toy import FAILING_A, MMX_CMD, TOY_SPEC, logged_cases, mmx_env
+
+
 TOY_SLEEP = "0.25"  # seconds per toy case on the shared cluster (lets a test kill a worker)
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def cli(*args):
-    return CliRunner().invoke(app, [str(a) for a in args])
 
 
 def run_mmx(*args, env: dict[str, str], timeout: float = 120) -> subprocess.CompletedProcess:
@@ -273,47 +264,6 @@ def test_local_cluster_two_workers_matches_serial(toy_spec, tmp_path):
     assert "(8 computed, 0 reused)" in res.stdout and len(logged_cases(log)) == 8
     serial_summary(toy_spec, tmp_path / "serial")
     assert_same_run(tmp_path / "serial", tmp_path / "dask")
-
-
-@pytest.mark.parametrize("args, message", [
-    (["--workers", "0"], "--workers must be a whole number >= 1, not 0"),
-    (["--workers", "-3"], "--workers must be a whole number >= 1, not -3"),
-    (["--workers", "2", "--scheduler", "tcp://127.0.0.1:8786"],
-     "give either --workers or --scheduler, not both"),
-    (["--scheduler", " "], "--scheduler needs an address"),
-    (["--scheduler", "no-port-here"], "invalid Dask scheduler address 'no-port-here'"),
-])
-def test_bad_distributed_options_exit_2(args, message, toy_spec, tmp_path):
-    res = cli("sweep", toy_spec, "--out", tmp_path / "run", *args)
-    assert res.exit_code == 2, res.output
-    assert message in res.output and "Traceback" not in res.output
-    assert not (tmp_path / "run" / "summary.nc").exists()
-
-
-def test_unreachable_scheduler_exits_2_within_timeout(toy_spec, tmp_path, monkeypatch):
-    monkeypatch.setattr(dist_mod, "CONNECT_TIMEOUT", 1.0)
-    address = f"tcp://127.0.0.1:{free_port()}"  # nothing listens there
-    t0 = time.monotonic()
-    res = cli("sweep", toy_spec, "--out", tmp_path / "run", "--scheduler", address)
-    assert time.monotonic() - t0 < 10
-    assert res.exit_code == 2, res.output
-    assert f"cannot reach the Dask scheduler at '{address}' within 1 s" in res.output
-    assert "Traceback" not in res.output
-    assert not (tmp_path / "run" / "summary.nc").exists()
-
-
-def test_serial_default_starts_no_cluster(toy_spec, tmp_path, monkeypatch):
-    import distributed
-
-    def forbidden(*args, **kwargs):
-        raise AssertionError("the serial path must not start or reach a Dask cluster")
-
-    monkeypatch.setattr(dist_mod, "dask_client", forbidden)
-    monkeypatch.setattr(distributed, "LocalCluster", forbidden)
-    monkeypatch.setattr(distributed.Client, "__init__", forbidden)
-    res = cli("sweep", toy_spec, "--out", tmp_path / "run")
-    assert res.exit_code == 0, res.output
-    assert "Dask" not in res.output and (tmp_path / "run" / "summary.nc").is_file()
 
 
 def test_ctrl_c_on_the_cluster_keeps_stored_cases_and_says_how_to_resume(dask_cluster,

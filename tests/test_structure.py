@@ -1,8 +1,11 @@
-"""The house plan, checked: the core is a library (no I/O, no pipeline), imports go one
-way without cycles (counting imports inside functions), every module imports alone, is
+"""Topic: the house plan, checked. The core is a library (no I/O, no pipeline), imports go
+one way without cycles (counting imports inside functions), every module imports alone, is
 short and opens with its role, running a case needs no plotting code, the executors of a
-sweep only compute, and what a method *is* lives in the registry, not in
-``if method == ...`` chains."""
+sweep only compute, what a method *is* lives in the registry, not in
+``if method == ...`` chains (nor in a benchmark's own builder calls), and the tests mirror
+the modules: ``tests/core/**/test_<m>.py`` tests ``mmsph_core/**/<m>.py``,
+``tests/pipeline/**/test_<m>.py`` tests ``pipeline/**/<m>.py``, and no test file imports
+another (their shared helpers are ``tests/support``)."""
 from __future__ import annotations
 
 import ast
@@ -334,6 +337,20 @@ def test_the_check_finds_a_method_chain(tmp_path):
     assert len(hits) == 3, hits
 
 
+def test_the_benchmarks_build_through_the_method_registry():
+    """No benchmark module imports a builder (fit, sph_operators, ...) past get_method(...).build."""
+    import ast
+    from pathlib import Path
+
+    import pipeline.bench
+    builders = {"fit", "sph_operators", "fd_operators", "ido_operators"}
+    for path in Path(pipeline.bench.__file__).parent.glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("mmsph_core"):
+                assert not builders & {a.name for a in node.names}, f"{path.name}:{node.lineno}"
+            assert not (isinstance(node, ast.Attribute) and node.attr in builders), f"{path.name}:{node.lineno}"
+
+
 # ------------------------------------------------------------------ functions that read
 MAX_FUNCTION_LINES = 80
 MAX_PARAMETERS = 8
@@ -446,3 +463,103 @@ def test_the_model_check_finds_a_call_back(tmp_path):
                    "class Op:\n    def __init__(self, owner):\n        self.model = owner\n")
     hits = sorted(_model_references(bad, "bad"))
     assert hits == ["bad.py:2: parameter 'model'", "bad.py:3: name 'model'", "bad.py:7: attribute '.model'"], hits
+
+
+# ------------------------------------------------------------------ the tests mirror the modules
+TESTS = ROOT / "tests"
+#: folder of tests/ -> the package whose modules its test files name
+MIRRORS = {"core": "mmsph_core", "pipeline": "pipeline"}
+
+
+def _misplaced_tests(tests: Path, root: Path) -> list[str]:
+    """Files of ``tests/core`` and ``tests/pipeline`` that name no module: ``test_<m>.py`` in
+    folder ``F`` must name ``<package>/F/<m>.py``, or the package ``<package>/F`` itself when
+    ``<m>`` is its name (an ``__init__.py`` with behaviour of its own); nothing else but
+    ``conftest.py`` lives there (helpers two test files share go to ``tests/support``)."""
+    hits = []
+    for folder, package in MIRRORS.items():
+        for path in sorted((tests / folder).rglob("*.py")):
+            rel = path.relative_to(tests / folder)
+            shown = path.relative_to(tests).as_posix()
+            if path.name == "conftest.py":
+                continue
+            if not path.name.startswith("test_"):
+                hits.append(f"{shown}: not a test file (a helper goes to tests/support)")
+                continue
+            name = path.stem[len("test_"):]
+            where = root / package / rel.parent
+            is_module = (where / f"{name}.py").is_file()
+            is_package = name == where.name and (where / "__init__.py").is_file()
+            if not (is_module or is_package):
+                hits.append(f"{shown}: no module {(Path(package) / rel.parent / name).as_posix()}.py")
+    return hits
+
+
+def test_every_test_file_of_core_and_pipeline_names_its_module():
+    hits = _misplaced_tests(TESTS, ROOT)
+    assert not hits, "\n".join(hits)
+
+
+def test_the_mirror_check_finds_a_test_file_that_names_no_module(tmp_path):
+    """The check above can fail: a misspelt module, a module of another folder, a package's
+    test outside its folder, and a helper among the tests; not a module's test, a package's
+    in its folder, or a conftest."""
+    for rel in ("mmsph_core/__init__.py", "mmsph_core/basis.py", "mmsph_core/lsq/__init__.py",
+                "mmsph_core/lsq/driver.py", "pipeline/__init__.py", "pipeline/cli.py", "pipeline/plots/__init__.py",
+                "pipeline/plots/common.py"):
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / rel).write_text('"""x"""\n')
+    for rel in ("core/test_basis.py", "core/test_bases.py", "core/lsq/test_driver.py", "core/lsq/test_lsq.py",
+                "core/test_driver.py", "core/helpers.py", "pipeline/test_cli.py", "pipeline/test_plots.py",
+                "pipeline/plots/test_plots.py", "pipeline/plots/test_common.py", "pipeline/plots/conftest.py"):
+        (tmp_path / "tests" / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / "tests" / rel).write_text("def test_x():\n    pass\n")
+    assert _misplaced_tests(tmp_path / "tests", tmp_path) == [
+        "core/helpers.py: not a test file (a helper goes to tests/support)",
+        "core/test_bases.py: no module mmsph_core/bases.py",
+        "core/test_driver.py: no module mmsph_core/driver.py",
+        "pipeline/test_plots.py: no module pipeline/plots.py"]
+
+
+def _test_file_imports(tests: Path) -> list[str]:
+    """Imports, by any file under ``tests/`` (test files, conftest files, support modules, at
+    module level or inside a function), of a test file or a conftest: a module ``test_*`` or
+    ``conftest`` on any package path. What test files share is a module of ``tests/support``."""
+    hits = []
+    for path in sorted(tests.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                base = "." * node.level + (node.module or "")
+                names = [base] + [base + ("" if base.endswith(".") else ".") + a.name for a in node.names]
+            else:
+                continue
+            bad = [n for n in names if any(p.startswith("test_") or p == "conftest" for p in n.split("."))]
+            if bad:
+                hits.append(f"{path.relative_to(tests).as_posix()}:{node.lineno}: imports {bad[0]}")
+    return hits
+
+
+def test_no_test_file_imports_another_test_file():
+    hits = _test_file_imports(TESTS)
+    assert not hits, "\n".join(hits)
+
+
+def test_the_import_check_finds_a_test_file_imported(tmp_path):
+    """The check above can fail: a helper taken from another test file (at module level, in
+    a function, from a package, relative), and the conftest imported by name; not a support
+    module, nor a library's ``testing`` module."""
+    files = {
+        "core/test_a.py": "from test_b import helper\nimport numpy.testing\n",
+        "core/test_b.py": "def helper():\n    from conftest import TOY_SPEC\n    return TOY_SPEC\n",
+        "pipeline/test_c.py": "from tests.core import test_a\nfrom support.toy import TOY_SPEC\n",
+        "pipeline/test_d.py": "from . import test_c\nfrom typer.testing import CliRunner\n",
+        "support/x.py": "import support.toy\n",
+    }
+    for rel, text in files.items():
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / rel).write_text(text)
+    assert _test_file_imports(tmp_path) == ["core/test_a.py:1: imports test_b", "core/test_b.py:2: imports conftest",
+                                            "pipeline/test_c.py:1: imports tests.core.test_a",
+                                            "pipeline/test_d.py:1: imports .test_c"]

@@ -1,24 +1,44 @@
-"""Temporal convergence of the convection scene's time integration.
+"""Topic: temporal convergence of the convection problem's time integration, end to end.
 
-* On a fixed meshfree cloud (constant operator ``M``, ``c``), measured against the exact
-  solution ``expm``: halving dt divides the error by ``2^p`` within 15 % (p the
-  integrator's order), for IDO-SPH (mado) and lsq on a jittered cloud.
+* On the fixed operators of the convection scene (constant ``M``, ``c``), measured against
+  the exact solution ``expm``: halving dt divides the error by ``2^p`` within 15 % (p the
+  integrator's order), for the Eulerian fd grid operator and for IDO-SPH (mado) and lsq on
+  a jittered cloud.
 * Across remeshings (moving IDO-SPH, reset every half strain time, steps ending on the
   remesh times): the time error, measured against a run with an 8 times smaller step than
   the smallest, falls at every halving; and err_T at a fixed output time converges to its
   dt → 0 value once the remesh schedule does not depend on dt (before ``remesh_sync`` it
-  moved by a factor 2).
-"""
+  moved by a factor 2)."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from convection_models import particle_model
 from mmsph_core.convection import initial_points
+from mmsph_core.integrators import INTEGRATORS
 from pipeline.cases import run_case
-from test_convection import _case
-from test_integrators_esdirk import assert_nominal_order
+
+from support.cases import _case
+from support.convection_models import grid_model, particle_model
+from support.fixed_systems import Fixed, fixed_step_errors
+from support.linear_system import NAMES
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_order_on_fixed_grid_convection_operator(name):
+    """The Eulerian fd operator of the convection scene (n = 8, U = 20): constant M, c."""
+    assert_nominal_order(name, grid_model("fd", 8, 20.0, radius=0.3), 0.02, (4, 8, 16, 32))
+
+
+def assert_nominal_order(name, run, T, Ns):
+    """The observed order of ``name`` on the constant operator of ``run``'s model (against
+    expm) is its nominal order within 15 % at every halving of the step."""
+    M, c = run.model.operator(run.start)
+    sys_ = Fixed(M, c)
+    sys_.__init_state__(run.model.initial_state(run.start))
+    p = INTEGRATORS[name].order
+    orders, errs = fixed_step_errors(name, sys_, T, Ns)
+    assert np.all(np.abs(orders - p) <= 0.15 * p), (orders, errs)
 
 
 @pytest.mark.parametrize("name", ["bdf2", "esdirk3", "esdirk4"])

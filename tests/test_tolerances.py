@@ -1,11 +1,12 @@
-"""The tolerances ``mmx check`` (and tests/test_regression.py) compares stored tables with.
+"""Topic: the tolerances ``mmx check`` (and tests/test_regression.py) compares stored tables with.
 
 A regression check is only as strong as its tolerance: loosening a scene's ``rtol`` to,
 say, 1e-1 would let every stored table drift by 10 % unnoticed, and no other test would
-fail. So the values are pinned here, each with the reason it has; one behavioural test
-shows that :func:`pipeline.check._compare` applies exactly that tolerance, and the last
-one that :func:`pipeline.check.check_table` does, on real derivatives and convection
-tables: a stored value moved by 1.5 documented tolerances is drift, by 0.5 it is not.
+fail. So the values are pinned here, for every built-in scene, each with the reason it has;
+one behavioural test shows that :func:`pipeline.check._compare` applies exactly that
+tolerance, and the last one that :func:`pipeline.check.check_table` does, on real
+derivatives and convection tables: a stored value moved by 1.5 documented tolerances is
+drift, by 0.5 it is not.
 
 Why these values:
 
@@ -25,21 +26,27 @@ Why these values:
   from 1e-13, errors, to 1e10, condition numbers; a fixed atol would switch the check
   off for the small ones). Two per-value exceptions, each derived from what the row
   records: a derivative error within its rounding floor ``round_<t>``
-  (``Derivatives.tolerance``, tests/test_check.py), and a largest eigenvalue that is zero
-  in exact arithmetic within ``1e-9·|λ|max`` (``Stability.tolerance``, below).
+  (``Derivatives.tolerance``, tests/pipeline/scenes/test_derivatives.py), and a largest
+  eigenvalue that is zero in exact arithmetic within ``1e-9·|λ|max`` (``Stability.tolerance``,
+  tests/pipeline/scenes/test_stability.py).
 * One per-column exception: the convection scene's ``gmres_iterations``, a mean iteration
-  count, within 5 %: a solve that stops at k or k + 1 iterations turns on rounding (a
-  purely Lagrangian n = 64 run gave 58.57 and 58.10 in two processes whose every field
-  agreed to 1e-5), and an iteration count is a cost, not a result.
-"""
+  count, within 5 % (tests/pipeline/scenes/test_convection.py): a solve that stops at k or
+  k + 1 iterations turns on rounding (a purely Lagrangian n = 64 run gave 58.57 and 58.10 in
+  two processes whose every field agreed to 1e-5), and an iteration count is a cost, not a
+  result."""
 from __future__ import annotations
 
-import math
+import csv
+from pathlib import Path
 
 import pytest
 
-from pipeline.check import _compare
+from pipeline.check import _compare, check_table
 from pipeline.registry import SCENES
+from pipeline.runner import run_sweep
+from pipeline.spec import parse_spec
+from pipeline.tables import write_table
+
 
 EXPECTED = {"derivatives": (1e-6, 0.0), "convection": (1e-5, 0.0), "stability": (1e-5, 0.0)}
 
@@ -78,51 +85,6 @@ def test_compare_accepts_half_the_tolerance_and_rejects_twice_it(name, stored):
     assert _compare(text, stored, rtol, atol) is None
     assert _compare(text, stored * (1 + 2.0 * rtol), 10 * rtol, atol) is None
 
-
-def test_compare_special_values():
-    assert _compare("nan", math.nan, 1e-6, 0.0) is None
-    assert _compare("1.0", math.nan, 1e-6, 0.0) == "NaN against a number"
-    assert _compare("nan", 0.03125, 1e-6, 0.0) == "NaN against a number"
-    assert _compare("inf", math.inf, 1e-6, 0.0) is None
-    assert _compare("inf", 1e300, 1e-6, 0.0) is not None
-    assert _compare("3", 3, 1e-6, 0.0) is None  # integers exactly
-    assert _compare("3", 4, 0.5, 0.0) is not None  # whatever the tolerance
-    assert _compare("true", True, 1e-6, 0.0) is None
-
-
-def test_stability_compares_a_zero_eigenvalue_within_the_spectrum_size():
-    """``max_real_eig`` of a spectrum whose top eigenvalue is 0 in exact arithmetic (SPH's
-    constant mode) is rounding, ±1e-13·|λ|max; it is compared within 1e-9·|λ|max, the
-    threshold below which :func:`predicted_dt` calls a real part zero. Elsewhere, and
-    where the row recorded an unstable spectrum (dt_pred 0), the check stays relative."""
-    from pipeline.scenes.stability import predicted_dt
-    import numpy as np
-
-    scene = SCENES["stability"]
-    assert scene.EIG_ZERO == 1e-9
-    row = {"max_real_eig": "1.6107073784257128e-13", "dt_pred": "0.0007420821143498801"}
-    rtol, atol = scene.tolerance(row, "max_real_eig")
-    assert rtol == scene.rtol and atol == pytest.approx(1e-9 * 2 / 7.420821143498801e-4)
-    assert _compare(row["max_real_eig"], 2.659789095722865e-13, rtol, atol) is None  # measured rerun
-    assert _compare(row["max_real_eig"], 1e-3, rtol, atol) is not None  # a real positive eigenvalue
-    assert scene.tolerance({"max_real_eig": "5.0", "dt_pred": "0.0"}, "max_real_eig") == (scene.rtol, scene.atol)
-    assert scene.tolerance(row, "err_lap") == (scene.rtol, scene.atol)
-    # the same threshold as predicted_dt: a spectrum {-2700, +2e-7} is stable there, {-2700, +3e-6} not
-    assert predicted_dt(np.array([-2700.0, 2e-7])) > 0 and predicted_dt(np.array([-2700.0, 3e-6])) == 0
-
-
-# ------------------------------------------------------------------ what check_table applies
-# The pins above hold the scenes' numbers; these hold what `check_table` does with them:
-# a stored value moved just beyond the documented tolerance, rtol·|stored| + the row's atol,
-# is reported as drift, and one moved just inside is not. Widening a tolerance anywhere on
-# the path (the scene, Scene.tolerance, check.py, _compare) fails them.
-import csv  # noqa: E402
-from pathlib import Path  # noqa: E402
-
-from pipeline.check import check_table  # noqa: E402
-from pipeline.runner import run_sweep  # noqa: E402
-from pipeline.spec import parse_spec  # noqa: E402
-from pipeline.tables import write_table  # noqa: E402
 
 DOCUMENTED_ROUNDING_FACTOR = 1.0  # README: "The factor on the floor is 1"
 
@@ -226,43 +188,3 @@ def test_check_table_reports_a_value_just_beyond_its_tolerance_and_not_one_just_
     assert not beyond.ok
     assert sorted((m.label, m.column) for m in beyond.mismatches) == sorted(
         (label, column) for label, (_, column) in zip(labels, cells)), [str(m) for m in beyond.mismatches]
-
-
-def test_convection_compares_iteration_counts_within_five_percent_and_nothing_else():
-    scene = SCENES["convection"]
-    assert scene.ITERATIONS_RTOL == 0.05
-    assert scene.tolerance({}, "gmres_iterations") == (0.05, 0.0)
-    for column in ("err_T@time=0.5", "err_nu@time=1.0", "label_error@time=0.5", "n_steps", "n_stabilised"):
-        assert scene.tolerance({}, column) == (scene.rtol, scene.atol), column
-    rtol, atol = scene.tolerance({}, "gmres_iterations")
-    assert _compare("58.57037037037037", 58.1037037037037, rtol, atol) is None
-    assert _compare("58.57037037037037", 58.57 * 1.06, rtol, atol) is not None
-
-
-def test_the_report_names_row_atols_and_column_rtols_apart():
-    from pathlib import Path
-
-    from pipeline.check import TableCheck, _tolerance_text
-
-    t = TableCheck(Path("t.csv"), rtol=1e-5, atol=0.0,
-                   widened={"a: gmres_iterations": (0.05, 0.0), "b: gmres_iterations": (0.05, 0.0),
-                            "a: max_real_eig": (1e-5, 3e-7)})
-    text = _tolerance_text(t)
-    assert text.startswith("tolerance: rtol 1e-5, atol 0; 1 value (max_real_eig) with their row's own atol (3e-7")
-    assert "2 values (gmres_iterations) within their column's own rtol (0.05)" in text
-    assert _tolerance_text(TableCheck(Path("t.csv"), rtol=1e-6, atol=0.0)) == "tolerance: rtol 1e-6, atol 0"
-
-
-def test_a_value_whose_row_widens_both_atol_and_rtol_is_named_with_its_atol_and_its_rtol():
-    """A value is in the row-atol group when its atol is its row's own, whatever its rtol
-    (the split is on atol), and that group then names the other rtol too."""
-    from pathlib import Path
-
-    from pipeline.check import TableCheck, _tolerance_text
-
-    t = TableCheck(Path("t.csv"), rtol=1e-5, atol=0.0,
-                   widened={"a: gmres_iterations": (0.05, 2e-9), "b: gmres_iterations": (0.05, 0.0)})
-    text = _tolerance_text(t)
-    assert text == ("tolerance: rtol 1e-5, atol 0; 1 value (gmres_iterations) with their row's own atol "
-                    "(2e-9, rtol 0.05, from what the row records: a rounding floor, a spectrum's size); 1 value "
-                    "(gmres_iterations) within their column's own rtol (0.05)"), text

@@ -1,24 +1,18 @@
-"""Time integrators (mmsph_core.integrators) on variable step sequences.
+"""Time integrators (mmsph_core.integrators): orders, step formulas and the ESDIRK tableaux.
 
-The existing order test in test_convection.py uses constant steps, where the
-variable-step BDF2 coefficients reduce to the constant-step ones (ω = 1): a wrong
-ω-dependence there goes unnoticed. Here every integrator runs a linear system with a
-closed-form solution on step sequences whose ratio really varies, at four refinements,
-and the observed order must match the nominal one within 15 %.
-
-The system (independent of the library):
-
-    dy/dt = a(t) (M0 y + b),   a(t) = 1 + ½ sin 3t,
-
-with a constant, non-normal 3×3 matrix M0 of eigenvalues −1, −6, −25 (stiff-ish: the
-explicit Heun step must stay below 2 / (1.5 · 25)). Since z = y + M0⁻¹ b obeys
-dz/dt = a(t) M0 z, the exact solution is
-
-    y(t) = expm(A(t) M0) (y0 + M0⁻¹ b) − M0⁻¹ b,   A(t) = ∫₀ᵗ a = t + (1 − cos 3t)/6.
-
-Both the matrix M(t) = a(t) M0 and the forcing c(t) = a(t) b depend on time, so a
-stepper that evaluates them at the wrong time level loses its order too.
-"""
+* Orders on constant steps (a scalar ODE), and on variable step sequences whose ratio really
+  varies (the linear system of support/linear_system.py, at four refinements): the observed
+  order must match the nominal one within 15 %. On constant steps the variable-step BDF2
+  coefficients reduce to the constant-step ones (ω = 1): a wrong ω-dependence there goes
+  unnoticed, hence the variable steps.
+* Single steps against the formulas written out; the BDF2 initial guess.
+* The ESDIRK tableaux are checked against the conditions, not against a transcription:
+  row sums, the ESDIRK structure (explicit first stage, one γ), stiff accuracy, the
+  order conditions up to the claimed order (and at least one of the next order failing,
+  for the main and the embedded method), stage order 2, and L-stability of
+  ``R(z) = 1 + z bᵀ (I − zA)⁻¹ 1``; halving Δt divides the error by 2^p within 15 % on a
+  stiff diffusion matrix (exact solution by expm) and on the variable-step system; one LU
+  serves every stage, and a retried step reuses its first stage."""
 from __future__ import annotations
 
 import numpy as np
@@ -28,47 +22,39 @@ import scipy.sparse as sp
 
 from mmsph_core.integrators import INTEGRATORS
 from mmsph_core.integrators import integrator as _integrator
-from mmsph_core.linsolve import GMRESThenLU, JacobiGMRES, SparseLU
+from mmsph_core.linsolve import JacobiGMRES
 
-_KINDS = {"iterative": JacobiGMRES, "repeated": GMRESThenLU}
-
-
-def integrator(name, solver="direct", rtol=1e-9):
-    """The integrator ``name`` with a fresh solver of the kind ``solver`` (GMRES to relative
-    residual ``rtol``)."""
-    return _integrator(name, SparseLU() if solver == "direct" else _KINDS[solver](rtol=rtol))
-
-T_END = 1.0
-# eigenvalues -1, -6, -25 through a non-orthogonal eigenvector basis
-_V = np.array([[1.0, 0.4, -0.3], [0.2, 1.0, 0.5], [-0.1, 0.3, 1.0]])
-M0 = _V @ np.diag([-1.0, -6.0, -25.0]) @ np.linalg.inv(_V)
-B = np.array([1.0, -2.0, 0.5])
-Y0 = np.array([1.0, 0.5, -1.0])
+from support.fixed_systems import diffusion, fixed_step_errors
+from support.linear_system import (A_int, B, LinearSystem, M0, NAMES, PATTERNS, T_END, Y0, _SHIFT, a, exact,
+                                   integrator, steps)
 
 
-def a(t):
-    return 1.0 + 0.5 * np.sin(3.0 * t)
+class _Scalar:
+    """dy/dt = λ y + c(t) with y(0) = 1, c = cos t: exact solution known."""
 
-
-def A_int(t):
-    return t + (1.0 - np.cos(3.0 * t)) / 6.0
-
-
-class LinearSystem:
-    """The System protocol of integrators.py: operator(t) -> (M(t), c(t))."""
+    lam = -3.0
 
     def operator(self, t):
-        return sp.csr_matrix(a(t) * M0), a(t) * B
+        return sp.csr_matrix([[self.lam]]), np.array([np.cos(t)])
+
+    def exact(self, t):
+        lam = self.lam
+        part = (-lam * np.cos(t) + np.sin(t)) / (lam**2 + 1)
+        return (1 - (-lam) / (lam**2 + 1)) * np.exp(lam * t) + part
 
 
-_VINV = np.linalg.inv(_V)
-_LAM = np.array([-1.0, -6.0, -25.0])
-_SHIFT = np.linalg.solve(M0, B)
-
-
-def exact(t):
-    # expm(A M0) = V exp(A Λ) V⁻¹
-    return _V @ (np.exp(A_int(t) * _LAM) * (_VINV @ (Y0 + _SHIFT))) - _SHIFT
+@pytest.mark.parametrize("name,order", [("bdf2", 2), ("be", 1), ("rk2", 2)])
+def test_integrator_orders(name, order):
+    sysm = _Scalar()
+    errs = []
+    for k in (40, 80):
+        st = _integrator(name)
+        y, t, dt = np.array([1.0]), 0.0, 1.0 / k
+        for _ in range(k):
+            y = st.step(sysm, t, dt, y)
+            t += dt
+        errs.append(abs(y[0] - sysm.exact(1.0)))
+    assert abs(np.log2(errs[0] / errs[1]) - order) < 0.2, errs
 
 
 def test_closed_form_solves_the_ode():
@@ -78,26 +64,6 @@ def test_closed_form_solves_the_ode():
         e = 1e-5
         dydt = (exact(t + e) - exact(t - e)) / (2 * e)
         np.testing.assert_allclose(dydt, a(t) * (M0 @ exact(t) + B), rtol=1e-7, atol=1e-7)
-
-
-# Step patterns: a fixed sequence of relative step lengths, repeated and scaled so that
-# the steps add up to T_END; refining repeats the pattern twice as often with steps half
-# as long, so the sequence of step ratios is the same at every refinement.
-_l = np.random.default_rng(20240611).uniform(np.log(0.55), np.log(1.8), size=10)
-_l -= _l.mean()  # the ten log ratios, wrap-around included, add up to zero
-_rand = np.exp(np.r_[0.0, np.cumsum(_l[:-1])])
-PATTERNS = {
-    # alternating ratios 1.6 and 1/1.6
-    "alternating": np.array([1.0, 1.6]),
-    # a fixed random walk of the step length: every consecutive ratio (also across the
-    # repeats of the pattern) in [0.5, 2]
-    "random": _rand,
-}
-
-
-def steps(pattern, repeats):
-    d = np.tile(PATTERNS[pattern], repeats)
-    return d * (T_END / d.sum())
 
 
 def test_patterns_really_vary():
@@ -153,8 +119,7 @@ def test_order_on_variable_steps(name, solver, order, pattern):
 
 
 def test_every_registered_integrator_is_tested():
-    from test_integrators_esdirk import ESDIRK_CASES  # the ESDIRK orders are tested there, on the same system
-
+    # the ESDIRK orders are tested in this file too (ESDIRK_CASES), on the same system
     cases = CASES + ESDIRK_CASES
     assert {c[0] for c in cases} == set(INTEGRATORS)
     assert {c[0]: c[2] for c in cases} == {k: v.order for k, v in INTEGRATORS.items()}
@@ -203,3 +168,160 @@ def test_one_step_of_each_method_against_its_formula_written_out(solver):
     k1 = S.lam(t0) * y0 + S.c(t0)
     k2 = S.lam(t1) * (y0 + dt0 * k1) + S.c(t1)
     assert st.step(S, t0, dt0, np.array([y0]))[0] == pytest.approx(y0 + dt0 * (k1 + k2) / 2, rel=1e-13)
+
+
+ESDIRK_CASES = [("esdirk3", "direct", 3), ("esdirk3", "iterative", 3), ("esdirk4", "direct", 4),
+                ("esdirk4", "iterative", 4)]
+
+
+# ------------------------------------------------------------------ tableaux
+def conditions(A, b, c):
+    """Order conditions (residuals) by order, for the trees up to order 4."""
+    return {
+        1: [b.sum() - 1],
+        2: [b @ c - 1 / 2],
+        3: [b @ c**2 - 1 / 3, b @ A @ c - 1 / 6],
+        4: [b @ c**3 - 1 / 4, b @ (c * (A @ c)) - 1 / 8, b @ A @ c**2 - 1 / 12, b @ A @ A @ c - 1 / 24],
+    }
+
+
+def R(cls, z, b=None):
+    b = cls.b if b is None else b
+    s = len(cls.c)
+    return 1 + z * b @ np.linalg.solve(np.eye(s) - z * cls.A, np.ones(s))
+
+
+def stages(cls, z):
+    """Stage values of y' = λy, y0 = 1, z = λΔt: Y_i = (1 + z Σ_{j<i} a_ij Y_j) / (1 − γz)."""
+    A = cls.A
+    Y = [1.0]
+    for i in range(1, len(cls.c)):
+        Y.append((1 + z * sum(A[i, j] * Y[j] for j in range(i))) / (1 - A[i, i] * z))
+    return Y
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_tableau_structure(name):
+    cls = INTEGRATORS[name]
+    A, b, c, g = cls.A, cls.b, cls.c, cls.gamma
+    np.testing.assert_allclose(A.sum(axis=1), c, atol=1e-15)  # row sums = c
+    assert np.all(np.triu(A, 1) == 0) and np.all(A[0] == 0)  # explicit first stage
+    np.testing.assert_array_equal(np.diag(A)[1:], g)  # one γ for every implicit stage
+    np.testing.assert_array_equal(A[-1], b)  # stiffly accurate
+    assert c[-1] == 1.0
+    np.testing.assert_allclose(A @ c, c**2 / 2, atol=1e-15)  # stage order 2 (the [2])
+    assert cls.b_hat.sum() == pytest.approx(1, abs=1e-15)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_order_conditions(name):
+    cls = INTEGRATORS[name]
+    p, q = cls.order, cls.embedded_order
+    main = conditions(cls.A, cls.b, cls.c)
+    emb = conditions(cls.A, cls.b_hat, cls.c)
+    for k in range(1, p + 1):
+        np.testing.assert_allclose(main[k], 0, atol=1e-15, err_msg=f"order {k}")
+    for k in range(1, q + 1):
+        np.testing.assert_allclose(emb[k], 0, atol=1e-15, err_msg=f"embedded order {k}")
+    assert np.max(np.abs(emb[q + 1])) > 1e-4  # the embedded method is of order q exactly
+    if p + 1 in main:
+        assert np.max(np.abs(main[p + 1])) > 1e-4
+
+
+def test_esdirk3_coefficients_follow_from_gamma_and_c3():
+    """Derived independently: γ is the root in (1/3, 1/2) of 6γ³ − 18γ² + 9γ − 1 (R(∞) = 0),
+    c3 = 3/5, stage order 2 fixes a32, the three quadrature conditions fix b1..b3 (b4 = γ)."""
+    cls = INTEGRATORS["esdirk3"]
+    roots = np.roots([6, -18, 9, -1]).real
+    g = roots[(roots > 1 / 3) & (roots < 1 / 2)][0]
+    assert cls.gamma == pytest.approx(g, rel=1e-12)
+    c = np.array([0, 2 * g, 0.6, 1.0])
+    a32 = (c[2] ** 2 / 2 - g * c[2]) / c[1]
+    assert cls.A[2, 1] == pytest.approx(a32, rel=1e-11)
+    assert cls.A[2, 0] == pytest.approx(c[2] - a32 - g, rel=1e-11)
+    V = np.vstack([c[:3] ** k for k in range(3)])
+    rhs = np.array([1, 1 / 2, 1 / 3]) - g * c[3] ** np.arange(3)
+    np.testing.assert_allclose(cls.b[:3], np.linalg.solve(V, rhs), rtol=1e-11)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_L_stability(name):
+    cls = INTEGRATORS[name]
+    for z in (-1e2, -1e3, -1e4):
+        assert abs(R(cls, z)) < 100 / abs(z)  # R(z) ~ 1/z
+        # stiffly accurate: R(z) is the last stage value, Y = (I − zA)⁻¹ 1
+        assert R(cls, z) == pytest.approx(stages(cls, z)[-1], rel=1e-6, abs=1e-12)
+    # R(∞) = 0: the stage recursion (free of the cancellation in 1 + z bᵀ(...)) at huge z
+    assert abs(stages(cls, -1e14)[-1]) < 1e-12
+    ys = np.r_[0.0, np.logspace(-3, 5, 800)]
+    amp = np.array([abs(R(cls, 1j * y)) for y in ys])
+    assert amp.max() <= 1 + 1e-12
+    # the poles 1/γ lie in the right half-plane, so |R| ≤ 1 on the imaginary axis gives
+    # A-stability; sample the left half-plane too
+    rng = np.random.default_rng(3)
+    z = -np.abs(rng.lognormal(0, 3, 500)) + 1j * rng.normal(0, 1, 500) * rng.lognormal(0, 3, 500)
+    assert max(abs(R(cls, zz)) for zz in z) <= 1 + 1e-12
+    # the embedded method is A-stable on the sample too (the estimator stays bounded)
+    assert max(abs(R(cls, 1j * y, cls.b_hat)) for y in ys) <= 1 + 1e-12
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_order_on_stiff_diffusion(name):
+    p = INTEGRATORS[name].order
+    orders, errs = fixed_step_errors(name, diffusion(), 0.1, (5, 10, 20, 40, 80))
+    assert np.all(np.abs(orders - p) <= 0.15 * p), (orders, errs)
+
+
+@pytest.mark.parametrize("pattern", sorted(PATTERNS))
+@pytest.mark.parametrize("name,solver,order", ESDIRK_CASES)
+def test_order_on_variable_steps_time_dependent(name, solver, order, pattern):
+    """The system of support/linear_system.py: M(t), c(t) both time dependent, steps varying."""
+    errs = []
+    for n in (20, 40, 80, 160):
+        st = integrator(name, solver, rtol=1e-14)
+        y, t = Y0.copy(), 0.0
+        for dt in steps(pattern, n // len(PATTERNS[pattern])):
+            y = st.step(LinearSystem(), t, dt, y)
+            t += dt
+        errs.append(np.max(np.abs(y - exact(T_END))))
+    errs = np.array(errs)
+    orders = np.log2(errs[:-1] / errs[1:])
+    assert np.all(np.abs(orders - order) <= 0.15 * order), (orders, errs)
+
+
+def test_one_lu_serves_every_stage_of_a_constant_operator():
+    sys_ = diffusion()
+    st = integrator("esdirk4")
+    y = sys_.y0
+    for i in range(5):
+        y = st.step(sys_, 0.01 * i, 0.01, y)
+    assert st.solver.stats.n_solves == 5 * 5  # five implicit stages per step
+    assert st.solver.stats.n_factorisations == 1  # one γΔt, one constant operator: one LU
+    # FSAL: the explicit first stage reuses k_s of the previous step, so the operator is
+    # asked for once more per step than there are implicit stages only on the first step
+    assert st.n_stage_evals == 1 + 5 * 5
+
+
+def test_a_retried_step_reuses_its_first_stage():
+    """After a rejection the step restarts from the same (t, y): k_1 is not recomputed
+    (on moving particles that would be a refit at a time the model has left)."""
+    sys_ = diffusion()
+    st = integrator("esdirk3")
+    y0 = sys_.y0
+    st.step(sys_, 0.0, 0.01, y0)
+    n = st.n_stage_evals
+    y_short = st.step(sys_, 0.0, 0.005, y0)  # the retry, shorter
+    assert st.n_stage_evals == n + 3  # three implicit stages, no explicit one
+    fresh = integrator("esdirk3").step(sys_, 0.0, 0.005, y0)
+    np.testing.assert_allclose(y_short, fresh, rtol=1e-14, atol=1e-14)
+
+
+def test_bdf2_initial_guess_is_the_quadratic_through_the_last_three_states():
+    st = _integrator("bdf2", JacobiGMRES())
+    f = lambda t: np.array([1 + 2 * t - 3 * t * t, -t * t])  # noqa: E731
+    t2, t1, t0, dt = 0.0, 0.3, 0.45, 0.2  # variable steps
+    st._prev2, st._prev = (f(t2), t1 - t2), (f(t1), t0 - t1)
+    np.testing.assert_allclose(st._guess(f(t0), dt), f(t0 + dt), rtol=1e-13)
+    st._prev2 = None  # after a remeshing: linear through two states
+    lin = f(t0) + dt / (t0 - t1) * (f(t0) - f(t1))
+    np.testing.assert_allclose(st._guess(f(t0), dt), lin, rtol=1e-13)

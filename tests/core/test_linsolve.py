@@ -3,8 +3,7 @@
 are reused only for the same γΔt, and an integrator uses the solver it is given.
 
 Operators are random sparse matrices with a negative-definite diffusion-like part (the
-shape of the convection scene's ``I − γΔt M``), checked against a dense solve.
-"""
+shape of the convection scene's ``I − γΔt M``), checked against a dense solve."""
 from __future__ import annotations
 
 import numpy as np
@@ -12,7 +11,7 @@ import pytest
 import scipy.sparse as sp
 
 from mmsph_core.integrators import INTEGRATORS, integrator
-from mmsph_core.linsolve import (GAMMA_RTOL, SOLVERS, GMRESThenLU, JacobiGMRES, SolverTraits, SparseLU, auto_solver,
+from mmsph_core.linsolve import (GAMMA_RTOL, GMRESThenLU, JacobiGMRES, SOLVERS, SolverTraits, SparseLU, auto_solver,
                                  make_solver, same_gamma)
 
 
@@ -147,8 +146,20 @@ def test_auto_follows_the_operators_traits():
     assert type(auto_solver(SolverTraits(constant=False), 3)) is JacobiGMRES
 
 
-def test_the_specs_linear_solver_choices_are_the_solver_registry():
-    from pipeline.registry import SCENES
+def test_iterative_solver_matches_direct():
+    rng = np.random.default_rng(0)
+    A = sp.random(200, 200, density=0.05, random_state=1) - sp.identity(200) * 20
+    b = rng.normal(size=200)
+    ys = []
+    for solver in (SparseLU(), JacobiGMRES(rtol=1e-12)):
+        st = integrator("bdf2", solver)
 
-    assert SCENES["convection"].params["linear_solver"].choices == tuple(SOLVERS)
-    assert SCENES["convection"].params["linear_solver"].default == "auto" and "auto" in SOLVERS
+        class S:
+            def operator(self, t):
+                return A.tocsr(), b
+
+        y = np.zeros(200)
+        for i in range(3):
+            y = st.step(S(), 0.01 * i, 0.01, y)
+        ys.append(y)
+    np.testing.assert_allclose(ys[0], ys[1], rtol=1e-9, atol=1e-12)

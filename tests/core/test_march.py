@@ -1,228 +1,39 @@
-"""ESDIRK integrators and the step-size controller (mmsph_core.integrators).
-
-* The tableaux are checked against the conditions, not against a transcription:
-  row sums, the ESDIRK structure (explicit first stage, one γ), stiff accuracy, the
-  order conditions up to the claimed order (and at least one of the next order failing,
-  for the main and the embedded method), stage order 2, and L-stability of
-  ``R(z) = 1 + z bᵀ (I − zA)⁻¹ 1``.
-* Convergence: halving Δt divides the error by 2^p within 15 % on a stiff diffusion
-  matrix (exact solution by expm), on the time-dependent variable-step system of
-  test_integrators.py, and on a fixed-grid convection operator.
-* The controller (through :func:`mmsph_core.march.simulate`): error roughly
-  proportional to ``tol``, output times hit exactly, rejected steps retried.
-"""
+"""The time loop (mmsph_core.march): ``simulate``'s checks, the step controller (error roughly
+proportional to ``tol``, output times hit exactly, rejected steps retried), the automatic
+step, steps that end on the remesh times, and the cloud moved to every stage time."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
-import scipy.linalg as sla
-import scipy.sparse as sp
 
-
-from convection_models import grid_model, particle_model
 from mmsph_core.convection import initial_points
+from mmsph_core.convection.cloud import Mover
+from mmsph_core.convection.flow import Flow
 from mmsph_core.integrators import EMBEDDED, INTEGRATORS
-from mmsph_core.march import StepController, Steps, simulate
-from test_convection import _spec
-from test_integrators import PATTERNS, T_END, Y0, LinearSystem, exact, integrator, steps
+from mmsph_core.integrators import integrator as _integrator
+from mmsph_core.march import SimulationError, StepController, Steps, simulate
 
-ESDIRK_CASES = [("esdirk3", "direct", 3), ("esdirk3", "iterative", 3), ("esdirk4", "direct", 4),
-                ("esdirk4", "iterative", 4)]
-NAMES = ("esdirk3", "esdirk4")
-
-
-# ------------------------------------------------------------------ tableaux
-def conditions(A, b, c):
-    """Order conditions (residuals) by order, for the trees up to order 4."""
-    return {
-        1: [b.sum() - 1],
-        2: [b @ c - 1 / 2],
-        3: [b @ c**2 - 1 / 3, b @ A @ c - 1 / 6],
-        4: [b @ c**3 - 1 / 4, b @ (c * (A @ c)) - 1 / 8, b @ A @ c**2 - 1 / 12, b @ A @ A @ c - 1 / 24],
-    }
+from support.convection_models import grid_model, particle_model
+from support.fixed_systems import diffusion, expm_solution
+from support.linear_system import NAMES, integrator
 
 
-def R(cls, z, b=None):
-    b = cls.b if b is None else b
-    s = len(cls.c)
-    return 1 + z * b @ np.linalg.solve(np.eye(s) - z * cls.A, np.ones(s))
-
-
-def stages(cls, z):
-    """Stage values of y' = λy, y0 = 1, z = λΔt: Y_i = (1 + z Σ_{j<i} a_ij Y_j) / (1 − γz)."""
-    A = cls.A
-    Y = [1.0]
-    for i in range(1, len(cls.c)):
-        Y.append((1 + z * sum(A[i, j] * Y[j] for j in range(i))) / (1 - A[i, i] * z))
-    return Y
-
-
-@pytest.mark.parametrize("name", NAMES)
-def test_tableau_structure(name):
-    cls = INTEGRATORS[name]
-    A, b, c, g = cls.A, cls.b, cls.c, cls.gamma
-    np.testing.assert_allclose(A.sum(axis=1), c, atol=1e-15)  # row sums = c
-    assert np.all(np.triu(A, 1) == 0) and np.all(A[0] == 0)  # explicit first stage
-    np.testing.assert_array_equal(np.diag(A)[1:], g)  # one γ for every implicit stage
-    np.testing.assert_array_equal(A[-1], b)  # stiffly accurate
-    assert c[-1] == 1.0
-    np.testing.assert_allclose(A @ c, c**2 / 2, atol=1e-15)  # stage order 2 (the [2])
-    assert cls.b_hat.sum() == pytest.approx(1, abs=1e-15)
-
-
-@pytest.mark.parametrize("name", NAMES)
-def test_order_conditions(name):
-    cls = INTEGRATORS[name]
-    p, q = cls.order, cls.embedded_order
-    main = conditions(cls.A, cls.b, cls.c)
-    emb = conditions(cls.A, cls.b_hat, cls.c)
-    for k in range(1, p + 1):
-        np.testing.assert_allclose(main[k], 0, atol=1e-15, err_msg=f"order {k}")
-    for k in range(1, q + 1):
-        np.testing.assert_allclose(emb[k], 0, atol=1e-15, err_msg=f"embedded order {k}")
-    assert np.max(np.abs(emb[q + 1])) > 1e-4  # the embedded method is of order q exactly
-    if p + 1 in main:
-        assert np.max(np.abs(main[p + 1])) > 1e-4
-
-
-def test_esdirk3_coefficients_follow_from_gamma_and_c3():
-    """Derived independently: γ is the root in (1/3, 1/2) of 6γ³ − 18γ² + 9γ − 1 (R(∞) = 0),
-    c3 = 3/5, stage order 2 fixes a32, the three quadrature conditions fix b1..b3 (b4 = γ)."""
-    cls = INTEGRATORS["esdirk3"]
-    roots = np.roots([6, -18, 9, -1]).real
-    g = roots[(roots > 1 / 3) & (roots < 1 / 2)][0]
-    assert cls.gamma == pytest.approx(g, rel=1e-12)
-    c = np.array([0, 2 * g, 0.6, 1.0])
-    a32 = (c[2] ** 2 / 2 - g * c[2]) / c[1]
-    assert cls.A[2, 1] == pytest.approx(a32, rel=1e-11)
-    assert cls.A[2, 0] == pytest.approx(c[2] - a32 - g, rel=1e-11)
-    V = np.vstack([c[:3] ** k for k in range(3)])
-    rhs = np.array([1, 1 / 2, 1 / 3]) - g * c[3] ** np.arange(3)
-    np.testing.assert_allclose(cls.b[:3], np.linalg.solve(V, rhs), rtol=1e-11)
-
-
-@pytest.mark.parametrize("name", NAMES)
-def test_L_stability(name):
-    cls = INTEGRATORS[name]
-    for z in (-1e2, -1e3, -1e4):
-        assert abs(R(cls, z)) < 100 / abs(z)  # R(z) ~ 1/z
-        # stiffly accurate: R(z) is the last stage value, Y = (I − zA)⁻¹ 1
-        assert R(cls, z) == pytest.approx(stages(cls, z)[-1], rel=1e-6, abs=1e-12)
-    # R(∞) = 0: the stage recursion (free of the cancellation in 1 + z bᵀ(...)) at huge z
-    assert abs(stages(cls, -1e14)[-1]) < 1e-12
-    ys = np.r_[0.0, np.logspace(-3, 5, 800)]
-    amp = np.array([abs(R(cls, 1j * y)) for y in ys])
-    assert amp.max() <= 1 + 1e-12
-    # the poles 1/γ lie in the right half-plane, so |R| ≤ 1 on the imaginary axis gives
-    # A-stability; sample the left half-plane too
-    rng = np.random.default_rng(3)
-    z = -np.abs(rng.lognormal(0, 3, 500)) + 1j * rng.normal(0, 1, 500) * rng.lognormal(0, 3, 500)
-    assert max(abs(R(cls, zz)) for zz in z) <= 1 + 1e-12
-    # the embedded method is A-stable on the sample too (the estimator stays bounded)
-    assert max(abs(R(cls, 1j * y, cls.b_hat)) for y in ys) <= 1 + 1e-12
-
-
-# ------------------------------------------------------------------ convergence
-class Fixed:
-    def __init__(self, M, c):
-        self.M, self.c = sp.csr_matrix(M), np.asarray(c, dtype=float)
-
-    def operator(self, at):  # an integrator asks with a time, the time loop with where the state lives
-        return self.M, self.c
-
-    # enough of the model protocol for simulate()
-    def __init_state__(self, y0):
-        self.y0 = y0
-
-    def initial_state(self, where):
-        return self.y0.copy()
-
-    def check_finite(self, where, y):
-        assert np.all(np.isfinite(y))
-
-
-def diffusion(n=20):
-    """Second-difference Laplacian on (0, 1), Dirichlet: eigenvalues −π² … −4(n+1)² ≈ −1760."""
-    h = 1 / (n + 1)
-    x = np.arange(1, n + 1) * h
-    D = sp.diags([np.ones(n - 1), -2 * np.ones(n), np.ones(n - 1)], [-1, 0, 1]) / h**2
-    sys_ = Fixed(D, np.ones(n))
-    sys_.__init_state__(np.sin(np.pi * x) + 3 * x * (1 - x))
-    return sys_
-
-
-def expm_solution(sys_, t):
-    M = sys_.M.toarray()
-    shift = np.linalg.solve(M, sys_.c)
-    return sla.expm(M * t) @ (sys_.y0 + shift) - shift
-
-
-def fixed_step_errors(name, sys_, T, Ns, solver="direct"):
-    ref = expm_solution(sys_, T)
-    errs = []
-    for N in Ns:
-        st = integrator(name, solver, rtol=1e-13)
-        y, t = sys_.y0.copy(), 0.0
-        for i in range(N):
-            y = st.step(sys_, t, T / N, y)
-            t += T / N
-        errs.append(np.max(np.abs(y - ref)))
-    errs = np.array(errs)
-    return np.log2(errs[:-1] / errs[1:]), errs
-
-
-@pytest.mark.parametrize("name", NAMES)
-def test_order_on_stiff_diffusion(name):
-    p = INTEGRATORS[name].order
-    orders, errs = fixed_step_errors(name, diffusion(), 0.1, (5, 10, 20, 40, 80))
-    assert np.all(np.abs(orders - p) <= 0.15 * p), (orders, errs)
-
-
-@pytest.mark.parametrize("pattern", sorted(PATTERNS))
-@pytest.mark.parametrize("name,solver,order", ESDIRK_CASES)
-def test_order_on_variable_steps_time_dependent(name, solver, order, pattern):
-    """The system of test_integrators.py: M(t), c(t) both time dependent, steps varying."""
-    errs = []
-    for n in (20, 40, 80, 160):
-        st = integrator(name, solver, rtol=1e-14)
-        y, t = Y0.copy(), 0.0
-        for dt in steps(pattern, n // len(PATTERNS[pattern])):
-            y = st.step(LinearSystem(), t, dt, y)
-            t += dt
-        errs.append(np.max(np.abs(y - exact(T_END))))
-    errs = np.array(errs)
-    orders = np.log2(errs[:-1] / errs[1:])
-    assert np.all(np.abs(orders - order) <= 0.15 * order), (orders, errs)
-
-
-@pytest.mark.parametrize("name", NAMES)
-def test_order_on_fixed_grid_convection_operator(name):
-    """The Eulerian fd operator of the convection scene (n = 8, U = 20): constant M, c."""
-    assert_nominal_order(name, grid_model("fd", 8, 20.0, radius=0.3), 0.02, (4, 8, 16, 32))
-
-
-def assert_nominal_order(name, run, T, Ns):
-    """The observed order of ``name`` on the constant operator of ``run``'s model (against
-    expm) is its nominal order within 15 % at every halving of the step."""
-    M, c = run.model.operator(run.start)
-    sys_ = Fixed(M, c)
-    sys_.__init_state__(run.model.initial_state(run.start))
-    p = INTEGRATORS[name].order
-    orders, errs = fixed_step_errors(name, sys_, T, Ns)
-    assert np.all(np.abs(orders - p) <= 0.15 * p), (orders, errs)
-
-
-def test_one_lu_serves_every_stage_of_a_constant_operator():
-    sys_ = diffusion()
-    st = integrator("esdirk4")
-    y = sys_.y0
-    for i in range(5):
-        y = st.step(sys_, 0.01 * i, 0.01, y)
-    assert st.solver.stats.n_solves == 5 * 5  # five implicit stages per step
-    assert st.solver.stats.n_factorisations == 1  # one γΔt, one constant operator: one LU
-    # FSAL: the explicit first stage reuses k_s of the previous step, so the operator is
-    # asked for once more per step than there are implicit stages only on the first step
-    assert st.n_stage_evals == 1 + 5 * 5
+def test_simulate_rejects_bad_input():
+    run = grid_model("fd", 8, 10.0, radius=0.5)
+    for dt in (0.0, -1e-3, np.inf, np.nan):
+        with pytest.raises(ValueError, match="dt must be finite and > 0"):
+            Steps(dt)
+    with pytest.raises(ValueError, match="increasing"):
+        simulate(run.model, _integrator("bdf2"), Steps(1e-3), [0.1, 0.05], lambda w, y: None, run.course)
+    with pytest.raises(ValueError, match="adaptive steps"):
+        simulate(run.model, _integrator("bdf2"), Steps(1e-3, tol=1e-5), [0.1], lambda w, y: None, run.course)
+    assert set(INTEGRATORS) == {"bdf2", "be", "rk2", "esdirk3", "esdirk4"}
+    run2 = particle_model("lsq", initial_points(8, 0, 0), 10.0, radius=0.5, h=0.2, moving=False)
+    y = run2.model.initial_state(run2.start)
+    run2.model.check_finite(run2.start, y)  # a sound state passes
+    y[3] = np.nan
+    with pytest.raises(SimulationError, match="non-finite state at t = 0: first particle 3"):
+        run2.model.check_finite(run2.start, y)
 
 
 # ------------------------------------------------------------------ the automatic step
@@ -327,64 +138,6 @@ def test_adaptive_needs_an_embedded_integrator():
         assert got == [0.01] and stats["steps"] == (100 if name == "rk2" else 10)
 
 
-# ------------------------------------------------------------------ the convection scene
-def test_scene_lists_the_integrators_and_rejects_unknown_ones():
-    from pipeline.spec import SpecError
-
-    with pytest.raises(SpecError) as info:
-        _spec('integrator = "rk4"')
-    msg = str(info.value)
-    assert "params.integrator" in msg and all(f"'{k}'" in msg for k in INTEGRATORS)
-    with pytest.raises(SpecError, match="esdirk3, esdirk4"):
-        _spec('integrator = "bdf2"\ntol = 1e-5')  # adaptive steps need an error estimate
-    spec = _spec('integrator = "esdirk4"\ntol = 1e-5')
-    assert [c.params["integrator"] for c in spec.cases()] == ["esdirk4"]
-    # chosen by measurement: esdirk4 with the automatic step (dt = 0), esdirk3 with a given dt
-    assert _spec("").fixed["integrator"] == "auto" and _spec("").fixed["dt"] == 0.0 and _spec("").fixed["tol"] == 0.0
-    from pipeline.registry import SCENES
-    from pipeline.scenes.convection_options import ConvectionCase
-
-    def chosen(spec):
-        return ConvectionCase.of(SCENES["convection"].case(spec.fixed)).steps.integrator_class.name
-
-    assert chosen(_spec("")) == "esdirk4" and chosen(_spec("dt = 1e-3")) == "esdirk3"
-    assert _spec("").fixed["remesh_sync"] is True
-
-
-@pytest.mark.parametrize("integ,tol", [("esdirk3", 0.0), ("esdirk3", 1e-6), ("be", 0.0)])
-def test_moving_remeshed_run_with_one_step_methods(integ, tol, monkeypatch):
-    """IDO-SPH, moving, remeshed 4 times: one-step methods carry no history over a
-    remeshing (be crashed there before); the result agrees with bdf2's to its time error."""
-    from pipeline.cases import run_case
-    from test_convection import _case
-
-    kw = dict(method="mado", n=8, peclet=100.0, output_times=[0.004, 0.008], dt=5e-4, h=1.3, remesh_sync=False)
-    ref = run_case("convection", _case(**kw, integrator="bdf2"))
-    decided = []  # the controller's verdicts, step by step
-    judge = StepController.judge
-
-    def judged(self, err, dt):
-        ok, new = judge(self, err, dt)
-        decided.append(ok)
-        return ok, new
-
-    monkeypatch.setattr(StepController, "judge", judged)
-    ds = run_case("convection", _case(**kw, integrator=integ, tol=tol))
-    assert int(ds.blew_up) == 0 and int(ds.n_remesh) == int(ref.n_remesh) == 4
-    if tol > 0:
-        # the controller chose the steps (not the 16 fixed steps of dt; measured 44, one
-        # rejected), which made the run more accurate than bdf2 at dt (measured err_T 6.6e-3
-        # against 3.4e-2 at t = 0.008)
-        assert int(ds.n_steps) > int(ref.n_steps) == 16, (int(ds.n_steps), int(ref.n_steps))
-        # the case records what the controller decided: its rejections and its accepted steps
-        assert ds.attrs["n_rejected"] == decided.count(False) >= 1, (ds.attrs["n_rejected"], decided)
-        assert int(ds.n_steps) == decided.count(True)
-        assert np.all(ds.err_T.values < 0.5 * ref.err_T.values), (ds.err_T.values, ref.err_T.values)
-    else:
-        np.testing.assert_allclose(ds.err_T.values, ref.err_T.values, rtol=0.15)
-        assert "n_rejected" not in ds.attrs
-
-
 def test_remesh_sync_makes_the_remesh_schedule_independent_of_dt():
     """Interval 1.59e-3 (remesh = 0.5 at U = 100): without sync the remeshings happen at
     whole steps past the interval (every 4 steps of 5e-4, 7 of 2.5e-4); with sync at
@@ -415,15 +168,21 @@ def test_remesh_sync_makes_the_remesh_schedule_independent_of_dt():
     np.testing.assert_allclose(seen[False, 2.5e-4], 1.75e-3 * np.arange(1, 5), rtol=1e-12)
 
 
-def test_a_retried_step_reuses_its_first_stage():
-    """After a rejection the step restarts from the same (t, y): k_1 is not recomputed
-    (on moving particles that would be a refit at a time the model has left)."""
-    sys_ = diffusion()
-    st = integrator("esdirk3")
-    y0 = sys_.y0
-    st.step(sys_, 0.0, 0.01, y0)
-    n = st.n_stage_evals
-    y_short = st.step(sys_, 0.0, 0.005, y0)  # the retry, shorter
-    assert st.n_stage_evals == n + 3  # three implicit stages, no explicit one
-    fresh = integrator("esdirk3").step(sys_, 0.0, 0.005, y0)
-    np.testing.assert_allclose(y_short, fresh, rtol=1e-14, atol=1e-14)
+def test_the_loop_moves_the_cloud_to_every_stage_time_in_the_order_asked():
+    """Each step of the time loop moves the cloud to the integrator's stage times first,
+    chaining one move after the other in the order the stages ask (ESDIRK4's stage times
+    are not increasing: 0.5 before 0.332)."""
+    run = particle_model("lsq", initial_points(6, 0.0, 0), 100.0, radius=3 * 1.3 / 6, h=1.3 / 6, order=3)
+    seen = []
+
+    class Spy(Mover):
+        def move(self, cloud, t):
+            seen.append((cloud.t, t))
+            return super().move(cloud, t)
+
+    course = type(run.course)(run.start, Spy(Flow(100.0)), None)
+    st = _integrator("esdirk4")
+    simulate(run.model, st, Steps(1e-3), [1e-3], lambda w, y: None, course)
+    c = st.c
+    want = [0.0] + [c[i] * 1e-3 for i in range(1, len(c) - 1)] + [1e-3]
+    assert seen == list(zip(want[:-1], want[1:]))

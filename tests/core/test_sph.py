@@ -1,25 +1,61 @@
-"""Classic SPH operators (mmsph_core.sph) against eqs 34-36 evaluated by brute force.
+"""Classic SPH operators (mmsph_core.sph), against eqs 34-36 evaluated by brute force.
 
-test_core.py shows that the Brookshaw Laplacian stalls on jittered points and is close
-to 4 for x² + y² on a lattice; neither pins the operators down to the formula. Here:
+The first tests show that the Brookshaw Laplacian stalls on jittered points and is close
+to 4 for x² + y² on a lattice; neither pins the operators down to the formula. So also:
 
 * on a jittered cloud, every row of f (34), ∇f (35) and ∇²f (36) equals the sums of the
-  paper written out over all pairs, with the M4 kernel of test_weights.py;
+  paper written out over all pairs, with the M4 kernel of support/kernels.py;
 * on a lattice with odd mirror walls, f = sin πx sin πy is an eigenvector of the
   Brookshaw operator (it acts as a convolution on the odd extension), with the discrete
   symbol λ = Σ_j 2 ΔV (−W'(r_j)/r_j) (cos πΔx_j cos πΔy_j − 1) computed here over the
   lattice offsets; λ tends to −2π²(1 + ε), where ε is the lattice error of the kernel's
-  second moment (ε ≈ 0.0105 at h = 1.3 dx), at second order in dx.
-"""
+  second moment (ε ≈ 0.0105 at h = 1.3 dx), at second order in dx."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from mmsph_core import Box, Parity, jitter, lattice
-from mmsph_core.sph import sph_operators
+from mmsph_core import Box, FitError, Parity, jitter, lattice
+from mmsph_core.sph import NotAvailable, sph_operators
 
-from test_weights import SIGMA, cubic_dphi, cubic_phi
+from support.clouds import cloud
+from support.kernels import SIGMA, cubic_dphi, cubic_phi
+from support.polys import rel_l2
+
+
+def test_classic_sph_laplacian_stalls_on_jittered_points():
+    errs = []
+    for n in (20, 40, 80):
+        pts, dx = cloud(n, 2, noise=0.2)
+        x, y = pts.T
+        f = np.sin(PI * x) * np.sin(PI * y)
+        odd = Parity({w: ("odd", 0.0) for w in ("x-", "x+", "y-", "y+")})
+        op = sph_operators(pts, ["lap"], h=1.3 * dx, box=Box.unit(2), parity=odd)
+        errs.append(rel_l2(op.apply("lap", f), -2 * PI**2 * f))
+    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert np.all(orders < 1.0), orders
+    assert errs[-1] > 0.1  # and it is not accurate either
+
+
+def test_sph_on_lattice_reproduces_quadratic_laplacian():
+    n = 40
+    pts = lattice(n, 2)
+    op = sph_operators(pts, ["lap", "f"], h=1.3 / n)
+    x, y = pts.T
+    interior = Box.unit(2).distance_to_wall(pts) > 2.6 / n
+    lap = op.apply("lap", x**2 + y**2)
+    np.testing.assert_allclose(lap[interior], 4.0, rtol=2e-2)
+    with pytest.raises(NotAvailable, match="fxx"):
+        sph_operators(pts, ["fxx"], h=1.3 / n)
+
+
+def test_sph_refuses_points_without_neighbours():
+    pts = jitter(lattice(16, 2), 0.2, 1 / 16, np.random.default_rng(0))
+    with pytest.raises(FitError, match="no neighbour within the kernel support"):
+        sph_operators(pts, ["lap"], h=0.25 / 16)
+    op = sph_operators(pts, ["lap"], h=1.3 / 16)
+    assert op.diagnostics.min_neighbors > 0
+
 
 PI = np.pi
 

@@ -1,14 +1,24 @@
-"""The sector test of mmsph_core.stabilise on blocks and operators built by hand, where the
-right answer is known: the scores against the eigenvalues, the pair test, and which
-stencils a failing pair refits."""
+"""The sector test of mmsph_core.stabilise: on blocks and operators built by hand, where the
+right answer is known (the scores against the eigenvalues, the pair test, which stencils a
+failing pair refits), and on the mado diffusion block of clouds strained by the reversing
+flow (exact on polynomials, the lattice left alone, no growing mode, one fit with the grown
+radii)."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
+from mmsph_core.convection import initial_points
+from mmsph_core.convection.flow import Flow
+from mmsph_core.convection.problem import MIRROR_T
+from mmsph_core.lsq import Radius
+from mmsph_core.methods import get_method
 from mmsph_core.operator import Operator
-from mmsph_core.stabilise import sector_scores, stabilised
+from mmsph_core.stabilise import own_blocks, sector_scores, stabilised
+
+from support.convection_models import settings
 
 
 def _exact_scores(blocks: np.ndarray) -> np.ndarray:
@@ -101,3 +111,92 @@ def test_blocks_on_the_lattice_like_the_diffusion_blocks_pass(size):
     M = rng.normal(size=(50, size, size))
     blocks = -np.einsum("kij,klj->kil", M, M) - 0.1 * np.eye(size)
     assert np.all(sector_scores(blocks) < 0)
+
+
+# ------------------------------------------------------------------ the sector test
+def _strained(n, P, t, noise=0.0):
+    return Flow(100.0, P).advect(initial_points(n, noise, 0), 0.0, t)[0]
+
+
+def _mado_block(pts, h, stabilise):
+    n = int(round(np.sqrt(len(pts))))
+    re = 3 * h / n
+    m = get_method("mado")
+    s = settings(re, cond_max=1e6).with_(boundary=MIRROR_T)
+    T = m.diffusion_targets(2)
+    op = m.build(pts, T, s)
+    if stabilise:
+        op, report = stabilised(op, lambda r, rows: m.build(pts, T, s.with_(neighbors=Radius(r), only=rows)), re, T,
+                                pts)
+    return op, T
+
+
+@pytest.mark.parametrize("noise", [0.0, 0.2])
+def test_the_stabilised_operator_is_exact_on_polynomials_of_its_degree(noise):
+    """A strained cloud (P = 0.04, t = P/2): the sector-stabilised block still reproduces
+    ∇² and ∂∇² of every monomial of degree ≤ 5 (targets whose support has no wall image)."""
+    pts = _strained(16, 0.04, 0.02, noise)
+    op, T = _mado_block(pts, 1.0, stabilise=True)
+    far = np.all((pts > 3 * 1.6 / 16) & (pts < 1 - 3 * 1.6 / 16), axis=1)
+    assert far.sum() > 10
+    x, z = pts[:, 0] - 0.5, pts[:, 1] - 0.5
+    for a in range(6):
+        for b in range(6 - a):
+            def d(p, q):  # ∂x^p ∂z^q of x^a z^b
+                if p > a or q > b:
+                    return np.zeros_like(x)
+                return (np.prod(range(a - p + 1, a + 1)) * np.prod(range(b - q + 1, b + 1))
+                        * x ** (a - p) * z ** (b - q))
+            moments = np.array([d(0, 0), d(1, 0), d(0, 1)])
+            lap = d(2, 0) + d(0, 2)
+            want = {"lap": lap, "lap_x": d(3, 0) + d(1, 2), "lap_y": d(2, 1) + d(0, 3)}
+            for t in T:
+                got = op.matrices[t] @ moments.ravel()  # the linear part: the offsets carry the wall values
+                np.testing.assert_allclose(got[far], want[t][far], rtol=0, atol=1e-8 * max(1, np.abs(want[t]).max()))
+
+
+def test_the_sector_test_leaves_the_lattice_alone():
+    pts = initial_points(16, 0.0, 0)
+    op, T = _mado_block(pts, 1.3, stabilise=False)
+    assert np.all(sector_scores(own_blocks(op, T)) < 0)
+
+
+def test_on_the_most_strained_cloud_the_stabilised_operator_has_no_growing_mode():
+    """n = 32, h = 1.3, the cloud at P/2 of P = 0.04: the plain block has an eigenvalue with
+    real part +2.3e2 (measured), the stabilised one none above 1e-6 |λ|max (its largest
+    real part is the slowest physical decay, −π²)."""
+    pts = _strained(32, 0.04, 0.02)
+    largest = {}
+    for stab in (False, True):
+        op, T = _mado_block(pts, 1.3, stab)
+        B = op.block(T).A
+        lam_max = abs(spla.eigs(B, k=1, which="LM", return_eigenvectors=False, maxiter=20000, tol=1e-6)[0])
+        ev = spla.eigs(B, k=6, which="LR", return_eigenvectors=False, maxiter=20000, tol=1e-9)
+        largest[stab] = (float(ev.real.max()), lam_max)
+    assert largest[False][0] > 10, largest
+    assert largest[True][0] <= 1e-6 * largest[True][1], largest
+
+
+def test_the_stabilised_operator_is_a_fit_with_the_grown_radii():
+    """What ``stabilised`` returns (the flagged rows refitted, round by round, and put back
+    once) is, to rounding, one fit of every point with the radii it ended with."""
+    pts = _strained(16, 0.04, 0.02)
+    re = 3 * 1.0 / 16
+    m = get_method("mado")
+    s = settings(re, cond_max=1e6).with_(boundary=MIRROR_T)
+    T = m.diffusion_targets(2)
+    op = m.build(pts, T, s)
+    grown = {}
+
+    def refit(r, rows):
+        grown["r"] = r
+        return m.build(pts, T, s.with_(neighbors=Radius(r), only=rows))
+
+    stab, report = stabilised(op, refit, re, T, pts)
+    assert report.n_flagged > 0 and report.n_left == 0
+    once = m.build(pts, T, s.with_(neighbors=Radius(grown["r"])))
+    for t in T:
+        diff = abs(stab.matrices[t] - once.matrices[t]).max()
+        assert diff <= 1e-12 * abs(once.matrices[t]).max(), (t, diff)
+        np.testing.assert_allclose(stab.offsets[t], once.offsets[t], rtol=0, atol=1e-12 * np.abs(once.offsets[t]).max())
+    np.testing.assert_allclose(stab.diagnostics.radius, grown["r"], rtol=1e-12)

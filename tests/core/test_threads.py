@@ -1,4 +1,5 @@
-"""One owner of the cores (mmsph_core.threads) and warm timings (compile_kernels, time_compile)."""
+"""One owner of the cores (mmsph_core.threads): how many cores, the worker count, one BLAS
+thread while the pool runs (in a fit and on a Dask worker), results independent of it."""
 from __future__ import annotations
 
 import threading
@@ -6,18 +7,8 @@ import threading
 import numpy as np
 import pytest
 
-import mmsph_core.lsq as lsq
-from mmsph_core import Box, FitOptions, Mirror, Nearest, Parity, fit, jitter, lattice, threads
+from mmsph_core import Box, FitOptions, Mirror, Parity, fit, jitter, lattice, threads
 from mmsph_core.lsq import driver
-from mmsph_core.lsq.compiled import kernels
-from pipeline.cases import run_case
-from pipeline.registry import SCENES
-
-HAVE_NUMBA = kernels() is not None
-
-
-def defaults(scene):
-    return {k: p.default for k, p in SCENES[scene].params.items()}
 
 
 # ---------------------------------------------------------------- how many cores
@@ -166,107 +157,3 @@ def test_results_do_not_depend_on_blas_threads(monkeypatch):
     b = fit(pts, ["lap", "fxx"], 5, "value", neighbors=3.9 / 16, boundary=Mirror(Box.unit(2), odd), options=lapack)
     for t in a.matrices:
         assert np.array_equal(a.matrices[t].data, b.matrices[t].data)
-
-
-# ---------------------------------------------------------------- compile once, before the timers
-@pytest.mark.skipif(not HAVE_NUMBA, reason="numba is not installed")
-def test_compile_kernels_covers_every_signature_the_fits_use():
-    lsq.compile_kernels()
-    K = kernels()
-    names = ("design", "post_qr", "lanes")
-    before = {name: list(getattr(K, name).signatures) for name in names}
-    assert all(len(sig) >= 1 for sig in before.values()), before
-    assert lsq.compile_kernels() == 0.0  # done once per process
-    # 2-D and 3-D, lsq and mado, lane kernel and LAPACK path, radius / k / lists / mirror
-    # images / off-cloud targets, enlarged points: no new signature is compiled
-    odd = Parity({w: ("odd", 0.5) for w in ("x-", "x+", "y-", "y+")})
-    p2 = jitter(lattice(12, 2), 0.3, 1 / 12, np.random.default_rng(0))
-    p3 = jitter(lattice(6, 3), 0.3, 1 / 6, np.random.default_rng(0))
-    for sampling in ("value", "value+gradient"):
-        for rows in (64, 0):
-            o = {chunk: FitOptions(chunk=chunk, lanes_max_rows=rows) for chunk in (17, 23, 31)}
-            fit(p2, ["lap", "fxx"], 5, sampling, neighbors=3.6 / 12, options=o[31])
-            fit(p2, ["lap"], 4, sampling, neighbors=2.2 / 12, boundary=Mirror(Box.unit(2), odd), options=o[31])
-            fit(p2, ["fxx"], 3, sampling, neighbors=Nearest(14), options=o[17])
-            fit(p2, ["fy"], 3, sampling, neighbors=3.5 / 12, target_points=np.c_[np.linspace(0, 1, 7), np.ones(7)],
-                options=FitOptions(lanes_max_rows=rows))
-            fit(p3, ["lap", "fz"], 3, sampling, neighbors=Nearest(20), options=o[23])
-            fit(p3, ["lap"], 4, sampling, neighbors=3.4 / 6, options=o[23])
-    after = {name: list(getattr(K, name).signatures) for name in names}
-    assert after == before
-
-
-def _timer_log(monkeypatch, module, log):
-    """Make ``module.time.perf_counter`` write 'timer' into ``log`` (the module's own name only)."""
-    import time as real_time
-
-    class Clock:
-        def __getattr__(self, name):
-            return getattr(real_time, name)
-
-        @staticmethod
-        def perf_counter():
-            log.append("timer")
-            return real_time.perf_counter()
-
-    monkeypatch.setattr(module, "time", Clock())
-
-
-@pytest.mark.parametrize("method", ["lsq", "mado", "fd"])
-def test_derivatives_scene_warms_up_before_its_first_timer(monkeypatch, method):
-    from mmsph_core.methods import get_method
-    from pipeline.scenes import derivatives
-    log = []
-    cls = type(get_method(method))
-    real = cls.warm_up
-
-    def warm(self, *args):
-        log.append("warm")
-        real(self, *args)
-        return 0.25
-
-    monkeypatch.setattr(cls, "warm_up", warm)
-    _timer_log(monkeypatch, derivatives, log)
-    ds = run_case("derivatives", {**defaults("derivatives"), "method": method, "n": 10, "order": 4})
-    assert log[0] == "warm" and log.count("warm") == 1 and "timer" in log[1:]
-    assert ds.attrs["time_compile"] == 0.25
-    assert np.isfinite(float(ds.time_total)) and np.isfinite(float(ds.err_lap))
-
-
-def test_derivatives_case_records_time_compile():
-    ds = run_case("derivatives", {**defaults("derivatives"), "method": "mado", "n": 10, "order": 4})
-    assert isinstance(ds.attrs["time_compile"], float) and ds.attrs["time_compile"] >= 0.0
-    again = run_case("derivatives", {**defaults("derivatives"), "method": "lsq", "n": 11, "order": 4})
-    assert again.attrs["time_compile"] == 0.0  # this process compiled before
-
-
-@pytest.mark.skipif(not HAVE_NUMBA, reason="numba is not installed")
-def test_derivatives_warm_up_leaves_every_kernel_compiled():
-    from mmsph_core.methods import get_method
-    get_method("lsq").warm_up(3, 5)
-    K = kernels()
-    assert all(len(getattr(K, name).signatures) >= 1 for name in ("design", "post_qr", "lanes"))
-
-
-@pytest.mark.parametrize("scene, module, params", [
-    ("convection", "convection_case", {"method": "mado", "n": 8, "peclet": 100.0, "output_times": [0.002]}),
-    ("stability", "stability", {"method": "lsq", "n": 8, "spectrum": False}),
-])
-def test_other_scenes_compile_before_their_first_timer(monkeypatch, scene, module, params):
-    import importlib
-    from mmsph_core.methods import LeastSquares
-    mod = importlib.import_module(f"pipeline.scenes.{module}")  # the module that times the case
-    log = []
-
-    def warm(*args):
-        log.append("warm")
-        lsq.compile_kernels()
-        return 0.5
-
-    if hasattr(mod, "compile_kernels"):
-        monkeypatch.setattr(mod, "compile_kernels", warm)
-    monkeypatch.setattr(LeastSquares, "warm_up", warm)
-    _timer_log(monkeypatch, mod, log)
-    ds = run_case(scene, {**defaults(scene), **params})
-    assert log[0] == "warm" and "timer" in log[1:]
-    assert ds.attrs["time_compile"] == 0.5

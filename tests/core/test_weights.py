@@ -1,18 +1,23 @@
 """Values of the least-squares weights and of the SPH kernels (mmsph_core.weights).
 
 Polynomial-exactness tests cannot see a weight function (any positive weight gives an
-exact fit), and the kernel tests of test_core.py check the library's kernels against
-themselves (normalisation, derivative by differences). Here every function is compared
-with the formula it is documented to be, written out independently, at a few points
-inside and outside its support.
-"""
+exact fit), and the kernel moments below check the library's kernels against
+themselves (normalisation, derivative by differences). So every function is also compared
+with the formula it is documented to be, written out independently (support/kernels.py),
+at a few points inside and outside its support."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 from scipy import integrate
 
+from mmsph_core import fit
 from mmsph_core.weights import KERNELS, WEIGHTS, kernel, weight
+
+from support.clouds import cloud
+from support.kernels import PHI, SIGMA
+from support.polys import RandomPolynomial
+
 
 # q = r / re; the support is q < 1 for every weight
 Q = np.array([0.0, 0.05, 0.25, 0.5, 0.77, 0.999, 1.0, 1.0 + 1e-12, 1.3, 5.0])
@@ -49,33 +54,6 @@ def test_weights_accept_arrays_of_any_shape():
         assert weight(name)(q).shape == (3, 4)
 
 
-# ------------------------------------------------------------------- SPH kernels
-# W(r, h) = σ_d / h^d φ(r/h), support r < 2h. Textbook forms, written out:
-def cubic_phi(q):  # Monaghan's M4 spline
-    return np.where(q < 1, 1 - 1.5 * q**2 + 0.75 * q**3, np.where(q < 2, 0.25 * (2 - q) ** 3, 0.0))
-
-
-def cubic_dphi(q):
-    return np.where(q < 1, -3 * q + 2.25 * q**2, np.where(q < 2, -0.75 * (2 - q) ** 2, 0.0))
-
-
-def wendland_phi(q, dim):  # Wendland C2 with support 2h (1-D: its C2 form for d = 1)
-    t = np.where(q < 2, 1 - q / 2, 0.0)
-    return t**3 * (1 + 1.5 * q) if dim == 1 else t**4 * (1 + 2 * q)
-
-
-def wendland_dphi(q, dim):
-    t = np.where(q < 2, 1 - q / 2, 0.0)
-    return -3 * q * t**2 if dim == 1 else -5 * q * t**3
-
-
-SIGMA = {
-    "cubic": {1: 2 / 3, 2: 10 / (7 * np.pi), 3: 1 / np.pi},
-    "wendland": {1: 5 / 8, 2: 7 / (4 * np.pi), 3: 21 / (16 * np.pi)},
-}
-PHI = {"cubic": (lambda q, d: cubic_phi(q), lambda q, d: cubic_dphi(q)), "wendland": (wendland_phi, wendland_dphi)}
-
-
 def test_every_kernel_has_its_formula_here():
     assert set(KERNELS) == set(PHI) == set(SIGMA)
 
@@ -104,3 +82,33 @@ def test_kernel_values_and_radial_derivative(name, dim):
         np.testing.assert_allclose(K.dr(r, h, dim), SIGMA[name][dim] / h ** (dim + 1) * dphi(q, dim),
                                    rtol=1e-13, atol=1e-15)
         assert np.all(K(r[q >= 2], h, dim) == 0) and np.all(K.dr(r[q >= 2], h, dim) == 0)
+
+
+PI = np.pi
+
+
+# ---------------------------------------------------------------- SPH
+@pytest.mark.parametrize("name", sorted(KERNELS))
+@pytest.mark.parametrize("dim", [1, 2, 3])
+def test_sph_kernel_moments(name, dim):
+    K = KERNELS[name]
+    h = 0.7
+    area = {1: 2.0, 2: 2 * PI, 3: 4 * PI}[dim]  # surface of the unit sphere (1-D: two points)
+    norm, _ = integrate.quad(lambda r: area * r ** (dim - 1) * K(r, h, dim), 0, 2 * h, epsabs=1e-13, epsrel=1e-13)
+    assert abs(norm - 1) < 1e-10
+    # first moment of the gradient: ∫ x_k ∂_k W dV = -1 (integration by parts)
+    first, _ = integrate.quad(lambda r: area / dim * r**dim * K.dr(r, h, dim), 0, 2 * h, epsabs=1e-13, epsrel=1e-13)
+    assert abs(first + 1) < 1e-10
+    # derivative consistent with the kernel
+    r = np.linspace(0.05, 1.95, 13) * h
+    eps = 1e-6
+    np.testing.assert_allclose(K.dr(r, h, dim), (K(r + eps, h, dim) - K(r - eps, h, dim)) / (2 * eps), rtol=1e-6, atol=1e-9)
+
+
+@pytest.mark.parametrize("name", sorted(WEIGHTS))
+def test_every_weight_gives_an_exact_fit(name):
+    pts, dx = cloud(14, 2)
+    op = fit(pts, ["lap"], 4, neighbors=4.2 * dx, weight=name)
+    P = RandomPolynomial(2, 4, np.random.default_rng(2))
+    ref = P.target(pts, "lap")
+    assert np.max(np.abs(op.apply("lap", P(pts)) - ref)) < 1e-9 * np.abs(ref).max()

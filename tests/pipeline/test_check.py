@@ -1,24 +1,67 @@
-"""`mmx check`: every table guarded, NOT VERIFIED when nothing was compared, row tolerances.
+"""``mmx check`` (pipeline.check): every table guarded, NOT VERIFIED when nothing was compared,
+row tolerances, the comparison rule and the report's tolerance text.
 
-On the toy scene of conftest.py (err_u = b a^-2 or b a^-3, is_fast: a <= 4).
-"""
+On the toy scene of conftest.py (err_u = b a^-2 or b a^-3, is_fast: a <= 4)."""
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
-import pytest
-from typer.testing import CliRunner
-
-from conftest import TOY_SPEC, logged_cases
-from pipeline.check import check_table
-from pipeline.cli import app
+from pipeline.check import _compare, check_table
 from pipeline.registry import SCENES
 
-runner = CliRunner()
+from support.cli import _table_setup, mmx
+from support.toy import TOY_SPEC, logged_cases
 
 
-def mmx(*args):
-    return runner.invoke(app, [str(a) for a in args])
+def test_check_passes_on_fresh_table_fast_subset_only(toy_spec, tmp_path, monkeypatch, toy_log):
+    table = _table_setup(toy_spec, tmp_path, monkeypatch)
+    toy_log.unlink()
+    res = mmx("check", "--tables", table.parent)
+    assert res.exit_code == 0, res.output
+    assert "  tolerance: rtol 1e-6, atol 0\n" in res.output and "recomputed 6 of 8 rows" in res.output
+    assert sorted({c["a"] for c in logged_cases(toy_log)}) == [1, 2, 4]  # is_fast: a <= 4
+    toy_log.unlink()
+    res = mmx("check", "--tables", table.parent, "--all")
+    assert res.exit_code == 0 and "recomputed 8 of 8" in res.output
+    assert len(logged_cases(toy_log)) == 8
+
+
+def test_check_fails_with_diff_when_a_stored_value_changes(toy_spec, tmp_path, monkeypatch):
+    table = _table_setup(toy_spec, tmp_path, monkeypatch)
+    text = table.read_text()
+    table.write_text(text.replace("plus,2,0.125,", "plus,2,0.1250002,"))
+    res = mmx("check", "--tables", table.parent)
+    assert res.exit_code == 1, res.output
+    assert "method=plus, a=2: err_u: stored 0.1250002, recomputed 0.125" in res.output
+    assert "rtol" in res.output and "Traceback" not in res.output
+    # within tolerance passes
+    table.write_text(text.replace("plus,2,0.125,", "plus,2,0.12500000001,"))
+    assert mmx("check", "--tables", table.parent).exit_code == 0
+    # an integer column is compared exactly
+    table.write_text(text.replace("plus,1,0.5,1,", "plus,1,0.5,2,"))
+    res = mmx("check", "--tables", table.parent)
+    assert res.exit_code == 1 and "n_fallback" in res.output
+
+
+def test_check_never_compares_timing_columns(toy_spec, tmp_path, monkeypatch):
+    table = _table_setup(toy_spec, tmp_path, monkeypatch)
+    table.write_text(table.read_text().replace("plus,1,0.5,1,0.001", "plus,1,0.5,1,7.5"))
+    res = mmx("check", "--tables", table.parent)
+    assert res.exit_code == 0, res.output
+    assert "timing columns not compared: time_total" in res.output
+
+
+def test_check_fails_when_spec_changed_since_table(toy_spec, tmp_path, monkeypatch):
+    table = _table_setup(toy_spec, tmp_path, monkeypatch)
+    toy_spec.write_text(TOY_SPEC.replace("b = 0.5", "b = 0.75"))
+    res = mmx("check", "--tables", table.parent)
+    assert res.exit_code == 1 and "changed since the table was written" in res.output
+
+
+def test_check_missing_tables_dir_exits_2(tmp_path):
+    res = mmx("check", "--tables", tmp_path / "none")
+    assert res.exit_code == 2 and "does not exist" in res.output
 
 
 def _table(tmp_path: Path, monkeypatch, text: str = TOY_SPEC) -> Path:
@@ -82,30 +125,6 @@ def test_row_tolerance_of_the_scene_is_used(tmp_path, monkeypatch):
     assert list(res.widened.values()) == [(1e-3, 0.0)]
 
 
-def test_derivatives_errors_are_compared_within_their_recorded_rounding_floor():
-    scene = SCENES["derivatives"]
-    row = {"round_fxx": "2e-13", "err_fxx": "1.3e-08", "max_cond": "1e7", "round_lap": "nan"}
-    assert scene.tolerance(row, "err_fxx") == (scene.rtol, scene.ROUNDING_FACTOR * 2e-13)
-    assert scene.tolerance(row, "err_fxx_interior") == (scene.rtol, scene.ROUNDING_FACTOR * 2e-13)
-    assert scene.tolerance(row, "err_lap") == (scene.rtol, scene.atol)  # no floor recorded
-    assert scene.tolerance(row, "max_cond") == (scene.rtol, scene.atol)
-    assert scene.tolerance({}, "err_fxx") == (scene.rtol, scene.atol)
-    assert scene.ROUNDING_FACTOR == 1.0  # measured: the spread across code paths used <= 8.5 % of it
-
-
-def test_rounding_floor_is_u_times_the_magnitude_of_the_terms():
-    import numpy as np
-    import scipy.sparse as sp
-
-    from mmsph_core.diagnostics import rounding_floor
-
-    A = sp.csr_matrix(np.array([[1.0, -1.0], [2.0, 0.0]]))
-    m = np.array([3.0, 3.0])  # row 1 cancels: its terms' magnitude is 6, its value 0
-    exact = np.array([0.0, 6.0])
-    rms_terms = np.sqrt((6.0**2 + 6.0**2) / 2)
-    assert rounding_floor(A, m, exact) == pytest.approx(2.0**-53 * rms_terms / np.sqrt(18.0))
-
-
 def test_a_cell_a_case_does_not_produce_passes_only_when_stored_empty():
     """A grid row of a table that also holds particle rows has NaN where the particle rows
     have e.g. min_spacing; its recomputation does not produce the variable. That is a
@@ -149,3 +168,43 @@ def test_a_case_two_tables_hold_is_recomputed_once(tmp_path, monkeypatch, toy_lo
     assert res.exit_code == 1
     assert "FAILED: " in res.output and "toyother.csv" in res.output.split("FAILED: ")[1].split("\n")[0]
     assert "OK: " in res.output and "toyrun.csv" in res.output.split("OK: ")[1].split("\n")[0], res.output
+
+
+def test_compare_special_values():
+    assert _compare("nan", math.nan, 1e-6, 0.0) is None
+    assert _compare("1.0", math.nan, 1e-6, 0.0) == "NaN against a number"
+    assert _compare("nan", 0.03125, 1e-6, 0.0) == "NaN against a number"
+    assert _compare("inf", math.inf, 1e-6, 0.0) is None
+    assert _compare("inf", 1e300, 1e-6, 0.0) is not None
+    assert _compare("3", 3, 1e-6, 0.0) is None  # integers exactly
+    assert _compare("3", 4, 0.5, 0.0) is not None  # whatever the tolerance
+    assert _compare("true", True, 1e-6, 0.0) is None
+
+
+def test_the_report_names_row_atols_and_column_rtols_apart():
+    from pathlib import Path
+
+    from pipeline.check import TableCheck, _tolerance_text
+
+    t = TableCheck(Path("t.csv"), rtol=1e-5, atol=0.0,
+                   widened={"a: gmres_iterations": (0.05, 0.0), "b: gmres_iterations": (0.05, 0.0),
+                            "a: max_real_eig": (1e-5, 3e-7)})
+    text = _tolerance_text(t)
+    assert text.startswith("tolerance: rtol 1e-5, atol 0; 1 value (max_real_eig) with their row's own atol (3e-7")
+    assert "2 values (gmres_iterations) within their column's own rtol (0.05)" in text
+    assert _tolerance_text(TableCheck(Path("t.csv"), rtol=1e-6, atol=0.0)) == "tolerance: rtol 1e-6, atol 0"
+
+
+def test_a_value_whose_row_widens_both_atol_and_rtol_is_named_with_its_atol_and_its_rtol():
+    """A value is in the row-atol group when its atol is its row's own, whatever its rtol
+    (the split is on atol), and that group then names the other rtol too."""
+    from pathlib import Path
+
+    from pipeline.check import TableCheck, _tolerance_text
+
+    t = TableCheck(Path("t.csv"), rtol=1e-5, atol=0.0,
+                   widened={"a: gmres_iterations": (0.05, 2e-9), "b: gmres_iterations": (0.05, 0.0)})
+    text = _tolerance_text(t)
+    assert text == ("tolerance: rtol 1e-5, atol 0; 1 value (gmres_iterations) with their row's own atol "
+                    "(2e-9, rtol 0.05, from what the row records: a rounding floor, a spectrum's size); 1 value "
+                    "(gmres_iterations) within their column's own rtol (0.05)"), text

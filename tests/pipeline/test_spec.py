@@ -1,20 +1,25 @@
-"""Spec loader: valid specs, every class of bad spec, and property-based robustness."""
+"""Spec loader (pipeline.spec): valid specs, every class of bad spec, values that cannot run here
+skipped, and property-based robustness."""
 from __future__ import annotations
 
 import datetime as dt
 import hashlib
-import json
 import math
-import re
 
+import numpy as np
 import pytest
+import xarray as xr
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from conftest import TOY_SPEC
-from pipeline.runner import order_cases
+from pipeline import peers
+from pipeline.cli import app
 from pipeline.registry import SCENES
-from pipeline.spec import Spec, SpecError, canonical_json, case_id, load_spec, parse_spec, spec_from_dict
+from pipeline.spec import Spec, SpecError, canonical_json, load_spec, parse_spec, spec_from_dict
+
+from support.cli import runner
+from support.specs import BAD_SPECS, _replace
+from support.toy import TOY_SPEC
 
 
 def test_valid_spec_resolves_defaults_and_cases(toy_spec):
@@ -35,69 +40,6 @@ def test_valid_spec_resolves_defaults_and_cases(toy_spec):
     assert spec.values("b") == (0.5,) and spec.values("a") == (1, 2, 4, 8)
 
 
-def test_case_id_is_short_sha256_of_canonical_json(toy_spec):
-    case = load_spec(toy_spec).cases()[5]
-    payload = json.dumps({"scene": "toy", "params": case.params}, sort_keys=True,
-                         separators=(",", ":"))
-    assert case.id == hashlib.sha256(payload.encode()).hexdigest()[:16]
-    assert case.id == case_id("toy", dict(reversed(list(case.params.items()))))
-    other = dict(case.params, b=0.25)
-    assert case_id("toy", other) != case.id
-    assert len({c.id for c in load_spec(toy_spec).cases()}) == 8
-
-
-def _another_value(p, current=None):
-    """A value of parameter ``p`` other than ``current`` (None: a first value), from its
-    type and choices."""
-    default = current
-    if list in p.types:
-        items = list(default or [])
-        if p.choices is not None:
-            spare = [c for c in p.choices if c not in items]
-            return items + spare[:1] if spare else items[:-1]
-        item_types = p.item_type if isinstance(p.item_type, tuple) else (p.item_type,)
-        if str in item_types:
-            return items + ["x" + "".join(map(str, items))]
-        return items + [max(items, default=0) + 1]
-    if p.choices is not None:
-        return next(c for c in p.choices if not (c == default and type(c) is type(default)))
-    if bool in p.types and isinstance(default, bool):
-        return not default
-    if int in p.types:
-        return (default or 0) + 1
-    if float in p.types:
-        return (default or 0.0) + 0.5
-    return (default or "") + "x"
-
-
-def _base_params(scene) -> dict:
-    return {k: (_another_value(p) if p.required else p.default) for k, p in scene.params.items()}
-
-
-
-@pytest.mark.parametrize("name", sorted(SCENES))
-def test_every_parameter_of_every_scene_is_part_of_the_case_id(name):
-    """Two cases that differ in one parameter (any: seed, a tolerance, a list) never share
-    a case file: the id through the spec's sweep points, and case_id itself, change."""
-    scene = SCENES[name]
-    base = _base_params(scene)
-
-    def point_id(params):
-        spec = Spec(name="ids", scene=name, description="", sweep={}, fixed=params, _scene=scene)
-        (point,) = spec.cases()
-        return point.id
-
-    ids = {point_id(base)}
-    assert ids == {case_id(name, base)}
-    for key, p in scene.params.items():
-        changed = dict(base, **{key: _another_value(p, base[key])})
-        assert changed[key] != base[key] or type(changed[key]) is not type(base[key]), key
-        new = point_id(changed)
-        assert new not in ids, f"{name}: changing {key} ({base[key]!r} -> {changed[key]!r}) keeps the case id"
-        assert case_id(name, changed) == new
-        ids.add(new)
-
-
 def test_int_given_for_float_is_same_case():
     s1 = parse_spec(TOY_SPEC.replace("b = 0.5", "b = 2"))
     s2 = parse_spec(TOY_SPEC.replace("b = 0.5", "b = 2.0"))
@@ -105,92 +47,10 @@ def test_int_given_for_float_is_same_case():
     assert [c.id for c in s1.cases()] == [c.id for c in s2.cases()]
 
 
-def test_order_cases_groups_share_keys():
-    spec = parse_spec(TOY_SPEC)
-    ordered = order_cases(spec, spec.cases())
-    a_values = [c.params["a"] for c in ordered]
-    assert a_values == [1, 1, 2, 2, 4, 4, 8, 8]  # share key a runs consecutively
-    assert sorted(c.id for c in ordered) == sorted(c.id for c in spec.cases())
-
-
 def test_single_case_spec_without_sweep():
     spec = parse_spec('name = "one"\nscene = "toy"\n[params]\na = 3\n')
     assert spec.dims == () and spec.n_cases == 1
     assert spec.cases()[0].params["a"] == 3
-
-
-# ------------------------------------------------------------------ bad specs, by class
-BASE = TOY_SPEC
-
-
-def _replace(old: str, new: str) -> str:
-    assert old in BASE
-    return BASE.replace(old, new)
-
-
-BAD_SPECS = {
-    "toml syntax": (_replace("b = 0.5", "b = = 0.5"), None, "TOML syntax"),
-    "unknown top-level key": ("colour = 1\n" + BASE, "colour", "Allowed"),
-    "unknown sweep key": (_replace("a = [1, 2, 4, 8]", "a = [1]\nc = [1]"), "sweep.c", "Allowed"),
-    "unknown params key": (BASE + "methd = 1\n", "params.methd", "Did you mean"),
-    "wrong type": (_replace("b = 0.5", 'b = "half"'), "params.b", "a number"),
-    "bool for int": (_replace("a = [1, 2, 4, 8]", "a = [1, true]"), "sweep.a[1]", "an integer"),
-    "float for int": (_replace("a = [1, 2, 4, 8]", "a = [1.5]"), "sweep.a[0]", "an integer"),
-    "unknown choice": (_replace('"times"]', '"divide"]'), "sweep.method[1]", "'plus', 'times'"),
-    "impossible value": (_replace("a = [1, 2, 4, 8]", "a = [0, 1]"), "sweep.a[0]", ">= 1"),
-    "negative value": (_replace("a = [1, 2, 4, 8]", "a = [-3]"), "sweep.a[0]", ">= 1"),
-    "empty sweep list": (_replace("a = [1, 2, 4, 8]", "a = []"), "sweep.a", "empty"),
-    "duplicate sweep value": (_replace("a = [1, 2, 4, 8]", "a = [1, 2, 2]"), "sweep.a", "twice"),
-    "duplicate int/float": (_replace("b = 0.5", "").replace("a = [1, 2, 4, 8]", "a = [1]\nb = [1, 1.0]"),
-                            "sweep.b", "twice"),
-    "sweep value not a list": (_replace("a = [1, 2, 4, 8]", "a = 4"), "sweep.a", "list"),
-    "non-sweepable swept": (_replace("a = [1, 2, 4, 8]", 'a = [1]\ntags = [["u"]]'), "sweep.tags",
-                            "cannot be swept"),
-    "swept and fixed": (BASE + "a = 3\n", "params.a", "both"),
-    "missing required": (_replace("a = [1, 2, 4, 8]", ""), "params.a", "required"),
-    "missing name": (_replace('name = "toyrun"\n', ""), "name", "missing"),
-    "bad name": (_replace('name = "toyrun"', 'name = "../evil"'), "name", "letters"),
-    "unknown scene": (_replace('scene = "toy"', 'scene = "nope"'), "scene", "'toy'"),
-    "scene as table": (_replace("[params]", "[scene]"), None, "[params]"),
-    "scene table, no scene name": (_replace('scene = "toy"\n', "").replace("[params]", "[scene]"),
-                                   "scene", 'scene = "<name>"'),
-    "sweep not a table": ('name = "x"\nscene = "toy"\nsweep = 3\n[params]\na = 1\n', "sweep",
-                          "table"),
-    "list item bad choice": (BASE + 'tags = ["w"]\n', "params.tags", "'u', 'v'"),
-    "list param not a list": (BASE + 'tags = "u"\n', "params.tags", "list"),
-    "nan value": (_replace("b = 0.5", "b = nan"), "params.b", "finite"),
-    "inf value": (_replace("b = 0.5", "b = -inf"), "params.b", "finite"),
-    "impossible combination": (_replace("b = 0.5", "b = -1.0"), "sweep", "needs b >= 0"),
-    "date value": (_replace("b = 0.5", "b = 1979-05-27"), "params.b", "a number"),
-}
-
-
-@pytest.mark.parametrize("params, says", [
-    ("output_times = [0.2, 0.1]", "must be strictly increasing; allowed: a list of integers or numbers in "
-                                  "increasing order, each >= 0 (times at"),
-    ("n = true", "got true (a boolean); allowed: an integer >= 4"),
-    ('label = "cube"', "unknown choice 'cube'; allowed: one of false, true, 'layer', 'disk'"),
-    ("moving = 1", "got 1 (an integer); allowed: true or false"),
-])
-def test_convection_spec_errors_read_as_sentences_and_spell_booleans_as_toml(params, says):
-    """Words were missing ("a list of integers or numbers an increasing list of times"), and
-    booleans must read as a spec writes them (true, false), never Python's True, False."""
-    with pytest.raises(SpecError) as info:
-        parse_spec(f'name = "x"\nscene = "convection"\n[params]\n{params}\n', path="e.toml")
-    msg = str(info.value)
-    assert says in msg, msg
-    assert not re.search(r"\b(True|False)\b", msg), msg
-
-
-@pytest.mark.parametrize("params, says", [
-    ('targets = ["fq"]', "; allowed: a list of strings naming targets such as 'fx'"),
-    ('function = "cos"', "unknown function 'cos'; allowed: a string 'sinsin' or 'poly:D' (D a whole number"),
-])
-def test_derivatives_spec_errors_say_what_is_allowed_once_and_in_words(params, says):
-    with pytest.raises(SpecError) as info:
-        parse_spec(f'name = "x"\nscene = "derivatives"\n[params]\n{params}\n', path="e.toml")
-    msg = str(info.value)
-    assert says in msg and msg.count("; allowed:") == 1, msg
 
 
 def test_a_misspelt_scene_gets_a_did_you_mean_as_mmx_scenes_gives():
@@ -231,37 +91,6 @@ def test_a_scene_table_without_a_scene_name_says_what_the_spec_needs():
     # a [scene] table that names its scene: the line to write
     with pytest.raises(SpecError, match='scene = "convection"'):
         parse_spec('name = "x"\n[scene]\nname = "convection"\npeclet = 10.0\n')
-
-
-@pytest.mark.parametrize("scene, value, hint", [
-    ("convection", "idosph", 'IDO-SPH is method = "mado" with moving = true'),
-    ("convection", "ido-sph", 'IDO-SPH is method = "mado" with moving = true'),
-    ("convection", "IDO-SPH", 'IDO-SPH is method = "mado" with moving = true'),
-    ("convection", "LSQ-SPH", 'LSQ-SPH is method = "lsq" with moving = true'),
-    ("convection", "lsq_fd", 'LSQ-FD is method = "lsq" with moving = false'),
-    ("derivatives", "IDO_SPH", "scene 'derivatives' does not move its points"),
-    ("convection", "MADO", "Did you mean 'mado'?"),  # another spelling of a choice
-    ("convection", "IDO", "Did you mean 'ido'?"),
-    ("convection", "madoo", "Did you mean 'mado'?"),
-])
-def test_an_unknown_method_gets_a_hint(scene, value, hint):
-    for where in (f"[sweep]\nmethod = [{value!r}]\n", f"[params]\nmethod = {value!r}\n"):
-        with pytest.raises(SpecError) as info:
-            parse_spec(f'name = "x"\nscene = "{scene}"\n' + where.replace("'", '"'))
-        msg = str(info.value)
-        assert f"unknown choice {value!r}" in msg and hint in msg and "\n" not in msg
-        if "Table" not in hint and "Did you mean" not in hint:
-            assert 'Table 1 in mmx: FD = "fd"' in msg and 'MADO = "mado" on a fixed cloud' in msg
-
-
-def test_a_scene_may_give_its_own_choice_hint(monkeypatch):
-    monkeypatch.setattr(type(SCENES["toy"]), "choice_hint",
-                        lambda self, key, value: "toy: minus is plus with b < 0" if value == "minus" else None,
-                        raising=False)
-    with pytest.raises(SpecError, match="toy: minus is plus with b < 0"):
-        parse_spec(_replace('"times"]', '"minus"]'))
-    with pytest.raises(SpecError, match="Did you mean 'times'"):  # otherwise the did-you-mean
-        parse_spec(_replace('"times"]', '"timse"]'))
 
 
 def test_missing_file_and_directory(tmp_path):
@@ -346,26 +175,40 @@ def test_hypothesis_strategies_cover_datetime_types():
         spec_from_dict({"name": "x", "scene": "toy", "params": {"a": 1, "b": dt.time(1, 2)}})
 
 
-def test_a_case_is_frozen_typed_and_complete():
-    from pipeline.registry import get_scene
-    from pipeline.scene import Case
-    scene = get_scene("derivatives")
-    case = scene.case({"method": "mado", "n": 8, "h": 1})
-    assert isinstance(case, Case) and set(case) == set(scene.params)
-    assert case.n == case["n"] == 8 and case["h"] == 1.0 and isinstance(case["h"], float)
-    assert isinstance(case["targets"], tuple)  # lists are frozen too
-    with pytest.raises(KeyError, match="did you mean 'order'"):
-        case["ordr"]
-    with pytest.raises(AttributeError, match="frozen"):
-        case.n = 9
-    with pytest.raises(TypeError, match="frozen"):
-        case["n"] = 9
-    assert dict({**case, "n": 9})["n"] == 9
-    with pytest.raises(KeyError, match="no parameter"):
-        scene.case({"method": "mado", "nn": 8})
+SPEC = """
+name = "peer"
+scene = "derivatives"
+[sweep]
+method = {methods}
+n = [12, 16]
+[params]
+noise = 0.2
+order = 4
+targets = ["fxx", "lap"]
+"""
 
 
-def test_run_case_refuses_a_parameter_the_scene_does_not_have():
-    from pipeline.cases import SceneError, run_case
-    with pytest.raises(SceneError, match="no parameter"):
-        run_case("derivatives", {"method": "mado", "n": 8, "typo": 1})
+def test_unavailable_peer_is_skipped_with_a_message(tmp_path, monkeypatch):
+    monkeypatch.setattr(peers, "have_pycompadre", lambda: False)
+    spec = tmp_path / "s.toml"
+    spec.write_text(SPEC.format(methods='["lsq", "pycompadre"]'))
+    res = runner.invoke(app, ["sweep", str(spec), "--out", str(tmp_path / "run")])
+    assert res.exit_code == 0, res.output
+    assert "skipping the cases with method = 'pycompadre'" in res.output
+    assert "pip install -e '.[peers]'" in res.output
+    ds = xr.open_dataset(tmp_path / "run" / "summary.nc")
+    assert list(ds["method"].values) == ["lsq"]
+    assert np.all(np.isfinite(ds["err_fxx"].values))
+    val = runner.invoke(app, ["validate", str(spec)])
+    assert val.exit_code == 0 and "will be skipped" in val.output
+
+
+def test_only_unavailable_values_is_a_clear_error(tmp_path, monkeypatch):
+    monkeypatch.setattr(peers, "have_pycompadre", lambda: False)
+    spec = tmp_path / "s.toml"
+    spec.write_text(SPEC.format(methods='["pycompadre"]'))
+    res = runner.invoke(app, ["sweep", str(spec), "--out", str(tmp_path / "run")])
+    assert res.exit_code == 2
+    assert "method" in res.output and "pycompadre is not installed" in res.output
+    assert "Traceback" not in res.output
+    assert not (tmp_path / "run").exists()

@@ -1,19 +1,13 @@
-"""The particle cloud as a value (mmsph_core.convection.cloud): moving it, regularising it
-and asking it for an operator never change a cloud; the motion is the time loop's."""
+"""The particle cloud as a value (mmsph_core.convection.cloud): frozen, moving gives a new cloud
+and leaves the old one, a cyclic cloud repeats bit for bit, skin lists."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from convection_models import particle_model
-from mmsph_core.convection import Reset, Shift, initial_points
+from mmsph_core.convection import initial_points
 from mmsph_core.convection.cloud import Cloud, CloudCache, Mover, PhaseCache, SkinLists, Still
 from mmsph_core.convection.flow import Flow
-from mmsph_core.convection.materials import Material
-from mmsph_core.convection.regularise import MomentFit
-from mmsph_core.convection.shifting import Fickian
-from mmsph_core.integrators import integrator
-from mmsph_core.march import Steps, simulate
 
 
 def test_a_cloud_is_frozen_and_its_carried_quantities_read_only():
@@ -54,69 +48,6 @@ def test_a_cyclic_cloud_advances_by_phase_times_and_repeats_bit_for_bit():
     seconds = mover.seconds
     mover.move(mover.move(later, 5 * every + 0.4e-3), 5 * every + 0.7e-3)
     assert mover.seconds - seconds < 0.5 * seconds  # found in the phases, not advected again
-
-
-def test_asking_for_an_operator_moves_no_particle():
-    run = particle_model("mado", initial_points(8, 0.1, 0), 100.0, radius=3 * 1.3 / 8, h=1.3 / 8, order=4)
-    moved = Mover(Flow(100.0)).move(run.start, 1e-3)
-    x0, x1 = run.start.x.copy(), moved.x.copy()
-    M1, c1 = run.model.operator(moved)
-    M0, c0 = run.model.operator(run.start)
-    np.testing.assert_array_equal(run.start.x, x0)
-    np.testing.assert_array_equal(moved.x, x1)
-    assert (M0 != M1).nnz > 0  # the operators of two clouds
-    assert run.model.operator(moved)[0] is M1  # the same cloud: the same operator, not a refit
-    assert run.model.n_refits == 2
-
-
-@pytest.mark.parametrize("make", [
-    lambda r: Reset(every=1e-3, radius=r),
-    lambda r: Shift(every=1e-3, radius=r, law=Fickian(h=1.3 / 8)),
-])
-def test_a_regulariser_maps_a_cloud_and_a_state_to_new_ones(make):
-    """``apply(cloud, y) → (cloud′, y′)``: the input cloud and state are unchanged, the new
-    cloud starts new trajectories at the time, carries the label on, and keeps the cache."""
-    r = 3 * 1.3 / 8
-    reg = make(r)
-    reg.fit, reg.support, reg.mover = MomentFit(3, 4), r, Mover(Flow(100.0))
-    label = Material("disk").initial(initial_points(8, 0.1, 0))
-    c0 = Cloud.initial(initial_points(8, 0.1, 0), {"label": label})
-    c1 = reg.mover.move(c0, 1e-3)
-    y = np.concatenate([1 - c1.x[:, 1], np.zeros(64), -np.ones(64)])
-    x_before, y_before = c1.x.copy(), y.copy()
-    assert reg.due(c1) and not reg.due(c0)
-    c2, y2, hist = reg.apply(c1, y)
-    np.testing.assert_array_equal(c1.x, x_before)
-    np.testing.assert_array_equal(y, y_before)
-    assert c2 is not c1 and c2.t == c1.t and c2.t_start == c1.t and c2.start is c2.x and c2.cache is c1.cache
-    assert c2.home is c0.home and "label" in c2.carried and hist is None
-    assert not reg.due(c2)  # a fresh trajectory start
-    np.testing.assert_allclose(y2[:64], 1 - c2.x[:, 1], atol=1e-9)  # T = 1 − z is carried exactly
-    if isinstance(reg, Reset):
-        np.testing.assert_array_equal(c2.x, c0.home)
-    else:
-        assert 0 < np.abs(c2.x - c1.x).max() <= 0.25 / 8 + 1e-12
-        np.testing.assert_array_equal(c2.carried["label"], label)  # the particles keep theirs
-
-
-def test_the_loop_moves_the_cloud_to_every_stage_time_in_the_order_asked():
-    """Each step of the time loop moves the cloud to the integrator's stage times first,
-    chaining one move after the other in the order the stages ask (ESDIRK4's stage times
-    are not increasing: 0.5 before 0.332)."""
-    run = particle_model("lsq", initial_points(6, 0.0, 0), 100.0, radius=3 * 1.3 / 6, h=1.3 / 6, order=3)
-    seen = []
-
-    class Spy(Mover):
-        def move(self, cloud, t):
-            seen.append((cloud.t, t))
-            return super().move(cloud, t)
-
-    course = type(run.course)(run.start, Spy(Flow(100.0)), None)
-    st = integrator("esdirk4")
-    simulate(run.model, st, Steps(1e-3), [1e-3], lambda w, y: None, course)
-    c = st.c
-    want = [0.0] + [c[i] * 1e-3 for i in range(1, len(c) - 1)] + [1e-3]
-    assert seen == list(zip(want[:-1], want[1:]))
 
 
 def test_skin_lists_are_rebuilt_only_past_half_the_skin():

@@ -1,9 +1,9 @@
-"""Tests of the spectral reference solution of kinematic thermal convection (eqs. 39-43).
+"""Tests of the spectral reference solution of kinematic thermal convection
+(mmsph_core.convection.reference, eqs. 39-43).
 
-The operator is checked against quadrature written independently here, the solution
-against the PDE pointwise (steady and transient), an independent finite-difference
-solver, the exact half-turn symmetry and self-convergence between two truncations.
-"""
+The solution is checked against the PDE pointwise (steady and transient), an independent
+finite-difference solver, the exact half-turn symmetry and self-convergence between two
+truncations; the reversing flow's reference between two accuracies and truncations."""
 from __future__ import annotations
 
 import math
@@ -14,30 +14,15 @@ import scipy.linalg
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from mmsph_core.convection import initial_points
 from mmsph_core.convection.flow import velocity, velocity_gradient
-from mmsph_core.convection.galerkin import auto_modes, expm_march, galerkin_system
-from mmsph_core.convection.reference import FIELDS, ConvectionReference
+from mmsph_core.convection.galerkin import auto_modes
+from mmsph_core.convection.reference import ConvectionReference, FIELDS
+
+from support.flow import _midpoint, _project, _vel
+
 
 PI = np.pi
-
-
-# --------------------------------------------------------------------------- helpers
-def _vel(x, z, U):
-    """Eq. 39, written out again independently of the module."""
-    return -U * np.sin(PI * x) * np.cos(PI * z), U * np.cos(PI * x) * np.sin(PI * z)
-
-
-def _midpoint(q):
-    """Midpoint rule on [0, 1]: exact for cos(k pi x), sin(k pi x) products with k < 2q."""
-    return (np.arange(q) + 0.5) / q, np.full(q, 1.0 / q)
-
-
-def _project(field_on_grid, x, wx, z, wz, M, N):
-    """Coefficients c_mn of ``field`` on cos(m pi x) sin(n pi z), m < M, 1 <= n <= N."""
-    C = np.cos(PI * np.outer(np.arange(M), x)) * wx            # (M, qx)
-    S = np.sin(PI * np.outer(np.arange(1, N + 1), z)) * wz     # (N, qz)
-    norm = np.where(np.arange(M) == 0, 0.5, 0.25)[:, None]
-    return (C @ field_on_grid @ S.T) / norm                    # grid indexed [ix, iz]
 
 
 def _interior(rng, n, margin=0.02):
@@ -46,92 +31,6 @@ def _interior(rng, n, margin=0.02):
 
 def _relative(a, b):
     return np.abs(np.asarray(a) - np.asarray(b)) / np.abs(np.asarray(b))
-
-
-# --------------------------------------------------------------------------- velocity
-def test_velocity_formula_divergence_orientation_and_gradient():
-    rng = np.random.default_rng(1)
-    p = rng.uniform(0, 1, (50, 2))
-    U = 37.0
-    u, w = velocity(p, U)
-    ue, we = _vel(p[:, 0], p[:, 1], U)
-    np.testing.assert_allclose(u, ue, rtol=0, atol=1e-13)
-    np.testing.assert_allclose(w, we, rtol=0, atol=1e-13)
-    ux, uz, wx, wz = velocity_gradient(p, U)
-    np.testing.assert_allclose(ux + wz, 0.0, atol=1e-12)        # divergence-free
-    h = 1e-6
-    for k, (du, dw) in enumerate([(ux, wx), (uz, wz)]):
-        e = np.zeros(2)
-        e[k] = h
-        up, wp = _vel(*(p + e).T, U)
-        um, wm = _vel(*(p - e).T, U)
-        np.testing.assert_allclose(du, (up - um) / (2 * h), atol=1e-6 * U)
-        np.testing.assert_allclose(dw, (wp - wm) / (2 * h), atol=1e-6 * U)
-    # clockwise: rising on the left, rightwards at the top; no flow through the walls
-    walls = np.array([[0.0, 0.3], [1.0, 0.7], [0.4, 0.0], [0.6, 1.0]])
-    u, w = velocity(walls, U)
-    assert abs(u[0]) < 1e-12 and abs(u[1]) < 1e-12 and abs(w[2]) < 1e-12 and abs(w[3]) < 1e-12
-    u, w = velocity(np.array([[0.25, 0.5], [0.5, 0.75]]), U)
-    assert w[0] > 0 and u[1] > 0
-
-
-def test_velocity_mirror_extension_outside_box():
-    p = np.array([[0.2, 0.3], [0.9, 0.6]])
-    mirror = np.array([[-0.2, 0.3], [1.1, 0.6]])             # images across x = 0 and x = 1
-    u, w = velocity(p, 5.0)
-    um, wm = velocity(mirror, 5.0, allow_outside=True)
-    np.testing.assert_allclose(um, -u, atol=1e-14)
-    np.testing.assert_allclose(wm, w, atol=1e-14)
-    with pytest.raises(ValueError, match="box"):
-        velocity(mirror, 5.0)
-
-
-# --------------------------------------------------------------------------- operator
-def test_operator_matches_quadrature_of_the_advection_term():
-    """L_ij = <phi_i, lap phi_j - u.grad phi_j> / <phi_i, phi_i>, b_i = <phi_i, w> / <phi_i, phi_i>."""
-    U, M, N = 3.7, 7, 6
-    L, b, m, n = galerkin_system(U, M, N, reduce_symmetry=False)
-    q = 64                                                   # exact for these trig products
-    x, wx = _midpoint(q)
-    z, wz = _midpoint(q)
-    X, Z = np.meshgrid(x, z, indexing="ij")
-    u, w = _vel(X, Z, U)
-    Lq = np.zeros((m.size, m.size))
-    for j, (mj, nj) in enumerate(zip(m, n)):
-        phi = np.cos(mj * PI * X) * np.sin(nj * PI * Z)
-        phix = -mj * PI * np.sin(mj * PI * X) * np.sin(nj * PI * Z)
-        phiz = nj * PI * np.cos(mj * PI * X) * np.cos(nj * PI * Z)
-        lap = -PI ** 2 * (mj ** 2 + nj ** 2) * phi
-        c = _project(lap - u * phix - w * phiz, x, wx, z, wz, M, N)
-        Lq[:, j] = c[m, n - 1]
-    np.testing.assert_allclose(L.toarray(), Lq, rtol=0, atol=1e-11 * np.abs(Lq).max())
-    # the advection part is really there (guard against a vacuous comparison)
-    assert np.abs(Lq - np.diag(np.diag(Lq))).max() > 1.0
-    bq = _project(w, x, wx, z, wz, M, N)[m, n - 1]          # -u.grad(1 - z) = w
-    np.testing.assert_allclose(b, bq, rtol=0, atol=1e-12 * U)
-
-
-def test_advection_is_skew_in_L2_and_conserves_parity():
-    U, M, N = 50.0, 20, 17
-    L, _, m, n = galerkin_system(U, M, N, reduce_symmetry=False)
-    A = -(L - sp.diags(L.diagonal())).toarray()
-    W = np.diag(np.where(m == 0, 0.5, 0.25))                 # <phi_i, phi_i>
-    np.testing.assert_allclose(W @ A + (W @ A).T, 0.0, atol=1e-12 * np.abs(A).max())
-    i, j = np.nonzero(A)
-    assert np.all((m[i] + n[i]) % 2 == (m[j] + n[j]) % 2)   # triads keep m + n parity
-    assert np.all(np.abs(m[i] - m[j]) == 1) and np.all(np.abs(n[i] - n[j]) == 1)
-
-
-def test_diffusion_of_a_single_mode():
-    """U = 0: L is diagonal and expm(tL) e_(m,n) = exp(-pi^2 (m^2 + n^2) t) e_(m,n)."""
-    L, _, m, n = galerkin_system(0.0, 6, 6, reduce_symmetry=False)
-    k = int(np.flatnonzero((m == 2) & (n == 3))[0])
-    e0 = np.zeros(m.size)
-    e0[k] = 0.7
-    for t in (1e-3, 0.02, 0.1):
-        e = expm_march(L, L.diagonal().sum(), e0, t)
-        assert abs(e[k] - 0.7 * math.exp(-PI ** 2 * 13 * t)) < 1e-15
-        assert np.abs(np.delete(e, k)).max() == 0.0
 
 
 def test_pure_diffusion_keeps_linear_profile():
@@ -457,3 +356,33 @@ def test_array_and_scalar_outputs():
     assert ref.coefficients(times).shape == (3, *ref.modes)
     assert ref.coefficients(0.01).shape == ref.modes
     assert ref.nusselt(0.01)[0] == top[1]
+
+
+def test_reversing_reference_converges_between_two_accuracies_and_truncations():
+    """The Galerkin system with the amplitude cos(πt/P), integrated to rtol 1e-9 and 1e-12:
+    Nu agrees to 1e-10 and T pointwise to 1e-10 at P/2 and P; the steady rule's truncation
+    against 1.25 times as many modes, to 1e-10 too (U = 20: (23, 24) modes)."""
+    a = ConvectionReference(20.0, period=0.05)
+    b = ConvectionReference(20.0, period=0.05, rtol=1e-9)
+    c = ConvectionReference(20.0, modes=(29, 30), period=0.05)
+    assert a.modes == b.modes == (23, 24)
+    pts = initial_points(8, 0.2, 0)
+    for t in (0.025, 0.05):
+        nu_a = np.array(a.nusselt(t))
+        for other in (b, c):
+            nu_o = np.array(other.nusselt(t))
+            assert np.all(np.abs(nu_a - nu_o) <= 1e-10 * np.abs(nu_a)), (t, nu_a, nu_o)
+            np.testing.assert_allclose(a.evaluate(pts, t)["T"], other.evaluate(pts, t)["T"], rtol=0, atol=1e-10)
+    assert a.nusselt(0.025)[0] > 1.2  # convection happened (measured 1.26; conduction alone keeps 1)
+    with pytest.raises(ValueError, match="no steady state"):
+        a.nusselt(np.inf)
+
+
+def test_reversing_reference_is_the_steady_one_for_a_long_period_at_small_times():
+    """For t ≪ P the amplitude is 1 to O((t/P)²): the mean amplitude up to t is short of 1 by
+    (πt/P)²/6 = 6.6e-8 at t = 0.01, P = 50, and the Nusselt numbers differ by less (measured
+    2.0e-8), not by the 1e-3 of a wrong amplitude or sign."""
+    steady, slow = ConvectionReference(20.0), ConvectionReference(20.0, period=50.0)
+    t = 0.01
+    rel = abs(slow.nusselt(t)[0] - steady.nusselt(t)[0]) / steady.nusselt(t)[0]
+    assert 1e-9 < rel < (np.pi * t / 50.0) ** 2 / 6, rel

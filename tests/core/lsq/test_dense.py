@@ -1,7 +1,9 @@
-"""lsq and mado stencils against an independent dense weighted least-squares solve.
+"""The batched dense least squares (mmsph_core.lsq.dense): lsq and mado stencils against an
+independent dense weighted least-squares solve, QR against the normal equations, the
+in-place QR, and the condition estimate.
 
-The polynomial-exactness tests (test_core.py) cannot see the weights: any positive
-weighting reproduces a polynomial of degree <= p exactly. So a wrong weight function,
+The polynomial-exactness tests (tests/core/lsq/test_driver.py) cannot see the weights: any
+positive weighting reproduces a polynomial of degree <= p exactly. So a wrong weight function,
 or mado gradient rows weighted differently from eq 24 as documented, passes them all.
 Here the least-squares problem of a few target points is built from the formulas alone,
 on NON-polynomial data, and solved with ``numpy.linalg.lstsq``; the library's f_xx and
@@ -20,8 +22,7 @@ w_j = (1 − |s|)², unknowns u_α = re^|α| D^α f:
   R_k,j = Σ_α u_α re^(−1) ∂_{s_k}(s^α/α!) − (f_k,j − f_k,i)                     (22, 23)
   i.e. rows √w_j R_j and √w_j re R_k,j.
 
-f_xx = u_(2,0) / re², ∇²f = (u_(2,0) + u_(0,2)) / re².
-"""
+f_xx = u_(2,0) / re², ∇²f = (u_(2,0) + u_(0,2)) / re²."""
 from __future__ import annotations
 
 from math import factorial
@@ -29,8 +30,15 @@ from math import factorial
 import numpy as np
 import pytest
 
-from mmsph_core import Fallback, FitOptions, fit, jitter, lattice
+from mmsph_core import Fallback, FitOptions, find_neighbors, fit, jitter, lattice, multi_indices
 from mmsph_core.lsq.compiled import kernels
+from mmsph_core.lsq.dense import householder
+from mmsph_core.lsq.sampling import Problem, design
+from mmsph_core.weights import weight
+
+from support.clouds import cloud, jittered_cloud
+from support.polys import RandomPolynomial
+
 
 HAVE_NUMBA = kernels() is not None
 
@@ -171,3 +179,47 @@ def test_dense_solve_is_exact_on_a_quartic():
         for i in TARGETS:
             a, b, _ = dense_solve(pts, np.array([f, fx, fy]), i, method, RADIUS[method])
             assert a == pytest.approx(fxx[i], abs=1e-8) and b == pytest.approx(fxx[i] + fyy[i], abs=1e-8)
+
+
+def test_qr_is_more_accurate_than_normal_equations_when_ill_conditioned():
+    """Order 6 on a tight stencil: κ(B) ~ 1e5..1e7; Cholesky squares it."""
+    pts, dx = cloud(20, 2, noise=0.3)
+    P = RandomPolynomial(2, 6, np.random.default_rng(4))
+    ref = P.target(pts, "fxx")
+    e = {}
+    for solver in ("qr", "cholesky"):
+        op = fit(pts, ["fxx"], 6, neighbors=5.0 * dx, fallback=Fallback(cond_max=1e12),
+                 options=FitOptions(solver=solver))
+        e[solver] = np.max(np.abs(op.apply("fxx", P(pts)) - ref)) / np.abs(ref).max()
+    assert e["qr"] < 1e-9
+    assert e["qr"] < e["cholesky"]
+
+
+def test_in_place_qr_equals_the_public_call():
+    rng = np.random.default_rng(0)
+    Bt = rng.standard_normal((5, 6, 11))
+    h1, t1 = householder(Bt.copy(), inplace=False)
+    h2, t2 = householder(Bt.copy(), inplace=True)
+    np.testing.assert_array_equal(h1, h2)
+    np.testing.assert_array_equal(t1, t2)
+
+
+@pytest.mark.parametrize("accel", [False, True])
+@pytest.mark.parametrize("support", [2.6, 3.0, 3.6, 5.0])
+def test_condition_estimate_is_a_faithful_two_norm(accel, support):
+    """The reported κ₂ is a lower bound within a factor 1.4 (asked: 2) of the singular-value ratio."""
+    if accel and not HAVE_NUMBA:
+        pytest.skip("numba is not installed")
+    n = 24
+    pts = jittered_cloud(n)
+    op = fit(pts, ["fxx"], 5, "value", neighbors=support / n, fallback=Fallback("enlarge"),
+             options=FitOptions(compiled=accel))
+    nb = find_neighbors(pts, radius=op.diagnostics.radius)
+    alphas = multi_indices(2, 5, 1)
+    problem = Problem(alphas, (-1,), weight("quadratic"), np.eye(len(alphas))[:, :1])
+    Bt, sw, npos, kmax = design(nb.offsets, nb.radius, nb.counts(), problem, False)
+    sv = np.linalg.svd(np.swapaxes(np.asarray(Bt), 1, 2), compute_uv=False)
+    exact = sv[:, 0] / sv[:, len(alphas) - 1]
+    ratio = op.diagnostics.cond / exact
+    assert np.all((ratio > 0.7) & (ratio < 1 + 1e-6)), (ratio.min(), ratio.max())
+    assert np.median(ratio) > 0.99

@@ -1,56 +1,21 @@
-"""Verification of the least-squares (lsq, mado) and classic SPH operators of mmsph_core."""
+"""``fit`` (mmsph_core.lsq.driver): lsq and mado exact on polynomials up to their order (with
+mirror images and off-cloud targets, in 3-D, on one and two threads), their convergence,
+the fallback for bad neighbourhoods, argument checks, and the fit's chunks: threads,
+sorting, the k nearest searched chunk by chunk."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy import integrate
 
-from mmsph_core import (Box, Fallback, FitError, FitOptions, Mirror, Parity, find_neighbors, fit, jitter, lattice,
-                        multi_indices)
-from mmsph_core.basis import gradient_rows, n_monomials, parse_target, target_names, value_rows
-from mmsph_core.grid import fd_operators
-from mmsph_core.sph import NotAvailable, sph_operators
-from mmsph_core.weights import KERNELS, WEIGHTS
+from mmsph_core import Box, Fallback, FitError, FitOptions, Mirror, Nearest, Parity, find_neighbors, fit, lattice
+from mmsph_core.basis import target_names
 
-from polys import RandomPolynomial, rel_l2
+from support.clouds import PTS, RE, cloud, jittered_cloud
+from support.lsq_ops import build, same_ops
+from support.polys import RandomPolynomial, rel_l2
+
 
 PI = np.pi
-
-
-def cloud(n, dim, noise=0.3, seed=0):
-    dx = 1.0 / n
-    return jitter(lattice(n, dim), noise, dx, np.random.default_rng(seed)), dx
-
-
-# ---------------------------------------------------------------- basis
-def test_multi_index_counts():
-    assert n_monomials(2, 5) == 20  # the LSQ unknowns of eq 13
-    assert n_monomials(2, 5, 2) == 18  # the multi-moment unknowns
-    assert n_monomials(3, 4) == 34
-    a = multi_indices(2, 3)
-    assert [tuple(r) for r in a[:5]] == [(1, 0), (0, 1), (2, 0), (1, 1), (0, 2)]
-
-
-def test_gradient_rows_are_derivatives_of_value_rows():
-    rng = np.random.default_rng(1)
-    s = rng.uniform(-1, 1, size=(7, 3))
-    al = multi_indices(3, 5, 0)
-    eps = 1e-6
-    for k in range(3):
-        e = np.zeros(3)
-        e[k] = eps
-        fd = (value_rows(s + e, al) - value_rows(s - e, al)) / (2 * eps)
-        np.testing.assert_allclose(gradient_rows(s, al, k), fd, atol=1e-8)
-
-
-def test_parse_target():
-    assert parse_target("lap", 3) == {(2, 0, 0): 1.0, (0, 2, 0): 1.0, (0, 0, 2): 1.0}
-    assert parse_target("lap_x", 2) == {(3, 0): 1.0, (1, 2): 1.0}
-    assert parse_target("fxyy", 2) == {(1, 2): 1.0}
-    with pytest.raises(ValueError, match="axis"):
-        parse_target("fz", 2)
-    with pytest.raises(ValueError, match="unknown target"):
-        parse_target("grad", 2)
 
 
 # ---------------------------------------------------------------- exactness
@@ -174,31 +139,6 @@ def test_fourth_order_convergence_of_fxx(method):
     assert order >= 3.7, (e40, e80, order)
 
 
-def test_fd4_convergence_on_grid():
-    errs = []
-    for n in (40, 80):
-        pts = lattice(n, 2)
-        x, y = pts.T
-        A, c = fd_operators(n, 2, ["fxx"], order=4, closure="one-sided")["fxx"]
-        f = np.sin(PI * x) * np.sin(PI * y)
-        errs.append(rel_l2(A @ f + c, -PI**2 * f))
-    assert np.log2(errs[0] / errs[1]) >= 3.8
-
-
-def test_classic_sph_laplacian_stalls_on_jittered_points():
-    errs = []
-    for n in (20, 40, 80):
-        pts, dx = cloud(n, 2, noise=0.2)
-        x, y = pts.T
-        f = np.sin(PI * x) * np.sin(PI * y)
-        odd = Parity({w: ("odd", 0.0) for w in ("x-", "x+", "y-", "y+")})
-        op = sph_operators(pts, ["lap"], h=1.3 * dx, box=Box.unit(2), parity=odd)
-        errs.append(rel_l2(op.apply("lap", f), -2 * PI**2 * f))
-    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
-    assert np.all(orders < 1.0), orders
-    assert errs[-1] > 0.1  # and it is not accurate either
-
-
 def test_mado_needs_fewer_neighbors():
     """At a radius where plain lsq of order 5 cannot fit, mado still can (paper Fig. 1b)."""
     pts, dx = cloud(20, 2, noise=0.2)
@@ -223,61 +163,6 @@ def test_mirror_walls_keep_full_order_at_the_walls(method):
         lap = -2 * PI**2 * np.cos(PI * x) * np.sin(PI * y)
         errs.append(np.max(np.abs(op.apply("lap", mom[: op.n_moments]) - lap)) / np.max(np.abs(lap)))
     assert np.log2(errs[0] / errs[1]) > 3.7, errs
-
-
-def test_neighbor_search_matches_brute_force_with_images():
-    pts, dx = cloud(9, 2)
-    r = 2.5 * dx
-    nb = find_neighbors(pts, radius=r, box=Box.unit(2), mirror=True)
-    images = [pts]
-    for sx in (None, 0, 1):
-        for sy in (None, 0, 1):
-            if sx is None and sy is None:
-                continue
-            q = pts.copy()
-            if sx is not None:
-                q[:, 0] = 2 * sx - q[:, 0]
-            if sy is not None:
-                q[:, 1] = 2 * sy - q[:, 1]
-            images.append(q)
-    allp = np.concatenate(images)
-    for i in (0, 4, 40, 80):
-        d = np.linalg.norm(allp - pts[i], axis=1)
-        expect = int(np.count_nonzero((d < r) & (d > 0)))
-        assert nb.counts()[i] == expect
-    # k-nearest
-    nbk = find_neighbors(pts, k=6)
-    assert np.all(nbk.counts() >= 6)
-
-
-# ---------------------------------------------------------------- SPH
-@pytest.mark.parametrize("name", sorted(KERNELS))
-@pytest.mark.parametrize("dim", [1, 2, 3])
-def test_sph_kernel_moments(name, dim):
-    K = KERNELS[name]
-    h = 0.7
-    area = {1: 2.0, 2: 2 * PI, 3: 4 * PI}[dim]  # surface of the unit sphere (1-D: two points)
-    norm, _ = integrate.quad(lambda r: area * r ** (dim - 1) * K(r, h, dim), 0, 2 * h, epsabs=1e-13, epsrel=1e-13)
-    assert abs(norm - 1) < 1e-10
-    # first moment of the gradient: ∫ x_k ∂_k W dV = -1 (integration by parts)
-    first, _ = integrate.quad(lambda r: area / dim * r**dim * K.dr(r, h, dim), 0, 2 * h, epsabs=1e-13, epsrel=1e-13)
-    assert abs(first + 1) < 1e-10
-    # derivative consistent with the kernel
-    r = np.linspace(0.05, 1.95, 13) * h
-    eps = 1e-6
-    np.testing.assert_allclose(K.dr(r, h, dim), (K(r + eps, h, dim) - K(r - eps, h, dim)) / (2 * eps), rtol=1e-6, atol=1e-9)
-
-
-def test_sph_on_lattice_reproduces_quadratic_laplacian():
-    n = 40
-    pts = lattice(n, 2)
-    op = sph_operators(pts, ["lap", "f"], h=1.3 / n)
-    x, y = pts.T
-    interior = Box.unit(2).distance_to_wall(pts) > 2.6 / n
-    lap = op.apply("lap", x**2 + y**2)
-    np.testing.assert_allclose(lap[interior], 4.0, rtol=2e-2)
-    with pytest.raises(NotAvailable, match="fxx"):
-        sph_operators(pts, ["fxx"], h=1.3 / n)
 
 
 # ---------------------------------------------------------------- bad neighbourhoods
@@ -342,83 +227,82 @@ def test_bad_arguments_are_named():
         fit(np.zeros((0, 2)), ["fxx"], 2, neighbors=0.1)
 
 
-@pytest.mark.parametrize("name", sorted(WEIGHTS))
-def test_every_weight_gives_an_exact_fit(name):
-    pts, dx = cloud(14, 2)
-    op = fit(pts, ["lap"], 4, neighbors=4.2 * dx, weight=name)
-    P = RandomPolynomial(2, 4, np.random.default_rng(2))
-    ref = P.target(pts, "lap")
-    assert np.max(np.abs(op.apply("lap", P(pts)) - ref)) < 1e-9 * np.abs(ref).max()
+@pytest.mark.parametrize("neighbors, match", [
+    (None, r"fit needs neighbors=: Radius\(re\) .*Nearest\(k\) or a precomputed Neighborhood"),
+    ("3dx", r"neighbors must be Radius\(re\) .*; got str"),
+    (np.full(len(PTS), RE), r"got ndarray \(wrap a per-target array of radii as Radius\(array\)\)"),
+    (True, r"neighbors must be .*; got bool"),
+])
+def test_fit_with_bad_neighbors_says_what_is_allowed(neighbors, match):
+    with pytest.raises(TypeError, match=match):
+        fit(PTS, ["fxx"], 3, neighbors=neighbors)
 
 
-def test_qr_is_more_accurate_than_normal_equations_when_ill_conditioned():
-    """Order 6 on a tight stencil: κ(B) ~ 1e5..1e7; Cholesky squares it."""
-    pts, dx = cloud(20, 2, noise=0.3)
-    P = RandomPolynomial(2, 6, np.random.default_rng(4))
-    ref = P.target(pts, "fxx")
-    e = {}
-    for solver in ("qr", "cholesky"):
-        op = fit(pts, ["fxx"], 6, neighbors=5.0 * dx, fallback=Fallback(cond_max=1e12),
-                 options=FitOptions(solver=solver))
-        e[solver] = np.max(np.abs(op.apply("fxx", P(pts)) - ref)) / np.abs(ref).max()
-    assert e["qr"] < 1e-9
-    assert e["qr"] < e["cholesky"]
+def test_fit_with_bad_groups_says_what_is_allowed():
+    with pytest.raises(TypeError, match=r"fallback must be a Fallback\(policy='enlarge'\|'error'"):
+        fit(PTS, ["fxx"], 3, neighbors=RE, fallback="error")
+    with pytest.raises(TypeError, match=r"options must be a FitOptions"):
+        fit(PTS, ["fxx"], 3, neighbors=RE, options={"workers": 1})
+    with pytest.raises(TypeError, match=r"boundary must be a Mirror\(box, parity\) or None; got Box"):
+        fit(PTS, ["fxx"], 3, neighbors=RE, boundary=Box.unit(2))
+    with pytest.raises(TypeError, match="positional argument"):
+        fit(PTS, ["fxx"], 3, "value", RE)  # neighbors is keyword-only
 
 
-@pytest.mark.parametrize("sampling", ["value", "value+gradient"])
-def test_lists_longer_than_the_radius_give_the_same_matrices_without_stored_zeros(sampling):
-    from mmsph_core.neighbors import find_neighbors
-    pts = jitter(lattice(12, 2), 0.2, 1 / 12, np.random.default_rng(3))
-    re = 3.9 / 12
-    plain = fit(pts, ["lap", "fx"], 4, sampling, neighbors=re)
-    wide = fit(pts, ["lap", "fx"], 4, sampling, neighbors=find_neighbors(pts, radius=1.5 * re).with_radius(re))
-    for t in ("lap", "fx"):
-        A, B = plain.matrices[t], wide.matrices[t]
-        assert A.nnz == B.nnz
-        np.testing.assert_allclose(B.toarray(), A.toarray(), rtol=0, atol=1e-9 * abs(A).max())
+@pytest.mark.parametrize("method", ["lsq", "mado"])
+def test_threads_give_bit_identical_operators(method):
+    pts = jittered_cloud(18)
+    one = build(method, pts, 18, workers=1)
+    two = build(method, pts, 18, workers=2)
+    same_ops(one, two, 0)
 
 
-def test_sph_refuses_points_without_neighbours():
-    pts = jitter(lattice(16, 2), 0.2, 1 / 16, np.random.default_rng(0))
-    with pytest.raises(FitError, match="no neighbour within the kernel support"):
-        sph_operators(pts, ["lap"], h=0.25 / 16)
-    op = sph_operators(pts, ["lap"], h=1.3 / 16)
-    assert op.diagnostics.min_neighbors > 0
+@pytest.mark.parametrize("method", ["lsq", "mado"])
+def test_sorting_targets_by_neighbour_count_changes_rounding_only(method):
+    pts = jittered_cloud(18)
+    a = build(method, pts, 18, sort_by_count=True)
+    b = build(method, pts, 18, sort_by_count=False)
+    same_ops(a, b, 1e-12)
 
 
-def test_points_outside_the_box_are_refused_with_mirror_images():
-    from mmsph_core.convection.problem import BOX, PARITY_T
-    p = jitter(lattice(8, 2), 0.2, 1 / 8, np.random.default_rng(0))
-    p[3] = [1.2, 0.5]
-    with pytest.raises(ValueError, match="1 sources lie outside the box.*point 3"):
-        fit(p, ["lap"], 3, neighbors=0.4, boundary=Mirror(BOX, PARITY_T))
-    fit(p, ["lap"], 3, neighbors=0.4)  # no walls, no images: allowed
+@pytest.mark.parametrize("noise", [0.0, 0.3])  # the lattice's ties send every chunk down the general path
+@pytest.mark.parametrize("method", ["lsq", "mado"])
+def test_k_nearest_searched_chunk_by_chunk_equals_lists_found_first(method, noise):
+    # fit(neighbors=Nearest(k)) searches inside its chunk loop (KNearest); the operators must be
+    # those of the lists of find_neighbors(k=...) to rounding, on two threads and many small chunks
+    pts = jittered_cloud(16, noise) if noise else lattice(16, 2)
+    k = 27 if method == "lsq" else 12
+    two = FitOptions(chunk=23, workers=2)
+    streamed = fit(pts, ["fxx", "lap"], 5, method, neighbors=Nearest(k), options=two)
+    nb = find_neighbors(pts, k=k)
+    listed = fit(pts, ["fxx", "lap"], 5, method, neighbors=nb, options=two)
+    same_ops(streamed, listed, 1e-12)
+    np.testing.assert_array_equal(streamed.diagnostics.radius, listed.diagnostics.radius)
+    np.testing.assert_array_equal(streamed.diagnostics.radius_factor, listed.diagnostics.radius_factor)
+    np.testing.assert_array_equal(streamed.diagnostics.n_neighbors, listed.diagnostics.n_neighbors)
+    assert streamed.timings["neighbors"] > 0
 
 
-@pytest.mark.parametrize("noise", [0.0, 0.2])  # the lattice has many ties at the k-th distance
-def test_knn_lists_equal_the_ball_query_at_the_same_radius(noise):
-    pts = jitter(lattice(20, 2), noise, 1 / 20, np.random.default_rng(1)) if noise else lattice(20, 2)
-    for k in (6, 27):
-        nb = find_neighbors(pts, k=k)
-        ref = find_neighbors(pts, radius=nb.radius)  # the general (ball query) path
-        np.testing.assert_array_equal(nb.indptr, ref.indptr)
-        np.testing.assert_array_equal(nb.indices, ref.indices)
-        np.testing.assert_allclose(nb.offsets, ref.offsets, rtol=0, atol=1e-15)
-        assert nb.counts().min() >= k
-
-
-def test_knn_lists_with_more_ties_than_spare_slots():
-    # a jittered cloud with a few exact ties planted at the k-th distance of point 0
-    from mmsph_core.neighbors import _knn_lists
-    from scipy.spatial import cKDTree
-    pts = jitter(lattice(30, 2), 0.2, 1 / 30, np.random.default_rng(4))
-    d = np.linalg.norm(pts - pts[0], axis=1)
-    order = np.argsort(d)
-    r = d[order[5]]  # the 6th nearest counting the point itself: the radius of k = 5 (kk = 6)
-    ang = np.linspace(0.1, 1.4, 5)
-    pts[order[40:45]] = pts[0] + r * np.c_[np.cos(ang), np.sin(ang)]  # 5 more at the same distance
-    nb = _knn_lists(pts, pts, cKDTree(pts), 6, True, np.arange(len(pts)), spare=2)
-    ref = find_neighbors(pts, radius=nb.radius)
-    np.testing.assert_array_equal(nb.indptr, ref.indptr)
-    np.testing.assert_array_equal(nb.indices, ref.indices)
-    assert nb.counts()[0] >= 10
+def test_k_nearest_stream_enlarges_and_off_cloud_targets():
+    from mmsph_core.neighbors import KNearest
+    pts = jittered_cloud(14)
+    # 8 neighbours cannot fit 20 unknowns: every target is enlarged (a radius retry after the stream)
+    a = fit(pts, ["fxx"], 5, "value", neighbors=Nearest(8), options=FitOptions(chunk=31))
+    b = fit(pts, ["fxx"], 5, "value", neighbors=find_neighbors(pts, k=8), options=FitOptions(chunk=31))
+    assert a.diagnostics.n_fallback == len(pts)
+    same_ops(a, b, 1e-12)
+    np.testing.assert_array_equal(a.diagnostics.radius_factor, b.diagnostics.radius_factor)
+    # targets that are not sources: nothing excluded, all orders unknown
+    tp = np.random.default_rng(3).uniform(0.2, 0.8, (40, 2))
+    c = fit(pts, ["fxx"], 4, "value", neighbors=Nearest(24), target_points=tp, options=FitOptions(chunk=9))
+    d = fit(pts, ["fxx"], 4, "value", neighbors=find_neighbors(pts, tp, k=24), target_points=tp,
+            options=FitOptions(chunk=9))
+    same_ops(c, d, 1e-12)
+    kn = KNearest(pts, tp, k=24)
+    ids = np.array([5, 0, 39])
+    sub, ref = kn.lists(ids), find_neighbors(pts, tp, k=24).subset(ids)
+    np.testing.assert_array_equal(sub.indptr, ref.indptr)
+    np.testing.assert_array_equal(sub.indices, ref.indices)
+    np.testing.assert_allclose(sub.offsets, ref.offsets, rtol=0, atol=1e-15)
+    with pytest.raises(ValueError, match=r"Nearest\(k=0\): k must be a whole number >= 1"):
+        fit(pts, ["fxx"], 4, neighbors=Nearest(0))

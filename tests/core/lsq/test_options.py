@@ -1,4 +1,5 @@
-"""The grouped arguments of fit (mmsph_core.lsq.options) and its argument checks."""
+"""The grouped arguments of fit (mmsph_core.lsq.options): validated on construction, frozen,
+the meaning of a number, an array and precomputed lists, and every setting taken from them."""
 from __future__ import annotations
 
 import importlib
@@ -7,13 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mmsph_core import (Box, Fallback, FitOptions, Mirror, Nearest, Parity, Radius, find_neighbors, fit, jitter,
-                        lattice)
+from mmsph_core import Box, Fallback, FitOptions, Mirror, Nearest, Parity, Radius, find_neighbors, fit
 from mmsph_core.lsq.compiled import kernels
-from mmsph_core.lsq.sampling import canonical, samplings
 
-PTS = jitter(lattice(12, 2), 0.3, 1 / 12, np.random.default_rng(0))
-RE = 3.6 / 12
+from support.clouds import PTS, RE
 
 
 @pytest.mark.parametrize("make, match", [
@@ -54,17 +52,6 @@ def test_good_options_are_frozen_values():
     assert Fallback() == Fallback("enlarge", 1e10, 1.25, 10)
 
 
-@pytest.mark.parametrize("neighbors, match", [
-    (None, r"fit needs neighbors=: Radius\(re\) .*Nearest\(k\) or a precomputed Neighborhood"),
-    ("3dx", r"neighbors must be Radius\(re\) .*; got str"),
-    (np.full(len(PTS), RE), r"got ndarray \(wrap a per-target array of radii as Radius\(array\)\)"),
-    (True, r"neighbors must be .*; got bool"),
-])
-def test_fit_with_bad_neighbors_says_what_is_allowed(neighbors, match):
-    with pytest.raises(TypeError, match=match):
-        fit(PTS, ["fxx"], 3, neighbors=neighbors)
-
-
 @pytest.mark.parametrize("k", [30, np.int64(30)])
 def test_a_whole_number_of_neighbours_is_refused_not_read_as_a_radius(k):
     """``neighbors=30`` reads as 30 neighbours, but a plain number is a radius: every stencil
@@ -81,17 +68,6 @@ def test_a_whole_number_of_neighbours_is_refused_not_read_as_a_radius(k):
     assert np.median(counted.diagnostics.n_neighbors) == 30  # (a tie at the 30th distance counts too)
 
 
-def test_fit_with_bad_groups_says_what_is_allowed():
-    with pytest.raises(TypeError, match=r"fallback must be a Fallback\(policy='enlarge'\|'error'"):
-        fit(PTS, ["fxx"], 3, neighbors=RE, fallback="error")
-    with pytest.raises(TypeError, match=r"options must be a FitOptions"):
-        fit(PTS, ["fxx"], 3, neighbors=RE, options={"workers": 1})
-    with pytest.raises(TypeError, match=r"boundary must be a Mirror\(box, parity\) or None; got Box"):
-        fit(PTS, ["fxx"], 3, neighbors=RE, boundary=Box.unit(2))
-    with pytest.raises(TypeError, match="positional argument"):
-        fit(PTS, ["fxx"], 3, "value", RE)  # neighbors is keyword-only
-
-
 def test_a_plain_number_an_array_and_lists_are_the_same_neighbours():
     a = fit(PTS, ["lap"], 4, neighbors=RE)
     b = fit(PTS, ["lap"], 4, neighbors=Radius(RE))
@@ -100,17 +76,6 @@ def test_a_plain_number_an_array_and_lists_are_the_same_neighbours():
     for o in (b, c, d):
         assert np.array_equal(a.matrices["lap"].data, o.matrices["lap"].data)
         assert np.array_equal(a.matrices["lap"].indices, o.matrices["lap"].indices)
-
-
-def test_sampling_aliases_are_translated_in_one_place():
-    assert canonical("lsq") == "value" and canonical("mado") == "value+gradient"
-    assert samplings("mado", 3) == [-1, 0, 1, 2] and samplings("value", 2) == [-1]
-    with pytest.raises(ValueError, match=r"unknown sampling 'ido'; allowed: \('value', 'value\+gradient'\)"):
-        samplings("ido", 2)
-    a = fit(PTS, ["lap"], 4, "mado", neighbors=RE)
-    b = fit(PTS, ["lap"], 4, "value+gradient", neighbors=RE)
-    assert a.method == b.method == "mado" and a.n_moments == 3
-    assert np.array_equal(a.matrices["lap"].data, b.matrices["lap"].data)
 
 
 def test_no_module_level_configuration_remains():

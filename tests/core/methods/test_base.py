@@ -1,8 +1,9 @@
-"""The method registry: what each method says it can give is what its build does.
+"""The method registry (mmsph_core.methods.base): what each method says it can give is what its
+build does, and the registry's names.
 
 Parametrized over :data:`mmsph_core.methods.METHODS`, so a newly registered method is
-covered by these tests without writing any.
-"""
+covered by these tests without writing any; the pipeline's pycompadre peer is registered
+here too (``pipeline.peers``), so the cases do not depend on which test file came first."""
 from __future__ import annotations
 
 import itertools
@@ -13,30 +14,15 @@ import pytest
 
 from mmsph_core import Radius, jitter, lattice
 from mmsph_core.fields import Polynomial
-from mmsph_core.methods import (METHODS, GridSettings, LeastSquaresSettings, SPHSettings, diffusion_target,
-                                get_method)
+from mmsph_core.methods import METHODS, diffusion_target, get_method
 from mmsph_core.walls import Box, Mirror
+import pipeline.peers  # noqa: F401  (registers the pycompadre peer, a method of the registry too)
+
+from support.methods import _points, _settings
+
 
 TARGETS = ["f", "fx", "fy", "fz", "fxx", "fyy", "fxy", "fyx", "fxxx", "fxyy", "fxxy", "lap", "lap_x",
            "lap_y", "lap_xy", "fxxxy", "fq", "lap_q", "grad"]
-N_SIDE = {1: 24, 2: 12, 3: 7}
-
-
-def _points(method, dim):
-    n = N_SIDE[dim]
-    pts = lattice(n, dim)
-    return pts if method.lattice else jitter(pts, 0.2, 1.0 / n, np.random.default_rng(1)), n
-
-
-def _settings(method, n, order, boundary=None):
-    """The settings of ``method``'s family at ``n`` per side: support 3.9 dx, h = 1.3 dx."""
-    kind = method.settings_type
-    if kind is LeastSquaresSettings:
-        return LeastSquaresSettings(order=order, neighbors=Radius(3.9 / n), boundary=boundary)
-    if kind is SPHSettings:
-        return SPHSettings(h=1.3 / n, boundary=boundary)
-    assert kind is GridSettings, kind
-    return GridSettings(n=n, order=order, boundary=boundary)
 
 
 CASES = list(itertools.product(METHODS, (1, 2, 3), (2, 3, 5)))
@@ -93,24 +79,6 @@ def test_moments_are_exact_and_quadratics_are_reproduced_where_the_method_is_con
             np.testing.assert_allclose(op.apply(t, data)[inner], field.target(pts, t)[inner], rtol=1e-8, atol=1e-8)
 
 
-def test_ido_gives_its_moments_and_refuses_what_the_core_cannot_build():
-    ido = get_method("ido")
-    assert ido.why_not("fx", 2, 5) is None  # IDO carries f_x: the issue's crashing spec
-    assert ido.why_not("lap_xy", 2, 5) is None and ido.why_not("fxxxy", 2, 5) is None
-    assert "gives only" in ido.why_not("fxxxx", 2, 5)
-    assert "1-D, 2-D" in ido.why_not("lap", 3, 5)
-
-
-def test_least_squares_order_limits_and_expected_orders():
-    lsq, mado = get_method("lsq"), get_method("mado")
-    assert "needs 3" in mado.why_not("lap_x", 2, 2)
-    assert mado.why_not("lap_x", 2, 3) is None
-    assert "needs order >= 2" in mado.why_not("lap", 2, 1)
-    assert lsq.expected_order("fxx", 2, 5) == 4.0 and mado.expected_order("lap_x", 2, 5) == 3.0
-    assert get_method("fd").expected_order("lap", 2, 5) == 4.0
-    assert get_method("fd").expected_order("lap", 2, 3) == 2.0
-
-
 def test_diffusion_targets_follow_the_moments():
     assert get_method("mado").diffusion_targets(2) == ("lap", "lap_x", "lap_y")
     assert get_method("ido").diffusion_targets(2) == ("lap", "lap_x", "lap_y", "lap_xy")
@@ -134,25 +102,6 @@ def test_the_papers_table_1_names_get_what_they_are_here_not_a_close_spelling(na
     with pytest.raises(KeyError) as err:
         get_method(name)
     assert re.search(says, err.value.args[0]) and "did you mean" not in err.value.args[0], err.value.args[0]
-
-
-@pytest.mark.parametrize("name", [m for m in METHODS if METHODS[m].lattice])
-@pytest.mark.parametrize("where", ["random", "jittered", "shuffled", "other box"])
-def test_grid_methods_refuse_points_that_are_not_their_lattice(name, where):
-    """fd and ido built an operator on any n^dim points (relative error 1e3 on random
-    points) without a word; only the cell-centred lattice of the unit box, in its order,
-    is theirs."""
-    n = 12
-    rng = np.random.default_rng(0)
-    pts = {"random": rng.uniform(0, 1, (n * n, 2)),
-           "jittered": jitter(lattice(n, 2), 0.2, 1.0 / n, rng),
-           "shuffled": lattice(n, 2)[rng.permutation(n * n)],
-           "other box": lattice(n, 2, 0.0, 2.0)}[where]
-    method = get_method(name)
-    with pytest.raises(ValueError, match=rf"{name} runs on the cell-centred lattice .* point \d+ is at "):
-        method.build(pts, ["lap"], _settings(method, n, 5))
-    op = method.build(lattice(n, 2), ["lap"], _settings(method, n, 5))  # its own lattice: built
-    assert op.matrices["lap"].shape[0] == n * n
 
 
 @pytest.mark.parametrize("name", [m for m in METHODS if 2 in METHODS[m].dims and METHODS[m].walls])

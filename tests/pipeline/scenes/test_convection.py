@@ -1,121 +1,19 @@
-"""Convection scene: integrators, particle advection, spatial convergence, symmetry, blow-up handling."""
+"""Scene ``convection`` (pipeline.scenes.convection) through ``run_case``: runs on moving
+particles are sound and converge, blow-ups stop with a diagnostic, phases and neighbour lists
+are reused, the label is carried, regularisation and its triggers, the defaults' outputs, and
+the scene's warnings and tolerances."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
-import scipy.sparse as sp
 
-from convection_models import grid_model, particle_model
-from mmsph_core.convection import Reset, initial_points
-from mmsph_core.convection.flow import advect
-from mmsph_core.convection.reference import ConvectionReference
-from mmsph_core.integrators import INTEGRATORS, integrator
-from mmsph_core.linsolve import JacobiGMRES, SparseLU
-from mmsph_core.march import Course, SimulationError, Steps, simulate
+from mmsph_core.convection import initial_points
+from mmsph_core.march import StepController
 from pipeline.cases import run_case
+from pipeline.check import _compare
 from pipeline.registry import SCENES
 
-
-class _Scalar:
-    """dy/dt = λ y + c(t) with y(0) = 1, c = cos t: exact solution known."""
-
-    lam = -3.0
-
-    def operator(self, t):
-        return sp.csr_matrix([[self.lam]]), np.array([np.cos(t)])
-
-    def exact(self, t):
-        lam = self.lam
-        part = (-lam * np.cos(t) + np.sin(t)) / (lam**2 + 1)
-        return (1 - (-lam) / (lam**2 + 1)) * np.exp(lam * t) + part
-
-
-@pytest.mark.parametrize("name,order", [("bdf2", 2), ("be", 1), ("rk2", 2)])
-def test_integrator_orders(name, order):
-    sysm = _Scalar()
-    errs = []
-    for k in (40, 80):
-        st = integrator(name)
-        y, t, dt = np.array([1.0]), 0.0, 1.0 / k
-        for _ in range(k):
-            y = st.step(sysm, t, dt, y)
-            t += dt
-        errs.append(abs(y[0] - sysm.exact(1.0)))
-    assert abs(np.log2(errs[0] / errs[1]) - order) < 0.2, errs
-
-
-def test_iterative_solver_matches_direct():
-    rng = np.random.default_rng(0)
-    A = sp.random(200, 200, density=0.05, random_state=1) - sp.identity(200) * 20
-    b = rng.normal(size=200)
-    ys = []
-    for solver in (SparseLU(), JacobiGMRES(rtol=1e-12)):
-        st = integrator("bdf2", solver)
-
-        class S:
-            def operator(self, t):
-                return A.tocsr(), b
-
-        y = np.zeros(200)
-        for i in range(3):
-            y = st.step(S(), 0.01 * i, 0.01, y)
-        ys.append(y)
-    np.testing.assert_allclose(ys[0], ys[1], rtol=1e-9, atol=1e-12)
-
-
-def test_advection_keeps_particles_on_streamlines_and_in_the_box():
-    U = 400.0
-    x0 = initial_points(16, 0.3, 1)
-    psi = lambda p: np.sin(np.pi * p[:, 0]) * np.sin(np.pi * p[:, 1])  # stream function / (U/π)
-    x1, n_out = advect(x0, 0.0, 0.05, U)
-    assert n_out == 0
-    assert np.all((x1 >= 0) & (x1 <= 1))
-    np.testing.assert_allclose(psi(x1), psi(x0), atol=1e-9)
-    back, _ = advect(x1, 0.05, 0.0, U)
-    np.testing.assert_allclose(back, x0, atol=1e-8)
-
-
-# ------------------------------------------------------------ spatial convergence (steady state)
-def _steady_errors(method, n, U=10.0):
-    dx = 1.0 / n
-    if method in ("fd", "ido"):
-        run = grid_model(method, n, U, radius=3.9 * dx, order=5)
-    else:
-        run = particle_model(method, initial_points(n, 0.0, 0), U, radius=3.9 * dx, h=1.3 * dx, order=5, moving=False)
-    ref = ConvectionReference(U)
-    y = run.model.steady_state(run.start)
-    pts = run.start.x
-    T_ref = ref.evaluate(pts, np.inf, ("T",))["T"]
-    err_T = np.sqrt(np.mean((y[: n * n] - T_ref) ** 2) / np.mean(T_ref**2))
-    nu_top, nu_bot = run.model.nusselt(run.start, y, 4 * n)
-    nu_ref = ref.nusselt(np.inf)[0]
-    return err_T, abs(nu_top - nu_ref) / nu_ref, nu_top - nu_bot
-
-
-@pytest.mark.parametrize("method,min_order", [("fd", 3.8), ("ido", 3.8), ("lsq", 3.7), ("mado", 3.7), ("sph", 1.8)])
-def test_semi_discrete_steady_state_converges_to_reference(method, min_order):
-    """Every cell of Table 1 (Eulerian form) converges to the Galerkin steady state in T and Nu."""
-    e16, nu16, sym16 = _steady_errors(method, 16)
-    e32, nu32, sym32 = _steady_errors(method, 32)
-    assert np.log2(e16 / e32) >= min_order, (e16, e32)
-    assert nu32 < nu16 and nu32 < 5e-3
-    assert abs(sym32) < 1e-10  # the lattice keeps the half-turn symmetry: Nu_top = Nu_bot
-
-
-# ------------------------------------------------------------ the scene through the pipeline
-def _spec(extra):
-    """A convection spec of n = 8 with the ``[params]`` lines ``extra`` (parsed, checked)."""
-    import pipeline.scenes  # noqa: F401  (registers the scenes)
-    from pipeline.spec import parse_spec
-
-    return parse_spec(f'name = "x"\nscene = "convection"\n[params]\nn = 8\n{extra}\n')
-
-
-def _case(**kw):
-    scene = SCENES["convection"]
-    case = {k: p.default for k, p in scene.params.items()}
-    case.update(kw)
-    return case
+from support.cases import _case, _spec
 
 
 @pytest.mark.parametrize("method", ["sph", "lsq", "mado"])
@@ -159,24 +57,6 @@ def test_blow_up_is_stopped_with_a_diagnostic_and_earlier_outputs_kept():
     assert np.isfinite(ds.err_T.values[0]) and np.isnan(ds.err_T.values[1])
 
 
-def test_simulate_rejects_bad_input():
-    run = grid_model("fd", 8, 10.0, radius=0.5)
-    for dt in (0.0, -1e-3, np.inf, np.nan):
-        with pytest.raises(ValueError, match="dt must be finite and > 0"):
-            Steps(dt)
-    with pytest.raises(ValueError, match="increasing"):
-        simulate(run.model, integrator("bdf2"), Steps(1e-3), [0.1, 0.05], lambda w, y: None, run.course)
-    with pytest.raises(ValueError, match="adaptive steps"):
-        simulate(run.model, integrator("bdf2"), Steps(1e-3, tol=1e-5), [0.1], lambda w, y: None, run.course)
-    assert set(INTEGRATORS) == {"bdf2", "be", "rk2", "esdirk3", "esdirk4"}
-    run2 = particle_model("lsq", initial_points(8, 0, 0), 10.0, radius=0.5, h=0.2, moving=False)
-    y = run2.model.initial_state(run2.start)
-    run2.model.check_finite(run2.start, y)  # a sound state passes
-    y[3] = np.nan
-    with pytest.raises(SimulationError, match="non-finite state at t = 0: first particle 3"):
-        run2.model.check_finite(run2.start, y)
-
-
 def test_phase_reuse_is_bit_identical_and_saves_builds():
     base = _case(method="mado", n=10, peclet=100.0, output_times=[0.005, 0.012], dt=2.5e-4,
                  linear_solver="iterative")  # auto would pick the LU for the reused run only
@@ -213,42 +93,6 @@ def test_skin_reuses_neighbour_lists_without_changing_the_result():
     b = run_case("convection", {**base, "skin": 2.0})
     assert int(b.n_searches) < int(b.n_refits) == int(a.n_refits) == int(a.n_searches)
     np.testing.assert_allclose(b.T.values, a.T.values, rtol=0, atol=1e-12)
-
-
-def test_bdf2_initial_guess_is_the_quadratic_through_the_last_three_states():
-    st = integrator("bdf2", JacobiGMRES())
-    f = lambda t: np.array([1 + 2 * t - 3 * t * t, -t * t])  # noqa: E731
-    t2, t1, t0, dt = 0.0, 0.3, 0.45, 0.2  # variable steps
-    st._prev2, st._prev = (f(t2), t1 - t2), (f(t1), t0 - t1)
-    np.testing.assert_allclose(st._guess(f(t0), dt), f(t0 + dt), rtol=1e-13)
-    st._prev2 = None  # after a remeshing: linear through two states
-    lin = f(t0) + dt / (t0 - t1) * (f(t0) - f(t1))
-    np.testing.assert_allclose(st._guess(f(t0), dt), lin, rtol=1e-13)
-
-
-def test_remesh_interpolation_does_not_amplify():
-    # value-sampled order-5 interpolation from a cloud strained for two steps at U = 400 back to
-    # the lattice: with the operators' cond limit (1e6) its spectral radius is 2.5 (SPH blew up
-    # at t = 0.006); the remeshing's own limit (1e5) enlarges the bad targets
-    from mmsph_core import Fallback, fit
-    from mmsph_core.convection.problem import MIRROR_T
-    n = 16
-    x0 = initial_points(n, 0.0, 0)
-    x1, _ = advect(x0, 0.0, 5e-4, 400.0)
-    reset = Reset(every=1.0, radius=3.9 / n)  # the remeshing's own condition limit (default 1e5)
-    rho = {}
-    for limit in (1e6, reset.cond_max):
-        R = fit(x1, ["f"], 5, "value", neighbors=3.9 / n, boundary=MIRROR_T,
-                fallback=Fallback(cond_max=limit), target_points=x0).matrices["f"].toarray()
-        rho[limit] = np.abs(np.linalg.eigvals(R)).max()
-    assert rho[1e6] > 2
-    assert rho[reset.cond_max] < 1 + 1e-6, rho
-
-
-def test_mado_below_order_3_is_a_spec_error():
-    from pipeline.spec import SpecError, parse_spec
-    with pytest.raises(SpecError, match="needs order >= 3"):
-        parse_spec('name = "x"\nscene = "convection"\n[sweep]\nmethod = ["lsq", "mado"]\n[params]\norder = 2\n')
 
 
 def test_direct_and_iterative_solvers_agree_on_a_moving_cloud():
@@ -304,7 +148,7 @@ def test_the_blow_up_warning_is_for_least_squares_without_the_sector_test_only()
 
     from pipeline.spec import load_spec
 
-    root = Path(__file__).resolve().parent.parent
+    root = Path(__file__).resolve().parents[3]
     for name in ("materials", "fig2_3"):
         spec = load_spec(root / "experiments" / f"{name}.toml")
         assert not any("blow-up" in w for w in SCENES["convection"].warnings(spec)), name
@@ -333,3 +177,180 @@ def test_the_automatic_steps_accepted_probe_is_rewound_and_its_builds_reused():
     assert k2 == k and run.course.start.t == 0.0 and run.course.start.phase == 0.0
     np.testing.assert_array_equal(run.course.start.x, initial_points(8, 0.0, 0))
     assert run.model.n_refits > 0 and len(run.cache.phases._items) > 0  # what the probe built is kept
+
+
+@pytest.mark.parametrize("integ,tol", [("esdirk3", 0.0), ("esdirk3", 1e-6), ("be", 0.0)])
+def test_moving_remeshed_run_with_one_step_methods(integ, tol, monkeypatch):
+    """IDO-SPH, moving, remeshed 4 times: one-step methods carry no history over a
+    remeshing (be crashed there before); the result agrees with bdf2's to its time error."""
+    from pipeline.cases import run_case
+
+    kw = dict(method="mado", n=8, peclet=100.0, output_times=[0.004, 0.008], dt=5e-4, h=1.3, remesh_sync=False)
+    ref = run_case("convection", _case(**kw, integrator="bdf2"))
+    decided = []  # the controller's verdicts, step by step
+    judge = StepController.judge
+
+    def judged(self, err, dt):
+        ok, new = judge(self, err, dt)
+        decided.append(ok)
+        return ok, new
+
+    monkeypatch.setattr(StepController, "judge", judged)
+    ds = run_case("convection", _case(**kw, integrator=integ, tol=tol))
+    assert int(ds.blew_up) == 0 and int(ds.n_remesh) == int(ref.n_remesh) == 4
+    if tol > 0:
+        # the controller chose the steps (not the 16 fixed steps of dt; measured 44, one
+        # rejected), which made the run more accurate than bdf2 at dt (measured err_T 6.6e-3
+        # against 3.4e-2 at t = 0.008)
+        assert int(ds.n_steps) > int(ref.n_steps) == 16, (int(ds.n_steps), int(ref.n_steps))
+        # the case records what the controller decided: its rejections and its accepted steps
+        assert ds.attrs["n_rejected"] == decided.count(False) >= 1, (ds.attrs["n_rejected"], decided)
+        assert int(ds.n_steps) == decided.count(True)
+        assert np.all(ds.err_T.values < 0.5 * ref.err_T.values), (ds.err_T.values, ref.err_T.values)
+    else:
+        np.testing.assert_allclose(ds.err_T.values, ref.err_T.values, rtol=0.15)
+        assert "n_rejected" not in ds.attrs
+
+
+def _label_run(**kw):
+    # the paper's h = 1.3 (45 neighbours): the purely Lagrangian run survives to t = 0.01
+    # there; at mado's default 0.7 it blows up before
+    return run_case("convection", _case(method="mado", n=12, peclet=100.0, output_times=[0.005, 0.01], label=True,
+                                        h=1.3, **kw))
+
+
+def test_lagrangian_run_carries_the_label_exactly():
+    ds = _label_run(remesh=0.0)
+    assert int(ds.blew_up) == 0 and int(ds.n_remesh) == 0
+    # the carried label is the initial one; only the trajectory error (~1e-7) could misclassify
+    assert np.all(ds.label_error.values <= 1.0 / 144 + 1e-12), ds.label_error.values
+    assert np.all(ds.label_error.values == 0.0)
+
+
+def test_reset_smears_the_label_and_shift_keeps_it_better():
+    reset = _label_run(regularise="reset")
+    shift = _label_run(regularise="shift")
+    assert int(reset.n_remesh) > 0 and int(shift.n_remesh) == int(reset.n_remesh)
+    assert int(reset.blew_up) == 0 and int(shift.blew_up) == 0
+    assert reset.label_error.values[-1] > 0.01, reset.label_error.values
+    assert np.all(shift.label_error.values < reset.label_error.values), (shift.label_error.values,
+                                                                          reset.label_error.values)
+    assert float(shift.max_shift) > 0.05
+
+
+def test_min_distance_trigger_fires_without_an_interval():
+    ds = run_case("convection", _case(method="lsq", n=12, peclet=100.0, output_times=[0.01], remesh=0.0,
+                                      regularise="shift", regularise_min_distance=0.5))
+    assert int(ds.n_remesh) > 0 and int(ds.n_triggered) == int(ds.n_remesh)
+    none = run_case("convection", _case(method="lsq", n=12, peclet=100.0, output_times=[0.01], remesh=0.0,
+                                        label=True))  # the label only adds the cloud outputs
+    assert int(none.n_remesh) == 0 and float(ds.min_spacing[-1]) > float(none.min_spacing[-1])
+
+
+def test_none_is_purely_lagrangian_and_refuses_a_trigger():
+    from pipeline.spec import SpecError
+
+    with pytest.raises(SpecError, match="regularise = 'none'.*regularise_min_distance = 0"):
+        _spec('regularise = "none"\nregularise_min_distance = 0.3')
+    a = run_case("convection", _case(method="mado", n=8, peclet=100.0, output_times=[0.004], regularise="none", h=1.3))
+    b = run_case("convection", _case(method="mado", n=8, peclet=100.0, output_times=[0.004], remesh=0.0, h=1.3))
+    assert int(a.n_remesh) == int(b.n_remesh) == 0
+    np.testing.assert_array_equal(a["T"].values, b["T"].values)
+
+
+# outputs of this case (remesh 0.5, reset, no label; the defaults of h, integrator and
+# remesh schedule before they were chosen by measurement) before shifting was added (commit 8e019c8)
+_BEFORE = {"mado": {"err_T": [0.0035477834747006712, 0.0338939591147753],
+                    "nu_top": [1.7336277315853073, 3.323740033094401], "T_sum": 63.85324996367996, "n_remesh": 4},
+           "lsq": {"err_T": [0.00511336605095638, 0.04000302549681037],
+                   "nu_top": [1.7244979260818432, 3.3477673947015063], "T_sum": 63.84245289093979, "n_remesh": 4}}
+
+
+@pytest.mark.parametrize("method", ["mado", "lsq"])
+def test_old_default_outputs_are_unchanged(method):
+    ds = run_case("convection", _case(method=method, n=8, peclet=100.0, output_times=[0.004, 0.008], dt=5e-4, h=1.3,
+                                      integrator="bdf2", remesh_sync=False, linear_solver="iterative",
+                                      noise=0.1))
+    want = _BEFORE[method]
+    np.testing.assert_allclose(ds.err_T.values, want["err_T"], rtol=1e-12)
+    np.testing.assert_allclose(ds.nu_top.values, want["nu_top"], rtol=1e-12)
+    np.testing.assert_allclose(float(np.sum(ds["T"].values)), want["T_sum"], rtol=1e-13)
+    assert int(ds.n_remesh) == want["n_remesh"]
+    # a reset run without a label has the columns it had before (the stored tables' columns)
+    assert not {"n_triggered", "max_shift", "label_error", "min_spacing"} & set(ds.data_vars)
+    lab = run_case("convection", _case(method=method, n=8, peclet=100.0, output_times=[0.004], dt=5e-4,
+                                       noise=0.1, label=True))
+    assert {"n_triggered", "max_shift", "label_error", "min_spacing"} <= set(lab.data_vars)
+    assert int(lab.n_triggered) == 0 and np.isfinite(lab.label_error.values).all()
+
+
+def test_no_blow_up_warning_when_the_quality_trigger_regularises():
+    from pipeline.registry import SCENES
+
+    scene = SCENES["convection"]
+    assert any("blow-up" in w for w in scene.warnings(_spec('remesh = 0.0\nstabilise = false')))
+    # classic SPH does not blow up without remeshing (its stored runs reach the end)
+    assert not any("blow-up" in w for w in scene.warnings(_spec('remesh = 0.0\nmethod = "sph"')))
+    assert not any("blow-up" in w for w in scene.warnings(_spec("remesh = 0.0")))  # mado: the sector test
+    assert not any("blow-up" in w for w in scene.warnings(_spec('remesh = 0.0\nregularise = "shift"\n'
+                                                                 'regularise_min_distance = 0.3')))
+
+
+def test_remesh_h_zero_is_the_operators_support_and_a_wider_one_changes_the_run():
+    base = _case(method="mado", n=10, peclet=100.0, output_times=[0.006], dt=8e-4, integrator="esdirk4")
+    a = run_case("convection", base)
+    b = run_case("convection", {**base, "remesh_h": 0.7})  # mado's default h, written out
+    c = run_case("convection", {**base, "remesh_h": 1.3})
+    assert int(a.n_remesh) > 0
+    np.testing.assert_array_equal(a["T"].values, b["T"].values)
+    assert np.max(np.abs(c["T"].values - a["T"].values)) > 1e-8
+
+
+def test_remesh_h_on_a_case_that_does_not_reset_is_a_warning():
+    from pipeline.spec import parse_spec
+    from pipeline.scenes.convection import Convection
+
+    spec = parse_spec('name = "x"\nscene = "convection"\n[sweep]\nmoving = [true, false]\n[params]\nremesh_h = 1.3\n')
+    assert any("remesh_h is used only" in w for w in Convection().warnings(spec))
+    spec = parse_spec('name = "x"\nscene = "convection"\n[params]\nremesh_h = 1.3\n')
+    assert not any("remesh_h" in w for w in Convection().warnings(spec))
+
+
+# ------------------------------------------------------------------ the spec
+def test_bad_material_inputs_are_refused_or_warned():
+    from pipeline.registry import SCENES
+    from pipeline.spec import SpecError
+
+    with pytest.raises(SpecError, match="params.period.*>= 0"):
+        _spec("period = -0.01")
+    with pytest.raises(SpecError, match="params.label.*'disk'"):
+        _spec('label = "cube"')
+    spec = _spec('method = "ido"\nregularise = "shift"')
+    assert any("regularise applies to moving particles only" in w for w in SCENES["convection"].warnings(spec))
+    spec = _spec('method = "ido"\nmoving = true')
+    assert any("moving = true does not apply" in w and "mado" in w for w in SCENES["convection"].warnings(spec))
+    assert not any("moving = true" in w for w in SCENES["convection"].warnings(_spec('method = "ido"')))
+
+
+def test_the_reversing_reference_is_what_an_independent_solver_gives():
+    """The Galerkin reference of the reversing flow against IDO on the grid (n = 16, the
+    automatic step), which knows nothing of the Galerkin system: err_T at P/2 and at P is
+    IDO's spatial error (measured 1.4e-4 and 1.6e-4, table materials), far below what a
+    flow that does not reverse would give."""
+    from pipeline.cases import run_case
+
+    ds = run_case("convection", _case(method="ido", n=16, peclet=100.0, period=0.04, time_unit="period",
+                                      output_times=[0.5, 1.0]))
+    assert int(ds.blew_up) == 0
+    assert np.all(ds["err_T"].values < 1e-3), ds["err_T"].values
+
+
+def test_convection_compares_iteration_counts_within_five_percent_and_nothing_else():
+    scene = SCENES["convection"]
+    assert scene.ITERATIONS_RTOL == 0.05
+    assert scene.tolerance({}, "gmres_iterations") == (0.05, 0.0)
+    for column in ("err_T@time=0.5", "err_nu@time=1.0", "label_error@time=0.5", "n_steps", "n_stabilised"):
+        assert scene.tolerance({}, column) == (scene.rtol, scene.atol), column
+    rtol, atol = scene.tolerance({}, "gmres_iterations")
+    assert _compare("58.57037037037037", 58.1037037037037, rtol, atol) is None
+    assert _compare("58.57037037037037", 58.57 * 1.06, rtol, atol) is not None

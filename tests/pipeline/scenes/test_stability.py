@@ -1,11 +1,13 @@
-"""Stability scene: spectra of the assembled diffusion operators and explicit step limits."""
+"""Scene ``stability`` (pipeline.scenes.stability): spectra of the assembled diffusion operators
+and explicit step limits, refusals recorded, hyperviscosity, the reversing cloud, warnings,
+and the tolerance of a zero eigenvalue."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from mmsph_core.points import POINT_SETS, point_set
 from pipeline.cases import run_case
+from pipeline.check import _compare
 from pipeline.registry import SCENES
 from pipeline.scenes.stability import predicted_dt
 
@@ -39,13 +41,6 @@ def test_failed_fit_is_reported_not_returned():
     ds = run_case("stability", _case(method="lsq", points="lines", n=16, fallback="error", spectrum=False))
     assert int(ds.fit_failed) == 1 and np.isnan(float(ds.err_lap))
     assert "neighbour" in ds.attrs["fit_error"]
-
-
-@pytest.mark.parametrize("kind", POINT_SETS)
-def test_point_sets_stay_in_the_box(kind):
-    p = point_set(kind, 12, 0.5, np.random.default_rng(0))
-    assert p.shape[1] == 2 and len(p) > 10
-    assert np.all((p >= 0) & (p <= 1))
 
 
 @pytest.mark.parametrize("method, order, why", [("lsq", 1, "lap needs 2"), ("mado", 1, "order >= 2"),
@@ -100,7 +95,7 @@ def test_hyperviscosity_zero_reproduces_the_stored_table():
 
     from pipeline.tables import read_table
 
-    table = read_table(Path(__file__).resolve().parents[1] / "results" / "tables" / "stability_points.csv")
+    table = read_table(Path(__file__).resolve().parents[3] / "results" / "tables" / "stability_points.csv")
     row = next(r for r in table.rows if r[:3] == ["lsq", "clustered", "1.0"])
     stored = dict(zip(table.columns, row))
     ds = run_case("stability", _case(method="lsq", points="clustered", h=1.0, n=16, noise=0.2, hyperviscosity=0.0))
@@ -142,7 +137,7 @@ def test_the_reversing_cloud_is_the_convection_start_moved_along_its_exact_paths
     from mmsph_core.convection import initial_points
     from mmsph_core.convection.flow import Flow
     from pipeline.scenes.stability import _points
-    from test_materials import _paths
+    from support.flow import _paths
 
     start = initial_points(16, 0.2, 3)
     for phase, tol in ((0.0, 0.0), (1.0, 1e-9)):
@@ -178,3 +173,24 @@ def test_reversing_parameters_without_the_reversing_cloud_are_a_warning(tmp_path
     spec = parse_spec(text, tmp_path / "w.toml")
     warned = " ".join(SCENES["stability"].warnings(spec))
     assert "phase applies to points = 'reversing' only: the other point sets ignore it" in warned
+
+
+def test_stability_compares_a_zero_eigenvalue_within_the_spectrum_size():
+    """``max_real_eig`` of a spectrum whose top eigenvalue is 0 in exact arithmetic (SPH's
+    constant mode) is rounding, ±1e-13·|λ|max; it is compared within 1e-9·|λ|max, the
+    threshold below which :func:`predicted_dt` calls a real part zero. Elsewhere, and
+    where the row recorded an unstable spectrum (dt_pred 0), the check stays relative."""
+    from pipeline.scenes.stability import predicted_dt
+    import numpy as np
+
+    scene = SCENES["stability"]
+    assert scene.EIG_ZERO == 1e-9
+    row = {"max_real_eig": "1.6107073784257128e-13", "dt_pred": "0.0007420821143498801"}
+    rtol, atol = scene.tolerance(row, "max_real_eig")
+    assert rtol == scene.rtol and atol == pytest.approx(1e-9 * 2 / 7.420821143498801e-4)
+    assert _compare(row["max_real_eig"], 2.659789095722865e-13, rtol, atol) is None  # measured rerun
+    assert _compare(row["max_real_eig"], 1e-3, rtol, atol) is not None  # a real positive eigenvalue
+    assert scene.tolerance({"max_real_eig": "5.0", "dt_pred": "0.0"}, "max_real_eig") == (scene.rtol, scene.atol)
+    assert scene.tolerance(row, "err_lap") == (scene.rtol, scene.atol)
+    # the same threshold as predicted_dt: a spectrum {-2700, +2e-7} is stable there, {-2700, +3e-6} not
+    assert predicted_dt(np.array([-2700.0, 2e-7])) > 0 and predicted_dt(np.array([-2700.0, 3e-6])) == 0
