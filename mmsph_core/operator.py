@@ -53,6 +53,13 @@ class FitDiagnostics:
     def enlarged(self) -> np.ndarray:
         return self.radius_factor > 1.0
 
+    def __repr__(self) -> str:
+        if not len(self.n_neighbors):
+            return f"FitDiagnostics(0 targets, {self.n_unknowns} unknowns)"
+        return (f"FitDiagnostics({len(self.n_neighbors)} targets, {self.n_unknowns} unknowns, neighbours "
+                f"{self.min_neighbors}-{int(np.nanmax(self.n_neighbors))}, max cond {self.max_cond:.3g}, "
+                f"{self.n_fallback} enlarged)")
+
     @property
     def n_fallback(self) -> int:
         return int(np.count_nonzero(self.enlarged))
@@ -213,6 +220,11 @@ class Operator:
     @property
     def targets(self) -> tuple[str, ...]:
         return tuple(self.matrices)
+
+    def __repr__(self) -> str:
+        shape = next(iter(self.matrices.values())).shape if self.matrices else (0, 0)
+        return (f"Operator({self.method!r}, {self.dim}-D, {self.n_moments} moment{'s' if self.n_moments != 1 else ''},"
+                f" targets {list(self.matrices)}, matrices {shape[0]} x {shape[1]}, {self.diagnostics!r})")
 
     @property
     def n_sources(self) -> int:
