@@ -231,6 +231,14 @@ class Convection(Scene):
     def check_case(self, case):
         return ConvectionCase.of(case).problem()
 
+    #: what the choices of stabilise were called before they became booleans
+    STABILISE_WORDS = {"off": "false", "sector": "true", "on": "true"}
+
+    def choice_hint(self, key, value):
+        if key == "stabilise" and isinstance(value, str) and value.lower() in self.STABILISE_WORDS:
+            return f"Write stabilise = {self.STABILISE_WORDS[value.lower()]} (a TOML boolean, no quotes)"
+        return None
+
     def warnings(self, spec):
         """One line per parameter the spec gives that its cases ignore (:data:`IGNORED`), and
         per rule that some case of the spec meets (:data:`WARNINGS`)."""

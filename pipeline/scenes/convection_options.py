@@ -160,7 +160,8 @@ class RegulariseOptions(Part):
     shift_max: float = option(0.25, check=between(0.0, 1.0), doc="cap of the shift length as a fraction of dx",
                               units="1")
     shift_sweeps: int = option(3, check=at_least(1), doc="Fickian passes per shift", units="1")
-    stabilise: bool | str = from_param(SHARED["stabilise"], default="auto", choices=(False, True, "auto"),
+    stabilise: bool | str = from_param(SHARED["stabilise"], type=(bool, str), default="auto",
+                                       choices=(False, True, "auto"),
                                        doc="refit the least-squares stencils that fail the own-block sector test "
                                            "with a larger radius, so the diffusion block of a strained cloud stays "
                                            "stable (exact on polynomials still); auto: on purely Lagrangian clouds "
