@@ -7,7 +7,9 @@ samples, so the same code serves a material that moves with the points.
 
 Interface nodes (:func:`locate_interface`):
 
-1. candidates: the points with a point of the other material within ``(band + 1) dx``;
+1. candidates: the points with a point of the other material within ``(band + 1) dx``
+   whose distance estimate ``|φ̃|/|∇φ̃|`` (the first Newton step below) is under
+   ``(band + ½) dx``;
 2. about each candidate ``x_c`` the *local least-squares fit* of φ (the unanchored value
    fit of order ``p`` of :func:`mmsph_core.lsq.fit`) gives a Taylor polynomial
    ``φ̃(x) = Σ_{|α|≤p} D^αφ̃(x_c) (x − x_c)^α/α!``, and the candidate is projected onto its
@@ -230,6 +232,12 @@ def locate_interface(points, phi, dx: float, *, band: float = 0.75, min_gap: flo
     rows = nb.rows()
     cut = np.bincount(rows[mat[nb.indices] != mat[rows]], minlength=len(pts)) > 0
     cand = np.flatnonzero(cut)
+    if len(cand):      # the first Newton step estimates the distance: far candidates are not projected
+        alphas, coef = _local_polynomials(pts, phi, pts[cand], order, support * dx)
+        val, grad = _evaluate(alphas, coef, np.zeros((len(cand), pts.shape[1])))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            estimate = np.abs(val) / np.linalg.norm(grad, axis=1)
+        cand = cand[estimate < (band + 0.5) * dx]
     if len(cand) == 0:
         return _empty(pts.shape[1])
     feet = project_to_interface(pts, phi, cand, dx, order=order, support=support, newton=newton)
