@@ -492,6 +492,24 @@ def _misplaced_tests(tests: Path, root: Path) -> list[str]:
             is_package = name == where.name and (where / "__init__.py").is_file()
             if not (is_module or is_package):
                 hits.append(f"{shown}: no module {(Path(package) / rel.parent / name).as_posix()}.py")
+    return hits + _module_tests_at_the_top(tests, root)
+
+
+def _module_tests_at_the_top(tests: Path, root: Path) -> list[str]:
+    """Test files at the top of ``tests/`` named for a module or package of ours: a test of
+    the whole is named for what it tests, a test of a module goes to its mirrored place."""
+    names: dict[str, str] = {}
+    for package in MIRRORS.values():
+        for path in sorted((root / package).rglob("*.py")):
+            rel = path.relative_to(root).with_suffix("")
+            parts = rel.parts[:-1] if rel.name == "__init__" else rel.parts
+            names.setdefault(parts[-1], "/".join(parts))
+    folder = {package: f for f, package in MIRRORS.items()}
+    hits = []
+    for path in sorted(tests.glob("test_*.py")):
+        module = names.get(path.stem[len("test_"):])
+        if module:
+            hits.append(f"{path.name}: names {module}, so it goes under tests/{folder[module.split('/')[0]]}")
     return hits
 
 
@@ -502,8 +520,8 @@ def test_every_test_file_of_core_and_pipeline_names_its_module():
 
 def test_the_mirror_check_finds_a_test_file_that_names_no_module(tmp_path):
     """The check above can fail: a misspelt module, a module of another folder, a package's
-    test outside its folder, and a helper among the tests; not a module's test, a package's
-    in its folder, or a conftest."""
+    test outside its folder, a helper among the tests, and a module's test at the top; not a
+    module's test, a package's in its folder, a conftest, or a test of the whole at the top."""
     for rel in ("mmsph_core/__init__.py", "mmsph_core/basis.py", "mmsph_core/lsq/__init__.py",
                 "mmsph_core/lsq/driver.py", "pipeline/__init__.py", "pipeline/cli.py", "pipeline/plots/__init__.py",
                 "pipeline/plots/common.py"):
@@ -511,14 +529,17 @@ def test_the_mirror_check_finds_a_test_file_that_names_no_module(tmp_path):
         (tmp_path / rel).write_text('"""x"""\n')
     for rel in ("core/test_basis.py", "core/test_bases.py", "core/lsq/test_driver.py", "core/lsq/test_lsq.py",
                 "core/test_driver.py", "core/helpers.py", "pipeline/test_cli.py", "pipeline/test_plots.py",
-                "pipeline/plots/test_plots.py", "pipeline/plots/test_common.py", "pipeline/plots/conftest.py"):
+                "pipeline/plots/test_plots.py", "pipeline/plots/test_common.py", "pipeline/plots/conftest.py",
+                "test_readme.py", "test_driver.py", "test_plots.py", "conftest.py"):
         (tmp_path / "tests" / rel).parent.mkdir(parents=True, exist_ok=True)
         (tmp_path / "tests" / rel).write_text("def test_x():\n    pass\n")
     assert _misplaced_tests(tmp_path / "tests", tmp_path) == [
         "core/helpers.py: not a test file (a helper goes to tests/support)",
         "core/test_bases.py: no module mmsph_core/bases.py",
         "core/test_driver.py: no module mmsph_core/driver.py",
-        "pipeline/test_plots.py: no module pipeline/plots.py"]
+        "pipeline/test_plots.py: no module pipeline/plots.py",
+        "test_driver.py: names mmsph_core/lsq/driver, so it goes under tests/core",
+        "test_plots.py: names pipeline/plots, so it goes under tests/pipeline"]
 
 
 def _test_file_imports(tests: Path) -> list[str]:
