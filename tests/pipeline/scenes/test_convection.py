@@ -12,6 +12,7 @@ from mmsph_core.march import StepController
 from pipeline.cases import run_case
 from pipeline.check import _compare
 from pipeline.registry import SCENES
+from pipeline.spec import SpecError, parse_spec
 
 from support.cases import _case, _spec
 
@@ -354,3 +355,24 @@ def test_convection_compares_iteration_counts_within_five_percent_and_nothing_el
     rtol, atol = scene.tolerance({}, "gmres_iterations")
     assert _compare("58.57037037037037", 58.1037037037037, rtol, atol) is None
     assert _compare("58.57037037037037", 58.57 * 1.06, rtol, atol) is not None
+
+
+def test_stabilise_auto_is_a_valid_value_and_reaches_the_case():
+    """``stabilise`` is a boolean or the word "auto" (the default); a spec may write it."""
+    spec = parse_spec('name = "x"\nscene = "convection"\n[params]\nstabilise = "auto"\n', path="e.toml")
+    assert [p.params["stabilise"] for p in spec.cases()] == ["auto"]
+
+
+@pytest.mark.parametrize("word, hint", [("off", "stabilise = false"), ("sector", "stabilise = true"),
+                                        ("on", "stabilise = true")])
+def test_stabilise_words_of_old_get_the_boolean_to_write(word, hint):
+    with pytest.raises(SpecError) as info:
+        parse_spec(f'name = "x"\nscene = "convection"\n[params]\nstabilise = "{word}"\n', path="e.toml")
+    msg = str(info.value)
+    assert f"unknown choice '{word}'" in msg and f"Write {hint}" in msg, msg
+
+
+def test_stabilise_other_words_get_no_boolean_hint():
+    with pytest.raises(SpecError) as info:
+        parse_spec('name = "x"\nscene = "convection"\n[params]\nstabilise = "maybe"\n', path="e.toml")
+    assert "Write stabilise" not in str(info.value)
