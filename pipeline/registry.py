@@ -1,8 +1,8 @@
 """The filled registry of scenes: ``SCENES: dict[str, Scene]``.
 
 This is the one module that loads the scenes. Importing it imports the built-in scene
-modules (``pipeline.scenes.derivatives``, ``.convection``, ``.stability``; one that fails
-to import raises) and then every entry of the environment variable
+modules (``pipeline.scenes.derivatives``, ``.convection``, ``.stability``, ``.inclusion``;
+one that fails to import raises) and then every entry of the environment variable
 ``MMX_EXTRA_SCENES``: a ``os.pathsep``-separated list of importable module names
 (``mypkg.myscene``) or paths to ``.py`` files, each registering scenes with
 :func:`pipeline.scene.register_scene` on import. The tests use it to make their toy
@@ -23,7 +23,7 @@ from pipeline.scene import SCENES, Scene, register_scene
 __all__ = ["SCENES", "Scene", "register_scene", "load_extra_scenes", "BUILTIN", "ENV_VAR", "get_scene",
            "unknown_scene_message"]
 
-BUILTIN = ("derivatives", "convection", "stability")
+BUILTIN = ("derivatives", "convection", "stability", "inclusion")
 ENV_VAR = "MMX_EXTRA_SCENES"
 
 
