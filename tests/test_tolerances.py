@@ -48,7 +48,8 @@ from pipeline.spec import parse_spec
 from pipeline.tables import write_table
 
 
-EXPECTED = {"derivatives": (1e-6, 0.0), "convection": (1e-5, 0.0), "stability": (1e-5, 0.0)}
+EXPECTED = {"derivatives": (1e-6, 0.0), "convection": (1e-5, 0.0), "stability": (1e-5, 0.0),
+            "inclusion": (1e-6, 0.0)}
 
 
 def test_every_builtin_scene_has_its_tolerance_pinned():
