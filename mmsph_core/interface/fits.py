@@ -111,8 +111,10 @@ def _visible(nodes: NodeSet, cols, sides, see_all: bool) -> np.ndarray:
     return (mat == BOTH) | (mat == sides)
 
 
-def _pass(nodes: NodeSet, anchors, sides, radius, targets, spec: FitSpec, see_all: bool):
-    """One batched fit of the given anchors at the given radii."""
+def _pass(nodes: NodeSet, anchors, sides, radius, targets, spec: FitSpec, flags: tuple[bool, bool]):
+    """One batched fit of the given anchors at the given radii; ``flags = (see_all,
+    constant_laplacian)``."""
+    see_all, constant_laplacian = flags
     pos = nodes.positions
     nb = find_neighbors(pos, pos[anchors], radius=radius, exclude_self=True, target_ids=anchors)
     rows, cols, off = nb.rows(), nb.indices, nb.offsets
@@ -124,11 +126,12 @@ def _pass(nodes: NodeSet, anchors, sides, radius, targets, spec: FitSpec, see_al
                              spec.derivative_weight)
     hard = nodes.functionals(Pairs(np.arange(S), anchors, sides, np.zeros((S, pos.shape[1])), np.ones(S), True))
     fun = Functionals.concat([soft, hard])
-    return solve_stencils(fun, radius, targets, spec.order, n_unknowns=nodes.layout.size, cond_max=spec.cond_max)
+    return solve_stencils(fun, radius, targets, spec.order, n_unknowns=nodes.layout.size, cond_max=spec.cond_max,
+                          constant_laplacian=constant_laplacian)
 
 
 def fit_anchors(nodes: NodeSet, anchors, sides, radius, targets, spec: FitSpec, *,
-                see_all: bool = False) -> AnchorFits:
+                see_all: bool = False, constant_laplacian: bool = False) -> AnchorFits:
     """Fit the stencils anchored at the nodes ``anchors`` for the materials ``sides``.
 
     Parameters
@@ -140,6 +143,8 @@ def fit_anchors(nodes: NodeSet, anchors, sides, radius, targets, spec: FitSpec, 
     targets : target names (:func:`~mmsph_core.basis.parse_target`)
     spec : :class:`FitSpec`
     see_all : every node (but hidden points) is visible: the plain operator, no interface
+    constant_laplacian : fit with a constant Laplacian (:mod:`.localfit`): the stencils of
+        the nodes where the steady equation is imposed from one side (interface, walls)
 
     Raises
     ------
@@ -155,7 +160,8 @@ def fit_anchors(nodes: NodeSet, anchors, sides, radius, targets, spec: FitSpec, 
     blocks = {t: [] for t in targets}
     pending = np.arange(S)
     for step in range(spec.max_grow + 1):
-        res = _pass(nodes, anchors[pending], sides[pending], radius[pending], targets, spec, see_all)
+        res = _pass(nodes, anchors[pending], sides[pending], radius[pending], targets, spec,
+                    (see_all, constant_laplacian))
         good = ~res.failed
         done = pending[good]
         out.cond[done], out.n_soft[done] = res.cond[good], res.n_soft[good]

@@ -27,6 +27,16 @@ a fixed linear combination of the data: a stencil row over ``U`` and a constant.
 exact on every polynomial of degree ≤ p. The condition number reported is
 ``κ₂(W^{1/2} B N) = σ_max(R)/σ_min(R)``; a stencil with ``κ₂ > cond_max`` (or with fewer
 samples than free unknowns) is *failed* and never yields a row.
+
+With ``constant_laplacian`` every anchor also gets the homogeneous hard constraints
+
+    D^β ∇²u = 0 at the anchor, for 1 ≤ |β| ≤ p − 2,
+
+so the fitted polynomial has a constant Laplacian (for p ≥ 2: its Laplacian is the
+anchor's ``∇²``, a free unknown): the polynomials of a source-free steady equation,
+``∇²T = 0`` on one material, up to that one constant. A Taylor polynomial of a harmonic
+function satisfies them, so the fit stays exact on harmonic polynomials of degree ≤ p,
+and it has ``(p+1)(p+2)/2 − (p−1)p/2 = 2p + 1`` coefficients in 2-D instead of ``(p+1)(p+2)/2``.
 """
 from __future__ import annotations
 
@@ -37,7 +47,7 @@ import scipy.sparse as sp
 
 from ..basis import multi_indices, parse_target, value_rows
 
-__all__ = ["Functionals", "StencilRows", "solve_stencils", "derivative_rows", "GAMMAS"]
+__all__ = ["Functionals", "StencilRows", "solve_stencils", "derivative_rows", "laplacian_constraints", "GAMMAS"]
 
 
 def GAMMAS(dim: int) -> np.ndarray:
@@ -124,6 +134,21 @@ def derivative_rows(s: np.ndarray, alphas: np.ndarray, gamma: np.ndarray, gammas
     return out
 
 
+def laplacian_constraints(dim: int, order: int) -> np.ndarray:
+    """``(K, M)`` rows over the scaled coefficients ``u_α`` (``alphas = multi_indices(dim,
+    order, 0)``), one per ``β`` with ``1 ≤ |β| ≤ order − 2``: ``Σ_k u_{β+2e_k} = 0``, i.e.
+    ``D^β ∇²u = 0`` at the anchor (the scaling ``re^{|β|+2}`` is common to the row), each
+    normalised to unit length."""
+    alphas = multi_indices(dim, order, 0)
+    index = {tuple(int(v) for v in a): i for i, a in enumerate(alphas)}
+    betas = multi_indices(dim, order - 2, 1) if order >= 3 else np.zeros((0, dim), int)
+    out = np.zeros((len(betas), len(alphas)))
+    for r, beta in enumerate(betas):
+        for k in range(dim):
+            out[r, index[tuple(int(b) + 2 * (j == k) for j, b in enumerate(beta))]] = 1.0 / np.sqrt(dim)
+    return out
+
+
 def _target_vectors(targets, dim: int, alphas: np.ndarray) -> np.ndarray:
     """``(T, M)``: each target's coefficient on the physical derivatives ``D^α`` (unscaled)."""
     index = {tuple(int(v) for v in a): m for m, a in enumerate(alphas)}
@@ -167,7 +192,7 @@ def _chunk_solve(B, sw, Cm, Ct):
 
 
 def solve_stencils(fun: Functionals, radius: np.ndarray, targets, order: int, *, n_unknowns: int,
-                   cond_max: float = 1e10, chunk: int = 512) -> StencilRows:
+                   cond_max: float = 1e10, chunk: int = 512, constant_laplacian: bool = False) -> StencilRows:
     """Fit every anchor's stencil and return its target rows (see the module docstring).
 
     Parameters
@@ -179,6 +204,7 @@ def solve_stencils(fun: Functionals, radius: np.ndarray, targets, order: int, *,
     n_unknowns : length of the global unknown vector
     cond_max : largest accepted ``κ₂``; above it (or rank deficient) a stencil is failed
     chunk : anchors per batched solve
+    constant_laplacian : fit every stencil with a constant Laplacian (module docstring)
 
     Returns
     -------
@@ -191,6 +217,7 @@ def solve_stencils(fun: Functionals, radius: np.ndarray, targets, order: int, *,
     gammas = GAMMAS(dim)
     targets = list(targets)
     tvec = _target_vectors(targets, dim, alphas)                           # (T, M)
+    extra = laplacian_constraints(dim, order) if constant_laplacian else np.zeros((0, len(alphas)))
     lists = {}
     for name, mask in (("hard", fun.hard), ("soft", ~fun.hard)):
         ent = np.flatnonzero(mask)                      # still sorted by anchor
@@ -205,7 +232,7 @@ def solve_stencils(fun: Functionals, radius: np.ndarray, targets, order: int, *,
         group = group[np.argsort(lists["soft"][2][group], kind="stable")]
         for a0 in range(0, len(group), chunk):
             ids = group[a0:a0 + chunk]
-            _solve_group(fun, ids, int(m), radius, (alphas, gammas, tvec), (scale_e, lists), (rows_out, cond))
+            _solve_group(fun, ids, int(m), radius, (alphas, gammas, tvec, extra), (scale_e, lists), (rows_out, cond))
     failed = ~(cond <= cond_max)
     mats, consts = {}, {}
     for t, name in enumerate(targets):
@@ -224,8 +251,9 @@ def solve_stencils(fun: Functionals, radius: np.ndarray, targets, order: int, *,
 def _solve_group(fun, ids, m, radius, basis, entries, out):
     """Fit the anchors ``ids`` (all with ``m`` hard functionals) and collect their entries
     ``(anchor, unknown, coefficient, constant)`` per target into ``out = (rows_out, cond)``;
-    ``entries = (data scaling re^q per entry, hard/soft entry lists)``."""
-    alphas, gammas, tvec = basis
+    ``entries = (data scaling re^q per entry, hard/soft entry lists)``; ``basis`` ends with
+    the extra homogeneous constraint rows (K, M) of every anchor."""
+    alphas, gammas, tvec, extra = basis
     scale_e, lists = entries
     rows_out, cond = out
     re = radius[ids]
@@ -249,7 +277,10 @@ def _solve_group(fun, ids, m, radius, basis, entries, out):
     Cm, _, take_h, src_h = padded["hard"]
     deg = alphas.sum(axis=1)
     Ct = tvec.T[None, :, :] * (re[:, None, None] ** -deg[None, :, None])   # (S, M, T)
+    if len(extra):
+        Cm = np.concatenate([Cm, np.broadcast_to(extra, (len(ids),) + extra.shape)], axis=1)
     Y, Z, cnd = _chunk_solve(B, sw, Cm, Ct)
+    Z = Z[:, :m]                                                            # the constraints carry no data
     cond[ids] = cnd
     ents = np.concatenate([src_s, src_h])
     wts = np.concatenate([Y[take_s], Z[take_h]])
