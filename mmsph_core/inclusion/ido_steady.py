@@ -11,7 +11,11 @@ has no wall data in its cross. So:
   slaved band keeps its IDO rows (``κ_s`` times them); every other node gets the rows of the
   one-sided multi-moment least squares of the least-squares families (value, gradient and
   ``f_xy`` samples, order p, :mod:`mmsph_core.interface.onesided`), coupled through the same
-  interface nodes (``T, q, τ``) with the same equations and slaving;
+  interface nodes (``T, q, τ``) with the same equations and slaving, and the same wall
+  nodes carrying their normal derivative (:mod:`.meshfree`). Measured (lattice, a = 0.25,
+  k = 0.01 … 100): max err_T 7e-4 … 1.7e-3 at n = 16, 1.6e-5 … 4.9e-5 at n = 32,
+  2.8e-7 … 1.4e-6 at n = 64 (orders 5.1-6.2), and no eigenvalue with a positive real part
+  at n = 16;
 * ``none``: the product rule with κ pointwise (:mod:`mmsph_core.interface.product`) with
   IDO's own derivatives at the nodes whose cross lies in the box, the fitted ones at the
   nodes next to the walls.
@@ -113,9 +117,9 @@ def _merge(ids, keep, fitted: Equations, ido) -> Equations:
     return Equations(sp.vstack(rows, format="csr"), np.concatenate(consts), fitted.fits)
 
 
-@register_solver("ido", ("one-sided", "none"), lattice=True, order=5, h=0.7, support=3.0, one_sided=1.25,
-                 slave_band=0.3)
+@register_solver("ido", ("one-sided", "none"), lattice=True, order=5, node_order=6, h=0.7, support=3.0,
+                 one_sided=1.25, slave_band=0.3)
 def solve_ido(points, material: Material, walls: WallData, dx: float, interface: str, options: SteadyOptions):
     """IDO with one-sided multi-moment fits at the cut and wall nodes (module docstring)."""
-    family = Family("ido", MOMENTS, ido_rows)
+    family = Family("ido", MOMENTS, ido_rows, steady_nodes=True)
     return finish(assemble(family, points, material, walls, dx, interface, options), options)

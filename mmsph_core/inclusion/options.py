@@ -68,6 +68,8 @@ class SteadyOptions:
     Attributes
     ----------
     order : Taylor order of the least-squares fits (lsq, mado; the fitted rows of ido)
+    node_order : Taylor order of the one-sided stencils anchored at the interface nodes
+        (and at the wall nodes that carry an unknown)
     h : smoothing length in spacings (SPH: ``h·dx``; least squares: support ``support·h·dx``)
     support : least-squares support radius in units of ``h·dx``
     one_sided : radius factor of the stencils anchored at interface nodes
@@ -81,6 +83,7 @@ class SteadyOptions:
     """
 
     order: int | None = None
+    node_order: int | None = None
     h: float | None = None
     support: float | None = None
     one_sided: float | None = None
@@ -93,8 +96,10 @@ class SteadyOptions:
     conditioning: bool = True
 
     def __post_init__(self):
-        if self.order is not None and (not isinstance(self.order, (int, np.integer)) or self.order < 1):
-            raise ValueError(f"order = {self.order!r}: must be a whole number >= 1")
+        for name in ("order", "node_order"):
+            v = getattr(self, name)
+            if v is not None and (not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 1):
+                raise ValueError(f"{name} = {v!r}: must be a whole number >= 1")
         for name in ("h", "support", "one_sided"):
             _positive(name, getattr(self, name))
         if self.slave_band is not None and not (np.isfinite(self.slave_band) and self.slave_band >= 0):

@@ -13,7 +13,10 @@ By role:
   each offers (the jump conditions ``[T] = 0``, ``[κ∂T/∂n] = 0`` are built into the data);
 * :mod:`.fits` — fitting the stencils of a node set: who sees whom, the fallback;
 * :mod:`.onesided` — the one-sided treatment of the least-squares methods (equations at
-  the points and at the interface nodes), and the sector refit of stencils near walls;
+  the points, at the interface nodes and at the wall nodes that carry an unknown), and the
+  sector refit of stencils near walls;
+* :mod:`.tangential` — the tangential derivatives of the interface nodes, the slope of
+  ``T`` along the interface;
 * :mod:`.slaving` — the points next to the interface, slaved to its stencils;
 * :mod:`.product` — the plain operator with κ pointwise (the product rule), no treatment;
 * :mod:`.means` — harmonic and arithmetic means, marker-in-cell conductivities (the grid
@@ -24,12 +27,13 @@ from .level import InterfaceNodes, locate_interface, material_of, project_to_int
 from .localfit import Functionals, StencilRows, solve_stencils
 from .means import arithmetic_mean, harmonic_mean, marker_conductivity
 from .nodes import Layout, NodeSet, Pairs, WallNodes
-from .onesided import Equations, interface_equations, point_equations, sector_refit
+from .onesided import Equations, interface_equations, point_equations, sector_refit, wall_equations
 from .product import kappa_derivatives, product_rule_equations
 from .slaving import slaved_moments, slaved_points
+from .tangential import tangential_equations
 
 __all__ = ["AnchorFits", "Equations", "FitSpec", "Functionals", "InterfaceNodes", "Layout", "NodeSet", "Pairs",
            "StencilRows", "WallNodes", "arithmetic_mean", "fit_anchors", "harmonic_mean", "interface_equations",
            "kappa_derivatives", "locate_interface", "marker_conductivity", "material_of", "point_equations",
            "product_rule_equations", "project_to_interface", "sector_refit", "slaved_moments", "slaved_points",
-           "solve_stencils", "tangent_basis"]
+           "solve_stencils", "tangent_basis", "tangential_equations", "wall_equations"]

@@ -13,10 +13,13 @@ Three kinds of node carry data for the local fits of :mod:`.localfit`:
   ``∂T/∂n = q/κ_s`` and tangential samples ``τ_j``: the jump conditions ``[T] = 0``,
   ``[κ ∂T/∂n] = 0``, ``[∂T/∂t] = 0`` are built into the data;
 * **wall nodes** (:class:`WallNodes`): Dirichlet data, the value ``g`` and (for the
-  gradient-carrying methods) its tangential derivatives, all known.
+  gradient-carrying methods) its tangential derivatives, all known; when the layout has a
+  wall block (``Layout.n_wall``), the normal derivative ``∂T/∂n`` of every node whose
+  gradient is not all known (all but the corners) is an unknown, and a datum too.
 
 Unknowns are stacked ``[point moments (moment-major, as every mmx operator), interface
-fields (field-major)]`` (:class:`Layout`). :meth:`NodeSet.functionals` emits, for a list of
+fields (field-major), wall normal derivatives (in the order of the wall nodes)]``
+(:class:`Layout`). :meth:`NodeSet.functionals` emits, for a list of
 (anchor, node) pairs, one entry per functional a node offers, with the affine expression
 of its value in the unknowns.
 """
@@ -71,12 +74,14 @@ class Layout:
     ----------
     n_points, moments : the points and the names of their moments (``f``, ``fx``, ...)
     n_iface, iface_fields : interface nodes and what they carry (``T``, ``q``, ``tau1``...)
+    n_wall : wall normal derivatives that are unknowns (0: the walls carry data only)
     """
 
     n_points: int
     moments: tuple[str, ...]
     n_iface: int
     iface_fields: tuple[str, ...]
+    n_wall: int = 0
 
     @property
     def iface_start(self) -> int:
@@ -84,9 +89,14 @@ class Layout:
         return self.n_points * len(self.moments)
 
     @property
+    def wall_start(self) -> int:
+        """Index of the first wall unknown."""
+        return self.iface_start + self.n_iface * len(self.iface_fields)
+
+    @property
     def size(self) -> int:
         """Number of unknowns."""
-        return self.iface_start + self.n_iface * len(self.iface_fields)
+        return self.wall_start + self.n_wall
 
     def point(self, moment: str, ids) -> np.ndarray:
         """Indices of the moment ``moment`` of the points ``ids``."""
@@ -237,4 +247,20 @@ class NodeSet:
             e[:, k] = 1.0
             out.append(self._entries(pairs, sel[part], self._directional(e), 1,
                                      (np.full(len(part), -1), np.zeros(len(part)), w.gradient[ids[part], k])))
+        if self.layout.n_wall:                     # the normal derivative, an unknown
+            slot = self.wall_unknowns()[ids]
+            part = np.flatnonzero(slot >= 0)
+            out.append(self._entries(pairs, sel[part], self._directional(w.normals[ids[part]]), 1,
+                                     (self.layout.wall_start + slot[part], np.ones(len(part)), np.zeros(len(part)))))
         return out
+
+    def wall_unknowns(self) -> np.ndarray:
+        """(W,) the slot of each wall node's normal derivative in the wall block (−1: known,
+        or no wall block); the nodes whose gradient is not all known, in order."""
+        free = ~np.asarray(self.walls.known_normal, bool)
+        if not self.layout.n_wall:
+            return np.full(len(free), -1)
+        if self.layout.n_wall != int(free.sum()):
+            raise ValueError(f"the layout has {self.layout.n_wall} wall unknowns but {int(free.sum())} wall nodes "
+                             "have an unknown normal derivative")
+        return np.where(free, np.cumsum(free) - 1, -1)

@@ -1,16 +1,26 @@
 """The one-sided treatment of the least-squares methods: each stencil fitted with the
 nodes of its own material only, the materials coupled through interface nodes.
 
-Equations (``A U + c = 0``; rows in the order of the unknowns):
+Equations (``A U + c = 0``):
 
 * at a free point of material ``s``, for each moment ``D^β T`` it carries, the diffusion
   target of that moment from its own-material stencil, times the conductivity:
   ``κ_s D^β ∇²T = 0`` (``β = 0``: ``∇²T``; mado also ``∂_k ∇²T``; IDO also ``∂_x∂_y ∇²T``) —
-  the rows of ``∂/∂t`` of each moment under ``∂T/∂t = ∇·(κ∇T)``;
+  the rows of ``∂/∂t`` of each moment under ``∂T/∂t = ∇·(κ∇T)``
+  (:func:`point_equations`);
 * at an interface node, which carries ``T``, ``q`` (and ``τ``), the two one-sided
   stencils anchored there (hard data ``T``, ``∂T/∂n = q/κ_s`` and ``τ``), one per material:
+  ``κ_0 ∇²T|_0 = 0``, ``κ_1 ∇²T|_1 = 0`` (:func:`interface_equations`); the ``τ`` of a node
+  is the slope of ``T`` along the interface (:mod:`.tangential`);
+* at a wall node whose normal derivative is an unknown (gradient-carrying methods), its
+  one-sided stencil (hard data: the wall value, its tangential derivatives, the unknown
+  normal derivative): ``κ_s ∇²T = 0`` (:func:`wall_equations`).
 
-      κ_0 ∇²T|_0 = 0,    κ_1 ∇²T|_1 = 0,    ½ Σ_s κ_s t_j·∇(∇²T)|_s = 0  (one per τ_j).
+The stencils of the interface and wall nodes may be fitted with a constant Laplacian
+(``constant_laplacian``, :mod:`.localfit`): a polynomial whose every derivative of ``∇²``
+vanishes at the node, as they do on either side for the steady source-free equation, so
+the equation ``∇²T = 0`` there makes the fit harmonic. Nodes are algebraic: their
+equations are the steady ones, whatever the points do.
 
 The jump conditions themselves are in the data (:mod:`.nodes`): both sides see the same
 ``T`` and ``q``, each its own normal derivative ``q/κ_s``. On a straight interface and a
@@ -36,8 +46,8 @@ from ..stabilise import sector_scores
 from .fits import AnchorFits, FitSpec, fit_anchors
 from .nodes import NodeSet
 
-__all__ = ["Equations", "point_equations", "interface_equations", "stack_equations", "sector_refit",
-           "fits_summary", "derivative_names"]
+__all__ = ["Equations", "point_equations", "interface_equations", "wall_equations", "stack_equations",
+           "sector_refit", "fits_summary", "derivative_names"]
 
 
 @dataclass
@@ -97,10 +107,12 @@ def _combination(fits: AnchorFits, part: slice, target: str, dim: int, weight):
     return A, c
 
 
-def interface_equations(nodes: NodeSet, spec: FitSpec) -> Equations:
-    """The ``2 + (d − 1)·[τ carried]`` equations of every interface node (module docstring).
+def interface_equations(nodes: NodeSet, spec: FitSpec, *, constant_laplacian: bool = False) -> Equations:
+    """``κ_0 ∇²T|_0 = 0`` and ``κ_1 ∇²T|_1 = 0`` at every interface node (rows: the
+    material-0 rows of all nodes, then the material-1 rows), from its one-sided stencils
+    of order ``spec.order``.
 
-    The one-sided stencils are fitted for every derivative up to the order (their
+    The stencils are fitted for every derivative up to the order (their
     :class:`~.fits.AnchorFits` is kept as ``fits["interface"]``, anchors ordered material 0
     then material 1), so that the slaved points can be evaluated from them."""
     lay = nodes.layout
@@ -108,27 +120,32 @@ def interface_equations(nodes: NodeSet, spec: FitSpec) -> Equations:
     if M == 0:
         return _empty(nodes)
     dim = nodes.points.shape[1]
-    n_tau = sum(f.startswith("tau") for f in lay.iface_fields)
     anchors = np.concatenate([np.arange(M), np.arange(M)]) + lay.n_points
     sides = np.repeat([0, 1], M)
-    fits = fit_anchors(nodes, anchors, sides, spec.radius * spec.one_sided, derivative_names(dim, spec.order), spec)
+    fits = fit_anchors(nodes, anchors, sides, spec.radius * spec.one_sided, derivative_names(dim, spec.order), spec,
+                       constant_laplacian=constant_laplacian)
     kap = np.asarray(nodes.kappa)
     rows, consts = [], []
     for s in (0, 1):
         A, c = _combination(fits, slice(s * M, (s + 1) * M), "lap", dim, np.full(M, kap[s]))
         rows.append(A)
         consts.append(c)
-    for j in range(n_tau):
-        t = nodes.iface.tangents[:, j]
-        acc, cst = None, np.zeros(M)
-        for s in (0, 1):
-            for k in range(dim):
-                A, c = _combination(fits, slice(s * M, (s + 1) * M), f"lap_{'xyz'[k]}", dim, 0.5 * kap[s] * t[:, k])
-                acc = A if acc is None else acc + A
-                cst = cst + c
-        rows.append(acc)
-        consts.append(cst)
     return Equations(sp.vstack(rows, format="csr"), np.concatenate(consts), {"interface": fits})
+
+
+def wall_equations(nodes: NodeSet, spec: FitSpec, *, constant_laplacian: bool = False) -> Equations:
+    """``κ_s ∇²T = 0`` at every wall node whose normal derivative is an unknown
+    (:meth:`~.nodes.NodeSet.wall_unknowns`, in that order), from its one-sided stencil of
+    order ``spec.order`` (its fits kept as ``fits["walls"]``)."""
+    ids = np.flatnonzero(nodes.wall_unknowns() >= 0)
+    if len(ids) == 0:
+        return _empty(nodes)
+    sides = np.asarray(nodes.walls.material, np.int64)[ids]
+    anchors = len(nodes.points) + len(nodes.iface) + ids
+    fits = fit_anchors(nodes, anchors, sides, spec.radius * spec.one_sided, ["lap"], spec,
+                       constant_laplacian=constant_laplacian)
+    kap = np.asarray(nodes.kappa)[sides]
+    return Equations(sp.diags(kap) @ fits.rows["lap"], kap * fits.const["lap"], {"walls": fits})
 
 
 def stack_equations(parts: list[Equations]) -> Equations:
