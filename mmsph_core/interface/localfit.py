@@ -36,7 +36,8 @@ so the fitted polynomial has a constant Laplacian (for p ≥ 2: its Laplacian is
 anchor's ``∇²``, a free unknown): the polynomials of a source-free steady equation,
 ``∇²T = 0`` on one material, up to that one constant. A Taylor polynomial of a harmonic
 function satisfies them, so the fit stays exact on harmonic polynomials of degree ≤ p,
-and it has ``(p+1)(p+2)/2 − (p−1)p/2 = 2p + 1`` coefficients in 2-D instead of ``(p+1)(p+2)/2``.
+and in 2-D it has ``2p + 2`` free coefficients (the harmonic polynomials and one with
+``∇² = 1``) instead of ``(p+1)(p+2)/2``.
 """
 from __future__ import annotations
 
