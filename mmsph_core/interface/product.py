@@ -17,12 +17,12 @@ lowest order that has them (1 for lsq, 2 for mado, 3 for IDO: a fit of high orde
 overshoots a step, and ``κ̃`` turns negative), and ``D^δ T`` the method's own derivatives
 (its carried moments, or its stencils). Across the interface ``κ̃`` is the step smoothed
 over the support ``re``: the cost of the kink, untreated. Measured (the inclusion of radius
-0.25, k = 0.01 … 100, n = 16 → 64): lsq converges at order 0.5-1.2 per doubling (max err_T
-0.02-0.06 at n = 64); mado and ido, whose gradient (and ``f_xy``) rows need ``D²κ̃``
+0.25, k = 0.01 … 100, n = 16 → 64): lsq converges, at order 0.7-1.2 from n = 32 to 64 (max
+err_T 0.02-0.06 at n = 64); mado and ido, whose gradient (and ``f_xy``) rows need ``D²κ̃``
 (``D³κ̃``) of the smoothed step, ``O(Δκ/re²)``, do not converge, on the lattice either
-(mado 0.03-0.12, ido 0.07-0.12 at n = 64; on jittered clouds up to 1.9). Smoothing ``κ̃``
-over 2-3 supports made them converge at k = 10 and 0.1 (orders 0.3-1.2) but not at k = 100
-and 0.01. With ``κ`` constant it is the plain diffusion operator ``κ D^β∇²T``, exact
+(max err_T at n = 64: mado 0.03-0.12, ido 0.07-0.12; mado on jittered clouds up to 3.0).
+Smoothing ``κ̃`` over 2 (mado) or 3 (ido) supports made them converge slowly at k = 10 and
+0.1 (orders 0.1-0.7 and 1.2-1.7) but not at k = 100 and 0.01. With ``κ`` constant it is the plain diffusion operator ``κ D^β∇²T``, exact
 wherever the fits are.
 """
 from __future__ import annotations
