@@ -72,7 +72,7 @@ class SteadyOptions:
         (and at the wall nodes that carry an unknown)
     h : smoothing length in spacings (SPH: ``h·dx``; least squares: support ``support·h·dx``)
     support : least-squares support radius in units of ``h·dx``
-    one_sided : radius factor of the stencils anchored at interface nodes
+    one_sided : radius factor of the stencils anchored at interface and wall nodes
     slave_band : points with ``|φ| < slave_band·dx`` are slaved to the interface
     weight : least-squares weight function
     cond_max : largest accepted stencil condition number

@@ -5,7 +5,9 @@ so that the wall data are sampled at the point spacing and the heat through a wa
 integrated by the composite Simpson rule on those nodes. A node's value is the prescribed
 ``T``; its tangential derivative is the derivative of the wall data along the wall (known);
 at a corner both are tangential, so the whole gradient is known. The normal derivative of a
-non-corner node is, for the gradient-carrying methods, an unknown (``normal_unknown``).
+non-corner node is, for the gradient-carrying methods with the ``one-sided`` treatment, an
+unknown (:attr:`~mmsph_core.interface.nodes.Layout.n_wall`,
+:meth:`~mmsph_core.interface.nodes.NodeSet.wall_unknowns`).
 """
 from __future__ import annotations
 
