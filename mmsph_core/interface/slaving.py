@@ -49,7 +49,7 @@ def slaved_moments(nodes: NodeSet, fits: AnchorFits, ids, order: int) -> tuple[s
     if lay.n_iface == 0:
         raise ValueError("points are slaved to the interface but no interface node was found")
     _, near = cKDTree(nodes.iface.points).query(nodes.points[ids])
-    anchor = nodes.material[ids] * lay.n_iface + near
+    anchor = np.asarray(nodes.material, np.int64)[ids] * lay.n_iface + near     # materials are int8
     alphas = multi_indices(dim, order, 0)
     names = derivative_names(dim, order)
     gammas = GAMMAS(dim)
