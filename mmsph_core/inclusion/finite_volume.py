@@ -27,14 +27,14 @@ import scipy.sparse as sp
 
 from ..interface.means import arithmetic_mean, harmonic_mean, marker_conductivity
 from .exact import WallData
-from .options import Material, SteadyOptions
+from .options import MaterialPair, SteadyOptions
 from .registry import register_solver
 from .steady import SteadyResult, solve_system
 
 __all__ = ["solve_fd", "cell_conductivity", "fv_system"]
 
 
-def cell_conductivity(material: Material, n: int, interface: str, markers: int) -> np.ndarray:
+def cell_conductivity(material: MaterialPair, n: int, interface: str, markers: int) -> np.ndarray:
     """(n, n) conductivity of the cells (``harmonic``: markers; ``none``: the centre)."""
     dx = 1.0 / n
     if interface == "harmonic":
@@ -87,7 +87,7 @@ def fv_system(kc: np.ndarray, walls: WallData, mean) -> tuple[sp.csr_matrix, np.
 
 
 @register_solver("fd", ("harmonic", "none"), lattice=True)
-def solve_fd(points, material: Material, walls: WallData, dx: float, interface: str,
+def solve_fd(points, material: MaterialPair, walls: WallData, dx: float, interface: str,
              options: SteadyOptions) -> SteadyResult:
     """The finite-volume baseline on the lattice (module docstring)."""
     n = int(round(1.0 / dx))

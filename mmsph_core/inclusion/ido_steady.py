@@ -35,7 +35,7 @@ from ..interface.product import kappa_derivatives, leibniz_terms
 from ..methods import diffusion_target
 from .exact import WallData
 from .meshfree import Family, assemble, finish, fitted_rows
-from .options import Material, SteadyOptions
+from .options import MaterialPair, SteadyOptions
 from .registry import register_solver
 
 __all__ = ["solve_ido", "ido_rows", "cross_nodes"]
@@ -119,7 +119,7 @@ def _merge(ids, keep, fitted: Equations, ido) -> Equations:
 
 @register_solver("ido", ("one-sided", "none"), lattice=True, order=5, node_order=6, h=0.7, support=3.0,
                  one_sided=1.25, slave_band=0.3)
-def solve_ido(points, material: Material, walls: WallData, dx: float, interface: str, options: SteadyOptions):
+def solve_ido(points, material: MaterialPair, walls: WallData, dx: float, interface: str, options: SteadyOptions):
     """IDO with one-sided multi-moment fits at the cut and wall nodes (module docstring)."""
     family = Family("ido", MOMENTS, ido_rows, steady_nodes=True)
     return finish(assemble(family, points, material, walls, dx, interface, options), options)

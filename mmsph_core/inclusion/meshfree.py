@@ -44,7 +44,7 @@ from ..interface.product import kappa_derivatives, product_rule_equations
 from ..interface.slaving import slaved_moments, slaved_points
 from ..interface.tangential import tangential_equations
 from .exact import WallData
-from .options import Material, SteadyOptions
+from .options import MaterialPair, SteadyOptions
 from .registry import register_solver
 from .steady import SteadyResult, solve_system
 from .walls import TOP, simpson_weights, square_wall_nodes, wall_ids
@@ -134,7 +134,7 @@ class Assembly:
     node_order: int
 
 
-def _node_set(family: Family, points, material: Material, walls: WallData, dx: float, interface: str,
+def _node_set(family: Family, points, material: MaterialPair, walls: WallData, dx: float, interface: str,
               options: SteadyOptions) -> tuple[NodeSet, np.ndarray]:
     """The node set of the problem and the level values at the points."""
     phi, mat, wn, iface, fields = _setup(points, material, walls, dx, family.moments, interface)
@@ -155,7 +155,7 @@ def _node_equations(family: Family, nodes: NodeSet, spec: FitSpec, dx: float) ->
     return parts
 
 
-def assemble(family: Family, points, material: Material, walls: WallData, dx: float, interface: str,
+def assemble(family: Family, points, material: MaterialPair, walls: WallData, dx: float, interface: str,
              options: SteadyOptions) -> Assembly:
     """Assemble the steady system of a least-squares family (module docstring); ``options``
     complete (the method's defaults filled in)."""
@@ -205,7 +205,7 @@ def finish(asm: Assembly, options: SteadyOptions) -> SteadyResult:
 
 @register_solver("lsq", ("one-sided", "none"), order=4, node_order=4, h=0.85, support=3.0, one_sided=1.25,
                  slave_band=0.3)
-def solve_lsq(points, material: Material, walls: WallData, dx: float, interface: str,
+def solve_lsq(points, material: MaterialPair, walls: WallData, dx: float, interface: str,
               options: SteadyOptions) -> SteadyResult:
     """Value least squares (LSQ-FD, eqs 7-14) with its interface treatment."""
     return finish(assemble(Family("lsq", ("f",)), points, material, walls, dx, interface, options), options)
@@ -213,7 +213,7 @@ def solve_lsq(points, material: Material, walls: WallData, dx: float, interface:
 
 @register_solver("mado", ("one-sided", "none"), order=5, node_order=6, h=0.7, support=3.0, one_sided=1.25,
                  slave_band=0.3)
-def solve_mado(points, material: Material, walls: WallData, dx: float, interface: str,
+def solve_mado(points, material: MaterialPair, walls: WallData, dx: float, interface: str,
                options: SteadyOptions) -> SteadyResult:
     """Value+gradient least squares (MADO, eqs 21-33) with its interface treatment."""
     return finish(assemble(Family("mado", ("f", "fx", "fy"), steady_nodes=True), points, material, walls, dx, interface,

@@ -1,6 +1,6 @@
 """What a steady solver is given besides the points: the material and the options.
 
-* :class:`Material` — the conductivity of the two materials and the level function that
+* :class:`MaterialPair` — the conductivity of the two materials and the level function that
   tells them apart (sampled where a solver needs it: at the points, at a grid's markers);
 * :class:`SteadyOptions` — the numerical choices, each solver reading what it needs; the
   defaults are the measured choices of each method (``None``: the method's own default,
@@ -13,7 +13,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-__all__ = ["Material", "SteadyOptions"]
+__all__ = ["MaterialPair", "SteadyOptions"]
 
 
 def _positive(name: str, v, allow_none: bool = True):
@@ -24,7 +24,7 @@ def _positive(name: str, v, allow_none: bool = True):
 
 
 @dataclass(frozen=True)
-class Material:
+class MaterialPair:
     """Two materials: ``κ_0`` where the level function is negative, ``κ_1`` elsewhere.
 
     Parameters

@@ -15,7 +15,7 @@ import numpy as np
 from ..neighbors import check_points
 from ..points import lattice
 from .exact import WallData
-from .options import Material, SteadyOptions
+from .options import MaterialPair, SteadyOptions
 from .steady import SteadyResult
 
 __all__ = ["SolverEntry", "SOLVERS", "register_solver", "solve_inclusion", "treatments"]
@@ -64,7 +64,7 @@ def _check_lattice(points: np.ndarray, dx: float, method: str) -> None:
                          f"are not that lattice (dx = {dx}, {len(points)} points)")
 
 
-def solve_inclusion(method: str, points, material: Material, walls: WallData, dx: float, *,
+def solve_inclusion(method: str, points, material: MaterialPair, walls: WallData, dx: float, *,
                     interface: str | None = None, options: SteadyOptions = SteadyOptions()) -> SteadyResult:
     """Solve ``∇·(κ∇T) = 0`` in the unit square with Dirichlet walls by ``method``.
 
@@ -89,8 +89,8 @@ def solve_inclusion(method: str, points, material: Material, walls: WallData, dx
     if chosen not in entry.treatments:
         raise ValueError(f"{method} cannot do the interface treatment {chosen!r}; it can do: "
                          f"{', '.join(entry.treatments)}")
-    if not isinstance(material, Material):
-        raise ValueError(f"material must be a Material(level, kappa), got {type(material).__name__}")
+    if not isinstance(material, MaterialPair):
+        raise ValueError(f"material must be a MaterialPair(level, kappa), got {type(material).__name__}")
     if not isinstance(walls, WallData):
         raise ValueError(f"walls must be a WallData(value, gradient), got {type(walls).__name__}")
     if not isinstance(options, SteadyOptions):

@@ -29,7 +29,7 @@ from ..operator import FitError
 from ..walls import Box
 from ..weights import kernel as get_kernel
 from .exact import WallData
-from .options import Material, SteadyOptions
+from .options import MaterialPair, SteadyOptions
 from .registry import register_solver
 from .steady import SteadyResult, solve_system
 
@@ -84,7 +84,7 @@ def sph_system(points, kappa, walls: WallData, h: float, kernel: str, mean):
 
 
 @register_solver("sph", ("harmonic", "none"), h=1.3)
-def solve_sph(points, material: Material, walls: WallData, dx: float, interface: str,
+def solve_sph(points, material: MaterialPair, walls: WallData, dx: float, interface: str,
               options: SteadyOptions) -> SteadyResult:
     """Classic SPH conduction (module docstring), smoothing length ``h·dx``."""
     t0 = time.perf_counter()

@@ -29,7 +29,7 @@ def arithmetic_mean(a, b):
 def marker_conductivity(material, n: int, markers: int) -> np.ndarray:
     """(n, n): per cell of the unit square, ``m² / Σ_markers 1/κ(marker)`` with markers at
     ``(i + (a + ½)/m) dx, (j + (b + ½)/m) dx`` (``material``: a
-    :class:`~mmsph_core.inclusion.options.Material`, sampled at the markers)."""
+    :class:`~mmsph_core.inclusion.options.MaterialPair`, sampled at the markers)."""
     if not isinstance(markers, (int, np.integer)) or markers < 1:
         raise ValueError(f"markers must be a whole number >= 1, got {markers!r}")
     dx = 1.0 / n

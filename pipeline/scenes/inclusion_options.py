@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mmsph_core import jitter, lattice
-from mmsph_core.inclusion import SOLVERS, Inclusion, Material, SteadyOptions, treatments
+from mmsph_core.inclusion import SOLVERS, Inclusion, MaterialPair, SteadyOptions, treatments
 from mmsph_core.weights import KERNELS, WEIGHTS
 from pipeline.options import Part, from_param, option, params_of
 from pipeline.params import SHARED
@@ -74,10 +74,10 @@ class ProblemOptions(Part):
         """The core's :class:`~mmsph_core.inclusion.Inclusion` (``ValueError`` naming what is wrong)."""
         return Inclusion(self.conductivity, self.radius, (self.centre_x, self.centre_z))
 
-    def material(self) -> Material:
+    def material(self) -> MaterialPair:
         """k where the circle's level function is negative, 1 elsewhere."""
         inc = self.inclusion()
-        return Material(inc.level, (inc.conductivity, 1.0))
+        return MaterialPair(inc.level, (inc.conductivity, 1.0))
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from mmsph_core import lattice
-from mmsph_core.inclusion import Inclusion, Material, SteadyOptions, WallData, inclusion_errors, solve_inclusion, \
+from mmsph_core.inclusion import Inclusion, MaterialPair, SteadyOptions, WallData, inclusion_errors, solve_inclusion, \
     treatments
 
 FAST = SteadyOptions(conditioning=False)
@@ -24,7 +24,7 @@ def test_the_measured_table_at_128_and_256(k, table):
     inc = Inclusion(k, 0.15, (0.5, 0.5))
     out = []
     for n in (128, 256):
-        res = solve_inclusion("fd", lattice(n, 2), Material(inc.level, (k, 1.0)), inc.walls(), 1 / n, options=FAST)
+        res = solve_inclusion("fd", lattice(n, 2), MaterialPair(inc.level, (k, 1.0)), inc.walls(), 1 / n, options=FAST)
         out.append(float(f"{inclusion_errors(res, inc)['err_T_max']:.3g}"))
     assert out == table
 
@@ -43,5 +43,5 @@ def test_harmonic_faces_are_not_exact_across_an_oblique_interface():
     T = lambda P: 0.3 + np.where(level(P) >= 0, (P - point) @ g[1], (P - point) @ g[0])
     G = lambda P: np.where((level(P) >= 0)[:, None], g[1], g[0])
     P = lattice(n, 2)
-    res = solve_inclusion("fd", P, Material(level, kappa), WallData(T, G), 1 / n, options=FAST)
+    res = solve_inclusion("fd", P, MaterialPair(level, kappa), WallData(T, G), 1 / n, options=FAST)
     assert np.max(np.abs(res.T - T(P))) > 1e-3

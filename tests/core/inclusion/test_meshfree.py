@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from mmsph_core import jitter, lattice
-from mmsph_core.inclusion import (Inclusion, Material, SteadyOptions, inclusion_errors, max_real_eigenvalue,
+from mmsph_core.inclusion import (Inclusion, MaterialPair, SteadyOptions, inclusion_errors, max_real_eigenvalue,
                                   solve_inclusion)
 
 FAST = SteadyOptions(conditioning=False)
@@ -17,7 +17,7 @@ FAST = SteadyOptions(conditioning=False)
 def _solve(method, k, n, noise, seed, a=0.25):
     inc = Inclusion(k, a, (0.5, 0.5))
     P = lattice(n, 2) if noise == 0 else jitter(lattice(n, 2), noise, 1 / n, np.random.default_rng(seed))
-    res = solve_inclusion(method, P, Material(inc.level, (k, 1.0)), inc.walls(), 1 / n, options=FAST)
+    res = solve_inclusion(method, P, MaterialPair(inc.level, (k, 1.0)), inc.walls(), 1 / n, options=FAST)
     return res, inclusion_errors(res, inc)
 
 

@@ -8,7 +8,7 @@ import pytest
 import scipy.sparse as sp
 
 from mmsph_core import jitter, lattice
-from mmsph_core.inclusion import (SOLVERS, Inclusion, Material, SteadyError, SteadyOptions, WallData, inclusion_errors,
+from mmsph_core.inclusion import (SOLVERS, Inclusion, MaterialPair, SteadyError, SteadyOptions, WallData, inclusion_errors,
                                   max_real_eigenvalue, solve_inclusion, solve_system, treatments)
 from mmsph_core.operator import FitError
 
@@ -39,7 +39,7 @@ def test_k_one_is_exact_on_a_linear_field(method, interface, noise):
     walls, T = _linear()
     inc = Inclusion(2.0, 0.2, (0.5, 0.5))
     P = _points(n, noise)
-    res = solve_inclusion(method, P, Material(inc.level, (1.0, 1.0)), walls, 1 / n, interface=interface, options=FAST)
+    res = solve_inclusion(method, P, MaterialPair(inc.level, (1.0, 1.0)), walls, 1 / n, interface=interface, options=FAST)
     err = np.max(np.abs(res.T - T(P)))
     if method == "sph" and noise:
         assert err > 1e-4                                # not consistent off the lattice: this can fail
@@ -63,7 +63,7 @@ def _piecewise(normal, point, kappa, gn=0.9, gt=0.4):
     def G(P):
         return np.where((level(P) >= 0)[:, None], g[1], g[0])
 
-    return Material(level, kappa), WallData(T, G), T
+    return MaterialPair(level, kappa), WallData(T, G), T
 
 
 @pytest.mark.parametrize("method", ["lsq", "mado", "ido"])
@@ -98,7 +98,7 @@ def _errors(method, interface, k, a, noise, ns):
     inc = Inclusion(k, a, (0.5, 0.5))
     out = []
     for n in ns:
-        res = solve_inclusion(method, _points(n, noise), Material(inc.level, (k, 1.0)), inc.walls(), 1 / n,
+        res = solve_inclusion(method, _points(n, noise), MaterialPair(inc.level, (k, 1.0)), inc.walls(), 1 / n,
                               interface=interface, options=FAST)
         out.append(inclusion_errors(res, inc)["err_T_max"])
     return np.array(out)
@@ -135,7 +135,7 @@ def test_no_growing_mode(method, noise):
     real part, at k = 10 and 0.1 (n = 16)."""
     for k in (10.0, 0.1):
         inc = Inclusion(k, 0.15, (0.5, 0.5))
-        res = solve_inclusion(method, _points(16, noise), Material(inc.level, (k, 1.0)), inc.walls(), 1 / 16,
+        res = solve_inclusion(method, _points(16, noise), MaterialPair(inc.level, (k, 1.0)), inc.walls(), 1 / 16,
                               options=FAST)
         assert max_real_eigenvalue(res)[0] < 0
 
@@ -144,7 +144,7 @@ def test_no_growing_mode(method, noise):
 def _one(method="mado", interface=None, points=None, material=None, options=FAST):
     inc = Inclusion(10.0, 0.15, (0.5, 0.5))
     P = _points(8, 0.0) if points is None else points
-    return solve_inclusion(method, P, material or Material(inc.level, (10.0, 1.0)), inc.walls(), 1 / 8,
+    return solve_inclusion(method, P, material or MaterialPair(inc.level, (10.0, 1.0)), inc.walls(), 1 / 8,
                            interface=interface, options=options)
 
 
@@ -166,7 +166,7 @@ def test_unknown_method_and_points_off_the_lattice():
 def test_bad_conductivities(kappa):
     inc = Inclusion(10.0, 0.15)
     with pytest.raises(ValueError, match="conductivit"):
-        Material(inc.level, kappa)
+        MaterialPair(inc.level, kappa)
 
 
 def test_bad_options():
@@ -181,7 +181,7 @@ def test_an_interface_without_same_side_neighbours_is_an_error():
     and the error says so (after enlarging the support)."""
     inc = Inclusion(10.0, 0.045, (0.5, 0.5))
     with pytest.raises(FitError, match="stay degenerate"):
-        solve_inclusion("mado", lattice(16, 2), Material(inc.level, (10.0, 1.0)), inc.walls(), 1 / 16, options=FAST)
+        solve_inclusion("mado", lattice(16, 2), MaterialPair(inc.level, (10.0, 1.0)), inc.walls(), 1 / 16, options=FAST)
 
 
 def test_singular_and_non_finite_systems():

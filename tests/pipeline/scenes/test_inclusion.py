@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from mmsph_core import jitter, lattice
-from mmsph_core.inclusion import (SOLVERS, Inclusion, Material, SteadyOptions, inclusion_errors, solve_inclusion,
+from mmsph_core.inclusion import (SOLVERS, Inclusion, MaterialPair, SteadyOptions, inclusion_errors, solve_inclusion,
                                   treatments)
 from pipeline.registry import SCENES
 from pipeline.scenes.inclusion import UNIT_ROUNDOFF, seeded_global_rng
@@ -37,7 +37,7 @@ def test_a_case_scores_what_the_core_scores(method, interface, noise):
     if noise:
         pts = jitter(pts, noise, 1.0 / n, np.random.default_rng(seed))
     with seeded_global_rng(seed):
-        res = solve_inclusion(method, pts, Material(inc.level, (k, 1.0)), inc.walls(), 1.0 / n,
+        res = solve_inclusion(method, pts, MaterialPair(inc.level, (k, 1.0)), inc.walls(), 1.0 / n,
                               interface=treatments(method)[0] if interface == "auto" else interface,
                               options=SteadyOptions())
     want = inclusion_errors(res, inc)
