@@ -24,6 +24,20 @@ CASES = [(1, 16, 3.6), (2, 10, 3.6), (3, 6, 3.2)]
 EXACT = [(dim, n, support, order) for dim, n, support in CASES for order in (2, 3, 4, 5) if (dim, order) != (3, 5)]
 
 
+def _exact_then_beyond(op, pts, targets, exact, beyond) -> float:
+    """Assert every target exact (to 1e-9 relative) on ``exact``; return the worst relative
+    error on ``beyond``, the polynomial one degree past what the fit promises."""
+    worst_beyond = 0.0
+    for t in targets:
+        ref = exact.target(pts, t)
+        got = op.apply(t, exact.moments(pts, op.n_moments))
+        assert np.max(np.abs(got - ref)) <= 1e-9 * max(1.0, np.max(np.abs(ref))), t
+        ref = beyond.target(pts, t)
+        got = op.apply(t, beyond.moments(pts, op.n_moments))
+        worst_beyond = max(worst_beyond, np.max(np.abs(got - ref)) / max(1.0, np.max(np.abs(ref))))
+    return worst_beyond
+
+
 @pytest.mark.parametrize("method", ["lsq", "mado"])
 @pytest.mark.parametrize("dim,n,support,order", EXACT)
 def test_exact_on_polynomials_up_to_order(method, dim, n, support, order):
@@ -36,14 +50,7 @@ def test_exact_on_polynomials_up_to_order(method, dim, n, support, order):
     rng = np.random.default_rng(10 + order)
     exact = RandomPolynomial(dim, order, rng)
     beyond = RandomPolynomial(dim, order + 1, rng)
-    worst_beyond = 0.0
-    for t in targets:
-        ref = exact.target(pts, t)
-        got = op.apply(t, exact.moments(pts, op.n_moments))
-        assert np.max(np.abs(got - ref)) <= 1e-9 * max(1.0, np.max(np.abs(ref))), t
-        ref = beyond.target(pts, t)
-        got = op.apply(t, beyond.moments(pts, op.n_moments))
-        worst_beyond = max(worst_beyond, np.max(np.abs(got - ref)) / max(1.0, np.max(np.abs(ref))))
+    worst_beyond = _exact_then_beyond(op, pts, targets, exact, beyond)
     assert worst_beyond > 1e-6, "not exact for degree p+1 is part of the promise"
 
 
@@ -67,14 +74,7 @@ def test_exact_in_3d_at_order_5_on_one_and_two_threads(method):
     assert op.diagnostics.max_cond <= 1e10
     rng = np.random.default_rng(15)
     exact, beyond = RandomPolynomial(3, 5, rng), RandomPolynomial(3, 6, rng)
-    worst_beyond = 0.0
-    for t in targets:
-        ref = exact.target(pts, t)
-        got = op.apply(t, exact.moments(pts, op.n_moments))
-        assert np.max(np.abs(got - ref)) <= 1e-9 * max(1.0, np.max(np.abs(ref))), t
-        ref = beyond.target(pts, t)
-        got = op.apply(t, beyond.moments(pts, op.n_moments))
-        worst_beyond = max(worst_beyond, np.max(np.abs(got - ref)) / max(1.0, np.max(np.abs(ref))))
+    worst_beyond = _exact_then_beyond(op, pts, targets, exact, beyond)
     assert worst_beyond > 1e-3, "not exact for degree 6 is part of the promise"
 
 
