@@ -143,7 +143,7 @@ def test_the_tables_specs_load_and_match_their_tables(name, lattice_only):
     spec = load_spec(ROOT / "experiments" / f"{name}.toml")
     assert spec.scene == "inclusion"
     assert spec.sweep["interface"] == ("auto", "none")
-    assert spec.sweep["n"] == (16, 32, 64) and spec.sweep["conductivity"] == (0.1, 10.0, 100.0)
+    assert spec.sweep["n"] == (16, 32, 64, 128) and spec.sweep["conductivity"] == (0.1, 10.0, 100.0)
     assert spec.fixed["radius"] == 0.25 and (spec.fixed["centre_x"], spec.fixed["centre_z"]) == (0.5, 0.5)
     meshfree = tuple(m for m, e in SOLVERS.items() if not e.lattice)
     if lattice_only:
