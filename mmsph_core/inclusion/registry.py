@@ -12,8 +12,8 @@ from typing import Callable
 
 import numpy as np
 
+from ..methods.lattice import GridSettings, lattice_size
 from ..neighbors import check_points
-from ..points import lattice
 from .exact import WallData
 from .options import MaterialPair, SteadyOptions
 from .steady import SteadyResult
@@ -58,10 +58,12 @@ def _entry(method: str) -> SolverEntry:
 
 
 def _check_lattice(points: np.ndarray, dx: float, method: str) -> None:
+    """The lattice methods' own check (:func:`~mmsph_core.methods.lattice.lattice_size`),
+    with the lattice that ``dx`` names."""
     n = int(round(1.0 / dx))
-    if abs(n * dx - 1.0) > 1e-9 or len(points) != n * n or not np.allclose(points, lattice(n, 2), atol=1e-12):
-        raise ValueError(f"{method} runs on the cell-centred lattice of n × n nodes with dx = 1/n; the points given "
-                         f"are not that lattice (dx = {dx}, {len(points)} points)")
+    if abs(n * dx - 1.0) > 1e-9:
+        raise ValueError(f"{method} runs on the cell-centred lattice with dx = 1/n; dx = {dx} is not 1/n")
+    lattice_size(points, GridSettings(n=n), method)
 
 
 def solve_inclusion(method: str, points, material: MaterialPair, walls: WallData, dx: float, *,
