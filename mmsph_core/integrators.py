@@ -25,6 +25,13 @@ the convection scene's default is ``esdirk4`` with the automatic step, ``esdirk3
     step) is ``Δt Σ (b_j − b̂_j) k_j``, the local error estimate of the embedded method
     (orders 2 and 3), which :class:`mmsph_core.march.StepController` turns into step sizes. No history:
     remeshing needs no interpolation of past states.
+
+Every integrator can take a *side step* (:meth:`Integrator.save`, :meth:`Integrator.restore`):
+a step from the last step's start to an output time inside it, after which the state of the
+integrator is put back, so the main steps are those of a run without that output. (A cubic
+Hermite interpolant of the step, from ``y_n, k_1, y_{n+1}, k_s``, was measured instead: on
+IDO-SPH, n = 32, U = 10, two ESDIRK4 steps per half strain time, it doubled err_T at
+t = 0.6 and made the Nusselt error 7.8e-5 against 1.6e-5 from a step that ends there.)
 """
 from __future__ import annotations
 
@@ -85,6 +92,13 @@ class Integrator:
 
     def step(self, system: System, t: float, dt: float, y: np.ndarray) -> np.ndarray:  # pragma: no cover
         raise NotImplementedError
+
+    def save(self):
+        """What a step changes of the integrator (its history), to :meth:`restore` after a side step."""
+        return self._prev, self._prev2
+
+    def restore(self, saved) -> None:
+        self._prev, self._prev2 = saved
 
 
 class BackwardEuler(Integrator):
@@ -177,6 +191,12 @@ class ESDIRK(Integrator):
 
     def set_history(self, history):
         self._fsal = self._start = None
+
+    def save(self):
+        return self._fsal, self._start, self.error
+
+    def restore(self, saved) -> None:
+        self._fsal, self._start, self.error = saved
 
     def step(self, system, t, dt, y):
         A, c, g = self.A, self.c, self.gamma

@@ -9,7 +9,7 @@ in a :class:`SolveStats` record. Registered in :data:`SOLVERS`:
 ``direct`` (:class:`SparseLU`)
     one sparse LU per distinct ``I − γΔt M``, reused while the same ``M`` (the same
     object) comes back with the same ``γΔt``; ``keep`` more factors kept, least recently
-    used evicted first (constant operators: fixed clouds and grids need only the last).
+    used evicted first (constant operators: fixed clouds and grids keep two, a step's and a side step's).
 ``iterative`` (:class:`JacobiGMRES`)
     GMRES with a Jacobi preconditioner, warm-started from ``x0`` (operators that never
     come back: moving particles that are shifted or never regularised); 15-40 iterations
@@ -17,7 +17,7 @@ in a :class:`SolveStats` record. Registered in :data:`SOLVERS`:
 ``repeated`` (:class:`GMRESThenLU`)
     GMRES at an operator's first use, a kept LU from its second use on (operators that
     repeat over a remesh cycle: particles reset onto their initial cloud; the one-off
-    operators of a cycle cut short by an output time are never factorised).
+    operators of a cycle cut short by an output time, or of a side step to one, are never factorised).
 
 Two ``γΔt`` are the same when :func:`same_gamma` says so (1e-11 relative, the one rule
 of every cache here): the steps of a remesh cycle differ in their last bits from cycle
@@ -97,7 +97,8 @@ def shifted(M: sp.spmatrix, gamma_dt: float, fmt: str) -> sp.spmatrix:
 
 class _Kept:
     """Values kept per operator ``M`` (by identity, ``M`` held alive) and γΔt, at most
-    ``capacity`` in all, least recently used operator evicted first."""
+    ``capacity`` in all: the least recently used γΔt of the least recently used operator
+    evicted first."""
 
     def __init__(self, capacity: int):
         self.capacity = int(capacity)
@@ -107,9 +108,10 @@ class _Kept:
         entry = self._by_op.get(id(M))
         if entry is None or entry[0] is not M:
             return None
-        for g, value in entry[1:]:
+        for i, (g, value) in enumerate(entry[1:], start=1):
             if same_gamma(gamma_dt, g):
                 self._by_op.move_to_end(id(M))
+                entry.append(entry.pop(i))  # the most recently used γΔt of M last
                 return value
         return None
 
@@ -269,7 +271,8 @@ def _kept_operators(traits: SolverTraits, solves_per_step: int) -> int:
 
 
 def _direct(traits: SolverTraits, solves_per_step: int, rtol: float) -> LinearSolver:
-    return SparseLU(0 if traits.constant else _kept_operators(traits, solves_per_step))
+    # a constant operator: its step's factors and those of a side step to an output time
+    return SparseLU(2 if traits.constant else _kept_operators(traits, solves_per_step))
 
 
 def _iterative(traits: SolverTraits, solves_per_step: int, rtol: float) -> LinearSolver:

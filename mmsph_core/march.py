@@ -24,7 +24,7 @@ import scipy.sparse as sp
 from .integrators import EMBEDDED, Integrator
 
 __all__ = ["Model", "Motion", "Regularisation", "SimulationError", "Gains", "StepController", "Steps", "Course", "Instant",
-           "Clock", "simulate", "step_plan", "first_interval_error", "auto_steps"]
+           "Clock", "simulate", "step_plan", "side_step_plan", "first_interval_error", "auto_steps"]
 
 
 class SimulationError(RuntimeError):
@@ -166,6 +166,10 @@ class Steps:
             (integrators with an estimate); 0: fixed steps.
         atol: the adaptive steps' absolute tolerance (None: ``tol``).
         sync: the regularisation times ``k · every`` are stops too (:func:`step_plan`).
+        side_steps: an output time inside a step is reached by a side step from that
+            step's start, after which the integrator's state is put back: no step is cut to
+            land on an output time, so the main steps and their operators are those of a
+            run without outputs. False: every output time ends a step.
         max_steps: a guard against a run that never ends.
     """
 
@@ -173,6 +177,7 @@ class Steps:
     tol: float = 0.0
     atol: float | None = None
     sync: bool = False
+    side_steps: bool = False
     max_steps: int = 10_000_000
 
     def __post_init__(self):
@@ -277,19 +282,84 @@ def simulate(model: Model, stepper: Integrator, steps: Steps, output_times, on_o
                          f" got {stepper.name!r}")
     course = course if course is not None else Course()
     stepper.reset()
-    stops = step_plan(times, course.every, steps.sync)
     state = _March(model, stepper, course, on_step, steps.max_steps)
+    if steps.side_steps:
+        state.outputs = _SideOutputs(times, on_output)
+        stops = side_step_plan(times, course.every, steps.sync)
+        state.outputs.reached(state.where, state.y)  # output times at the start
+    else:
+        stops = step_plan(times, course.every, steps.sync)
     if steps.adaptive:
         ctl = StepController(steps.tol, steps.atol, order=stepper.embedded_order)
         state.adaptive(stops, steps.dt, ctl, on_output)
-        return {"steps": state.steps, "accepted": ctl.n_accepted, "rejected": ctl.n_rejected}
-    state.fixed(stops, steps.dt, on_output)
-    return {"steps": state.steps, "accepted": state.steps, "rejected": 0}
+        out = {"steps": state.steps, "accepted": ctl.n_accepted, "rejected": ctl.n_rejected}
+    else:
+        state.fixed(stops, steps.dt, on_output)
+        out = {"steps": state.steps, "accepted": state.steps, "rejected": 0}
+    out["side_steps"] = state.outputs.n_side if steps.side_steps else 0
+    return out
+
+
+def side_step_plan(output_times, interval: float = 0.0, sync: bool = False) -> list[tuple[float, bool]]:
+    """The stops of a run whose outputs are side steps: with ``sync``, every multiple of
+    the regularisation ``interval`` up to the first at or past the last output time; then
+    an open end (``inf``: the loop steps on until every output time is given). The output
+    times are not stops."""
+    times = [float(t) for t in output_times]
+    stops: list[tuple[float, bool]] = []
+    if sync and interval > 0 and times:
+        last = int(np.ceil(times[-1] / interval - 1e-9))
+        stops = [(k * interval, False) for k in range(1, last + 1)]
+    return stops + [(np.inf, False)]
+
+
+class _SideOutputs:
+    """The output times still to come of a run whose outputs are side steps, and how each
+    is given: inside a step by a side step from its start, on a step's end by the state there."""
+
+    def __init__(self, times, on_output):
+        self.pending = list(times)
+        self.on_output = on_output
+        self.n_side = 0
+
+    @property
+    def done(self) -> bool:
+        return not self.pending
+
+    def near(self, t: float, h: float) -> float | None:
+        """The next output time if it is within ``1e-9 h`` of ``t`` (the step then ends on it)."""
+        if self.pending and abs(self.pending[0] - t) <= 1e-9 * h:
+            return self.pending[0]
+        return None
+
+    def inside(self, march: "_March", t_end: float, before):
+        """Give every output time strictly inside the accepted step from ``march.t`` to
+        ``t_end`` by a side step from the step's start (the integrator's state ``before``
+        it), then put the integrator's state back as the step left it."""
+        if not (self.pending and self.pending[0] < t_end):
+            return
+        after = march.stepper.save()
+        while self.pending and self.pending[0] < t_end:
+            t_o = self.pending.pop(0)
+            march.stepper.restore(before)
+            where, y = march.step(t_o - march.t)
+            where = march.at(where, t_o)
+            march.model.check_finite(where, y)
+            self.on_output(where, y)
+            self.n_side += 1
+        march.stepper.restore(after)
+
+    def reached(self, where, y):
+        """Give the output times the run has reached (a step ended on them) by its state."""
+        while self.pending and self.pending[0] <= where.t:
+            self.pending.pop(0)
+            self.on_output(where, y)
 
 
 class _March:
     """One run of :func:`simulate`: where the state lives, the state, the step count, and
-    what follows a step."""
+    what follows a step; ``outputs`` (:class:`_SideOutputs`) when outputs are side steps
+    (None: every output time is a stop)."""
 
     def __init__(self, model, stepper, course, on_step=None, max_steps=10_000_000):
         self.model, self.stepper, self.course = model, stepper, course
@@ -297,13 +367,29 @@ class _March:
         self.where = course.start
         self.y = model.initial_state(self.where)
         self.steps = 0
+        self.outputs: _SideOutputs | None = None
 
     @property
     def t(self) -> float:
         return self.where.t
 
+    @property
+    def done(self) -> bool:
+        """Every output given (side-step outputs: the loop stops there, before its open end)."""
+        return self.outputs is not None and self.outputs.done
+
+    def land(self, t_next: float, h: float) -> float:
+        """The step's end: ``t_next``, or a pending output time within ``1e-9 h`` of it."""
+        if self.outputs is not None:
+            t_o = self.outputs.near(t_next, h)
+            if t_o is not None:
+                return t_o
+        return t_next
+
     def step(self, h: float):
-        """``(where, y)`` after one step of length h from the current state (not accepted yet)."""
+        """``(where, y)`` after one step of length h from the current state (not accepted
+        yet); the integrator's state before it is kept in ``before``."""
+        self.before = self.stepper.save()
         path = {self.t: self.where}
         cur = self.where
         for ti in self.stepper.stage_times(self.t, h):
@@ -318,19 +404,24 @@ class _March:
         return where if where.t == t_end else self.course.motion.move(where, t_end)
 
     def _accept(self, where, y, t_end: float):
-        """The step ended at ``where`` with state y: check it, regularise if due, count it.
+        """The step ended at ``where`` with state y: check it, give the output times inside
+        it (side steps), regularise if due, count it, give an output time it ended on.
         ``t_end`` is the stop the step was aimed at (``t + (t_end − t)`` can differ from it
         in the last bit: the points are then moved on to it)."""
         where = self.at(where, t_end)
         self.model.check_finite(where, y)
+        if self.outputs is not None:
+            self.outputs.inside(self, t_end, self.before)
         reg = self.course.regulariser
-        if reg is not None and reg.due(where):
+        if reg is not None and not self.done and reg.due(where):  # nothing regularised past the last output
             where, y, history = reg.apply(where, y, self.stepper.history(), previous=self.where)
             self.stepper.set_history(history)
         self.where, self.y = where, y
         self.steps += 1
         if self.on_step is not None:
             self.on_step(where.t, self.steps)
+        if self.outputs is not None:
+            self.outputs.reached(self.where, self.y)
 
     def _count(self, extra: int = 0):
         if self.steps + extra > self.max_steps:
@@ -340,23 +431,31 @@ class _March:
         for t_out, is_output in stops:
             span = t_out - self.t
             if span > 0:
-                k = int(np.ceil(span / dt - 1e-9))
-                h = span / k
-                for i in range(k):
-                    t_next = t_out if i == k - 1 else self.t + h
+                k = int(np.ceil(span / dt - 1e-9)) if np.isfinite(span) else -1
+                h = span / k if k > 0 else dt
+                i = 0
+                while i != k and not self.done:
+                    t_next = self.land(t_out if i == k - 1 else self.t + h, h)
                     where, y = self.step(t_next - self.t)
                     self._accept(where, y, t_next)
                     self._count()
+                    i += 1
+            if self.done:
+                return
             if is_output:
                 on_output(self.where, self.y)
 
     def adaptive(self, stops, dt, ctl, on_output):
         h = dt
         for t_out, is_output in stops:
-            while self.t < t_out:
+            while self.t < t_out and not self.done:
                 rest = t_out - self.t
                 last = h * 1.1 >= rest
                 h_try = rest if last else h
+                aimed = t_out if last else self.t + h_try
+                t_end = self.land(aimed, h_try)
+                if t_end != aimed:
+                    h_try = t_end - self.t
                 where, y_new = self.step(h_try)
                 err = ctl.norm(self.stepper.error, self.y, y_new) if np.all(np.isfinite(y_new)) else np.inf
                 try:
@@ -364,11 +463,13 @@ class _March:
                 except RuntimeError as e:
                     raise SimulationError(str(e), {"time": self.t}) from None
                 if ok:
-                    self._accept(where, y_new, t_out if last else self.t + h_try)
+                    self._accept(where, y_new, t_end)
                     h = min(dt, max(h_next, h) if last else h_next)
                 else:
                     h = h_next
                 self._count(ctl.n_rejected)
+            if self.done:
+                return
             if is_output:
                 on_output(self.where, self.y)
 

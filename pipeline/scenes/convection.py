@@ -25,8 +25,16 @@ Conventions (also written to every summary's ``conventions`` attribute):
   eigenvalue outside the left 45° sector are refitted with 1.25 times their radius (up to
   8 times); exact on polynomials still. ``true``: on; ``false``: off; ``"auto"`` (the
   default): on purely Lagrangian clouds. It applies to the least-squares methods.
-* Time integration: fixed steps ≤ ``dt`` that end on every output time and, with
-  ``remesh_sync`` (default true), on every remesh time; adaptive steps with ``tol > 0``.
+* Time integration: fixed steps ≤ ``dt`` that end, with ``remesh_sync`` (default true),
+  on every remesh time; adaptive steps with ``tol > 0``. An output time inside a step
+  (``output_step``): ``side`` reaches it by a side step from that step's start, after
+  which the run goes on as without it, so the steps and their operators are those of a
+  run without outputs; ``cut`` cuts the step to end on it. ``auto`` (the default): side
+  with ``dt = 0`` where the operators come back (grids, fixed clouds, reset clouds in a
+  steady flow), cut elsewhere. Measured, n = 32, U = 10, to t = 0.6: IDO-SPH reset builds
+  26 operators instead of 63 and its time loop is 2.1× faster (err_T 4.0e-6 against
+  4.2e-6); on purely Lagrangian clouds, where no operator comes back, a side step is
+  built for itself on top of the main step (mado, n = 16, P = 0.02: 3.5 s against 3.0 s).
   ``dt = 0`` (the default) chooses the step: ``τ / k`` with τ the half strain time
   ``0.5/(πU)`` (the remesh interval ``remesh/(πU)`` of reset clouds; ``1/π²`` at U = 0) and
   k the fewest steps, a power of 2 up to 64 (or ``steps_per_interval``), whose first
@@ -82,7 +90,7 @@ Conventions (also written to every summary's ``conventions`` attribute):
   positions are bit-for-bit the same (operators identical to rebuilding, results to rounding, ``n_reused``
   counts the builds saved).
 * Time stepping: ``integrator`` (bdf2, be, esdirk3, esdirk4: implicit; rk2: explicit) with
-  step ≤ ``dt``, hitting every output time exactly; with ``tol`` > 0 (esdirk3, esdirk4
+  step ≤ ``dt``, every output time hit exactly (by a side step or a cut step); with ``tol`` > 0 (esdirk3, esdirk4
   only) the steps are chosen by a PI controller on the embedded error estimate
   (mixed RMS norm, rtol = atol = ``tol``), ``dt`` the first and largest; implicit systems
   are solved (``linear_solver = "auto"``) by a kept sparse LU for constant operators,
@@ -154,7 +162,7 @@ WARNINGS = (
 @register_scene
 class Convection(Scene):
     name = "convection"
-    version = "4"  # 2: rounded phase times, GMRES rtol 1e-9, estimated max_cond, n_searches and skin; 3: per-method h; 4: dt = 0 automatic, reversing flows, materials for every method, the sector test
+    version = "5"  # 2: rounded phase times, GMRES rtol 1e-9, estimated max_cond, n_searches and skin; 3: per-method h; 4: dt = 0 automatic, reversing flows, materials for every method, the sector test; 5: side steps to output times (dt = 0, operators that repeat)
     params = PARAMS  # from the typed parts of pipeline.scenes.convection_options
     summary_dims = ("time", "particle")  # particle fields too: the profile figures need them
     share_keys = ("peclet", "period")

@@ -36,6 +36,8 @@ class Run:
     stepper: object
     course: Course
     material: object = None
+    #: the operators come back (constant, or every remesh cycle): side steps to output times pay
+    repeats: bool = False
 
     @property
     def cache(self) -> CloudCache:
@@ -75,18 +77,22 @@ def build_run(cc: ConvectionCase, dt: float) -> Run:
     settings = res.settings(method)
     if method.lattice:
         model = GridModel(method, cc.cloud.n, flow, settings, measure, material=material)
-        course = Course(model.start(), Still(), None)
-        return Run(model, cc.steps.stepper(model.traits()), course, material)
+        return _run(cc, model, model.traits(), Course(model.start(), Still(), None), material)
     model, course = _particles(cc, method, settings, measure, flow, material)
     reg, cls = course.regulariser, cc.steps.integrator_class
     if not model.moving:
-        return Run(model, cc.steps.stepper(model.traits()), course, material)
+        return _run(cc, model, model.traits(), course, material)
     cycle = int(np.ceil(reg.every / dt)) if reg is not None and reg.every > 0 else 0
     phases = course.start.cache.phases
     if phases.enabled:
         phases.plan(cycle, cls.solves_per_step)
     repeats = phases.enabled and reg.min_distance == 0 and cycle > 0
-    return Run(model, cc.steps.stepper(model.traits(steps_per_cycle=cycle if repeats else 0)), course, material)
+    return _run(cc, model, model.traits(steps_per_cycle=cycle if repeats else 0), course, material)
+
+
+def _run(cc: ConvectionCase, model, traits, course, material) -> Run:
+    return Run(model, cc.steps.stepper(traits), course, material,
+               repeats=traits.constant or traits.steps_per_cycle > 0)
 
 
 def resolve_dt(cc: ConvectionCase) -> tuple[float, int, float, Run | None]:
@@ -180,7 +186,7 @@ def _march(cc: ConvectionCase, run: Run, ref, dt, progress):
     out = _Outputs(run, ref, cc.output_times(), cc.cloud.n)
     blew, t_blow, diagnostic = 0, np.nan, ""
     stats = {"steps": 0}
-    steps = Steps(dt, tol=cc.steps.tol, sync=cc.steps.remesh_sync)
+    steps = Steps(dt, tol=cc.steps.tol, sync=cc.steps.remesh_sync, side_steps=cc.steps.side_steps(run.repeats))
     try:
         stats = simulate(run.model, run.stepper, steps, cc.output_times(), out, run.course, on_step=progress)
     except SimulationError as e:

@@ -227,6 +227,13 @@ class StepOptions(Part):
     remesh_sync: bool = option(True, doc="end steps exactly at the remesh times k * interval, so the remesh schedule "
                                          "does not depend on dt (false: remesh after the first step past the "
                                          "interval, so the schedule moves with dt)")
+    output_step: str = option("auto", choices=("auto", "side", "cut"),
+                              doc="how a step reaches an output time inside it: side: a side step from the step's "
+                                  "start, after which the run goes on as if there were no output (its steps and "
+                                  "their operators those of a run without outputs); cut: the step is cut short to "
+                                  "end on it; auto: side with the automatic step (dt = 0) where the operators "
+                                  "come back (grids, fixed clouds, reset clouds in a steady flow: there a cut step's "
+                                  "operators would be built for it alone), cut elsewhere")
 
     def problem(self):
         integ = self.integrator
@@ -239,6 +246,11 @@ class StepOptions(Part):
         if self.dt > 0 and self.steps_per_interval > 0:
             return "steps_per_interval applies to dt = 0 (the automatic step): give one of dt and steps_per_interval"
         return None
+
+    def side_steps(self, repeats: bool) -> bool:
+        """Whether output times inside a step are side steps: ``output_step``; auto: with
+        dt = 0 on a run whose operators come back (``repeats``)."""
+        return self.output_step == "side" or (self.output_step == "auto" and self.dt == 0 and repeats)
 
     @property
     def integrator_class(self) -> type[Integrator]:
@@ -270,7 +282,7 @@ PARTS = (MethodOptions, CloudOptions, FlowOptions, MaterialOptions, RegulariseOp
 PARAMS = params_of(*PARTS, order=(
     "method", "n", "peclet", "period", "moving", "noise", "seed", "h", "support", "order", "weight", "kernel",
     "fd_order", "dt", "steps_per_interval", "dt_tol", "time_reference", "integrator", "linear_solver", "tol",
-    "remesh", "remesh_sync", "remesh_h", "remesh_cond_max", "regularise", "regularise_min_distance", "shift_law",
+    "output_step", "remesh", "remesh_sync", "remesh_h", "remesh_cond_max", "regularise", "regularise_min_distance", "shift_law",
     "shift_correction", "shift_h", "shift_coef", "shift_max", "shift_sweeps", "label", "stabilise", "skin", "reuse",
     "cond_max", "time_unit", "output_times"))
 

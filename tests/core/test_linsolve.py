@@ -63,6 +63,16 @@ def test_kept_factors_are_evicted_least_recently_used():
     assert s.stats.n_factorisations == 4  # evicted, factorised again
 
 
+def test_a_constant_operator_keeps_its_steps_factors_over_a_side_step():
+    """Fixed clouds and grids: a side step to an output time (another γΔt) is factorised
+    once, and the main step's factors survive it."""
+    M, b = _operator()
+    s = auto_solver(SolverTraits(constant=True), 5)
+    for g in (2e-4, 2e-4, 0.7e-4, 2e-4, 2e-4, 0.3e-4, 2e-4):
+        s.solve(M, g, b)
+    assert s.stats.n_factorisations == 3
+
+
 def test_a_zero_diagonal_is_solved():
     # I − γM with a 2×2 block [[0, 1], [1, 0]]: every diagonal pivot order meets a zero
     n = 6

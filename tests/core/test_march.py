@@ -15,7 +15,7 @@ from mmsph_core.march import SimulationError, StepController, Steps, simulate
 
 from support.convection_models import grid_model, particle_model
 from support.fixed_systems import diffusion, expm_solution
-from support.linear_system import NAMES, integrator
+from support.linear_system import NAMES, Y0, LinearSystem, exact, integrator
 
 
 def test_simulate_rejects_bad_input():
@@ -186,3 +186,100 @@ def test_the_loop_moves_the_cloud_to_every_stage_time_in_the_order_asked():
     c = st.c
     want = [0.0] + [c[i] * 1e-3 for i in range(1, len(c) - 1)] + [1e-3]
     assert seen == list(zip(want[:-1], want[1:]))
+
+
+# ------------------------------------------------------------ side steps to output times
+class _TimeDependent:
+    """The model protocol on the time-dependent linear system with a closed form
+    (support.linear_system): ``M(t) = a(t) M0``, ``c(t) = a(t) b``."""
+
+    def initial_state(self, where):
+        return Y0.copy()
+
+    def operator(self, where):
+        return LinearSystem().operator(where.t)
+
+    def check_finite(self, where, y):
+        assert np.all(np.isfinite(y))
+
+
+_OFF_GRID = [0.3137, 0.7713]  # no multiple of the step sizes used below
+
+
+def _outputs(name, dt, side, times=_OFF_GRID, sync_every=None):
+    got = []
+    course = None
+    if sync_every is not None:
+        from mmsph_core.march import Course, Instant
+        course = Course(Instant(), regulariser=_Halve(sync_every))
+    stats = simulate(_TimeDependent(), integrator(name), Steps(dt, side_steps=side, sync=sync_every is not None),
+                     times, lambda w, y: got.append((w.t, y.copy())), course)
+    return got, stats
+
+
+@pytest.mark.parametrize("name,order", [("esdirk4", 4), ("esdirk3", 3), ("bdf2", 2)])
+def test_side_step_outputs_agree_with_steps_that_land_on_them_to_the_integrators_order(name, order):
+    """At two step sizes: an output time inside a step, reached by a side step, is as
+    accurate as one a step lands on (within 20 %), its error falls at the integrator's
+    order, and it differs from the landing step's by far less than either's error."""
+    errs = []
+    for dt in (0.02, 0.01):
+        side, st_side = _outputs(name, dt, True)
+        cut, st_cut = _outputs(name, dt, False)
+        assert [t for t, _ in side] == _OFF_GRID == [t for t, _ in cut]
+        assert st_side["side_steps"] == 2 and st_cut["side_steps"] == 0
+        e_side = max(np.abs(y - exact(t)).max() for t, y in side)
+        e_cut = max(np.abs(y - exact(t)).max() for t, y in cut)
+        diff = max(np.abs(a[1] - b[1]).max() for a, b in zip(side, cut))
+        assert e_side <= 1.2 * e_cut
+        assert diff <= 0.5 * e_cut
+        errs.append(e_side)
+    assert np.log2(errs[0] / errs[1]) >= order - 0.3
+
+
+def test_side_steps_leave_the_main_steps_as_without_outputs():
+    """The main steps of a run with side-step outputs are those of a run without them: the
+    last output is bit for bit that of a run asked for it alone, the steps are whole steps
+    of dt from the start, and an output on a step's end is that step's state (no side step)."""
+    dt = 0.02
+    both, st_both = _outputs("esdirk4", dt, True, times=[0.3137, 0.7713])
+    alone, st_alone = _outputs("esdirk4", dt, True, times=[0.7713])
+    np.testing.assert_array_equal(both[-1][1], alone[-1][1])
+    assert st_both["steps"] == st_alone["steps"] == int(np.ceil(0.7713 / dt))
+    on_grid, st = _outputs("esdirk4", dt, True, times=[0.3, 0.6])
+    assert st["side_steps"] == 0 and [t for t, _ in on_grid] == [0.3, 0.6]
+    cut, _ = _outputs("esdirk4", dt, False, times=[0.3, 0.6])
+    for (_, a), (_, b) in zip(on_grid, cut):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-14)
+
+
+class _Halve:
+    """A regulariser every ``every`` that halves the state (a jump the outputs must see)."""
+
+    def __init__(self, every):
+        self.every, self.n = every, 0
+
+    def due(self, where):
+        k = round(where.t / self.every)
+        return k > self.n and abs(where.t - k * self.every) <= 1e-9 * self.every
+
+    def apply(self, where, y, history, previous):
+        self.n += 1
+        return where, 0.5 * y, history
+
+
+def test_side_steps_start_after_the_regularisation_of_the_step_before():
+    """With a regulariser (state halved every 0.25, steps synchronised with it), outputs in
+    the middle of an interval by side steps agree with those of steps that land on them,
+    to the time error: both see the halvings before them and none after them."""
+    times = [0.1377, 0.3713, 0.6211]
+    side, st = _outputs("esdirk4", 0.02, True, times=times, sync_every=0.25)
+    cut, _ = _outputs("esdirk4", 0.02, False, times=times, sync_every=0.25)
+    assert st["side_steps"] == 3
+    e_free = max(np.abs(y - exact(t)).max() for t, y in _outputs("esdirk4", 0.02, False, times=times)[0])
+    for (_, a), (_, b) in zip(side, cut):
+        assert np.abs(a - b).max() <= 10 * e_free  # the time error's size (2e-7 here)
+    free, _ = _outputs("esdirk4", 0.02, True, times=times)
+    assert np.abs(side[0][1] - free[0][1]).max() <= 10 * e_free  # before the first halving
+    for (_, a), (_, b) in zip(side[1:], free[1:]):  # halved before them: far from the free run
+        assert np.abs(a - b).max() > 1e-2

@@ -376,3 +376,19 @@ def test_stabilise_other_words_get_no_boolean_hint():
     with pytest.raises(SpecError) as info:
         parse_spec('name = "x"\nscene = "convection"\n[params]\nstabilise = "maybe"\n', path="e.toml")
     assert "Write stabilise" not in str(info.value)
+
+
+def test_side_step_outputs_keep_the_reset_cycle_and_the_error():
+    """The automatic step reaches output times inside a step by side steps (output_step =
+    auto): a reset cloud then builds its cycle's operators once plus each side step's,
+    fewer than when output times cut the cycle's steps, and its errors are those of the
+    cut run to the time error (n = 12, U = 10, mado, to t = 0.12 over 7.5 remesh intervals)."""
+    kw = dict(method="mado", n=12, peclet=10.0, output_times=[0.05, 0.12])
+    side = run_case("convection", _case(**kw))
+    cut = run_case("convection", _case(**kw, output_step="cut"))
+    assert int(side.n_refits) < int(cut.n_refits), (int(side.n_refits), int(cut.n_refits))
+    assert int(side.steps_per_interval_used) == int(cut.steps_per_interval_used)
+    np.testing.assert_allclose(side.err_T.values, cut.err_T.values, rtol=0.1)
+    np.testing.assert_allclose(side.nu_top.values, cut.nu_top.values, rtol=1e-4)
+    given = run_case("convection", _case(**kw, dt=float(side.dt_used), integrator="esdirk4"))  # a given dt: cut
+    np.testing.assert_allclose(given.nu_top.values, cut.nu_top.values, rtol=1e-7)  # GMRES to 1e-9
