@@ -185,6 +185,20 @@ def profile(cases: str = typer.Option("", help="cases, comma separated (default:
                    out=out)
 
 
+@bench_app.command("convection")
+def convection(cases: str = typer.Option("", help="cases, comma separated (default: u10-defaults, u100-reset, "
+                                                  "lagrangian-p0.04; also fig2_3)"),
+               repeats: int = typer.Option(3, **REPEATS),
+               label: str = typer.Option("", help="written to the CSV (e.g. a commit)"),
+               out: str = typer.Option("results/bench/bench_convection_ratio.csv", help="appended to")) -> None:
+    """IDO-SPH's time loop against grid IDO's: each side in a fresh process, warm, the ratio per repeat."""
+    from pipeline.bench import convection as family
+
+    with _errors("convection"):
+        chosen = _list("--cases", cases) or ("u10-defaults", "u100-reset", "lagrangian-p0.04")
+        family.run(cases=chosen, repeats=repeats, label=label, out=out)
+
+
 @bench_app.command("dask")
 def dask(repeats: int = typer.Option(3, **REPEATS),
          workers: int = typer.Option(2, callback=_positive, help="worker processes"),

@@ -10,6 +10,7 @@ Usage (``mmx bench --help``; each subcommand has ``--help``)::
     mmx bench reach [--target 1e-8] [--out results/bench/bench_reach.csv]
     mmx bench profile [--cases derivatives-lsq,...] [--label COMMIT] [--out results/bench/bench_profile.csv]
     mmx bench dask [--repeats 3] [--workers 2] [--n 160] [--keep DIR]
+    mmx bench convection [--cases u10-defaults,...] [--repeats 3] [--out results/bench/bench_convection_ratio.csv]
 
 =================  =====================================================================
 module             role
@@ -24,6 +25,7 @@ module             role
 ``warm``           ``warm``: the same case twice in one process
 ``profile``        ``profile``: where the time of a case goes
 ``dask_sweep``     ``dask``: ``mmx sweep --workers K`` against the serial sweep
+``convection``     ``convection``: IDO-SPH's time loop against grid IDO's, the ratio per repeat
 =================  =====================================================================
 
 Each family exposes a plain ``run`` function (``derivatives``: ``run_2d``, ``run_3d``) with

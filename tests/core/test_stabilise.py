@@ -200,3 +200,41 @@ def test_the_stabilised_operator_is_a_fit_with_the_grown_radii():
         assert diff <= 1e-12 * abs(once.matrices[t]).max(), (t, diff)
         np.testing.assert_allclose(stab.offsets[t], once.offsets[t], rtol=0, atol=1e-12 * np.abs(once.offsets[t]).max())
     np.testing.assert_allclose(stab.diagnostics.radius, grown["r"], rtol=1e-12)
+
+
+def test_replace_rows_is_the_masked_sum_entry_for_entry():
+    """Rows put back from two overlapping refits (the later one winning) give the matrix
+    ``keep·A + Σ mask_r·sub_r``: in canonical form (indices sorted) the same pointers and
+    indices, so the sparsity an LU orders by is unchanged, and the same values to the last
+    bit or two (a fit's repeated entries, from wall images, are summed in another order)."""
+    from mmsph_core.stabilise import replace_rows
+
+    pts = _strained(16, 0.04, 0.02)
+    re = 3 * 1.0 / 16
+    m = get_method("mado")
+    s = settings(re, cond_max=1e6).with_(boundary=MIRROR_T)
+    T = m.diffusion_targets(2)
+    op = m.build(pts, T, s)
+    first, second = np.arange(10, 60, 3), np.arange(40, 90, 5)  # 40 … 58 in both: the second wins
+    subs = [(rows, m.build(pts, T, s.with_(neighbors=Radius(np.full(len(pts), re * f)), only=rows)))
+            for rows, f in ((first, 1.25), (second, 1.5))]
+    got = replace_rows(op, subs)
+    owner = np.full(op.matrices[T[0]].shape[0], -1)
+    for r, (rows, _) in enumerate(subs):
+        owner[rows] = r
+    for t in T:
+        want = sp.diags((owner < 0).astype(float)) @ op.matrices[t]
+        c = (owner < 0) * op.offsets[t]
+        for r, (_, sub) in enumerate(subs):
+            want = want + sp.diags((owner == r).astype(float)) @ sub.matrices[t]
+            c = c + (owner == r) * sub.offsets[t]
+        want = want.tocsr()
+        want.sort_indices()
+        A = got.matrices[t].copy()
+        A.sort_indices()
+        np.testing.assert_array_equal(A.indptr, want.indptr)
+        np.testing.assert_array_equal(A.indices, want.indices)
+        np.testing.assert_allclose(A.data, want.data, rtol=0, atol=1e-15 * np.abs(want.data).max())
+        np.testing.assert_array_equal(got.offsets[t], c)
+        assert abs(A[45] - subs[1][1].matrices[t][45]).max() == 0 and abs(A[19] - subs[0][1].matrices[t][19]).max() == 0
+    np.testing.assert_array_equal(got.diagnostics.radius[45], re * 1.5)

@@ -10,7 +10,7 @@ def test_mmx_bench_is_the_front_door(tmp_path):
     runner = CliRunner()
     res = runner.invoke(app, ["bench", "--help"])
     assert res.exit_code == 0
-    for name in ("derivatives", "derivatives3d", "pair", "warm", "core", "reach", "profile", "dask"):
+    for name in ("derivatives", "derivatives3d", "pair", "warm", "core", "reach", "profile", "dask", "convection"):
         assert name in res.output
     out = tmp_path / "x.csv"
     res = runner.invoke(app, ["bench", "core", "--repeats", "0", "--out", str(out)])
@@ -19,6 +19,7 @@ def test_mmx_bench_is_the_front_door(tmp_path):
     assert res.exit_code == 2 and "2x" in res.output and "Traceback" not in res.output and not out.exists()
     for args in (["derivatives", "--methods", "lsq,lsq_q3"], ["warm", "--cases", "3d-nothing"],
                  ["profile", "--cases", "nothing"], ["derivatives3d", "--orders", "7"],
+                 ["convection", "--cases", "u10-defaults,u1000"],
                  ["pair", "--spec", str(tmp_path / "none.toml")], ["pair", "--checkout", str(tmp_path)]):
         res = runner.invoke(app, ["bench", *args, "--repeats", "1", "--out", str(out)])
         assert res.exit_code == 2 and "Traceback" not in res.output and not out.exists(), (args, res.output)
