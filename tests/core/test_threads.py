@@ -157,3 +157,34 @@ def test_results_do_not_depend_on_blas_threads(monkeypatch):
     b = fit(pts, ["lap", "fxx"], 5, "value", neighbors=3.9 / 16, boundary=Mirror(Box.unit(2), odd), options=lapack)
     for t in a.matrices:
         assert np.array_equal(a.matrices[t].data, b.matrices[t].data)
+
+
+def test_the_blas_libraries_are_looked_up_once_per_process(monkeypatch):
+    """Every fit limits BLAS; the loaded libraries are found once (a kept controller), not
+    at every limit, and every limit still holds BLAS at one thread and restores it."""
+    import threadpoolctl
+
+    from mmsph_core import threads
+
+    made = []
+    real = threadpoolctl.ThreadpoolController
+
+    def counting():
+        made.append(1)
+        return real()
+
+    monkeypatch.setattr(threadpoolctl, "ThreadpoolController", counting)
+    monkeypatch.setattr(threads, "_controller", None)
+
+    def blas():  # looked up apart from the count
+        n = [i["num_threads"] for i in real().info() if i.get("user_api") == "blas"]
+        return min(n) if n else None
+
+    before = blas()
+    if before is None:
+        pytest.skip("no BLAS library found by threadpoolctl")
+    for _ in range(5):
+        with threads.single_blas():
+            assert blas() == 1
+        assert blas() == before
+    assert len(made) == 1
