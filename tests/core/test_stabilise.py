@@ -177,15 +177,21 @@ def test_on_the_most_strained_cloud_the_stabilised_operator_has_no_growing_mode(
     assert largest[True][0] <= 1e-6 * largest[True][1], largest
 
 
-def test_the_stabilised_operator_is_a_fit_with_the_grown_radii():
-    """What ``stabilised`` returns (the flagged rows refitted, round by round, and put back
-    once) is, to rounding, one fit of every point with the radii it ended with."""
+def _strained_mado_fit():
+    """The cloud of n = 16 at P/2 of P = 0.04, mado's diffusion targets fitted at h = 1.0:
+    ``(points, radius, method, settings, targets, operator)``."""
     pts = _strained(16, 0.04, 0.02)
     re = 3 * 1.0 / 16
     m = get_method("mado")
     s = settings(re, cond_max=1e6).with_(boundary=MIRROR_T)
     T = m.diffusion_targets(2)
-    op = m.build(pts, T, s)
+    return pts, re, m, s, T, m.build(pts, T, s)
+
+
+def test_the_stabilised_operator_is_a_fit_with_the_grown_radii():
+    """What ``stabilised`` returns (the flagged rows refitted, round by round, and put back
+    once) is, to rounding, one fit of every point with the radii it ended with."""
+    pts, re, m, s, T, op = _strained_mado_fit()
     grown = {}
 
     def refit(r, rows):
@@ -205,16 +211,11 @@ def test_the_stabilised_operator_is_a_fit_with_the_grown_radii():
 def test_replace_rows_is_the_masked_sum_entry_for_entry():
     """Rows put back from two overlapping refits (the later one winning) give the matrix
     ``keep·A + Σ mask_r·sub_r``: in canonical form (indices sorted) the same pointers and
-    indices, so the sparsity an LU orders by is unchanged, and the same values to the last
-    bit or two (a fit's repeated entries, from wall images, are summed in another order)."""
+    indices, so the sparsity an LU orders by is the same, and the same values to rounding
+    (a fit's repeated entries, from wall images, may be summed in another order)."""
     from mmsph_core.stabilise import replace_rows
 
-    pts = _strained(16, 0.04, 0.02)
-    re = 3 * 1.0 / 16
-    m = get_method("mado")
-    s = settings(re, cond_max=1e6).with_(boundary=MIRROR_T)
-    T = m.diffusion_targets(2)
-    op = m.build(pts, T, s)
+    pts, re, m, s, T, op = _strained_mado_fit()
     first, second = np.arange(10, 60, 3), np.arange(40, 90, 5)  # 40 … 58 in both: the second wins
     subs = [(rows, m.build(pts, T, s.with_(neighbors=Radius(np.full(len(pts), re * f)), only=rows)))
             for rows, f in ((first, 1.25), (second, 1.5))]
