@@ -190,13 +190,15 @@ def convection(cases: str = typer.Option("", help="cases, comma separated (defau
                                                   "lagrangian-p0.04; also fig2_3)"),
                repeats: int = typer.Option(3, **REPEATS),
                label: str = typer.Option("", help="written to the CSV (e.g. a commit)"),
+               set_: list[str] = typer.Option([], "--set", help="KEY=VALUE (a TOML value) set on both sides of "
+                                                              "every case, e.g. --set n=16; repeatable"),
                out: str = typer.Option("results/bench/bench_convection_ratio.csv", help="appended to")) -> None:
     """IDO-SPH's time loop against grid IDO's: each side in a fresh process, warm, the ratio per repeat."""
     from pipeline.bench import convection as family
 
     with _errors("convection"):
         chosen = _list("--cases", cases) or ("u10-defaults", "u100-reset", "lagrangian-p0.04")
-        family.run(cases=chosen, repeats=repeats, label=label, out=out)
+        family.run(cases=chosen, repeats=repeats, label=label, out=out, overrides=family.overrides(set_))
 
 
 @bench_app.command("dask")

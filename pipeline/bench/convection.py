@@ -22,7 +22,7 @@ from typing import NamedTuple
 from pipeline.bench.fresh import load_average, measure
 from pipeline.bench.report import median, write_csv
 
-__all__ = ["COLUMNS", "CONVECTION_CASES", "ConvectionRun", "Pair", "run"]
+__all__ = ["COLUMNS", "CONVECTION_CASES", "ConvectionRun", "Pair", "overrides", "run"]
 
 
 class Pair(NamedTuple):
@@ -56,6 +56,36 @@ _WARM_UP = {"n": 8, "output_times": [0.002]}
 COLUMNS = ("label", "case", "side", "method", "n", "repeat", "time_run", "time_total", "time_weights", "time_solve",
            "time_dt", "n_steps", "n_refits", "gmres_iterations", "err_T", "err_nu", "ratio", "loadavg_start",
            "loadavg_end")
+
+
+def overrides(items) -> dict:
+    """``["n=16", "output_times=[0.01]"]`` as ``{"n": 16, "output_times": [0.01]}`` (each value
+    read as TOML); a key the convection scene does not have, or a value TOML cannot read,
+    is a ``ValueError`` naming it."""
+    import tomllib
+
+    from pipeline.registry import SCENES
+    from pipeline.spec_values import SpecError, coerce
+
+    params = SCENES["convection"].params
+    out = {}
+    for item in items:
+        key, eq, text = item.partition("=")
+        key = key.strip()
+        if not eq or not key:
+            raise ValueError(f"--set {item!r}: give KEY=VALUE, e.g. n=16")
+        if key not in params:
+            raise ValueError(f"--set {item!r}: the convection scene has no parameter {key!r} (mmx scenes convection)")
+        try:
+            value = tomllib.loads(f"v = {text.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            raise ValueError(f"--set {item!r}: {text.strip()!r} is not a TOML value (a number, true/false, "
+                             f"\"text\", [list])") from None
+        try:
+            out[key] = coerce(params[key], value, key, None, SCENES["convection"])
+        except SpecError as e:
+            raise ValueError(f"--set {item!r}: {e}") from None
+    return out
 
 
 def _case(name: str, side: str, overrides=()) -> dict:

@@ -19,7 +19,8 @@ def test_mmx_bench_is_the_front_door(tmp_path):
     assert res.exit_code == 2 and "2x" in res.output and "Traceback" not in res.output and not out.exists()
     for args in (["derivatives", "--methods", "lsq,lsq_q3"], ["warm", "--cases", "3d-nothing"],
                  ["profile", "--cases", "nothing"], ["derivatives3d", "--orders", "7"],
-                 ["convection", "--cases", "u10-defaults,u1000"],
+                 ["convection", "--cases", "u10-defaults,u1000"], ["convection", "--set", "n=3"],
+                 ["convection", "--set", "speed=3"], ["convection", "--set", "n"],
                  ["pair", "--spec", str(tmp_path / "none.toml")], ["pair", "--checkout", str(tmp_path)]):
         res = runner.invoke(app, ["bench", *args, "--repeats", "1", "--out", str(out)])
         assert res.exit_code == 2 and "Traceback" not in res.output and not out.exists(), (args, res.output)

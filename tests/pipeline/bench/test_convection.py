@@ -22,6 +22,15 @@ def test_each_side_is_the_defaults_plus_the_pairs_parameters():
         bench.run(cases=("u10-defaults", "nothing"), repeats=1, out=None)
 
 
+def test_overrides_are_read_as_toml_and_checked_like_a_spec():
+    assert bench.overrides(["n=16", "output_times=[0.01, 0.02]", 'method="lsq"']) == {
+        "n": 16, "output_times": [0.01, 0.02], "method": "lsq"}
+    for bad, words in (("n=2", "n"), ("speed=1", "no parameter 'speed'"), ("n=1x", "not a TOML value"),
+                       ("n", "KEY=VALUE"), ('method="madoo"', "Did you mean 'mado'")):
+        with pytest.raises(ValueError, match=words):
+            bench.overrides([bad])
+
+
 def test_a_measured_pair_gives_the_ratio_of_the_same_repeat(tmp_path):
     """A small version of the U = 10 case (n = 8, to t = 0.05), one repeat: both sides run,
     their errors are those of the scene, the ratio is the quotient of the two time loops."""
