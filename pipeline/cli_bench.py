@@ -197,7 +197,7 @@ def convection(cases: str = typer.Option("", help="cases, comma separated (defau
     from pipeline.bench import convection as family
 
     with _errors("convection"):
-        chosen = _list("--cases", cases) or ("u10-defaults", "u100-reset", "lagrangian-p0.04")
+        chosen = _list("--cases", cases) or family.DEFAULT_CASES
         family.run(cases=chosen, repeats=repeats, label=label, out=out, overrides=family.overrides(set_))
 
 

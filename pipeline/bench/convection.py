@@ -22,7 +22,7 @@ from typing import NamedTuple
 from pipeline.bench.fresh import load_average, measure
 from pipeline.bench.report import median, write_csv
 
-__all__ = ["COLUMNS", "CONVECTION_CASES", "ConvectionRun", "Pair", "overrides", "run"]
+__all__ = ["COLUMNS", "CONVECTION_CASES", "DEFAULT_CASES", "ConvectionRun", "Pair", "overrides", "run"]
 
 
 class Pair(NamedTuple):
@@ -31,26 +31,26 @@ class Pair(NamedTuple):
     shared: dict
     particles: dict
     grid: dict
-    about: str
 
 
-_LAGRANGIAN = {"regularise": "none"}
 CONVECTION_CASES = {
+    # U = 10, n = 32, to t = 0.6, every default (IDO-SPH reset every half strain time)
     "u10-defaults": Pair({"peclet": 10.0, "n": 32, "output_times": [0.05, 0.3, 0.6]},
-                         {"method": "mado"}, {"method": "ido"},
-                         "U = 10, n = 32, to t = 0.6, every default (IDO-SPH reset every half strain time)"),
+                         {"method": "mado"}, {"method": "ido"}),
+    # U = 100, to t = 0.3, defaults; IDO-SPH (reset) at n = 48, grid IDO at n = 32: about equal err_T
     "u100-reset": Pair({"peclet": 100.0, "output_times": [0.05, 0.3]},
-                       {"method": "mado", "n": 48}, {"method": "ido", "n": 32},
-                       "U = 100, to t = 0.3, defaults; IDO-SPH (reset) at n = 48, grid IDO at n = 32: about equal err_T"),
+                       {"method": "mado", "n": 48}, {"method": "ido", "n": 32}),
+    # the reversing flow U = 100, P = 0.04, n = 32, outputs at P/2 and P; IDO-SPH purely
+    # Lagrangian (the sector test on)
     "lagrangian-p0.04": Pair({"peclet": 100.0, "n": 32, "period": 0.04, "label": "disk", "time_unit": "period",
                               "output_times": [0.5, 1.0]},
-                             {"method": "mado", **_LAGRANGIAN}, {"method": "ido"},
-                             "the reversing flow U = 100, P = 0.04, n = 32, outputs at P/2 and P; IDO-SPH "
-                             "purely Lagrangian (the sector test on)"),
+                             {"method": "mado", "regularise": "none"}, {"method": "ido"}),
+    # Figs. 2-3: U = 100, n = 32, to t = 0.3; IDO-SPH purely Lagrangian from the lattice
     "fig2_3": Pair({"peclet": 100.0, "n": 32, "order": 5, "output_times": [0.005, 0.01, 0.02, 0.05, 0.3]},
-                   {"method": "mado", "remesh": 0.0}, {"method": "ido"},
-                   "Figs. 2-3: U = 100, n = 32, to t = 0.3; IDO-SPH purely Lagrangian from the lattice"),
+                   {"method": "mado", "remesh": 0.0}, {"method": "ido"}),
 }
+#: the cases run when none are named (fig2_3 takes minutes)
+DEFAULT_CASES = ("u10-defaults", "u100-reset", "lagrangian-p0.04")
 SIDES = ("particles", "grid")
 _WARM_UP = {"n": 8, "output_times": [0.002]}
 COLUMNS = ("label", "case", "side", "method", "n", "repeat", "time_run", "time_total", "time_weights", "time_solve",
@@ -91,14 +91,10 @@ def overrides(items) -> dict:
 def _case(name: str, side: str, overrides=()) -> dict:
     """The full parameters of one side of a case: the scene's defaults, the pair's shared
     ones, the side's, then ``overrides`` (``(key, value)`` pairs)."""
-    pair = CONVECTION_CASES[name]
     from pipeline.registry import SCENES
 
-    case = {k: p.default for k, p in SCENES["convection"].params.items()}
-    case.update(pair.shared)
-    case.update(getattr(pair, side))
-    case.update(dict(overrides))
-    return case
+    pair = CONVECTION_CASES[name]
+    return dict(SCENES["convection"].case({**pair.shared, **getattr(pair, side), **dict(overrides)}))
 
 
 @dataclass(frozen=True)
@@ -123,7 +119,7 @@ class ConvectionRun:
         return out
 
 
-def run(cases: Sequence[str] = ("u10-defaults", "u100-reset", "lagrangian-p0.04"), repeats: int = 3,
+def run(cases: Sequence[str] = DEFAULT_CASES, repeats: int = 3,
         label: str = "", out: str | Path | None = "results/bench/bench_convection_ratio.csv",
         overrides: dict | None = None) -> list[dict]:
     """``mmx bench convection``: one row per (repeat, case, side), appended to ``out``; the

@@ -11,7 +11,7 @@ from mmsph_core.convection.cloud import Mover
 from mmsph_core.convection.flow import Flow
 from mmsph_core.integrators import EMBEDDED, INTEGRATORS
 from mmsph_core.integrators import integrator as _integrator
-from mmsph_core.march import SimulationError, StepController, Steps, simulate
+from mmsph_core.march import Course, Instant, SimulationError, StepController, Steps, simulate
 
 from support.convection_models import grid_model, particle_model
 from support.fixed_systems import diffusion, expm_solution
@@ -210,7 +210,6 @@ def _outputs(name, dt, side, times=_OFF_GRID, sync_every=None):
     got = []
     course = None
     if sync_every is not None:
-        from mmsph_core.march import Course, Instant
         course = Course(Instant(), regulariser=_Halve(sync_every))
     stats = simulate(_TimeDependent(), integrator(name), Steps(dt, side_steps=side, sync=sync_every is not None),
                      times, lambda w, y: got.append((w.t, y.copy())), course)
