@@ -167,15 +167,24 @@ class ConvectionModel:
         op = self.laplacian_operator(cloud)
         return op.apply("lap", y[: self.n_moments * cloud.n].reshape(op.n_moments, -1))
 
-    def nusselt(self, cloud: Cloud, y: np.ndarray, n_wall: int) -> tuple[float, float]:
+    def nusselt(self, cloud: Cloud, y: np.ndarray, n_wall: int, keep: np.ndarray | None = None
+                ) -> tuple[float, float]:
         """``(nu_top, nu_bot)``: −mean over x of ∂T/∂z on each plate.
 
         ∂T/∂z at ``n_wall`` points ``x_k = (k + ½)/n_wall`` of each plate from an
         unanchored least-squares fit of order ``order`` through the particle data (values;
         values and gradients for the multi-moment methods) with the mirror images; the
         mean is the midpoint rule (exact for the wall profile's cosine series up to
-        ``2 n_wall − 1`` modes).
+        ``2 n_wall − 1`` modes). ``keep`` (a mask of the points): fit through those only,
+        e.g. the plates' own material where a conductivity jump puts a kink in T.
         """
+        if keep is not None and not np.all(keep):
+            idx = np.flatnonzero(keep)
+            N = cloud.n
+            m = 3 if self.n_moments >= 3 else 1
+            sub = np.concatenate([y[k * N + idx] for k in range(m)])
+            cloud = Cloud.initial(cloud.x[idx])
+            y = sub
         pts = cloud.x
         xs = (np.arange(n_wall) + 0.5) / n_wall
         wall = np.concatenate([np.c_[xs, np.ones(n_wall)], np.c_[xs, np.zeros(n_wall)]])

@@ -58,9 +58,11 @@ def _walls(walls: WallData, n: int):
     return out
 
 
-def fv_system(kc: np.ndarray, walls: WallData, mean) -> tuple[sp.csr_matrix, np.ndarray, np.ndarray]:
+def fv_system(kc: np.ndarray, walls: WallData, mean, insulated=()) -> tuple[sp.csr_matrix, np.ndarray, np.ndarray]:
     """The cell balances ``A T + c = 0`` for cell conductivities ``kc`` (n, n) and the face
-    mean ``mean``; also the wall-face coefficients of the top wall (for the heat)."""
+    mean ``mean``; also the wall-face coefficients of the top wall (for the heat). The walls
+    in ``insulated`` (0: x = 0, 1: x = 1, 2: z = 0, 3: z = 1) pass no heat; the others hold
+    the wall data."""
     n = kc.shape[0]
     idx = np.arange(n * n).reshape(n, n)
     diag = np.zeros((n, n))
@@ -76,7 +78,9 @@ def fv_system(kc: np.ndarray, walls: WallData, mean) -> tuple[sp.csr_matrix, np.
     diag[:, 1:] += mean(kc[:, :-1], kc[:, 1:])
     c = np.zeros((n, n))
     top = None
-    for where, g in _walls(walls, n):
+    for k, (where, g) in enumerate(_walls(walls, n)):
+        if k in insulated:
+            continue
         kw = 2.0 * kc[where]
         diag[where] += kw
         c[where] += kw * g

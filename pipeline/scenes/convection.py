@@ -146,7 +146,11 @@ IGNORED = (
      " IDO-SPH, the moving multi-moment method, is method = 'mado' with moving = true"),
     ("regularise", lambda cc: (cc.lattice or not cc.cloud.moving) and cc.regularise.regularise != "reset",
      "regularise applies to moving particles only: fd, ido and fixed clouds ignore it"),
-)
+    ("markers", lambda cc: not cc.material.jump,
+     "markers apply to marker-in-cell, fd with conductivity != 1: the other cases ignore them"),
+) + tuple((key, lambda cc: not cc.material.jump,
+           f"{key} sets the finite-element reference of a conductivity jump: cases with conductivity = 1 ignore it")
+          for key in ("reference_h", "reference_wall_h", "reference_steps"))
 
 #: (rule, warning): a spec gets the warning when one of its cases meets the rule
 WARNINGS = (
@@ -186,8 +190,13 @@ class Convection(Scene):
     variables = {
         "nu_top": VarMeta("1", "Nusselt number at the top plate, -mean dT/dz at z = 1"),
         "nu_bot": VarMeta("1", "Nusselt number at the bottom plate, -mean dT/dz at z = 0"),
-        "nu_ref": VarMeta("1", "reference (Galerkin) Nusselt number (equal on both plates by symmetry)"),
-        "err_nu": VarMeta("1", "relative error of the mean of nu_top and nu_bot against nu_ref"),
+        "nu_ref": VarMeta("1", "reference Nusselt number (Galerkin: equal on both plates by symmetry; with a "
+                               "conductivity jump the finite-element reference's top plate)"),
+        "nu_ref_bot": VarMeta("1", "the finite-element reference's Nusselt number at the bottom plate (conductivity != 1)"),
+        "err_nu": VarMeta("1", "relative error of the mean of nu_top and nu_bot against nu_ref (conductivity != 1: the "
+                               "larger of err_nu_top and err_nu_bot)"),
+        "err_nu_top": VarMeta("1", "relative error of nu_top against the reference's (conductivity != 1)"),
+        "err_nu_bot": VarMeta("1", "relative error of nu_bot against the reference's (conductivity != 1)"),
         "mean_T": VarMeta("1", "mean temperature over the particles"),
         "err_T": VarMeta("1", "relative L2 error of T against the reference at the particles"),
         "err_lapT": VarMeta("1", "relative L2 error of the Laplacian of T against the reference at the particles"),

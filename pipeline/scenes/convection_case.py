@@ -12,6 +12,8 @@ import numpy as np
 
 from mmsph_core.convection import GridModel, ParticleModel
 from mmsph_core.convection.cloud import Cloud, CloudCache, Mover, PhaseCache, SkinLists, Still
+from mmsph_core.convection.fe_reference import FEReference
+from mmsph_core.convection.markers import MarkerModel
 from mmsph_core.convection.reference import ConvectionReference
 from mmsph_core.convection.regularise import MomentFit
 from mmsph_core.convection.shifting import min_spacing
@@ -75,6 +77,10 @@ def build_run(cc: ConvectionCase, dt: float) -> Run:
     flow, material = cc.flow.flow(), cc.material.material()
     measure = res.least_squares()
     settings = res.settings(method)
+    if method.lattice and cc.material.jump:
+        model = MarkerModel(method, cc.cloud.n, flow, settings, measure, material, cc.material.conductivity,
+                            cc.material.markers)
+        return _run(cc, model, model.traits(), Course(model.start(), Still(), None), material)
     if method.lattice:
         model = GridModel(method, cc.cloud.n, flow, settings, measure, material=material)
         return _run(cc, model, model.traits(), Course(model.start(), Still(), None), material)
@@ -142,8 +148,9 @@ class _Outputs:
 
     SERIES = ("nu_top", "nu_bot", "mean_T", "err_T", "err_lapT", "lapT_scatter", "label_error", "min_spacing")
 
-    def __init__(self, run: Run, ref, times, n):
+    def __init__(self, run: Run, ref, times, n, one_sided: bool = False):
         self.model, self.material, self.ref, self.n = run.model, run.material, ref, n
+        self.one_sided = one_sided
         N, nt = n * n, len(times)
         self.series = {k: np.full(nt, np.nan) for k in self.SERIES}
         names = ["px", "pz", "T", "lapT", "T_ref", "lapT_ref"]
@@ -161,7 +168,9 @@ class _Outputs:
         r = self.ref.evaluate(pts, t, ("T", "lapT"))
         T = y[:N]
         lap = model.laplacian(cloud, y)
-        s["nu_top"][k], s["nu_bot"][k] = model.nusselt(cloud, y, 4 * self.n)
+        # with a conductivity jump the fits of the plates' heat see their own material only
+        keep = model.material_label(cloud, y) == 0 if self.one_sided else None
+        s["nu_top"][k], s["nu_bot"][k] = model.nusselt(cloud, y, 4 * self.n, keep)
         s["mean_T"][k] = float(T.mean())
         s["err_T"][k] = _rel(T, r["T"])
         s["err_lapT"][k] = _rel(lap, r["lapT"])
@@ -180,10 +189,55 @@ class _Outputs:
         self.seconds += time.perf_counter() - t0
 
 
+class _JumpReference:
+    """The finite-element reference of a conductivity jump, as the outputs ask for it: T at
+    points (the Laplacian NaN: it jumps with κ) and the Nusselt numbers of both plates."""
+
+    def __init__(self, cc: ConvectionCase):
+        m = cc.material
+        self.fe = FEReference(cc.flow.flow(), m.material(), m.conductivity, h=m.reference_h,
+                              wall_h=m.reference_wall_h or None, steps=m.reference_steps)
+        self.fe.solve(cc.output_times())
+
+    def evaluate(self, points, t, fields=("T",)):
+        T = self.fe.evaluate(points, t)
+        return {"T": T, "lapT": np.full_like(T, np.nan)}
+
+    def nusselt(self, t):
+        return self.fe.nusselt(t)
+
+
+def _reference(cc: ConvectionCase, cache):
+    """The reference of the case, shared through ``cache`` by the cases of one problem: the
+    spectral one, or with a conductivity jump the finite-element one."""
+    U, P, m = cc.flow.peclet, cc.flow.period, cc.material
+    key = ("ref", U, P) if not m.jump else ("jump", U, P, m.label, m.conductivity, m.reference_h,
+                                            m.reference_wall_h, m.reference_steps, tuple(cc.output_times()))
+    ref = cache.get(key)
+    if ref is None:
+        cache.clear()
+        ref = cache[key] = _JumpReference(cc) if m.jump else ConvectionReference(U, period=P)
+    return ref
+
+
+def _nusselt_errors(cc: ConvectionCase, ref, times, series) -> dict:
+    """``nu_ref`` and ``err_nu``; with a conductivity jump (the plates differ) also the bottom
+    plate's reference and each plate's error, ``err_nu`` the larger."""
+    nu = np.array([ref.nusselt(t) for t in times]).reshape(len(times), 2)
+    if not cc.material.jump:
+        nu_ref = nu[:, 0]
+        return {"nu_ref": (("time",), nu_ref),
+                "err_nu": (("time",), np.abs(0.5 * (series["nu_top"] + series["nu_bot"]) - nu_ref) / nu_ref)}
+    top = np.abs(series["nu_top"] - nu[:, 0]) / nu[:, 0]
+    bot = np.abs(series["nu_bot"] - nu[:, 1]) / nu[:, 1]
+    return {"nu_ref": (("time",), nu[:, 0]), "nu_ref_bot": (("time",), nu[:, 1]), "err_nu_top": (("time",), top),
+            "err_nu_bot": (("time",), bot), "err_nu": (("time",), np.maximum(top, bot))}
+
+
 def _march(cc: ConvectionCase, run: Run, ref, dt, progress):
     """March the run with steps ≤ dt from its start: ``(outputs, stats, (blew_up,
     t_blowup, diagnostic))``."""
-    out = _Outputs(run, ref, cc.output_times(), cc.cloud.n)
+    out = _Outputs(run, ref, cc.output_times(), cc.cloud.n, one_sided=cc.material.jump)
     blew, t_blow, diagnostic = 0, np.nan, ""
     stats = {"steps": 0}
     steps = Steps(dt, tol=cc.steps.tol, sync=cc.steps.remesh_sync, side_steps=cc.steps.side_steps(run.repeats))
@@ -225,7 +279,7 @@ def _counts(cc: ConvectionCase, run: Run, stats, blown: tuple) -> dict:
         "max_cond": float(model.max_cond), "blew_up": blown[0], "t_blowup": blown[1],
         "gmres_iterations": run.stepper.solver.stats.mean_iterations,
         "time_neighbors": tm.get("neighbors", 0.0) + cache.neighbors.seconds, "time_weights": tm.get("weights", 0.0),
-        "time_advect": motion.seconds, "time_remesh": reg.seconds if reg is not None else 0.0,
+        "time_advect": motion.seconds + (model.markers.seconds if isinstance(model, MarkerModel) else 0.0), "time_remesh": reg.seconds if reg is not None else 0.0,
     }
     return out
 
@@ -244,10 +298,7 @@ def run_convection(case, cache, progress=None) -> xr.Dataset:
     import xarray as xr  # here, not at import: mmx scenes and validate stay light
     cc = ConvectionCase.of(case)
     n, U, P = cc.cloud.n, cc.flow.peclet, cc.flow.period
-    ref = cache.get(("ref", U, P))
-    if ref is None:
-        cache.clear()
-        ref = cache[("ref", U, P)] = ConvectionReference(U, period=P)
+    ref = _reference(cc, cache)
     # every method fits least squares (the Nusselt numbers; remeshing, the particle
     # operators): compiling or loading the kernels is a one-off cost of the process,
     # done before the timers and recorded apart (attribute time_compile)
@@ -259,12 +310,10 @@ def run_convection(case, cache, progress=None) -> xr.Dataset:
     run = run if run is not None else build_run(cc, dt)
     times = cc.output_times()
     out, stats, (blew, t_blow, diagnostic) = _march(cc, run, ref, dt, progress)
-    nu_ref = np.array([ref.nusselt(t)[0] for t in times])
     total = time.perf_counter() - t_start
     series = out.series
     data = {k: (("time",), v) for k, v in series.items()}
-    data["nu_ref"] = (("time",), nu_ref)
-    data["err_nu"] = (("time",), np.abs(0.5 * (series["nu_top"] + series["nu_bot"]) - nu_ref) / nu_ref)
+    data.update(_nusselt_errors(cc, ref, times, series))
     scalars = _counts(cc, run, stats, (blew, t_blow))
     scalars.update(time_output=out.seconds, time_total=total, time_run=total - out.seconds)
     scalars["time_solve"] = max(0.0, total - out.seconds - sum(scalars[k] for k in (
@@ -272,6 +321,10 @@ def run_convection(case, cache, progress=None) -> xr.Dataset:
     # the cloud-quality and label outputs only where the case regularises by shifting or
     # by cloud quality, or carries a label (skip what a case does not need; the stored
     # tables of the reset runs keep their columns)
+    if cc.material.jump:  # the reference has no Laplacian across the jump
+        for k in ("err_lapT", "lapT_scatter"):
+            del data[k]
+        del out.fields["lapT_ref"]
     rg = cc.regularise
     if not (out.carries_label or rg.regularise == "shift" or rg.regularise_min_distance > 0):
         for k in ("label_error", "min_spacing"):

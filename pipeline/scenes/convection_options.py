@@ -38,6 +38,14 @@ def check_times(v):
 check_times.allowed = "in increasing order, each >= 0"  # type: ignore[attr-defined]
 
 
+def positive_finite(v):
+    """A finite number > 0."""
+    return None if (np.isfinite(v) and v > 0) else "must be a finite number > 0"
+
+
+positive_finite.allowed = "a finite number > 0"  # type: ignore[attr-defined]
+
+
 @dataclass(frozen=True)
 class MethodOptions(Part):
     """The method and how finely it discretises."""
@@ -119,6 +127,32 @@ class MaterialOptions(Part):
                                    "z = 0.5 + 0.1 sin 2 pi x at t = 0) or \"disk\" (radius 0.15 centred at (0.5, "
                                    "0.75)); moving particles carry it, fd, ido and fixed clouds advect it as an "
                                    "Eulerian indicator with their own operators; false = none")
+
+    conductivity: float = option(1.0, check=positive_finite, units="1",
+                                 doc="conductivity k of the labelled material (1 outside it): DT/Dt = div(kappa grad "
+                                     "T); 1 = the material changes nothing. k != 1 runs fd as marker-in-cell and is "
+                                     "judged against a finite-element reference in the flow's frame")
+    markers: int = option(4, check=at_least(1), units="1",
+                          doc="marker-in-cell (fd with conductivity != 1): passive markers per cell side at t = 0")
+    reference_h: float = option(0.01, check=between(0.002, 0.1), units="1",
+                                doc="conductivity != 1: the finite-element reference's mesh spacing (quadratic "
+                                    "elements fitted to the material)")
+    reference_wall_h: float = option(0.0, check=at_least(0), units="1",
+                                     doc="conductivity != 1: the reference mesh's spacing at the walls, graded to "
+                                         "reference_h inside (0 = uniform)")
+    reference_steps: int = option(1000, check=at_least(1), units="1",
+                                  doc="conductivity != 1: the reference's ESDIRK4 steps per unit time")
+
+    def problem(self):
+        if self.conductivity != 1.0 and self.label is False:
+            return ("conductivity is the labelled material's: give label = 'disk' or 'layer' with it, or leave "
+                    "conductivity = 1")
+        return None
+
+    @property
+    def jump(self) -> bool:
+        """Whether the material's conductivity differs from the rest's."""
+        return self.conductivity != 1.0 and self.label is not False
 
     def material(self) -> Material | None:
         """``label = true`` is the layer, a name is that shape, false none."""
@@ -283,7 +317,8 @@ PARAMS = params_of(*PARTS, order=(
     "method", "n", "peclet", "period", "moving", "noise", "seed", "h", "support", "order", "weight", "kernel",
     "fd_order", "dt", "steps_per_interval", "dt_tol", "time_reference", "integrator", "linear_solver", "tol",
     "output_step", "remesh", "remesh_sync", "remesh_h", "remesh_cond_max", "regularise", "regularise_min_distance", "shift_law",
-    "shift_correction", "shift_h", "shift_coef", "shift_max", "shift_sweeps", "label", "stabilise", "skin", "reuse",
+    "shift_correction", "shift_h", "shift_coef", "shift_max", "shift_sweeps", "label", "conductivity", "markers",
+    "reference_h", "reference_wall_h", "reference_steps", "stabilise", "skin", "reuse",
     "cond_max", "time_unit", "output_times"))
 
 
@@ -309,6 +344,9 @@ class ConvectionCase:
             why = part.problem()
             if why:
                 return why
+        if self.material.jump and not self.method.the_method.name == "fd":
+            return (f"conductivity != 1 (a conductivity jump) runs with method 'fd' (marker-in-cell) so far; "
+                    f"{self.method.method!r} has no treatment of the jump yet")
         if self.output.time_unit == "period" and self.flow.period == 0:
             return "time_unit = 'period' gives the output times in periods of a reversing flow: it needs period > 0"
         return None

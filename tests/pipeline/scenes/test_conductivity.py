@@ -1,0 +1,74 @@
+"""A conductivity jump in the convection scene: the spec errors, the marker-in-cell run
+judged against the finite-element reference, and conductivity = 1 changing nothing."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pipeline.cases import run_case
+from support.cases import _case
+from support.cli import mmx
+
+SPEC = """name = "jump"
+scene = "convection"
+[params]
+method = "fd"
+n = 8
+peclet = 10.0
+period = 0.04
+time_unit = "period"
+output_times = [0.5]
+{extra}
+"""
+
+
+@pytest.mark.parametrize("extra, fragment", [
+    ("conductivity = 10.0", "give label = 'disk' or 'layer'"),
+    ('label = "disk"\nconductivity = 0.0', "a finite number > 0"),
+    ('label = "disk"\nconductivity = -2.0', "a finite number > 0"),
+    ('label = "disk"\nconductivity = inf', "finite"),
+    ('label = "disk"\nconductivity = nan', "finite"),
+    ('label = "disk"\nconductivity = 10.0\nmethod = "mado"', "no treatment of the jump yet"),
+])
+def test_bad_conductivity_is_a_spec_error(extra, fragment, tmp_path):
+    text = SPEC.format(extra=extra)
+    if 'method = "mado"' in extra:
+        text = text.replace('method = "fd"\n', "", 1)
+    spec = tmp_path / "bad.toml"
+    spec.write_text(text)
+    res = mmx("sweep", spec, "--out", tmp_path / "out")
+    assert res.exit_code == 2, res.output
+    assert "Traceback" not in res.output and fragment in res.output, res.output
+    assert not (tmp_path / "out").exists()
+
+
+def _jump(n, **kw):
+    return run_case("convection", _case(method="fd", n=n, peclet=10.0, period=0.04, time_unit="period",
+                                        output_times=[0.5, 1.0], label="disk", conductivity=10.0, reference_h=0.08,
+                                        reference_steps=500, **kw))
+
+
+def test_marker_in_cell_converges_to_the_reference():
+    coarse, fine = _jump(8), _jump(16)
+    for ds in (coarse, fine):
+        assert {"err_nu_top", "err_nu_bot", "nu_ref_bot"} <= set(ds.data_vars)
+        assert "err_lapT" not in ds.data_vars  # no reference Laplacian across the jump
+        assert int(ds.blew_up) == 0
+    # the jump raises the top plate's heat by a quarter at P/2 (the reference: 1.312)
+    assert 1.30 < float(fine.nu_ref.values[0]) < 1.32
+    # about first order with the jump (measured 1.5e-2 -> 7.5e-3 at P/2, 1.1e-2 -> 7.2e-3 at P)
+    assert np.all(fine.err_T.values < 0.75 * coarse.err_T.values), (coarse.err_T.values, fine.err_T.values)
+    assert np.all(fine.err_T.values < 0.02)
+    # what the jump does: the same run without it is 20 % off the jump's reference at P/2
+    flat = run_case("convection", _case(method="fd", n=16, peclet=10.0, period=0.04, time_unit="period",
+                                        output_times=[0.5], label="disk"))
+    assert abs(float(flat.nu_top.values[0]) / float(fine.nu_ref.values[0]) - 1) > 0.15
+
+
+def test_unit_conductivity_is_the_problem_without_a_jump():
+    base = dict(method="fd", n=8, peclet=10.0, period=0.04, time_unit="period", output_times=[0.5], label="disk")
+    a = run_case("convection", _case(**base))
+    b = run_case("convection", _case(**base, conductivity=1.0, markers=2))
+    for v in ("T", "err_T", "nu_top", "err_nu", "label_error"):
+        np.testing.assert_array_equal(a[v].values, b[v].values)
+    assert "err_nu_top" not in b.data_vars
