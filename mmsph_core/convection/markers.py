@@ -33,11 +33,16 @@ from .grid_model import GridModel
 from .materials import Material
 from .rhs import rhs_targets, semi_discrete
 
-__all__ = ["MarkerCells", "MarkerModel"]
+__all__ = ["MarkerCells", "MarkerModel", "marker_in_cell"]
 
 #: T on the plates, no flux through the side walls (the convection problem's walls)
 PLATES = WallData(value=lambda p: 1.0 - np.asarray(p)[:, 1], gradient=lambda p: np.tile([0.0, -1.0], (len(p), 1)))
 SIDES = (0, 1)  # the walls x = 0 and x = 1 of fv_system's order
+
+
+def marker_in_cell(method) -> bool:
+    """Whether ``method`` can carry T in a marker-in-cell run: a lattice method of values alone (fd)."""
+    return method.lattice and method.n_moments(2) == 1
 
 
 class MarkerCells:
@@ -116,8 +121,8 @@ class MarkerModel(GridModel):
     """
 
     def __init__(self, method, n: int, flow, settings, measure, material: Material, kappa: float, markers: int = 4):
-        if method.name != "fd" or method.n_moments(2) != 1:
-            raise ValueError(f"marker-in-cell carries T on the fd grid, not with {method.name!r}")
+        if not marker_in_cell(method):
+            raise ValueError(f"marker-in-cell carries T as values on the grid (fd), not with {method.name!r}")
         super().__init__(method, n, flow, settings, measure, material=None)
         self.material = material
         self.kappa = float(kappa)

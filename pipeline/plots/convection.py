@@ -10,6 +10,7 @@
 * ``<name>_time_vs_err``: wall time against err_T at the last output time (the
   time-against-error front: which method reaches an accuracy soonest).
 * ``<name>_materials`` (a material in a reversing flow): :mod:`pipeline.plots.materials`.
+* ``<name>_jump`` (a conductivity jump): :mod:`pipeline.plots.conductivity`.
 * ``<name>_regularise`` (other summaries with a carried label, e.g. ``experiments/regularise.toml``):
   err_T and the misclassified label area against wall time, one line per method and
   regularisation over n, and the label field of the finest particle cases at the last
@@ -27,6 +28,7 @@ import xarray as xr
 from pipeline.plots import register_plot
 from pipeline.plots.common import (LABEL_FLOOR, convergence_figure, draw, front_figure, label_drawn, save_figures,
                                    swept_keys, time_label, time_text)
+from pipeline.plots.conductivity import has_jump, jump_figure
 from pipeline.plots.materials import has_materials, materials_figures
 
 MAX_PROFILE_ROWS = 8
@@ -245,6 +247,8 @@ def convection_figure_set(ds: xr.Dataset, stem: str) -> dict[str, plt.Figure]:
              ds, "err_T", "time_run" if "time_run" in ds else "time_total", time_index=-1,
              xlabel="wall time of the simulation [s] (time_run: scoring and reference excluded)",
              title=f"{ds.attrs.get('title', '')}: err_T at {t_last} against wall time")
+    if has_jump(ds):
+        draw(figures, f"{stem}_jump", jump_figure, ds)
     if has_materials(ds):
         for name, fn in materials_figures(ds, stem).items():
             draw(figures, name, fn)

@@ -169,7 +169,7 @@ class Convection(Scene):
     version = "5"  # 2: rounded phase times, GMRES rtol 1e-9, estimated max_cond, n_searches and skin; 3: per-method h; 4: dt = 0 automatic, reversing flows, materials for every method, the sector test; 5: side steps to output times (dt = 0, operators that repeat)
     params = PARAMS  # from the typed parts of pipeline.scenes.convection_options
     summary_dims = ("time", "particle")  # particle fields too: the profile figures need them
-    share_keys = ("peclet", "period")
+    share_keys = ("peclet", "period", "label", "conductivity")
     rtol = 1e-5
     #: a carried material's misclassified area is what a materials run is about
     headline = ("err_*", "label_error")
@@ -271,7 +271,8 @@ class Convection(Scene):
 
     def is_fast(self, case):
         cc = ConvectionCase.of(self.case(case))
-        return cc.cloud.n <= 16 and max(cc.output_times()) <= 0.05
+        # a conductivity jump's finite-element reference takes tens of seconds itself
+        return cc.cloud.n <= 16 and max(cc.output_times()) <= 0.05 and not cc.material.jump
 
     def cost(self, case):
         cc = ConvectionCase.of(self.case(case))

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mmsph_core.convection import Flow, Material, convection_methods, initial_points
+from mmsph_core.convection.markers import marker_in_cell
 from mmsph_core.convection.materials import MATERIALS
 from mmsph_core.convection.regularise import REGULARISATIONS, SHIFT_CORRECTIONS, SHIFT_LAWS, Reset, Shift
 from mmsph_core.integrators import EMBEDDED, INTEGRATORS, Integrator
@@ -344,7 +345,7 @@ class ConvectionCase:
             why = part.problem()
             if why:
                 return why
-        if self.material.jump and not self.method.the_method.name == "fd":
+        if self.material.jump and not marker_in_cell(self.method.the_method):
             return (f"conductivity != 1 (a conductivity jump) runs with method 'fd' (marker-in-cell) so far; "
                     f"{self.method.method!r} has no treatment of the jump yet")
         if self.output.time_unit == "period" and self.flow.period == 0:

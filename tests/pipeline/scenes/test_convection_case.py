@@ -1,5 +1,6 @@
-"""A conductivity jump in the convection scene: the spec errors, the marker-in-cell run
-judged against the finite-element reference, and conductivity = 1 changing nothing."""
+"""A case of the convection scene with a conductivity jump: the spec errors, the
+marker-in-cell run judged against the finite-element reference, and conductivity = 1
+changing nothing."""
 from __future__ import annotations
 
 import numpy as np
@@ -72,3 +73,4 @@ def test_unit_conductivity_is_the_problem_without_a_jump():
     for v in ("T", "err_T", "nu_top", "err_nu", "label_error"):
         np.testing.assert_array_equal(a[v].values, b[v].values)
     assert "err_nu_top" not in b.data_vars
+
