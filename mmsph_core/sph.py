@@ -39,7 +39,7 @@ def SPH_TARGETS(dim: int) -> tuple[str, ...]:
 
 
 def sph_operators(points: np.ndarray, targets, h: float, kernel: str = "cubic", volume: float | None = None,
-                  box: Box | None = None, parity: Parity | None = None) -> Operator:
+                  box: Box | None = None, parity: Parity | None = None, conductivity=None) -> Operator:
     """Build the classic SPH operators (eqs 34-36) on a point cloud.
 
     Parameters
@@ -50,6 +50,9 @@ def sph_operators(points: np.ndarray, targets, h: float, kernel: str = "cubic", 
     kernel : ``"cubic"`` or ``"wendland"``
     volume : particle volume ΔV (default: box volume / N, i.e. ``dx^d`` on a lattice)
     box, parity : mirror images across the walls with these rules (affine operators)
+    conductivity : (N,) κ per point, or None; given, ``lap`` is ``∇·(κ∇f)`` by eq 36 with
+        the pair's harmonic mean ``κ_ij = 2κ_iκ_j/(κ_i + κ_j)`` (Cleary & Monaghan 1999;
+        an image carries its particle's κ)
 
     Returns
     -------
@@ -108,6 +111,11 @@ def sph_operators(points: np.ndarray, targets, h: float, kernel: str = "cubic", 
         elif t == "lap":
             # 2 dV (f_j - f_i) (-W'/r): x_ji . grad_i W = -r W'
             vals = -2.0 * volume * dW_over_r
+            if conductivity is not None:
+                kap = np.asarray(conductivity, float)
+                if kap.shape != (n,) or not np.all(np.isfinite(kap) & (kap > 0)):
+                    raise ValueError(f"conductivity must be {n} finite numbers > 0, one per point")
+                vals = vals * (2.0 * kap[rows] * kap[cols] / (kap[rows] + kap[cols]))
             A = sp.csr_matrix((vals * sigma, (rows, cols)), shape=shape) - sp.diags(
                 np.bincount(rows, weights=vals, minlength=n))
             c = np.bincount(rows, weights=vals * kappa, minlength=n)

@@ -117,6 +117,16 @@ class ConvectionModel:
         n_T = self.n_moments * N
         return (y[n_T:n_T + N] >= 0.5).astype(float)
 
+    def classify(self, cloud: Cloud, y: np.ndarray, points: np.ndarray) -> np.ndarray:
+        """The material at other ``points`` (e.g. a fine lattice): the label of the nearest
+        point of the cloud (:meth:`material_label`)."""
+        from scipy.spatial import cKDTree
+
+        label = self.material_label(cloud, y)
+        if label is None:
+            raise ValueError("the model carries no material to classify")
+        return np.asarray(label)[cKDTree(cloud.x).query(points)[1]]
+
     def check_finite(self, cloud: Cloud, y: np.ndarray) -> None:
         """Raise :class:`SimulationError` if the state is non-finite or T leaves ``[½ − bound, ½ + bound]``."""
         N = cloud.n

@@ -176,3 +176,9 @@ class MarkerModel(GridModel):
     def material_label(self, cloud: Cloud, y) -> np.ndarray:
         """The majority material of each cell's markers."""
         return self.markers.cells(cloud.t)[1]
+
+    def classify(self, cloud: Cloud, y, points) -> np.ndarray:
+        """The material at other ``points``: the nearest marker's."""
+        m = self.markers
+        m.cells(cloud.t)  # the markers at the cloud's time
+        return m.label[cKDTree(m.x).query(points)[1]]

@@ -16,7 +16,7 @@ import numpy as np
 
 from ..linsolve import SolverTraits
 from ..lsq import Radius
-from ..methods import LeastSquaresSettings, Method
+from ..methods import LeastSquaresSettings, Method, SPHSettings
 from ..stabilise import applies as stabilise_applies
 from ..stabilise import stabilised_build
 from .base import ConvectionModel
@@ -24,7 +24,13 @@ from .cloud import Cloud
 from .problem import MIRROR_T
 from .rhs import rhs_targets, semi_discrete
 
-__all__ = ["ParticleModel"]
+__all__ = ["ParticleModel", "pairwise_conductivity"]
+
+
+def pairwise_conductivity(method: Method) -> bool:
+    """Whether ``method`` takes a conductivity per particle into its Laplacian (classic SPH's
+    pairwise harmonic means)."""
+    return method.settings_type is SPHSettings
 
 
 class ParticleModel(ConvectionModel):
@@ -48,12 +54,15 @@ class ParticleModel(ConvectionModel):
     """
 
     def __init__(self, method: Method, flow, settings, measure: LeastSquaresSettings | None = None, *,
-                 moving: bool = True, material=None, stabilise: bool = False):
+                 moving: bool = True, material=None, stabilise: bool = False, kappa: float = 1.0):
         if method.lattice:
             raise ValueError(f"{method.name} runs on the lattice only; a particle model takes a method that does not")
         if moving and material is not None:
             raise ValueError("moving particles carry their material on the cloud (Cloud.carried['label']), "
                              "not as a transported block of the state")
+        if kappa != 1.0 and not (moving and pairwise_conductivity(method)):
+            raise ValueError(f"a conductivity jump on particles is carried by moving classic SPH particles (pairwise "
+                             f"harmonic means), not by {'fixed ' if not moving else ''}{method.name!r}")
         if method.uses_neighbors and not isinstance(settings.neighbors, Radius):
             raise ValueError("a least-squares particle model needs its support as neighbors=Radius(re)")
         super().__init__(method, flow, settings.with_(boundary=MIRROR_T), measure, material)
@@ -65,6 +74,8 @@ class ParticleModel(ConvectionModel):
         #: stencils refitted with a larger radius by the sector test, summed over builds
         self.n_stabilised = 0
         self.max_radius_factor = 1.0
+        #: the conductivity of the particles labelled 1 (1 elsewhere); ≠ 1: ``lap`` is ∇·(κ∇T)
+        self.kappa = float(kappa)
 
     def traits(self, cloud: Cloud | None = None, steps_per_cycle: int = 0) -> SolverTraits:
         """Constant operators on a fixed cloud in a steady flow; on moving particles never
@@ -80,6 +91,8 @@ class ParticleModel(ConvectionModel):
         # None without a skin (a plain radius search) and for methods without neighbour lists
         nb = cloud.cache.neighbors.lists(pts, self.radius) if self.method.uses_neighbors else None
         settings = self.settings if nb is None else self.settings.with_(neighbors=nb)
+        if self.kappa != 1.0:  # every particle's conductivity from the material it carries
+            settings = settings.with_(conductivity=np.where(cloud.carried["label"] == 1, self.kappa, 1.0))
         targets = rhs_targets(self.method, self.moving)
         op = self.method.build(pts, targets, settings)
         if self.stabilise:

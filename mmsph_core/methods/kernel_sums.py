@@ -2,7 +2,7 @@
 :func:`mmsph_core.sph.sph_operators` from :class:`SPHSettings`."""
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -21,6 +21,8 @@ class SPHSettings:
         h: the smoothing length (absolute; the kernel's support is 2h).
         kernel: the kernel (:data:`mmsph_core.weights.KERNELS`).
         boundary: mirror walls (:class:`~mmsph_core.walls.Mirror`), or None: truncated kernels.
+        conductivity: (N,) a conductivity per point, or None: ``lap`` is then ``∇·(κ∇f)``
+            with the pairwise harmonic mean (:func:`mmsph_core.sph.sph_operators`).
         order: classic SPH has no Taylor order (0); kept so that every method's settings
             answer ``order``.
     """
@@ -29,6 +31,7 @@ class SPHSettings:
     kernel: str = "cubic"
     boundary: Mirror | None = None
     order: int = 0
+    conductivity: np.ndarray | None = field(default=None, compare=False)
 
     def __post_init__(self):
         if self.h is not None and not (np.isfinite(self.h) and self.h > 0):
@@ -67,7 +70,8 @@ class ClassicSPH(Method):
         # the sums are built by name; a target spelled otherwise (``fxx`` is ``lap`` in 1-D) maps to it
         names = {canonical_target(t, dim): t for t in ("f",) + tuple("f" + AXES[k] for k in range(dim)) + ("lap",)}
         own = {t: names[canonical_target(t, dim)] for t in targets}
-        op = sph_operators(points, sorted(set(own.values())), h=s.h, kernel=s.kernel, box=box, parity=parity)
+        op = sph_operators(points, sorted(set(own.values())), h=s.h, kernel=s.kernel, box=box, parity=parity,
+                           conductivity=s.conductivity)
         op.matrices = {t: op.matrices[own[t]] for t in targets}
         op.offsets = {t: op.offsets[own[t]] for t in targets}
         return op

@@ -201,7 +201,9 @@ class Convection(Scene):
         "err_T": VarMeta("1", "relative L2 error of T against the reference at the particles"),
         "err_lapT": VarMeta("1", "relative L2 error of the Laplacian of T against the reference at the particles"),
         "lapT_scatter": VarMeta("1", "particle-to-particle noise of the Laplacian of T (see conventions)"),
-        "label_error": VarMeta("1", "misclassified area fraction of the passive label (NaN without a label)"),
+        "label_error": VarMeta("1", "misclassified area fraction of the passive label, counted at the method's own points (NaN without a label)"),
+        "area_error": VarMeta("1", "conductivity != 1: misclassified area on the lattice of 512 x 512 cell centres, "
+                                   "each classified by the method's own material (the nearest particle's or marker's)"),
         "min_spacing": VarMeta("1", "smallest particle distance (wall images included) over dx"),
         "n_triggered": VarMeta("1", "regularisations triggered by the cloud quality (regularise_min_distance)"),
         "max_shift": VarMeta("1", "largest particle shift over dx (regularise = shift)"),

@@ -20,6 +20,7 @@ from mmsph_core.convection.shifting import min_spacing
 from mmsph_core.diagnostics import roughness
 from mmsph_core.lsq import compile_kernels
 from mmsph_core.march import Course, SimulationError, Steps, auto_steps, simulate
+from mmsph_core.points import lattice
 from pipeline.progress import before_warm_up
 from pipeline.scenes.convection_options import ConvectionCase
 
@@ -51,7 +52,7 @@ def _particles(cc: ConvectionCase, method, settings, measure, flow, material):
     moving = bool(cc.cloud.moving)
     res = cc.resolution
     model = ParticleModel(method, flow, settings, measure, moving=moving, material=None if moving else material,
-                          stabilise=cc.stabilises)
+                          stabilise=cc.stabilises, kappa=cc.material.conductivity if cc.material.jump else 1.0)
     reg = None
     if moving:
         radius = cc.method.support * (cc.regularise.remesh_h or cc.h) * res.dx
@@ -146,7 +147,8 @@ def _rel(a, b):
 class _Outputs:
     """What a run measures at each output time (the time series and the particle fields)."""
 
-    SERIES = ("nu_top", "nu_bot", "mean_T", "err_T", "err_lapT", "lapT_scatter", "label_error", "min_spacing")
+    SERIES = ("nu_top", "nu_bot", "mean_T", "err_T", "err_lapT", "lapT_scatter", "label_error", "min_spacing",
+              "area_error")
 
     def __init__(self, run: Run, ref, times, n, one_sided: bool = False):
         self.model, self.material, self.ref, self.n = run.model, run.material, ref, n
@@ -176,6 +178,9 @@ class _Outputs:
         s["err_lapT"][k] = _rel(lap, r["lapT"])
         s["lapT_scatter"][k] = lap_scatter(pts, lap, r["lapT"])
         s["min_spacing"][k] = min_spacing(pts) * self.n
+        if self.one_sided:  # the material judged where a user looks: on a common fine lattice
+            grid, exact = self.ref.lattice_label(t, self.material, model.flow)
+            s["area_error"][k] = float(np.mean(model.classify(cloud, y, grid) != exact))
         if self.carries_label:
             f["label_exact"][k] = exact = self.material.exact(pts, t, model.flow)
             f["label_carried"][k] = label = model.material_label(cloud, y)
@@ -189,6 +194,10 @@ class _Outputs:
         self.seconds += time.perf_counter() - t0
 
 
+#: the common lattice of the misclassified area, cells per side
+AREA_LATTICE = 512
+
+
 class _JumpReference:
     """The finite-element reference of a conductivity jump, as the outputs ask for it: T at
     points (the Laplacian NaN: it jumps with κ) and the Nusselt numbers of both plates."""
@@ -198,6 +207,8 @@ class _JumpReference:
         self.fe = FEReference(cc.flow.flow(), m.material(), m.conductivity, h=m.reference_h,
                               wall_h=m.reference_wall_h or None, steps=m.reference_steps)
         self.fe.solve(cc.output_times())
+        self.lattice = lattice(AREA_LATTICE, 2)
+        self._lattice: dict[float, np.ndarray] = {}
 
     def evaluate(self, points, t, fields=("T",)):
         T = self.fe.evaluate(points, t)
@@ -205,6 +216,13 @@ class _JumpReference:
 
     def nusselt(self, t):
         return self.fe.nusselt(t)
+
+    def lattice_label(self, t, material, flow):
+        """``(points, exact material)`` on the lattice of :data:`AREA_LATTICE`² cell centres at t."""
+        key = float(t)
+        if key not in self._lattice:
+            self._lattice[key] = material.exact(self.lattice, t, flow)
+        return self.lattice, self._lattice[key]
 
 
 def _reference(cc: ConvectionCase, cache):
@@ -324,6 +342,8 @@ def run_convection(case, cache, progress=None) -> xr.Dataset:
     if cc.material.jump:  # the reference has no Laplacian across the jump
         for k in ("err_lapT", "lapT_scatter"):
             del data[k]
+    else:
+        del data["area_error"]
         del out.fields["lapT_ref"]
     rg = cc.regularise
     if not (out.carries_label or rg.regularise == "shift" or rg.regularise_min_distance > 0):

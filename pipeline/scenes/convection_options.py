@@ -11,6 +11,7 @@ import numpy as np
 
 from mmsph_core.convection import Flow, Material, convection_methods, initial_points
 from mmsph_core.convection.markers import marker_in_cell
+from mmsph_core.convection.particles import pairwise_conductivity
 from mmsph_core.convection.materials import MATERIALS
 from mmsph_core.convection.regularise import REGULARISATIONS, SHIFT_CORRECTIONS, SHIFT_LAWS, Reset, Shift
 from mmsph_core.integrators import EMBEDDED, INTEGRATORS, Integrator
@@ -345,9 +346,12 @@ class ConvectionCase:
             why = part.problem()
             if why:
                 return why
-        if self.material.jump and not marker_in_cell(self.method.the_method):
-            return (f"conductivity != 1 (a conductivity jump) runs with method 'fd' (marker-in-cell) so far; "
-                    f"{self.method.method!r} has no treatment of the jump yet")
+        m = self.method.the_method
+        if self.material.jump and not (marker_in_cell(m) or (pairwise_conductivity(m) and self.moving)):
+            why = ("fixed particles do not carry the material" if pairwise_conductivity(m)
+                   else f"{self.method.method!r} has no treatment of the jump yet")
+            return (f"conductivity != 1 (a conductivity jump) runs with method 'fd' (marker-in-cell) or with moving "
+                    f"'sph' particles (pairwise harmonic means) so far: {why}")
         if self.output.time_unit == "period" and self.flow.period == 0:
             return "time_unit = 'period' gives the output times in periods of a reversing flow: it needs period > 0"
         return None

@@ -144,3 +144,27 @@ def test_brookshaw_on_a_lattice_is_the_discrete_symbol_and_converges(c):
     orders = np.log2(dev[:-1] / dev[1:])
     assert np.all(np.abs(orders - 2) < 0.15), (dev, orders)
     assert dev[-1] < 1e-3
+
+
+def test_pairwise_conductivity():
+    """With a conductivity per point ``lap`` is ∇·(κ∇f) by pairwise harmonic means: κ = c
+    everywhere scales the plain sum by c; any κ keeps the sum conservative (the pair terms
+    cancel: Σ_i ∇·(κ∇f)_i = 0 for every f without walls); a bad κ is refused."""
+    rng = np.random.default_rng(3)
+    pts = rng.random((300, 2))
+    f = np.sin(3 * pts[:, 0]) * pts[:, 1] ** 2
+    plain = sph_operators(pts, ["lap"], h=0.08)
+    const = sph_operators(pts, ["lap"], h=0.08, conductivity=np.full(300, 2.5))
+    np.testing.assert_allclose(const.matrices["lap"].toarray(), 2.5 * plain.matrices["lap"].toarray(), rtol=1e-14)
+    kap = np.where(pts[:, 0] < 0.5, 10.0, 1.0)
+    jump = sph_operators(pts, ["lap"], h=0.08, conductivity=kap)
+    assert abs(np.sum(jump.matrices["lap"] @ f)) < 1e-10 * np.abs(jump.matrices["lap"] @ f).sum()
+    # a pair across the jump exchanges at 2·10·1/11, not at the mean 5.5
+    i = np.argmin(np.abs(pts[:, 0] - 0.49))
+    row = jump.matrices["lap"].getrow(i).toarray().ravel()
+    prow = plain.matrices["lap"].getrow(i).toarray().ravel()
+    across = (kap != kap[i]) & (prow != 0)
+    assert across.any()
+    np.testing.assert_allclose(row[across], prow[across] * 20.0 / 11.0, rtol=1e-14)
+    with pytest.raises(ValueError, match="finite numbers > 0"):
+        sph_operators(pts, ["lap"], h=0.08, conductivity=np.zeros(300))

@@ -30,10 +30,11 @@ output_times = [0.5]
     ('label = "disk"\nconductivity = inf', "finite"),
     ('label = "disk"\nconductivity = nan', "finite"),
     ('label = "disk"\nconductivity = 10.0\nmethod = "mado"', "no treatment of the jump yet"),
+    ('label = "disk"\nconductivity = 10.0\nmethod = "sph"\nmoving = false', "fixed particles do not carry"),
 ])
 def test_bad_conductivity_is_a_spec_error(extra, fragment, tmp_path):
     text = SPEC.format(extra=extra)
-    if 'method = "mado"' in extra:
+    if "method =" in extra:
         text = text.replace('method = "fd"\n', "", 1)
     spec = tmp_path / "bad.toml"
     spec.write_text(text)
@@ -66,11 +67,26 @@ def test_marker_in_cell_converges_to_the_reference():
     assert abs(float(flat.nu_top.values[0]) / float(fine.nu_ref.values[0]) - 1) > 0.15
 
 
+def test_the_material_is_judged_on_the_common_lattice():
+    ds = _jump(16)
+    # marker-in-cell classifies by its nearest marker: its misclassified area is of the
+    # order of the marker spacing times the interface's length (measured 1.7e-3 at n = 32)
+    assert np.all((ds.area_error.values > 1e-4) & (ds.area_error.values < 1e-2)), ds.area_error.values
+    sph = run_case("convection", _case(method="sph", regularise="none", n=16, peclet=10.0, period=0.04,
+                                       time_unit="period", output_times=[0.5, 1.0], label="disk", conductivity=10.0,
+                                       reference_h=0.08, reference_steps=500))
+    # purely Lagrangian particles keep their labels: at P (every particle back home) only the
+    # nearest-particle classification misses, the same at P/2 to a factor
+    assert np.all(sph.label_error.values == 0.0)
+    assert 1e-3 < float(sph.area_error.values[1]) < 2e-2
+    assert np.all(sph.err_T.values < 0.02) and int(sph.blew_up) == 0
+
+
 def test_unit_conductivity_is_the_problem_without_a_jump():
     base = dict(method="fd", n=8, peclet=10.0, period=0.04, time_unit="period", output_times=[0.5], label="disk")
     a = run_case("convection", _case(**base))
     b = run_case("convection", _case(**base, conductivity=1.0, markers=2))
     for v in ("T", "err_T", "nu_top", "err_nu", "label_error"):
         np.testing.assert_array_equal(a[v].values, b[v].values)
-    assert "err_nu_top" not in b.data_vars
+    assert "err_nu_top" not in b.data_vars and "area_error" not in b.data_vars
 
