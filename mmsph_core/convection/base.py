@@ -28,6 +28,9 @@ from .transport import EulerianOperator
 
 __all__ = ["ConvectionModel"]
 
+#: target points per least-squares block of :meth:`ConvectionModel.classify`
+_CLASSIFY_BLOCK = 8192
+
 
 class ConvectionModel:
     """Common bookkeeping of the convection models.
@@ -117,11 +120,22 @@ class ConvectionModel:
         n_T = self.n_moments * N
         return (y[n_T:n_T + N] >= 0.5).astype(float)
 
-    def classify(self, cloud: Cloud, y: np.ndarray, points: np.ndarray) -> np.ndarray:
-        """The material at other ``points`` (e.g. a fine lattice): the label of the nearest
-        point of the cloud (:meth:`material_label`)."""
+    def classify(self, cloud: Cloud, y: np.ndarray, points: np.ndarray, nearest: bool = False) -> np.ndarray:
+        """The material at other ``points`` (e.g. a fine lattice): where the cloud carries
+        its level values (``level``, < 0 in the material), the sign of their least-squares
+        interpolant (order 4, support radius 4 spacings of the cloud, whatever the method);
+        else, or with ``nearest``, the label of the nearest point of the cloud
+        (:meth:`material_label`)."""
         from scipy.spatial import cKDTree
 
+        if "level" in cloud.carried and not nearest:
+            level = np.asarray(cloud.carried["level"], float)
+            out = np.empty(len(points))
+            for a in range(0, len(points), _CLASSIFY_BLOCK):  # bounded memory: blocks of target points
+                block = points[a:a + _CLASSIFY_BLOCK]
+                op = fit(cloud.x, ["f"], 4, "value", neighbors=Radius(4.0 / np.sqrt(cloud.n)), target_points=block)
+                out[a:a + len(block)] = op.apply("f", level) < 0
+            return out
         label = self.material_label(cloud, y)
         if label is None:
             raise ValueError("the model carries no material to classify")

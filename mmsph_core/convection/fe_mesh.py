@@ -22,7 +22,7 @@ from scipy.spatial import Delaunay
 
 from .materials import DISK_CENTRE, DISK_RADIUS, Material, label_curve
 
-__all__ = ["P2Mesh", "fitted_mesh", "graded_coordinates"]
+__all__ = ["P2Mesh", "fitted_mesh", "graded_coordinates", "project"]
 
 
 @dataclass(frozen=True)

@@ -37,7 +37,8 @@ from ..basis import gradient_rows, multi_indices, value_rows
 from ..lsq import Fallback, Radius, fit
 from ..neighbors import check_points, find_neighbors
 
-__all__ = ["InterfaceNodes", "locate_interface", "project_to_interface", "subset", "tangent_basis", "material_of"]
+__all__ = ["InterfaceNodes", "locate_interface", "nodes_at", "project_to_interface", "subset", "tangent_basis",
+           "material_of"]
 
 
 def material_of(phi) -> np.ndarray:
@@ -193,6 +194,24 @@ def project_to_interface(points, phi, ids, dx: float, *, order: int = 4, support
     normals = grad / np.linalg.norm(grad, axis=1)[:, None]
     return InterfaceNodes(points=x, normals=normals, tangents=tangent_basis(normals), source=ids,
                           residual=np.abs(val), steps=steps)
+
+
+def nodes_at(points, phi, at, dx: float, *, order: int = 4, support: float = 2.5) -> InterfaceNodes:
+    """Interface nodes at given positions ``at`` (nodes carried with the material, which stay
+    on its interface), their normals and tangents from the local fit of ``φ`` about each."""
+    pts, phi = _check(points, phi, dx, support=support)
+    at = np.asarray(at, float)
+    if len(at) == 0:
+        return _empty(pts.shape[1])
+    alphas, coef = _local_polynomials(pts, phi, at, order, support * dx)
+    val, grad = _evaluate(alphas, coef, np.zeros_like(at))
+    norm = np.linalg.norm(grad, axis=1)
+    if np.any(norm <= 1e-12):
+        i = int(np.argmin(norm))
+        raise ValueError(f"the fitted level function has no gradient at the interface node {at[i].tolist()}")
+    normals = grad / norm[:, None]
+    return InterfaceNodes(points=at.copy(), normals=normals, tangents=tangent_basis(normals),
+                          source=np.full(len(at), -1), residual=np.abs(val), steps=np.zeros(len(at), int))
 
 
 def subset(nodes: InterfaceNodes, keep) -> InterfaceNodes:

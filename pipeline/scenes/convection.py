@@ -203,7 +203,11 @@ class Convection(Scene):
         "lapT_scatter": VarMeta("1", "particle-to-particle noise of the Laplacian of T (see conventions)"),
         "label_error": VarMeta("1", "misclassified area fraction of the passive label, counted at the method's own points (NaN without a label)"),
         "area_error": VarMeta("1", "conductivity != 1: misclassified area on the lattice of 512 x 512 cell centres, "
-                                   "each classified by the method's own material (the nearest particle's or marker's)"),
+                                   "each classified by the method's own material (moving particles: the sign of the "
+                                   "least-squares interpolant of their level values; marker-in-cell: the nearest "
+                                   "marker)"),
+        "area_error_nearest": VarMeta("1", "conductivity != 1, moving particles: area_error with the nearest "
+                                           "particle's label instead (the baseline)"),
         "min_spacing": VarMeta("1", "smallest particle distance (wall images included) over dx"),
         "n_triggered": VarMeta("1", "regularisations triggered by the cloud quality (regularise_min_distance)"),
         "max_shift": VarMeta("1", "largest particle shift over dx (regularise = shift)"),

@@ -6,13 +6,16 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from functools import partial
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from mmsph_core.convection import GridModel, ParticleModel
 from mmsph_core.convection.cloud import Cloud, CloudCache, Mover, PhaseCache, SkinLists, Still
+from mmsph_core.convection.fe_mesh import project
 from mmsph_core.convection.fe_reference import FEReference
+from mmsph_core.convection.jump import JumpModel, one_sided_jump
 from mmsph_core.convection.markers import MarkerModel
 from mmsph_core.convection.reference import ConvectionReference
 from mmsph_core.convection.regularise import MomentFit
@@ -51,8 +54,12 @@ def _particles(cc: ConvectionCase, method, settings, measure, flow, material):
     """The model, the start and the course of a method on particles."""
     moving = bool(cc.cloud.moving)
     res = cc.resolution
-    model = ParticleModel(method, flow, settings, measure, moving=moving, material=None if moving else material,
-                          stabilise=cc.stabilises, kappa=cc.material.conductivity if cc.material.jump else 1.0)
+    if cc.material.jump and one_sided_jump(method):
+        model = JumpModel(method, flow, settings, measure, kappa=cc.material.conductivity, dx=res.dx,
+                          stabilise=cc.stabilises, project=partial(project, material))
+    else:
+        model = ParticleModel(method, flow, settings, measure, moving=moving, material=None if moving else material,
+                              stabilise=cc.stabilises, kappa=cc.material.conductivity if cc.material.jump else 1.0)
     reg = None
     if moving:
         radius = cc.method.support * (cc.regularise.remesh_h or cc.h) * res.dx
@@ -64,6 +71,8 @@ def _particles(cc: ConvectionCase, method, settings, measure, flow, material):
     cache = CloudCache(PhaseCache(enabled=reuse), SkinLists(cc.cloud.skin * res.dx),
                        cyclic=reg is not None and reg.every > 0 and flow.steady)
     carried = {"label": material.initial(cc.cloud.points())} if (material is not None and moving) else {}
+    if cc.material.jump and moving:  # the level value each particle keeps (exact: its start's)
+        carried["level"] = material.level(cc.cloud.points())["d"]
     start = Cloud.initial(cc.cloud.points(), carried, cache)
     motion = reg.mover if reg is not None else (Mover(flow) if moving else Still())
     return model, Course(start, motion, reg)
@@ -148,7 +157,7 @@ class _Outputs:
     """What a run measures at each output time (the time series and the particle fields)."""
 
     SERIES = ("nu_top", "nu_bot", "mean_T", "err_T", "err_lapT", "lapT_scatter", "label_error", "min_spacing",
-              "area_error")
+              "area_error", "area_error_nearest")
 
     def __init__(self, run: Run, ref, times, n, one_sided: bool = False):
         self.model, self.material, self.ref, self.n = run.model, run.material, ref, n
@@ -167,6 +176,8 @@ class _Outputs:
         t0 = time.perf_counter()
         k, model, N, s, f = self.done, self.model, self.n * self.n, self.series, self.fields
         t, pts = cloud.t, cloud.x
+        if hasattr(model, "complete"):  # moments the state does not march (slaved to an interface)
+            y = model.complete(cloud, y)
         r = self.ref.evaluate(pts, t, ("T", "lapT"))
         T = y[:N]
         lap = model.laplacian(cloud, y)
@@ -181,6 +192,8 @@ class _Outputs:
         if self.one_sided:  # the material judged where a user looks: on a common fine lattice
             grid, exact = self.ref.lattice_label(t, self.material, model.flow)
             s["area_error"][k] = float(np.mean(model.classify(cloud, y, grid) != exact))
+            if "level" in cloud.carried:  # the baseline of particles that carry level values
+                s["area_error_nearest"][k] = float(np.mean(model.classify(cloud, y, grid, nearest=True) != exact))
         if self.carries_label:
             f["label_exact"][k] = exact = self.material.exact(pts, t, model.flow)
             f["label_carried"][k] = label = model.material_label(cloud, y)
@@ -221,7 +234,7 @@ class _JumpReference:
         """``(points, exact material)`` on the lattice of :data:`AREA_LATTICE`² cell centres at t."""
         key = float(t)
         if key not in self._lattice:
-            self._lattice[key] = material.exact(self.lattice, t, flow)
+            self._lattice[key] = material.exact(self.lattice, t, flow, max_cfl=0.01)
         return self.lattice, self._lattice[key]
 
 
@@ -344,6 +357,8 @@ def run_convection(case, cache, progress=None) -> xr.Dataset:
             del data[k]
     else:
         del data["area_error"]
+    if not (cc.material.jump and cc.moving):
+        del data["area_error_nearest"]
         del out.fields["lapT_ref"]
     rg = cc.regularise
     if not (out.carries_label or rg.regularise == "shift" or rg.regularise_min_distance > 0):

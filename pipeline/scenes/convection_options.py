@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mmsph_core.convection import Flow, Material, convection_methods, initial_points
+from mmsph_core.convection.jump import one_sided_jump
 from mmsph_core.convection.markers import marker_in_cell
 from mmsph_core.convection.particles import pairwise_conductivity
 from mmsph_core.convection.materials import MATERIALS
@@ -347,11 +348,17 @@ class ConvectionCase:
             if why:
                 return why
         m = self.method.the_method
-        if self.material.jump and not (marker_in_cell(m) or (pairwise_conductivity(m) and self.moving)):
-            why = ("fixed particles do not carry the material" if pairwise_conductivity(m)
-                   else f"{self.method.method!r} has no treatment of the jump yet")
-            return (f"conductivity != 1 (a conductivity jump) runs with method 'fd' (marker-in-cell) or with moving "
-                    f"'sph' particles (pairwise harmonic means) so far: {why}")
+        if self.material.jump and not (marker_in_cell(m) or (pairwise_conductivity(m) and self.moving)
+                                       or (one_sided_jump(m) and self.lagrangian)):
+            if pairwise_conductivity(m):
+                why = "fixed particles do not carry the material"
+            elif one_sided_jump(m):
+                why = "least squares treat the jump on purely Lagrangian particles only (regularise = 'none')"
+            else:
+                why = f"{self.method.method!r} has no treatment of the jump yet"
+            return (f"conductivity != 1 (a conductivity jump) runs with method 'fd' (marker-in-cell), moving 'sph' "
+                    f"particles (pairwise harmonic means) or purely Lagrangian 'lsq' and 'mado' (one-sided "
+                    f"stencils with interface nodes): {why}")
         if self.output.time_unit == "period" and self.flow.period == 0:
             return "time_unit = 'period' gives the output times in periods of a reversing flow: it needs period > 0"
         return None

@@ -29,8 +29,10 @@ output_times = [0.5]
     ('label = "disk"\nconductivity = -2.0', "a finite number > 0"),
     ('label = "disk"\nconductivity = inf', "finite"),
     ('label = "disk"\nconductivity = nan', "finite"),
-    ('label = "disk"\nconductivity = 10.0\nmethod = "mado"', "no treatment of the jump yet"),
+    ('label = "disk"\nconductivity = 10.0\nmethod = "mado"', "purely Lagrangian particles only"),
     ('label = "disk"\nconductivity = 10.0\nmethod = "sph"\nmoving = false', "fixed particles do not carry"),
+    ('label = "disk"\nconductivity = 10.0\nmethod = "mado"\nregularise = "reset"', "purely Lagrangian particles only"),
+    ('label = "disk"\nconductivity = 10.0\nmethod = "ido"', "no treatment of the jump yet"),
 ])
 def test_bad_conductivity_is_a_spec_error(extra, fragment, tmp_path):
     text = SPEC.format(extra=extra)
@@ -75,11 +77,25 @@ def test_the_material_is_judged_on_the_common_lattice():
     sph = run_case("convection", _case(method="sph", regularise="none", n=16, peclet=10.0, period=0.04,
                                        time_unit="period", output_times=[0.5, 1.0], label="disk", conductivity=10.0,
                                        reference_h=0.08, reference_steps=500))
-    # purely Lagrangian particles keep their labels: at P (every particle back home) only the
-    # nearest-particle classification misses, the same at P/2 to a factor
+    # purely Lagrangian particles keep their labels and level values: at P (every particle
+    # back home) the level values' interpolant misses 3.1e-4 of the area, the nearest
+    # particle's label 1.4e-2
     assert np.all(sph.label_error.values == 0.0)
-    assert 1e-3 < float(sph.area_error.values[1]) < 2e-2
+    assert float(sph.area_error.values[1]) < 1e-3 < float(sph.area_error_nearest.values[1])
     assert np.all(sph.err_T.values < 0.02) and int(sph.blew_up) == 0
+
+
+def test_lagrangian_mado_across_the_jump():
+    ds = run_case("convection", _case(method="mado", regularise="none", n=16, peclet=10.0, period=0.04,
+                                      time_unit="period", output_times=[0.5, 1.0], label="disk", conductivity=10.0,
+                                      reference_h=0.08, reference_steps=500, steps_per_interval=4))
+    assert int(ds.blew_up) == 0
+    # every particle measured, the slaved ones filled in from the interface nodes
+    assert np.all(np.isfinite(ds["T"].values))
+    # measured 6.3e-3 and 4.3e-3 (marker-in-cell at n = 16: 7.4e-3 and 7.1e-3)
+    assert np.all(ds.err_T.values < 8e-3), ds.err_T.values
+    # the level values' interpolant classifies better than the nearest particle
+    assert np.all(ds.area_error.values < ds.area_error_nearest.values)
 
 
 def test_unit_conductivity_is_the_problem_without_a_jump():
