@@ -36,6 +36,7 @@ most.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 import scipy.sparse as sp
@@ -84,12 +85,15 @@ class JumpOptions:
     level_support : radius in spacings of the local fits of φ that locate the interface
         (3.5: at 2.5 the projection failed on the disk at n = 16, U = 10, at t = 0.0068 of
         0.04; at 3.5 on none of 161 times for n = 16, 32, 64)
+    project : maps points near the start's interface onto it (the start's material is
+        given), or None: the nodes stay where the fit of the sampled level values puts them
     """
 
     one_sided: float = 1.25
     slave_band: float = 0.3
     node_order: int | None = None
     level_support: float = 3.5
+    project: Callable | None = None
 
 
 class JumpModel(ParticleModel):
@@ -101,14 +105,12 @@ class JumpModel(ParticleModel):
     kappa : the conductivity of the material (the particles with ``φ < 0``); 1 elsewhere
     dx : the particle spacing
     options : :class:`JumpOptions`
-    project : maps points near the start's interface onto it, or None: the nodes stay where
-        the fit of the sampled level values puts them
 
     The cloud carries ``label`` (1 in the material) and ``level`` (φ at the start).
     """
 
     def __init__(self, method, flow, settings, measure=None, *, kappa: float, dx: float, stabilise: bool = False,
-                 options: JumpOptions = JumpOptions(), project=None):
+                 options: JumpOptions = JumpOptions()):
         if not one_sided_jump(method):
             raise ValueError(f"the one-sided treatment of a conductivity jump takes a least-squares method, "
                              f"not {method.name!r}")
@@ -122,7 +124,7 @@ class JumpModel(ParticleModel):
         self.gradients = method.n_moments(2) == 3
         self.node_order = options.node_order or (6 if self.gradients else 4)
         self._plates = plate_nodes(int(round(1.0 / self.dx)), 1)
-        self._project = project
+        self._project = options.project
         self.n_interface_max = 0
         self.n_slaved = 0
 

@@ -75,6 +75,16 @@ def time_label(ds: xr.Dataset) -> str:
     return "t / P (periods of the reversing flow)" if _in_periods(ds) else "t"
 
 
+def unit_box_axes(ax, title: str) -> None:
+    """A panel of the unit box: equal aspect, [0, 1]², axes x and z, the title small."""
+    ax.set_aspect("equal")
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, 1)
+    ax.set_xlabel("x")
+    ax.set_ylabel("z")
+    ax.set_title(title, fontsize=9)
+
+
 def save_figure(fig: plt.Figure, out_dir: Path, name: str) -> list[Path]:
     """Save ``fig`` as ``name.png`` and ``name.pdf``; close it."""
     paths = []

@@ -16,7 +16,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import xarray as xr
 
-from pipeline.plots.common import fixed_params, swept_keys
+from pipeline.plots.common import fixed_params, swept_keys, unit_box_axes
 
 __all__ = ["has_jump", "jump_figure"]
 
@@ -32,12 +32,7 @@ def _field(ax, x, z, v, title, cmap="viridis", symmetric=False):
     sc = ax.scatter(x, z, c=v, s=size, cmap=cmap, linewidths=0, vmin=-lim if symmetric else None,
                     vmax=lim if symmetric else None)
     plt.colorbar(sc, ax=ax, fraction=0.046)
-    ax.set_aspect("equal")
-    ax.set_xlim(0, 1)
-    ax.set_ylim(0, 1)
-    ax.set_xlabel("x")
-    ax.set_ylabel("z")
-    ax.set_title(title, fontsize=9)
+    unit_box_axes(ax, title)
 
 
 def _one(d: xr.Dataset) -> xr.Dataset:

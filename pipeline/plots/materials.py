@@ -22,7 +22,7 @@ import numpy as np
 import xarray as xr
 
 from mmsph_core.methods import get_method
-from pipeline.plots.common import LABEL_FLOOR, label_drawn, fixed_params, swept_keys
+from pipeline.plots.common import LABEL_FLOOR, fixed_params, label_drawn, swept_keys, unit_box_axes
 
 __all__ = ["has_materials", "materials_figure", "materials_figures"]
 
@@ -95,12 +95,7 @@ def _material_panel(ax, d: xr.Dataset, title: str, exact: bool = False):
         ax.scatter(x[wrong], z[wrong], marker="x", c="k", s=2 * size, linewidths=0.8,
                    label=f"misclassified: {float(d['label_error']):.2e} of the area")
         ax.legend(fontsize=7, loc="lower left")
-    ax.set_aspect("equal")
-    ax.set_xlim(0, 1)
-    ax.set_ylim(0, 1)
-    ax.set_xlabel("x")
-    ax.set_ylabel("z")
-    ax.set_title(title, fontsize=9)
+    unit_box_axes(ax, title)
 
 
 def materials_figure(ds: xr.Dataset, period: float | None = None) -> plt.Figure:

@@ -15,7 +15,7 @@ from mmsph_core.convection import GridModel, ParticleModel
 from mmsph_core.convection.cloud import Cloud, CloudCache, Mover, PhaseCache, SkinLists, Still
 from mmsph_core.convection.fe_mesh import project
 from mmsph_core.convection.fe_reference import FEReference
-from mmsph_core.convection.jump import JumpModel, one_sided_jump
+from mmsph_core.convection.jump import JumpModel, JumpOptions, one_sided_jump
 from mmsph_core.convection.markers import MarkerModel
 from mmsph_core.convection.reference import ConvectionReference
 from mmsph_core.convection.regularise import MomentFit
@@ -56,7 +56,7 @@ def _particles(cc: ConvectionCase, method, settings, measure, flow, material):
     res = cc.resolution
     if cc.material.jump and one_sided_jump(method):
         model = JumpModel(method, flow, settings, measure, kappa=cc.material.conductivity, dx=res.dx,
-                          stabilise=cc.stabilises, project=partial(project, material))
+                          stabilise=cc.stabilises, options=JumpOptions(project=partial(project, material)))
     else:
         model = ParticleModel(method, flow, settings, measure, moving=moving, material=None if moving else material,
                               stabilise=cc.stabilises, kappa=cc.material.conductivity if cc.material.jump else 1.0)
@@ -355,11 +355,11 @@ def run_convection(case, cache, progress=None) -> xr.Dataset:
     if cc.material.jump:  # the reference has no Laplacian across the jump
         for k in ("err_lapT", "lapT_scatter"):
             del data[k]
+        del out.fields["lapT_ref"]
     else:
         del data["area_error"]
     if not (cc.material.jump and cc.moving):
         del data["area_error_nearest"]
-        del out.fields["lapT_ref"]
     rg = cc.regularise
     if not (out.carries_label or rg.regularise == "shift" or rg.regularise_min_distance > 0):
         for k in ("label_error", "min_spacing"):

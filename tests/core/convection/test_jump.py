@@ -7,7 +7,7 @@ import pytest
 from mmsph_core.convection import Flow, initial_points
 from mmsph_core.convection.cloud import Cloud
 from mmsph_core.convection.fe_mesh import project
-from mmsph_core.convection.jump import JumpModel, one_sided_jump, plate_nodes
+from mmsph_core.convection.jump import JumpModel, JumpOptions, one_sided_jump, plate_nodes
 from mmsph_core.convection.materials import Material
 from mmsph_core.methods import get_method
 from pipeline.params import Resolution
@@ -20,7 +20,7 @@ def _model(method, n, kappa, flow):
                      weight="quadratic", kernel="cubic", cond_max=1e6, exact_cond=False, n=n, fd_order=4)
     m = get_method(method)
     return JumpModel(m, flow, res.settings(m), res.least_squares(), kappa=kappa, dx=1 / n, stabilise=True,
-                     project=lambda p: project(MAT, p))
+                     options=JumpOptions(project=lambda p: project(MAT, p)))
 
 
 def _cloud(n):
