@@ -374,7 +374,7 @@ def run_convection(case, cache, progress=None) -> xr.Dataset:
         t_rms = np.sqrt(np.mean(out.fields["T_ref"] ** 2, axis=1))
         nu = 0.5 * (series["nu_top"] + series["nu_bot"])
         data["time_err_T"] = (("time",), np.sqrt(np.mean((out.fields["T"] - T_fine) ** 2, axis=1)) / t_rms)
-        data["time_err_nu"] = (("time",), np.abs(nu - nu_fine) / nu_ref)
+        data["time_err_nu"] = (("time",), np.abs(nu - nu_fine) / data["nu_ref"][1])
     for k, v in scalars.items():
         data[k] = ((), v)
     for k, v in out.fields.items():
