@@ -24,6 +24,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..interface.means import harmonic_mean
+from ..linsolve import SolverTraits
 from ..inclusion.exact import WallData
 from ..inclusion.finite_volume import fv_system
 from ..operator import Affine
@@ -131,7 +132,6 @@ class MarkerModel(GridModel):
         self._recent: dict[float, tuple] = {}
 
     def traits(self, cloud: Cloud | None = None, steps_per_cycle: int = 0):
-        from ..linsolve import SolverTraits
         return SolverTraits(constant=False)  # the cells' conductivities move with the markers
 
     @property
