@@ -16,7 +16,7 @@ import numpy as np
 import scipy.sparse.linalg as spla
 
 from ..linsolve import SolverTraits
-from ..lsq import Radius, fit
+from ..lsq import Fallback, Radius, fit
 from ..march import SimulationError
 from ..methods import LeastSquaresSettings, Method
 from ..operator import Operator
@@ -30,6 +30,12 @@ __all__ = ["ConvectionModel"]
 
 #: target points per least-squares block of :meth:`ConvectionModel.classify`
 _CLASSIFY_BLOCK = 8192
+#: :meth:`ConvectionModel.classify` interpolates where this many nearest points disagree
+_CLASSIFY_NEAREST = 16
+#: condition limit of those fits (a target above it takes a larger support): a strained
+#: cloud leaves gaps at the walls, and a fit that extrapolates into one (condition numbers of
+#: 1e7-1e9 measured) turned a level value of +0.15-0.4 negative there
+_CLASSIFY_COND = 1e6
 
 
 class ConvectionModel:
@@ -94,14 +100,14 @@ class ConvectionModel:
     # ------------------------------------------------------------ state
     def initial_state(self, cloud: Cloud) -> np.ndarray:
         """The stacked moments of ``T = 1 − z`` at the cloud's points, then (a transported
-        material) the material's indicator moments."""
+        material) the moments of the material's field: its level function, or its indicator
+        smoothed over one spacing (classified, either is exactly the material)."""
         pts = cloud.x
         y = initial_moments(pts, self.method.moments(2))
         if self.transports_material:
-            # the indicator smoothed over one spacing, with its exact derivative moments
-            # (classified at ½ it is exactly the material)
-            smooth = self.material.smooth(pts, 1.0 / np.sqrt(len(pts)))
-            y = np.concatenate([y] + [smooth[m] for m in self.method.moments(2)])
+            m = self.material
+            field = m.level_moments(pts) if m.field == "level" else m.smooth(pts, 1.0 / np.sqrt(len(pts)))
+            y = np.concatenate([y] + [field[k] for k in self.method.moments(2)])
         return y
 
     @property
@@ -110,36 +116,54 @@ class ConvectionModel:
         return self.material is not None
 
     def material_label(self, cloud: Cloud, y: np.ndarray) -> np.ndarray | None:
-        """The material's label at the points: the transported indicator classified at ½,
-        or the label the cloud carries; None without a material."""
+        """The material's label at the points: the sign of the level values the cloud
+        carries, the label it carries, or the transported field classified
+        (:meth:`~.materials.Material.classify`); None without a material."""
+        if "level" in cloud.carried:
+            return (np.asarray(cloud.carried["level"]) < 0).astype(float)
         if "label" in cloud.carried:
             return cloud.carried["label"]
         if not self.transports_material:
             return None
         N = cloud.n
         n_T = self.n_moments * N
-        return (y[n_T:n_T + N] >= 0.5).astype(float)
+        return self.material.classify(y[n_T:n_T + N])
 
     def classify(self, cloud: Cloud, y: np.ndarray, points: np.ndarray, nearest: bool = False) -> np.ndarray:
-        """The material at other ``points`` (e.g. a fine lattice): where the cloud carries
-        its level values (``level``, < 0 in the material), the sign of their least-squares
-        interpolant (order 4, support radius 4 spacings of the cloud, whatever the method);
-        else, or with ``nearest``, the label of the nearest point of the cloud
-        (:meth:`material_label`)."""
+        """The material at other ``points`` (e.g. a fine lattice), each with its own
+        reconstruction: where the cloud carries level values (``level``, < 0 in the
+        material), the sign of their least-squares interpolant; where the state carries the
+        material's field, its interpolant (through the values, and the gradients where the
+        method carries them), classified; both of order 4 with a support radius of 4
+        spacings of the cloud. The interpolant is evaluated where the cloud's
+        :data:`_CLASSIFY_NEAREST` nearest points disagree (the interface passes among them);
+        where they agree, their label is the material. Else, or with ``nearest``, the label
+        of the nearest point of the cloud (:meth:`material_label`)."""
         from scipy.spatial import cKDTree
 
-        if "level" in cloud.carried and not nearest:
-            level = np.asarray(cloud.carried["level"], float)
-            out = np.empty(len(points))
-            for a in range(0, len(points), _CLASSIFY_BLOCK):  # bounded memory: blocks of target points
-                block = points[a:a + _CLASSIFY_BLOCK]
-                op = fit(cloud.x, ["f"], 4, "value", neighbors=Radius(4.0 / np.sqrt(cloud.n)), target_points=block)
-                out[a:a + len(block)] = op.apply("f", level) < 0
-            return out
         label = self.material_label(cloud, y)
         if label is None:
             raise ValueError("the model carries no material to classify")
-        return np.asarray(label)[cKDTree(cloud.x).query(points)[1]]
+        label = np.asarray(label)
+        tree = cKDTree(cloud.x)
+        if nearest or not ("level" in cloud.carried or self.transports_material):
+            return label[tree.query(points)[1]]
+        if "level" in cloud.carried:
+            values, data, decide = np.asarray(cloud.carried["level"], float), "value", lambda v: v < 0
+        else:
+            N, n_T = cloud.n, self.n_moments * cloud.n
+            multi = self.n_moments >= 3
+            values = y[n_T:n_T + (3 if multi else 1) * N].reshape(-1, N)
+            data, decide = "value+gradient" if multi else "value", self.material.classify
+        near = label[tree.query(points, k=_CLASSIFY_NEAREST)[1]]
+        out = near[:, 0].astype(float)
+        mixed = np.flatnonzero(near.min(axis=1) != near.max(axis=1))
+        for a in range(0, len(mixed), _CLASSIFY_BLOCK):  # bounded memory: blocks of target points
+            idx = mixed[a:a + _CLASSIFY_BLOCK]
+            op = fit(cloud.x, ["f"], 4, data, neighbors=Radius(4.0 / np.sqrt(cloud.n)), target_points=points[idx],
+                     fallback=Fallback(cond_max=_CLASSIFY_COND))
+            out[idx] = decide(op.apply("f", values))
+        return out
 
     def check_finite(self, cloud: Cloud, y: np.ndarray) -> None:
         """Raise :class:`SimulationError` if the state is non-finite or T leaves ``[½ − bound, ½ + bound]``."""

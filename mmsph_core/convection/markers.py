@@ -107,6 +107,11 @@ class MarkerCells:
         self.seconds += time.perf_counter() - t0
         return out
 
+    def classify(self, points: np.ndarray, t: float) -> np.ndarray:
+        """The material at ``points`` at time t: the nearest marker's."""
+        self._move(float(t))
+        return self.label[cKDTree(self.x).query(points)[1]]
+
 
 class MarkerModel(GridModel):
     """``fd`` with the material on markers (module docstring): ``dT/dt = ∇·(κ∇T) − a(t) u·∇T``.
@@ -127,9 +132,13 @@ class MarkerModel(GridModel):
         super().__init__(method, n, flow, settings, measure, material=None)
         self.material = material
         self.kappa = float(kappa)
-        self.markers = MarkerCells(material, kappa, n, markers, self.flow)
+        self.markers = self._cells(material, self.kappa, markers)
         self._advection = None
         self._recent: dict[float, tuple] = {}
+
+    def _cells(self, material: Material, kappa: float, markers: int):
+        """Where the cells' conductivities come from: the markers."""
+        return MarkerCells(material, kappa, self.n, markers, self.flow)
 
     def traits(self, cloud: Cloud | None = None, steps_per_cycle: int = 0):
         return SolverTraits(constant=False)  # the cells' conductivities move with the markers
@@ -177,8 +186,6 @@ class MarkerModel(GridModel):
         """The majority material of each cell's markers."""
         return self.markers.cells(cloud.t)[1]
 
-    def classify(self, cloud: Cloud, y, points) -> np.ndarray:
-        """The material at other ``points``: the nearest marker's."""
-        m = self.markers
-        m.cells(cloud.t)  # the markers at the cloud's time
-        return m.label[cKDTree(m.x).query(points)[1]]
+    def classify(self, cloud: Cloud, y, points, nearest: bool = False) -> np.ndarray:
+        """The material at other ``points`` (:meth:`MarkerCells.classify`)."""
+        return self.markers.classify(points, cloud.t)

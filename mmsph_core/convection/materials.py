@@ -9,6 +9,13 @@ there. Two shapes (:data:`MATERIALS`):
 * ``disk``: the interface-tracking literature's disk, radius 0.15 centred at (0.5, 0.75)
   (area π 0.15² ≈ 0.0707).
 
+A method carries a material as a level function (:attr:`Material.field` ``"level"``, the
+default): a smooth function negative in the material (:meth:`Material.level_moments`:
+``z − (0.5 + 0.1 sin 2πx)`` for the layer, ``(r² − R²)/(2R)`` for the disk, a quadratic
+whose gradient is the unit normal on the circle), whose sign is the material; or as the
+indicator smoothed over one spacing, classified at ½ (``"indicator"``, the route to
+compare).
+
 The label error of a method is the misclassified area: the fraction of its points (each
 of area 1/N: the flow keeps areas) whose label differs from the exact one.
 """
@@ -20,10 +27,12 @@ import numpy as np
 
 from .flow import Flow
 
-__all__ = ["MATERIALS", "Material", "label_curve", "initial_label", "exact_label", "label_error"]
+__all__ = ["MATERIALS", "FIELDS", "Material", "label_curve", "initial_label", "exact_label", "label_error"]
 
 #: the material shapes
 MATERIALS = ("layer", "disk")
+#: how a method carries a material: the sign of a level function, or an indicator classified at ½
+FIELDS = ("level", "indicator")
 DISK_CENTRE, DISK_RADIUS = (0.5, 0.75), 0.15
 
 
@@ -34,13 +43,16 @@ def label_curve(x):
 
 @dataclass(frozen=True)
 class Material:
-    """A material of one of the :data:`MATERIALS` shapes."""
+    """A material of one of the :data:`MATERIALS` shapes, carried as one of the :data:`FIELDS`."""
 
     shape: str = "layer"
+    field: str = "level"
 
     def __post_init__(self):
         if self.shape not in MATERIALS:
             raise ValueError(f"unknown material {self.shape!r}; allowed: {', '.join(MATERIALS)}")
+        if self.field not in FIELDS:
+            raise ValueError(f"unknown material field {self.field!r}; allowed: {', '.join(FIELDS)}")
 
     @property
     def area(self) -> float:
@@ -68,6 +80,25 @@ class Material:
         rho = np.hypot(ax, az)
         return {"d": rho - DISK_RADIUS, "dx": ax / rho, "dz": az / rho, "dxz": -ax * az / rho**3}
 
+    def level_moments(self, points: np.ndarray) -> dict[str, np.ndarray]:
+        """The level function a method carries and its derivative moments (``f``, ``fx``,
+        ``fy``, ``fxy``; y is z) at the points: < 0 in the material, smooth everywhere (the
+        layer's :meth:`level`; for the disk ``(r² − R²)/(2R)``, equal to the signed distance
+        to first order at the circle, without its kink at the centre)."""
+        p = np.asarray(points, float)
+        if self.shape == "layer":
+            lv = self.level(p)
+            return {"f": lv["d"], "fx": lv["dx"], "fy": lv["dz"], "fxy": lv["dxz"]}
+        ax, az = p[:, 0] - DISK_CENTRE[0], p[:, 1] - DISK_CENTRE[1]
+        R = DISK_RADIUS
+        return {"f": (ax**2 + az**2 - R**2) / (2 * R), "fx": ax / R, "fy": az / R, "fxy": np.zeros_like(ax)}
+
+    def classify(self, values: np.ndarray) -> np.ndarray:
+        """The material (1 inside, 0 outside) from values of the carried field: a level
+        function's sign (< 0 inside), an indicator at ½."""
+        v = np.asarray(values, float)
+        return (v < 0).astype(float) if self.field == "level" else (v >= 0.5).astype(float)
+
     def smooth(self, points: np.ndarray, width: float) -> dict[str, np.ndarray]:
         """The smoothed indicator ``C = ½ (1 − tanh(d / width))`` and its derivative moments
         (``f``, ``fx``, ``fy``, ``fxy``; y is z) at the points: the start of an Eulerian
@@ -85,6 +116,21 @@ class Material:
         backward trajectory (classic RK4 with ``π U |Δs_sub| ≤ max_cfl``)."""
         back, _ = flow.advect(np.asarray(points, float), t, 0.0, max_cfl)
         return self.initial(back)
+
+    def exact_banded(self, points: np.ndarray, t: float, flow: Flow, max_cfl: float = 0.01, coarse_cfl: float = 0.1,
+                     band: float = 0.02) -> np.ndarray:
+        """:meth:`exact` at many points for the cost of few: every point traced back with
+        the coarse ``coarse_cfl``, and again with ``max_cfl`` only where the coarse foot lies
+        within ``band`` of the initial interface (its signed distance, :meth:`level`);
+        elsewhere the coarse foot's side is the exact one (RK4's error at ``coarse_cfl =
+        0.1`` is orders of magnitude below the band)."""
+        p = np.asarray(points, float)
+        back, _ = flow.advect(p, t, 0.0, coarse_cfl)
+        label = self.initial(back)
+        near = np.flatnonzero(np.abs(self.level(back)["d"]) < band)
+        if len(near):
+            label[near] = self.exact(p[near], t, flow, max_cfl)
+        return label
 
     def error(self, points: np.ndarray, label: np.ndarray, t: float, flow: Flow) -> float:
         """Misclassified area: the fraction of the points whose ``label`` differs from the exact one."""

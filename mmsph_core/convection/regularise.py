@@ -11,13 +11,16 @@ traces particles back (a :class:`~.cloud.Mover`) are given to it.
 * :class:`Reset` puts the particles back on their initial cloud, interpolating the
   moments there (an unanchored order-p least-squares fit through the current particles,
   values plus gradients for mado, with the mirror images: exact on polynomials of degree
-  p, the boundary conditions kept). A carried label is interpolated (value fit of order
-  2, even mirror images) and rounded at ½. The cloud then repeats every cycle (steady
-  flow), so its operators do too.
+  p, the boundary conditions kept). The material the cloud carries follows
+  (:meth:`Regulariser.carry`): level values are interpolated like the moments (a value
+  fit of order p, no mirror images: a level function has no parity at a wall) and the
+  label is their sign; a label alone (the indicator route) is interpolated by a value fit
+  of order 2 with even mirror images and rounded at ½. The cloud then repeats every cycle
+  (steady flow), so its operators do too.
 * :class:`Shift` displaces each particle by a shifting law (:mod:`.shifting`: Fickian or
   repulsion) and corrects its moments by a Taylor expansion about the old position (or by
-  the reset's interpolation evaluated at the shifted positions). The particles keep their
-  identity: a label moves with them.
+  the reset's interpolation evaluated at the shifted positions). Level values are
+  interpolated at the new positions as by the reset; a label alone moves with its particle.
 
 A BDF2 history ``(y_old, dt_old)`` is carried over by both: the new particles' values at
 ``t − dt_old`` come from the old state at the back-advected new positions, so the
@@ -121,6 +124,25 @@ class Regulariser:
     #: whether the cloud comes back to configurations seen before
     repeats = False
 
+    def carry(self, cloud, targets: np.ndarray, label_moves: bool) -> dict:
+        """What the particles at ``targets`` carry after the regularisation: the cloud's
+        level values interpolated there (a value fit of order ``fit.order`` through the
+        particles, no mirror images) and their sign as the label; without level values a
+        label interpolated (order 2, even mirror images, rounded at ½), or with
+        ``label_moves`` (the particles keep their identity) the label as it is."""
+        carried = dict(cloud.carried)
+        common = dict(neighbors=Radius(self.support), weight=self.fit.weight, target_points=targets,
+                      fallback=Fallback(cond_max=self.cond_max), options=FitOptions(exact_cond=False))
+        if "level" in carried:
+            op = fit(cloud.x, ["f"], self.fit.order, "value", **common)
+            carried["level"] = level = op.apply("f", np.asarray(carried["level"], float))
+            if "label" in carried:
+                carried["label"] = (level < 0).astype(float)
+        elif "label" in carried and not label_moves:
+            op = fit(cloud.x, ["f"], 2, "value", boundary=MIRROR_EVEN, **common)
+            carried["label"] = (op.apply("f", carried["label"]) >= 0.5).astype(float)
+        return carried
+
     def __post_init__(self):
         if not (self.radius > 0 and np.isfinite(self.radius)):
             raise ValueError(f"the interpolation radius must be finite and > 0, got {self.radius}")
@@ -173,12 +195,7 @@ class Reset(Regulariser):
         pts, x0, phase = cloud.x, cloud.home, cloud.phase
         phases = cloud.cache.phases
         y_new = self.fit(pts, y, x0, self.radius, self.cond_max, phases, tag=("now", phase))
-        carried = dict(cloud.carried)
-        if "label" in carried:
-            op = fit(pts, ["f"], 2, "value", neighbors=Radius(self.support), weight=self.fit.weight,
-                     target_points=x0, boundary=MIRROR_EVEN, fallback=Fallback(cond_max=self.cond_max),
-                     options=FitOptions(exact_cond=False))
-            carried["label"] = (op.apply("f", carried["label"]) >= 0.5).astype(float)
+        carried = self.carry(cloud, x0, label_moves=False)
 
         def correct(x_prev, y_old, lag):
             back = self.mover.back(x0, cloud.t, round(lag, 12))
@@ -257,4 +274,4 @@ class Shift(Regulariser):
             return self.moved(x_prev, y_old, back - x_prev)
 
         hist = self._history(cloud, history, previous, correct)
-        return cloud.restarted(x_new), y_new, hist
+        return cloud.restarted(x_new, self.carry(cloud, x_new, label_moves=True)), y_new, hist

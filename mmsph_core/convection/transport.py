@@ -1,16 +1,23 @@
 """Eulerian models: the operator ``M(t)`` of a grid or a fixed cloud, and a material
-indicator transported on it.
+transported on it.
 
 On points that do not move, the semi-discrete system is the Eulerian form of :mod:`.rhs`:
 ``M(t) = D + a(t) A`` with ``D`` the diffusion, ``A`` the advection at amplitude U and
 ``a(t)`` the flow's amplitude (1 when steady: then ``M`` is one constant matrix, built
-once). A material indicator ``C`` is advected with the method's own operators and no
-diffusion, ``∂C/∂t = −a(t) u·∇C`` (all walls even: no flux through any wall), as a block of
-the state beside T: ``y = [T moments; C moments]``, ``M = diag(M_T, M_C)``. It starts as
-the indicator smoothed over one spacing, ``½ (1 − tanh(d / dx))`` with ``d`` the material's
-level function (:meth:`~.materials.Material.smooth`), with its exact derivative moments (a
-sharp indicator with zero derivative moments gave grid IDO 0.036 misclassified at P/2 of P
-= 0.04, n = 32, about half the disk); it is classified at ½.
+once). A material field ``C`` is advected with the method's own operators and no
+diffusion, ``∂C/∂t = −a(t) u·∇C``, as a block of the state beside T:
+``y = [T moments; C moments]``, ``M = diag(M_T, M_C)``. With its derivative moments (IDO
+carries the gradient, the CIP/IDO way of capturing an interface) it starts as one of the
+material's :data:`~.materials.FIELDS`:
+
+* ``level`` (the default): the smooth level function of
+  :meth:`~.materials.Material.level_moments`, its sign the material. The walls take the
+  method's one-sided closures (a level function has no parity at a wall; the flow does not
+  cross the walls, so nothing comes in): a linear level function is advected exactly.
+* ``indicator``: the indicator smoothed over one spacing, ``½ (1 − tanh(d / dx))`` with
+  ``d`` the signed distance (:meth:`~.materials.Material.smooth`), all walls even,
+  classified at ½ (a sharp indicator with zero derivative moments gave grid IDO 0.036
+  misclassified at P/2 of P = 0.04, n = 32, about half the disk).
 
 Under a velocity of fixed shape the semi-discrete flow map of the indicator is
 ``exp(∫₀ᵗ a dτ · A)``, and ``∫₀^P a = 0``: a linear Eulerian scheme returns its
@@ -55,8 +62,8 @@ class EulerianOperator:
             self._advection = full - self._diffusion
         self._material = None
         if material is not None:
-            op_c = method.build(pts, rhs_targets(method, moving=False, diffusion=False),
-                                settings.with_(boundary=MIRROR_EVEN))
+            walls = MIRROR_EVEN if material.field == "indicator" else None  # None: one-sided closures
+            op_c = method.build(pts, rhs_targets(method, moving=False, diffusion=False), settings.with_(boundary=walls))
             self._material = semi_discrete(op_c, method, pts, unit, 0.0, moving=False, diffusion=False)
         self._cache: dict[float, tuple] = {}
 
@@ -76,8 +83,3 @@ class EulerianOperator:
                 self._cache.pop(next(iter(self._cache)))
             self._cache[key] = (M, c)
         return self._cache[key]
-
-    @staticmethod
-    def material_state(indicator: np.ndarray, n_moments: int) -> np.ndarray:
-        """The initial material block: the indicator, its derivative moments 0."""
-        return np.concatenate([indicator] + [np.zeros_like(indicator)] * (n_moments - 1))

@@ -73,13 +73,24 @@ Conventions (also written to every summary's ``conventions`` attribute):
   numerically; operators on fixed points change with the amplitude (solved by GMRES),
   and reset clouds no longer repeat (no phase reuse). ``period = 0``: the steady flow.
 * ``label``: a material, ``"layer"`` (or true: 1 below ``z = 0.5 + 0.1 sin 2πx`` at t = 0)
-  or ``"disk"`` (radius 0.15 centred at (0.5, 0.75)), carried without diffusion: moving
-  particles keep it (interpolated and rounded at ½ on a reset; kept on a shift and by
-  purely Lagrangian particles); fd, ido and fixed clouds advect it as an Eulerian
-  indicator with their own operators (all walls even, derivative moments starting at 0)
-  and classify it at ½. ``label_error`` = misclassified area: the fraction of particles
-  (area dx² each) whose label differs from the exact one, the initial label at the foot
-  of the backward trajectory through the analytic velocity (RK4); NaN without a label.
+  or ``"disk"`` (radius 0.15 centred at (0.5, 0.75)), carried without diffusion as
+  ``material_field`` says. ``"level"`` (the default): a level function whose sign is the
+  material; moving particles keep their start's signed distance (purely Lagrangian:
+  exact), reset and shift interpolate it (a value fit of the reset's order, no mirror
+  images); fd, ido and fixed clouds advect the smooth level function
+  (``(r² − R²)/(2R)`` for the disk, ``z − 0.5 − 0.1 sin 2πx`` for the layer) with its
+  derivative moments by their own operators (one-sided closures at the walls).
+  ``"indicator"``: moving particles keep a 0/1 label (interpolated and rounded at ½ on a
+  reset, kept on a shift); fd, ido and fixed clouds advect the indicator smoothed over
+  one spacing (all walls even) and classify it at ½. ``label_error`` = the fraction of
+  the method's own points (area dx² each) whose label differs from the exact one, the
+  initial label at the foot of the backward trajectory through the analytic velocity
+  (RK4); NaN without a label. ``area_error`` = the misclassified area on a common lattice
+  of 512² cell centres, each method classifying there with its own reconstruction (the
+  order-4 least-squares interpolant of its level values, or of its transported field
+  through values and, for ido and mado, gradients; marker-in-cell: the nearest marker),
+  ``area_error_nearest`` the nearest particle's label instead (particles that carry
+  level values).
   In a reversing flow a linear Eulerian scheme returns its semi-discrete indicator
   exactly at t = P (its flow map is ``exp(∫cos(πt/P) dt · A)`` and the integral vanishes
   there), so the label error at P/2, the largest deformation, is what compares methods.
@@ -166,7 +177,7 @@ WARNINGS = (
 @register_scene
 class Convection(Scene):
     name = "convection"
-    version = "5"  # 2: rounded phase times, GMRES rtol 1e-9, estimated max_cond, n_searches and skin; 3: per-method h; 4: dt = 0 automatic, reversing flows, materials for every method, the sector test; 5: side steps to output times (dt = 0, operators that repeat)
+    version = "6"  # 2: rounded phase times, GMRES rtol 1e-9, estimated max_cond, n_searches and skin; 3: per-method h; 4: dt = 0 automatic, reversing flows, materials for every method, the sector test; 5: side steps to output times (dt = 0, operators that repeat); 6: the material as a level function, area_error for every material
     params = PARAMS  # from the typed parts of pipeline.scenes.convection_options
     summary_dims = ("time", "particle")  # particle fields too: the profile figures need them
     share_keys = ("peclet", "period", "label", "conductivity")
@@ -202,11 +213,11 @@ class Convection(Scene):
         "err_lapT": VarMeta("1", "relative L2 error of the Laplacian of T against the reference at the particles"),
         "lapT_scatter": VarMeta("1", "particle-to-particle noise of the Laplacian of T (see conventions)"),
         "label_error": VarMeta("1", "misclassified area fraction of the passive label, counted at the method's own points (NaN without a label)"),
-        "area_error": VarMeta("1", "conductivity != 1: misclassified area on the lattice of 512 x 512 cell centres, "
-                                   "each classified by the method's own material (moving particles: the sign of the "
-                                   "least-squares interpolant of their level values; marker-in-cell: the nearest "
-                                   "marker)"),
-        "area_error_nearest": VarMeta("1", "conductivity != 1, moving particles: area_error with the nearest "
+        "area_error": VarMeta("1", "misclassified area of the material on the lattice of 512 x 512 cell centres, "
+                                   "each method classifying with its own reconstruction (the least-squares "
+                                   "interpolant of its level values or its transported field; marker-in-cell: the "
+                                   "nearest marker)"),
+        "area_error_nearest": VarMeta("1", "moving particles that carry level values: area_error with the nearest "
                                            "particle's label instead (the baseline)"),
         "min_spacing": VarMeta("1", "smallest particle distance (wall images included) over dx"),
         "n_triggered": VarMeta("1", "regularisations triggered by the cloud quality (regularise_min_distance)"),

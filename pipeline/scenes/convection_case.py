@@ -16,6 +16,7 @@ from mmsph_core.convection.cloud import Cloud, CloudCache, Mover, PhaseCache, Sk
 from mmsph_core.convection.fe_mesh import project
 from mmsph_core.convection.fe_reference import FEReference
 from mmsph_core.convection.jump import JumpModel, JumpOptions, one_sided_jump
+from mmsph_core.convection.grid_level import LevelGridModel
 from mmsph_core.convection.markers import MarkerModel
 from mmsph_core.convection.reference import ConvectionReference
 from mmsph_core.convection.regularise import MomentFit
@@ -71,7 +72,8 @@ def _particles(cc: ConvectionCase, method, settings, measure, flow, material):
     cache = CloudCache(PhaseCache(enabled=reuse), SkinLists(cc.cloud.skin * res.dx),
                        cyclic=reg is not None and reg.every > 0 and flow.steady)
     carried = {"label": material.initial(cc.cloud.points())} if (material is not None and moving) else {}
-    if cc.material.jump and moving:  # the level value each particle keeps (exact: its start's)
+    if carried and (material.field == "level" or cc.material.jump):
+        # the level value each particle keeps (exact: its start's signed distance)
         carried["level"] = material.level(cc.cloud.points())["d"]
     start = Cloud.initial(cc.cloud.points(), carried, cache)
     motion = reg.mover if reg is not None else (Mover(flow) if moving else Still())
@@ -88,8 +90,10 @@ def build_run(cc: ConvectionCase, dt: float) -> Run:
     measure = res.least_squares()
     settings = res.settings(method)
     if method.lattice and cc.material.jump:
-        model = MarkerModel(method, cc.cloud.n, flow, settings, measure, material, cc.material.conductivity,
-                            cc.material.markers)
+        # marker-in-cell, or with markers = 0 fd's own advected level function (4 x 4 samples per cell)
+        grid = MarkerModel if cc.material.markers > 0 else LevelGridModel
+        model = grid(method, cc.cloud.n, flow, settings, measure, material, cc.material.conductivity,
+                     cc.material.markers or 4)
         return _run(cc, model, model.traits(), Course(model.start(), Still(), None), material)
     if method.lattice:
         model = GridModel(method, cc.cloud.n, flow, settings, measure, material=material)
@@ -159,9 +163,9 @@ class _Outputs:
     SERIES = ("nu_top", "nu_bot", "mean_T", "err_T", "err_lapT", "lapT_scatter", "label_error", "min_spacing",
               "area_error", "area_error_nearest")
 
-    def __init__(self, run: Run, ref, times, n, one_sided: bool = False):
+    def __init__(self, run: Run, ref, times, n, one_sided: bool = False, area=None):
         self.model, self.material, self.ref, self.n = run.model, run.material, ref, n
-        self.one_sided = one_sided
+        self.one_sided, self.area = one_sided, area
         N, nt = n * n, len(times)
         self.series = {k: np.full(nt, np.nan) for k in self.SERIES}
         names = ["px", "pz", "T", "lapT", "T_ref", "lapT_ref"]
@@ -189,8 +193,8 @@ class _Outputs:
         s["err_lapT"][k] = _rel(lap, r["lapT"])
         s["lapT_scatter"][k] = lap_scatter(pts, lap, r["lapT"])
         s["min_spacing"][k] = min_spacing(pts) * self.n
-        if self.one_sided:  # the material judged where a user looks: on a common fine lattice
-            grid, exact = self.ref.lattice_label(t, self.material, model.flow)
+        if self.area is not None:  # the material judged where a user looks: on a common fine lattice
+            grid, exact = self.area.label(t)
             s["area_error"][k] = float(np.mean(model.classify(cloud, y, grid) != exact))
             if "level" in cloud.carried:  # the baseline of particles that carry level values
                 s["area_error_nearest"][k] = float(np.mean(model.classify(cloud, y, grid, nearest=True) != exact))
@@ -220,8 +224,6 @@ class _JumpReference:
         self.fe = FEReference(cc.flow.flow(), m.material(), m.conductivity, h=m.reference_h,
                               wall_h=m.reference_wall_h or None, steps=m.reference_steps)
         self.fe.solve(cc.output_times())
-        self.lattice = lattice(AREA_LATTICE, 2)
-        self._lattice: dict[float, np.ndarray] = {}
 
     def evaluate(self, points, t, fields=("T",)):
         T = self.fe.evaluate(points, t)
@@ -230,12 +232,35 @@ class _JumpReference:
     def nusselt(self, t):
         return self.fe.nusselt(t)
 
-    def lattice_label(self, t, material, flow):
-        """``(points, exact material)`` on the lattice of :data:`AREA_LATTICE`² cell centres at t."""
+
+
+class _AreaLattice:
+    """The common lattice of :data:`AREA_LATTICE`² cell centres and the exact material
+    there at each time asked for (kept), where every method's material is judged."""
+
+    def __init__(self, material, flow):
+        self.material, self.flow = material, flow
+        self.points = lattice(AREA_LATTICE, 2)
+        self._exact: dict[float, np.ndarray] = {}
+
+    def label(self, t):
+        """``(points, exact material)`` at time t."""
         key = float(t)
-        if key not in self._lattice:
-            self._lattice[key] = material.exact(self.lattice, t, flow, max_cfl=0.01)
-        return self.lattice, self._lattice[key]
+        if key not in self._exact:
+            self._exact[key] = self.material.exact_banded(self.points, t, self.flow, max_cfl=0.01)
+        return self.points, self._exact[key]
+
+
+def _area_lattice(cc: ConvectionCase, cache):
+    """The case's :class:`_AreaLattice` (shared through ``cache`` with the cases of the same
+    flow and shape), or None without a material."""
+    material = cc.material.material()
+    if material is None:
+        return None
+    key = ("area", cc.flow.peclet, cc.flow.period, material.shape)
+    if key not in cache:
+        cache[key] = _AreaLattice(material, cc.flow.flow())
+    return cache[key]
 
 
 def _reference(cc: ConvectionCase, cache):
@@ -265,10 +290,10 @@ def _nusselt_errors(cc: ConvectionCase, ref, times, series) -> dict:
             "err_nu_bot": (("time",), bot), "err_nu": (("time",), np.maximum(top, bot))}
 
 
-def _march(cc: ConvectionCase, run: Run, ref, dt, progress):
+def _march(cc: ConvectionCase, run: Run, ref, dt, progress, area=None):
     """March the run with steps ≤ dt from its start: ``(outputs, stats, (blew_up,
-    t_blowup, diagnostic))``."""
-    out = _Outputs(run, ref, cc.output_times(), cc.cloud.n, one_sided=cc.material.jump)
+    t_blowup, diagnostic))``; ``area``: the :class:`_AreaLattice` to judge the material on."""
+    out = _Outputs(run, ref, cc.output_times(), cc.cloud.n, one_sided=cc.material.jump, area=area)
     blew, t_blow, diagnostic = 0, np.nan, ""
     stats = {"steps": 0}
     steps = Steps(dt, tol=cc.steps.tol, sync=cc.steps.remesh_sync, side_steps=cc.steps.side_steps(run.repeats))
@@ -340,7 +365,7 @@ def run_convection(case, cache, progress=None) -> xr.Dataset:
     t_dt = time.perf_counter() - t_start
     run = run if run is not None else build_run(cc, dt)
     times = cc.output_times()
-    out, stats, (blew, t_blow, diagnostic) = _march(cc, run, ref, dt, progress)
+    out, stats, (blew, t_blow, diagnostic) = _march(cc, run, ref, dt, progress, _area_lattice(cc, cache))
     total = time.perf_counter() - t_start
     series = out.series
     data = {k: (("time",), v) for k, v in series.items()}
@@ -356,10 +381,11 @@ def run_convection(case, cache, progress=None) -> xr.Dataset:
         for k in ("err_lapT", "lapT_scatter"):
             del data[k]
         del out.fields["lapT_ref"]
-    else:
+    material = cc.material.material()
+    if material is None:
         del data["area_error"]
-    if not (cc.material.jump and cc.moving):
-        del data["area_error_nearest"]
+    if not (material is not None and cc.moving and (material.field == "level" or cc.material.jump)):
+        del data["area_error_nearest"]  # the baseline of particles that carry level values
     rg = cc.regularise
     if not (out.carries_label or rg.regularise == "shift" or rg.regularise_min_distance > 0):
         for k in ("label_error", "min_spacing"):

@@ -13,7 +13,7 @@ from mmsph_core.convection import Flow, Material, convection_methods, initial_po
 from mmsph_core.convection.jump import one_sided_jump
 from mmsph_core.convection.markers import marker_in_cell
 from mmsph_core.convection.particles import pairwise_conductivity
-from mmsph_core.convection.materials import MATERIALS
+from mmsph_core.convection.materials import FIELDS, MATERIALS
 from mmsph_core.convection.regularise import REGULARISATIONS, SHIFT_CORRECTIONS, SHIFT_LAWS, Reset, Shift
 from mmsph_core.integrators import EMBEDDED, INTEGRATORS, Integrator
 from mmsph_core.linsolve import SOLVERS, SolverTraits, make_solver
@@ -131,12 +131,20 @@ class MaterialOptions(Part):
                                    "0.75)); moving particles carry it, fd, ido and fixed clouds advect it as an "
                                    "Eulerian indicator with their own operators; false = none")
 
+    material_field: str = option("level", choices=FIELDS,
+                                 doc="how a method carries the material: \"level\", a level function whose sign is "
+                                     "the material (moving particles keep its values, fd, ido and fixed clouds "
+                                     "advect it and its derivative moments with their own operators, reset and "
+                                     "shift interpolate it), or \"indicator\", the indicator smoothed over one "
+                                     "spacing and classified at 1/2 (moving particles keep a 0/1 label)")
     conductivity: float = option(1.0, check=positive_finite, units="1",
                                  doc="conductivity k of the labelled material (1 outside it): DT/Dt = div(kappa grad "
                                      "T); 1 = the material changes nothing. k != 1 runs fd as marker-in-cell and is "
                                      "judged against a finite-element reference in the flow's frame")
-    markers: int = option(4, check=at_least(1), units="1",
-                          doc="marker-in-cell (fd with conductivity != 1): passive markers per cell side at t = 0")
+    markers: int = option(4, check=at_least(0), units="1",
+                          doc="marker-in-cell (fd with conductivity != 1): passive markers per cell side at t = 0; "
+                              "0 = no markers: fd advects the level function and takes its cells' conductivities "
+                              "from it")
     reference_h: float = option(0.01, check=between(0.002, 0.1), units="1",
                                 doc="conductivity != 1: the finite-element reference's mesh spacing (quadratic "
                                     "elements fitted to the material)")
@@ -150,6 +158,9 @@ class MaterialOptions(Part):
         if self.conductivity != 1.0 and self.label is False:
             return ("conductivity is the labelled material's: give label = 'disk' or 'layer' with it, or leave "
                     "conductivity = 1")
+        if self.jump and self.markers == 0 and self.material_field != "level":
+            return ("markers = 0 runs fd with its advected level function: give material_field = 'level' with it, "
+                    "or markers >= 1 (marker-in-cell)")
         return None
 
     @property
@@ -161,7 +172,7 @@ class MaterialOptions(Part):
         """``label = true`` is the layer, a name is that shape, false none."""
         if self.label is False:
             return None
-        return Material("layer" if self.label is True else self.label)
+        return Material("layer" if self.label is True else self.label, self.material_field)
 
 
 @dataclass(frozen=True)
@@ -356,7 +367,8 @@ class ConvectionCase:
                 why = "least squares treat the jump on purely Lagrangian particles only (regularise = 'none')"
             else:
                 why = f"{self.method.method!r} has no treatment of the jump yet"
-            return (f"conductivity != 1 (a conductivity jump) runs with method 'fd' (marker-in-cell), moving 'sph' "
+            return (f"conductivity != 1 (a conductivity jump) runs with method 'fd' (marker-in-cell, or with "
+                    f"markers = 0 fd's advected level function), moving 'sph' "
                     f"particles (pairwise harmonic means) or purely Lagrangian 'lsq' and 'mado' (one-sided "
                     f"stencils with interface nodes): {why}")
         if self.output.time_unit == "period" and self.flow.period == 0:

@@ -52,3 +52,18 @@ def test_exact_label_at_time_zero_is_the_initial_label():
     lab = initial_label(p)
     assert 0.3 < lab.mean() < 0.7
     assert label_error(p, lab, 0.0, 100.0) == 0.0
+
+
+@pytest.mark.parametrize("shape", ["disk", "layer"])
+def test_the_banded_exact_material_is_the_exact_one(shape):
+    """Traced back coarsely everywhere and finely near the interface, the exact material on
+    a fine lattice is the finely traced one, point for point (U = 100 at P/2)."""
+    from mmsph_core.points import lattice
+
+    m, flow = Material(shape), Flow(100.0, 0.04)
+    pts = lattice(160, 2)
+    fine = m.exact(pts, 0.02, flow, max_cfl=0.01)
+    np.testing.assert_array_equal(m.exact_banded(pts, 0.02, flow, max_cfl=0.01), fine)
+    # the coarse trace alone is not it: the band does the work
+    coarse = m.exact(pts, 0.02, flow, max_cfl=1.0)
+    assert np.any(coarse != fine)

@@ -3,6 +3,8 @@ new ones; the reset's interpolation (exact, not amplifying), the shift's correct
 vanishing shift is the purely Lagrangian run."""
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -128,3 +130,35 @@ def test_reset_interpolation_is_exact_on_polynomials_of_its_order_at_any_support
     assert inner.sum() >= 16
     for g, e in zip(got, _quintic(dst)):
         np.testing.assert_allclose(g[inner], e[inner], rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("make", [
+    lambda r: Reset(every=1e-3, radius=r),
+    lambda r: Shift(every=1e-3, radius=r, law=Fickian(h=1.3 / 8)),
+])
+def test_carried_level_values_are_interpolated_and_the_label_is_their_sign(make):
+    """A cloud that carries level values (the material's ``level`` field) gets them
+    interpolated at its new positions, exactly for a polynomial of the fit's order, and its
+    label becomes their sign; without level values a shift leaves the label with its
+    particle."""
+    n = 12
+    r = 3.5 / n
+    reg = make(r)
+    reg.fit, reg.support, reg.mover = MomentFit(3, 4), r, Mover(Flow(100.0))
+    p0 = initial_points(n, 0.1, 0)
+
+    def level(p):  # a quartic with the disk's circle-like zero set: exact for an order-4 fit
+        return (p[:, 0] - 0.5) ** 2 + (p[:, 1] - 0.6) ** 2 - 0.09 + 0.3 * (p[:, 0] - 0.5) ** 4
+
+    c1 = reg.mover.move(Cloud.initial(p0), 1e-3)  # strained, at t = 1e-3 after its start
+    c1 = replace(c1, carried={"label": (level(c1.x) < 0).astype(float), "level": level(c1.x)})
+    y = np.concatenate([1 - c1.x[:, 1], np.zeros(n * n), -np.ones(n * n)])
+    c2, _, _ = reg.apply(c1, y)
+    assert np.abs(c2.x - c1.x).max() > 0.05 / n  # the particles moved
+    np.testing.assert_allclose(c2.carried["level"], level(c2.x), atol=1e-10)
+    np.testing.assert_array_equal(c2.carried["label"], (c2.carried["level"] < 0).astype(float))
+    label_only = replace(c1, carried={"label": c1.carried["label"]})
+    c3, _, _ = reg.apply(label_only, y)
+    if isinstance(reg, Shift):
+        np.testing.assert_array_equal(c3.carried["label"], label_only.carried["label"])
+    assert "level" not in c3.carried

@@ -1,6 +1,6 @@
-"""A case of the convection scene with a conductivity jump: the spec errors, the
-marker-in-cell run judged against the finite-element reference, and conductivity = 1
-changing nothing."""
+"""A case of the convection scene with a material: the spec errors, the marker-in-cell and
+level-function runs across a conductivity jump judged against the finite-element
+reference, conductivity = 1 changing nothing, the level function and the indicator."""
 from __future__ import annotations
 
 import numpy as np
@@ -33,6 +33,8 @@ output_times = [0.5]
     ('label = "disk"\nconductivity = 10.0\nmethod = "sph"\nmoving = false', "fixed particles do not carry"),
     ('label = "disk"\nconductivity = 10.0\nmethod = "mado"\nregularise = "reset"', "purely Lagrangian particles only"),
     ('label = "disk"\nconductivity = 10.0\nmethod = "ido"', "no treatment of the jump yet"),
+    ('label = "disk"\nconductivity = 10.0\nmarkers = 0\nmaterial_field = "indicator"', "give material_field = 'level'"),
+    ('label = "disk"\nmaterial_field = "sharp"', "material_field"),
 ])
 def test_bad_conductivity_is_a_spec_error(extra, fragment, tmp_path):
     text = SPEC.format(extra=extra)
@@ -104,5 +106,30 @@ def test_unit_conductivity_is_the_problem_without_a_jump():
     b = run_case("convection", _case(**base, conductivity=1.0, markers=2))
     for v in ("T", "err_T", "nu_top", "err_nu", "label_error"):
         np.testing.assert_array_equal(a[v].values, b[v].values)
-    assert "err_nu_top" not in b.data_vars and "area_error" not in b.data_vars
+    assert "err_nu_top" not in b.data_vars
+    np.testing.assert_array_equal(a.area_error.values, b.area_error.values)
+
+
+def test_fd_with_its_level_function_across_the_jump():
+    """markers = 0: fd advects the level function; T as accurate as marker-in-cell's (the
+    same finite-volume balance), the material far better placed (measured at n = 16: area
+    7.6e-6 against marker-in-cell's 4.2e-3 at P/2, U = 10)."""
+    level, mic = _jump(16, markers=0), _jump(16)
+    assert int(level.blew_up) == 0
+    np.testing.assert_allclose(level.err_T.values, mic.err_T.values, rtol=0.3)
+    assert np.all(level.area_error.values < 0.1 * mic.area_error.values), (level.area_error.values,
+                                                                          mic.area_error.values)
+
+
+def test_the_material_field_is_a_level_function_or_an_indicator():
+    """Without a jump both routes run and are judged on the common lattice; fd's level
+    function places the disk better than its smoothed indicator at P/2 (U = 100)."""
+    base = dict(method="fd", n=16, peclet=100.0, period=0.04, time_unit="period", output_times=[0.5, 1.0],
+                label="disk")
+    level = run_case("convection", _case(**base))
+    indicator = run_case("convection", _case(**base, material_field="indicator"))
+    # T does not see the material (to the tolerance of the Krylov solve of the whole state)
+    np.testing.assert_allclose(level.err_T.values, indicator.err_T.values, rtol=1e-5)
+    assert float(level.area_error.values[0]) < float(indicator.area_error.values[0]), (
+        level.area_error.values, indicator.area_error.values)
 
