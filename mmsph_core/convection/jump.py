@@ -40,7 +40,7 @@ from typing import Callable
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
+import scipy.linalg as sla
 from scipy.spatial import cKDTree
 
 from ..interface.fits import FitSpec
@@ -232,14 +232,20 @@ class JumpModel(ParticleModel):
         algebraic unknowns ``Y y + y0``."""
         E, e, G, g, dyn, alg = self._system(cloud)
         n = E.shape[0]  # the state: every particle moment and the nodes' T
-        G_a = G[:, alg].tocsc()
-        try:
-            lu = spla.splu(G_a)
-        except RuntimeError as err:  # a singular interface system
-            raise ValueError(f"the interface equations at t = {cloud.t:.6g} are singular ({err})") from None
-        rhs = np.column_stack([G[:, dyn].toarray(), g])
-        sol = -lu.solve(rhs)
-        Y = sp.csr_matrix(sol[:, :-1])
+        # the algebraic system is the interface's size (a few hundred unknowns): a dense LU,
+        # whose solve of many right-hand sides is 10x faster than a sparse one's (measured at
+        # n = 32: 116 unknowns, 629 columns, 34 ms sparse)
+        lu, piv = sla.lu_factor(G[:, alg].toarray(), check_finite=False)
+        if not np.all(np.isfinite(lu)) or np.any(np.diag(lu) == 0.0):
+            raise ValueError(f"the interface equations at t = {cloud.t:.6g} are singular")
+        # only the dynamic unknowns the algebraic equations touch (the particles about the
+        # interface) have a column in Y: the solve and Y stay the size of the interface
+        G_d = G[:, dyn].tocsc()
+        touched = np.flatnonzero(np.diff(G_d.indptr))
+        sol = -sla.lu_solve((lu, piv), np.column_stack([G_d[:, touched].toarray(), g]), check_finite=False)
+        spread = sp.csr_matrix((np.ones(len(touched)), (np.arange(len(touched)), touched)),
+                               shape=(len(touched), len(dyn)))
+        Y = (sp.csr_matrix(sol[:, :-1]) @ spread).tocsr()
         y0 = sol[:, -1]
         E_dd, E_da = E[dyn][:, dyn], E[dyn][:, alg]
         M_dd = (E_dd + E_da @ Y).tocsr()

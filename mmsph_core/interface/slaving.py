@@ -55,13 +55,18 @@ def slaved_moments(nodes: NodeSet, fits: AnchorFits, ids, order: int) -> tuple[s
     gammas = GAMMAS(dim)
     off = nodes.points[ids] - nodes.iface.points[near]
     pick = sp.csr_matrix((np.ones(len(ids)), (np.arange(len(ids)), anchor)), shape=(len(ids), 2 * lay.n_iface))
-    D = [pick @ fits.rows[t] for t in names]                     # D^α P_I, per slaved point
+    n_s, n_a = len(ids), len(alphas)
+    D = sp.vstack([pick @ fits.rows[t] for t in names], format="csr")  # D^α P_I, α-major, per slaved point
     d0 = np.stack([pick @ fits.const[t] for t in names], axis=1)
+    # row i of the moment's block: Σ_α w[i, α] (D^α P_I)[i], one product over the stacked rows
+    cols = (np.arange(n_a)[None, :] * n_s + np.arange(n_s)[:, None]).ravel()
+    rows = np.repeat(np.arange(n_s), n_a)
     blocks, consts = [], []
     for moment in lay.moments:
-        g = np.zeros((len(ids), len(gammas)))
+        g = np.zeros((n_s, len(gammas)))
         g[:, int(np.flatnonzero((gammas == [moment[1:].count("xyz"[k]) for k in range(dim)]).all(axis=1))[0])] = 1.0
         w = derivative_rows(off, alphas, g, gammas)             # ∂^β (Δ^α/α!)
-        blocks.append(sum(sp.diags(w[:, a]) @ D[a] for a in range(len(alphas))))
+        W = sp.csr_matrix((w.ravel(), (rows, cols)), shape=(n_s, n_a * n_s))
+        blocks.append(W @ D)
         consts.append((w * d0).sum(axis=1))
     return sp.vstack(blocks, format="csr"), np.concatenate(consts)
