@@ -13,8 +13,8 @@ traces particles back (a :class:`~.cloud.Mover`) are given to it.
   values plus gradients for mado, with the mirror images: exact on polynomials of degree
   p, the boundary conditions kept). The material the cloud carries follows
   (:meth:`Regulariser.carry`): level values are interpolated like the moments (a value
-  fit of order p, no mirror images: a level function has no parity at a wall) and the
-  label is their sign; a label alone (the indicator route) is interpolated by a value fit
+  fit of order min(p, 4) with even mirror images: repeated resets do not amplify it) and
+  the label is their sign; a label alone (the indicator route) is interpolated by a value fit
   of order 2 with even mirror images and rounded at ½. The cloud then repeats every cycle
   (steady flow), so its operators do too.
 * :class:`Shift` displaces each particle by a shifting law (:mod:`.shifting`: Fickian or
@@ -126,15 +126,18 @@ class Regulariser:
 
     def carry(self, cloud, targets: np.ndarray, label_moves: bool) -> dict:
         """What the particles at ``targets`` carry after the regularisation: the cloud's
-        level values interpolated there (a value fit of order ``fit.order`` through the
-        particles, no mirror images) and their sign as the label; without level values a
+        level values interpolated there (a value fit of order ``min(fit.order, 4)`` through
+        the particles, even mirror images) and their sign as the label; without level values a
         label interpolated (order 2, even mirror images, rounded at ½), or with
         ``label_moves`` (the particles keep their identity) the label as it is."""
         carried = dict(cloud.carried)
         common = dict(neighbors=Radius(self.support), weight=self.fit.weight, target_points=targets,
                       fallback=Fallback(cond_max=self.cond_max), options=FitOptions(exact_cond=False))
         if "level" in carried:
-            op = fit(cloud.x, ["f"], self.fit.order, "value", **common)
+            # order 4 with even mirror images: a spectral radius of 1 (measured on the cloud a
+            # half strain time strains at U = 100, n = 32; order 5 gave 1.23 and, without the
+            # mirror images, corner targets no fit below the condition limit)
+            op = fit(cloud.x, ["f"], min(self.fit.order, 4), "value", boundary=MIRROR_EVEN, **common)
             carried["level"] = level = op.apply("f", np.asarray(carried["level"], float))
             if "label" in carried:
                 carried["label"] = (level < 0).astype(float)

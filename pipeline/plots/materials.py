@@ -7,6 +7,8 @@ and purely Lagrangian IDO-SPH, those of them the summary has, left to right, bes
 exact one (points coloured by their label, misclassified ones in black), at the largest
 n and the lattice start (noise 0; without one, the smallest noise swept, said in the
 titles); the bottom row the misclassified area at that time and at the last one (P),
+on the common 512² lattice (``area_error``; the count at the method's own points,
+``label_error``, in summaries without it),
 and err_T at P, against the run time, one line per method and regularisation over n
 (labels: n). One figure per period: with several periods swept the middle one is
 ``<name>_materials`` and every other period P its own ``<name>_materials_P<P>``
@@ -94,7 +96,10 @@ def _material_panel(ax, d: xr.Dataset, title: str, exact: bool = False):
         wrong = carried != truth
         ax.scatter(x[wrong], z[wrong], marker="x", c="k", s=2 * size, linewidths=0.8,
                    label=f"misclassified: {float(d['label_error']):.2e} of the area")
-        ax.legend(fontsize=7, loc="lower left")
+        area = f"; {float(d['area_error']):.2e} on the 512² lattice" if "area_error" in d else ""
+        ax.legend(fontsize=7, loc="lower left", title=None)
+        if area:
+            ax.text(0.02, 0.98, area.lstrip("; "), transform=ax.transAxes, fontsize=7, va="top")
     unit_box_axes(ax, title)
 
 
@@ -130,15 +135,15 @@ def materials_figure(ds: xr.Dataset, period: float | None = None) -> plt.Figure:
     seconds = "time_run" if "time_run" in ds else "time_total"
     keys = [k for k in swept_keys(ds) if k in ds.dims and k not in ("n", "time", "particle", "period", "noise")]
     sub = _select(ds, {"period": period, "noise": noise})
-    for ax, ti, t, var in ((grid[1][0], 0, t0, "label_error"), (grid[1][1], -1, t1, "label_error"),
-                           (grid[1][2], -1, t1, "err_T")):
+    area = "area_error" if "area_error" in ds else "label_error"  # the common lattice's, where measured
+    for ax, ti, t, var in ((grid[1][0], 0, t0, area), (grid[1][1], -1, t1, area), (grid[1][2], -1, t1, "err_T")):
         for k, combo in enumerate(itertools.product(*(list(sub[key].values) for key in keys))):
             case = dict(zip(keys, combo))
             if _ignored(case, sub, keys):
                 continue
             d = sub.sel(case).isel(time=ti)
             err = np.atleast_1d(d[var].values).astype(float)
-            if var == "label_error":
+            if var != "err_T":
                 err = label_drawn(err)
             sec = np.atleast_1d(d[seconds].values).astype(float)
             ok = np.isfinite(err) & np.isfinite(sec) & (sec > 0) & (err > 0)
@@ -151,8 +156,8 @@ def materials_figure(ds: xr.Dataset, period: float | None = None) -> plt.Figure:
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel(f"run time [s] ({seconds}; labels: n)")
-        what = "misclassified area" if var == "label_error" else "err_T"
-        ax.set_ylabel(f"{what} at t = {t:g}{unit}" + (f" (0 drawn at {LABEL_FLOOR:g})" if var == "label_error" else ""))
+        what = {"area_error": "misclassified area (512² lattice)", "label_error": "misclassified area"}.get(var, var)
+        ax.set_ylabel(f"{what} at t = {t:g}{unit}" + (f" (0 drawn at {LABEL_FLOOR:g})" if var != "err_T" else ""))
         ax.set_title(f"{what} against cost", fontsize=9)
         ax.grid(True, which="both", alpha=0.3)
         if ax.get_legend_handles_labels()[0]:

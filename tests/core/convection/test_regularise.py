@@ -138,10 +138,10 @@ def test_reset_interpolation_is_exact_on_polynomials_of_its_order_at_any_support
 ])
 def test_carried_level_values_are_interpolated_and_the_label_is_their_sign(make):
     """A cloud that carries level values (the material's ``level`` field) gets them
-    interpolated at its new positions, exactly for a polynomial of the fit's order, and its
-    label becomes their sign; without level values a shift leaves the label with its
-    particle."""
-    n = 12
+    interpolated at its new positions, exactly for a quartic where the fits see no wall
+    image, and its label becomes their sign; without level values a shift leaves the label
+    with its particle."""
+    n = 16
     r = 3.5 / n
     reg = make(r)
     reg.fit, reg.support, reg.mover = MomentFit(3, 4), r, Mover(Flow(100.0))
@@ -155,7 +155,10 @@ def test_carried_level_values_are_interpolated_and_the_label_is_their_sign(make)
     y = np.concatenate([1 - c1.x[:, 1], np.zeros(n * n), -np.ones(n * n)])
     c2, _, _ = reg.apply(c1, y)
     assert np.abs(c2.x - c1.x).max() > 0.05 / n  # the particles moved
-    np.testing.assert_allclose(c2.carried["level"], level(c2.x), atol=1e-10)
+    inner = np.all((c2.x > r + 1.0 / n) & (c2.x < 1 - r - 1.0 / n), axis=1)  # no mirror image in the fit
+    assert inner.sum() > 20
+    np.testing.assert_allclose(c2.carried["level"][inner], level(c2.x)[inner], atol=1e-10)
+    assert np.abs(c2.carried["level"] - level(c2.x)).max() < 0.05  # the walls' even images: close
     np.testing.assert_array_equal(c2.carried["label"], (c2.carried["level"] < 0).astype(float))
     label_only = replace(c1, carried={"label": c1.carried["label"]})
     c3, _, _ = reg.apply(label_only, y)
