@@ -85,6 +85,10 @@ class MomentFit:
         return np.concatenate([op.apply(k, mom) for k in targets])
 
 
+#: the smallest support, in spacings, of the fits that carry level values over
+_LEVEL_SUPPORT = 3.5
+
+
 @dataclass
 class Regulariser:
     """When to regularise; subclasses say how.
@@ -127,22 +131,27 @@ class Regulariser:
     def carry(self, cloud, targets: np.ndarray, label_moves: bool) -> dict:
         """What the particles at ``targets`` carry after the regularisation: the cloud's
         level values interpolated there (a value fit of order ``min(fit.order, 4)`` through
-        the particles, even mirror images) and their sign as the label; without level values a
+        the particles, even mirror images, a support of at least 3.5 spacings) and their
+        sign as the label; without level values a
         label interpolated (order 2, even mirror images, rounded at ½), or with
         ``label_moves`` (the particles keep their identity) the label as it is."""
         carried = dict(cloud.carried)
-        common = dict(neighbors=Radius(self.support), weight=self.fit.weight, target_points=targets,
-                      fallback=Fallback(cond_max=self.cond_max), options=FitOptions(exact_cond=False))
+        common = dict(weight=self.fit.weight, target_points=targets, fallback=Fallback(cond_max=self.cond_max),
+                      options=FitOptions(exact_cond=False))
         if "level" in carried:
-            # order 4 with even mirror images: a spectral radius of 1 (measured on the cloud a
-            # half strain time strains at U = 100, n = 32; order 5 gave 1.23 and, without the
-            # mirror images, corner targets no fit below the condition limit)
-            op = fit(cloud.x, ["f"], min(self.fit.order, 4), "value", boundary=MIRROR_EVEN, **common)
+            # order 4 with even mirror images and at least 3.5 spacings of support: a spectral
+            # radius of 1 (measured on the cloud a half strain time strains at U = 100, n = 32;
+            # order 5 gave 1.23, mado's 2.1-spacing support grew the level values to 1e5 in
+            # 40 resets, and without the mirror images corner targets found no fit below the
+            # condition limit)
+            radius = max(self.support, _LEVEL_SUPPORT / np.sqrt(cloud.n))
+            op = fit(cloud.x, ["f"], min(self.fit.order, 4), "value", boundary=MIRROR_EVEN,
+                     neighbors=Radius(radius), **common)
             carried["level"] = level = op.apply("f", np.asarray(carried["level"], float))
             if "label" in carried:
                 carried["label"] = (level < 0).astype(float)
         elif "label" in carried and not label_moves:
-            op = fit(cloud.x, ["f"], 2, "value", boundary=MIRROR_EVEN, **common)
+            op = fit(cloud.x, ["f"], 2, "value", boundary=MIRROR_EVEN, neighbors=Radius(self.support), **common)
             carried["label"] = (op.apply("f", carried["label"]) >= 0.5).astype(float)
         return carried
 

@@ -165,3 +165,21 @@ def test_carried_level_values_are_interpolated_and_the_label_is_their_sign(make)
     if isinstance(reg, Shift):
         np.testing.assert_array_equal(c3.carried["label"], label_only.carried["label"])
     assert "level" not in c3.carried
+
+
+def test_repeated_resets_do_not_grow_the_level_values():
+    """Forty resets of a cloud strained for a half strain time each (U = 100), with IDO-SPH's
+    small support (2.1 spacings): the level values stay within their start's range (a
+    2.1-spacing level fit grew them to 1e5)."""
+    n = 16
+    r = 2.1 / n
+    reg = Reset(every=1.0, radius=r)
+    reg.fit, reg.support, reg.mover = MomentFit(3, 5), r, Mover(Flow(100.0))
+    p0 = initial_points(n, 0.0, 0)
+    level = Material("disk").level(p0)["d"]
+    cloud = Cloud.initial(p0, {"label": (level < 0).astype(float), "level": level})
+    y = np.concatenate([1 - p0[:, 1], np.zeros(n * n), -np.ones(n * n)])
+    for _ in range(40):
+        cloud = reg.mover.move(cloud, cloud.t + 0.5 / (np.pi * 100.0))
+        cloud, y, _ = reg.apply(cloud, y)
+    assert np.abs(cloud.carried["level"]).max() < 2 * np.abs(level).max()
