@@ -229,14 +229,20 @@ def test_lagrangian_run_carries_the_label_exactly():
 
 
 def test_reset_smears_the_label_and_shift_keeps_it_better():
-    reset = _label_run(regularise="reset")
-    shift = _label_run(regularise="shift")
+    """The indicator route: a reset interpolates the 0/1 label and rounds it at ½ (it
+    smears), a shift keeps each particle's label; the level route's reset interpolates the
+    level values instead and loses less than the label's."""
+    reset = _label_run(regularise="reset", material_field="indicator")
+    shift = _label_run(regularise="shift", material_field="indicator")
     assert int(reset.n_remesh) > 0 and int(shift.n_remesh) == int(reset.n_remesh)
     assert int(reset.blew_up) == 0 and int(shift.blew_up) == 0
     assert reset.label_error.values[-1] > 0.01, reset.label_error.values
     assert np.all(shift.label_error.values < reset.label_error.values), (shift.label_error.values,
                                                                           reset.label_error.values)
     assert float(shift.max_shift) > 0.05
+    level = _label_run(regularise="reset")
+    assert level.area_error.values[-1] < reset.area_error.values[-1], (level.area_error.values,
+                                                                       reset.area_error.values)
 
 
 def test_min_distance_trigger_fires_without_an_interval():
