@@ -372,7 +372,7 @@ def _pairs(tgt: np.ndarray, ext: _Extended, radius: np.ndarray, same: bool):
         rows = np.repeat(np.arange(n_t), counts)
         cols = np.fromiter(itertools.chain.from_iterable(lists), dtype=np.int64, count=int(counts.sum()))
         return rows, cols, False
-    # one radius and many targets: all pairs of one tree (fast, in C), then oriented from
+    # one radius and many targets: all pairs within it (fast, in C), then oriented from
     # target to neighbour (a few targets, e.g. refits of enlarged points, query a tree instead)
     r0 = radius[0] * (1 - 1e-12)
     if same:
@@ -386,13 +386,13 @@ def _pairs(tgt: np.ndarray, ext: _Extended, radius: np.ndarray, same: bool):
             rr = b < n_real
             ri = (a < n_real) & ~rr
             key = np.concatenate([a[rr] * n_ext + b[rr], b[rr] * n_ext + a[rr], a[ri] * n_ext + b[ri]])
+        del pairs, a, b
     else:
-        both = np.concatenate([tgt, ext.pos])
-        pairs = cKDTree(both).query_pairs(r0, output_type="ndarray")
-        a, b = pairs[:, 0], pairs[:, 1]
-        keep = (a < n_t) & (b >= n_t)
-        key = a[keep] * n_ext + (b[keep] - n_t)
-    del pairs, a, b
+        # target-source pairs only, from two trees (one tree of both would also list every
+        # pair of targets: on a fine lattice of targets, most of the pairs)
+        pairs = cKDTree(tgt).sparse_distance_matrix(cKDTree(ext.pos), r0, output_type="ndarray")
+        key = pairs["i"] * n_ext + pairs["j"]
+        del pairs
     # one sort of (target, source) keys groups the lists by target, each in source order
     # (deterministic whatever order the tree reports the pairs in)
     key.sort()

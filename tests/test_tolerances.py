@@ -33,7 +33,10 @@ Why these values:
   count, within 5 % (tests/pipeline/scenes/test_convection.py): a solve that stops at k or
   k + 1 iterations turns on rounding (a purely Lagrangian n = 64 run gave 58.57 and 58.10 in
   two processes whose every field agreed to 1e-5), and an iteration count is a cost, not a
-  result."""
+  result. And in a convection row that used GMRES, a relative error (``err_*``,
+  ``lapT_scatter``) within an absolute 1e-8, ten times the solver's residual: grid IDO at
+  n = 64 moved err_T by 2e-10 on another machine (3e-4 of its 7e-7), pinned in the same
+  file."""
 from __future__ import annotations
 
 import csv

@@ -190,11 +190,27 @@ class Convection(Scene):
     #: against 58.10 in a one-worker recheck, a purely Lagrangian n = 64 run) while every
     #: field agrees to 1e-5
     ITERATIONS_RTOL = 0.05
+    #: absolute tolerance of a relative error (``err_*``, ``lapT_scatter``) in a row whose
+    #: implicit stages were solved by GMRES: its state is converged to a relative residual of
+    #: 1e-9, and which iterate meets that turns on the rounding of the machine's BLAS.
+    #: Measured: grid IDO at n = 64 (72 iterations per solve) recomputed on another machine
+    #: moved err_T by 2e-10 and err_lapT by 8e-10 (3e-4 of an err_T of 7e-7) while every
+    #: Nusselt number agreed to 1e-5; ten times the solver's tolerance bounds that
+    KRYLOV_ATOL = 1e-8
 
     def tolerance(self, row, column):
-        """The scene's rtol and atol; :attr:`ITERATIONS_RTOL` for ``gmres_iterations``."""
-        if column.partition("@")[0] == "gmres_iterations":
+        """The scene's rtol and atol; :attr:`ITERATIONS_RTOL` for ``gmres_iterations``, and
+        at least :attr:`KRYLOV_ATOL` for a relative error of a row that used GMRES."""
+        base = column.partition("@")[0]
+        if base == "gmres_iterations":
             return max(self.rtol, self.ITERATIONS_RTOL), self.atol
+        if base.startswith("err_") or base == "lapT_scatter":
+            try:
+                iterative = float(row.get("gmres_iterations", "nan")) > 0
+            except ValueError:
+                iterative = False
+            if iterative:
+                return self.rtol, max(self.atol, self.KRYLOV_ATOL)
         return self.rtol, self.atol
 
     conventions = __doc__.split("Conventions (also written to every summary's ``conventions`` attribute):")[1].strip()

@@ -71,3 +71,26 @@ def test_knn_lists_with_more_ties_than_spare_slots():
     np.testing.assert_array_equal(nb.indptr, ref.indptr)
     np.testing.assert_array_equal(nb.indices, ref.indices)
     assert nb.counts()[0] >= 10
+
+
+@pytest.mark.parametrize("mirror", [False, True])
+def test_many_targets_at_one_radius_get_the_lists_of_a_ball_query(mirror):
+    """Many other targets at one radius (a fine lattice classified against a coarse cloud)
+    are paired with the sources only, in source order: the lists equal those of the
+    general path (a radius that differs in the last bit sends the search there), with the
+    sources' images across the walls or without."""
+    src = jitter(lattice(8, 2), 0.2, 1 / 8, np.random.default_rng(2))
+    tgt = lattice(40, 2)
+    r = 0.3  # ~2.4 spacings of the sources, 12 of the targets: most pairs are of targets
+    box = Box.unit(2) if mirror else None
+    nb = find_neighbors(src, tgt, radius=r, box=box, mirror=mirror)
+    radii = np.full(len(tgt), r)
+    radii[0] = np.nextafter(r, 1.0)
+    ref = find_neighbors(src, tgt, radius=radii, box=box, mirror=mirror)
+    np.testing.assert_array_equal(nb.indptr, ref.indptr)
+    np.testing.assert_array_equal(nb.indices, ref.indices)
+    np.testing.assert_array_equal(nb.flips, ref.flips)
+    np.testing.assert_allclose(nb.offsets, ref.offsets, rtol=0, atol=1e-15)
+    d = np.linalg.norm(tgt[:, None, :] - src[None, :, :], axis=2)
+    if not mirror:
+        np.testing.assert_array_equal(nb.counts(), np.count_nonzero(d < r, axis=1))

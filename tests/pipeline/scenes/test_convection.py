@@ -363,6 +363,25 @@ def test_convection_compares_iteration_counts_within_five_percent_and_nothing_el
     assert _compare("58.57037037037037", 58.57 * 1.06, rtol, atol) is not None
 
 
+def test_a_krylov_row_compares_its_relative_errors_to_the_solvers_tolerance():
+    """A row solved by GMRES (mean iterations > 0) compares err_* and lapT_scatter with an
+    absolute floor of 1e-8, ten times the solver's relative residual; a direct row, the
+    Nusselt numbers and the areas keep the scene's plain tolerance. The stored and the
+    recomputed grid IDO row of materials_n64 (err_T 6.9384e-7 against 6.9404e-7) differ by
+    3e-4 relative: within the floor, and not within rtol alone."""
+    scene = SCENES["convection"]
+    krylov, direct = {"gmres_iterations": "72.3"}, {"gmres_iterations": "0.0"}
+    for column in ("err_T@time=0.5", "err_lapT@time=1.0", "lapT_scatter@time=0.5", "err_nu"):
+        assert scene.tolerance(krylov, column) == (scene.rtol, 1e-8), column
+        assert scene.tolerance(direct, column) == (scene.rtol, scene.atol), column
+    for column in ("nu_top@time=0.5", "area_error@time=0.5", "label_error@time=0.5", "mean_T@time=1.0"):
+        assert scene.tolerance(krylov, column) == (scene.rtol, scene.atol), column
+    assert _compare("6.938409669261033e-07", 6.940396611809475e-07, *scene.tolerance(krylov, "err_T")) is None
+    assert _compare("6.938409669261033e-07", 6.940396611809475e-07, *scene.tolerance(direct, "err_T")) is not None
+    assert _compare("6.938409669261033e-07", 6.938409669261033e-07 + 2e-8,
+                    *scene.tolerance(krylov, "err_T")) is not None
+
+
 def test_stabilise_auto_is_a_valid_value_and_reaches_the_case():
     """``stabilise`` is a boolean or the word "auto" (the default); a spec may write it."""
     spec = parse_spec('name = "x"\nscene = "convection"\n[params]\nstabilise = "auto"\n', path="e.toml")
