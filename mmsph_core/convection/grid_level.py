@@ -29,7 +29,6 @@ import time
 import numpy as np
 import scipy.sparse as sp
 
-from ..grid.fd import fd_weights
 from ..points import lattice
 from .flow import Flow
 from .markers import MarkerModel
@@ -39,36 +38,55 @@ from .rhs import rhs_targets, semi_discrete
 __all__ = ["cubic_interpolation", "LevelCells", "LevelGridModel"]
 
 
+def _lagrange_weights(x0: np.ndarray, nodes: np.ndarray) -> np.ndarray:
+    """The (M, s) weights of the Lagrange interpolants on ``nodes`` (M, s) at ``x0`` (M,):
+    :func:`~mmsph_core.grid.fd.fd_weights` with ``m = 0`` for many points at once, the
+    same recurrence in the same order (so bit for bit the same weights)."""
+    M, s = nodes.shape
+    C = np.zeros((M, s))
+    C[:, 0] = 1.0
+    prod_old, d_old = 1.0, nodes[:, 0] - x0
+    for i in range(1, s):
+        prod_new, d_new = 1.0, nodes[:, i] - x0
+        for j in range(i):
+            diff = nodes[:, i] - nodes[:, j]
+            prod_new = prod_new * diff
+            if j == i - 1:
+                C[:, i] = -prod_old * d_old * C[:, i - 1] / prod_new
+            C[:, j] = d_new * C[:, j] / diff
+        prod_old, d_old = prod_new, d_new
+    return C
+
+
+def _cubic_stencils(n: int, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(first node (M,), weights (M, 4))`` of the 1-D cubic interpolant at ``x``."""
+    if n < 4:
+        raise ValueError(f"a cubic interpolant needs at least 4 nodes per side, got {n}")
+    xi = np.asarray(x, float).ravel() * n - 0.5  # in node units
+    start = np.clip(np.floor(xi).astype(int) - 1, 0, n - 4)
+    nodes = start[:, None] + np.arange(4)
+    return start, _lagrange_weights(xi, nodes.astype(float))
+
+
 def cubic_interpolation(n: int, x: np.ndarray) -> sp.csr_matrix:
     """The (len(x), n) matrix of the 1-D cubic Lagrange interpolant on the cell-centred
     nodes ``(i + ½)/n`` at the positions ``x`` in [0, 1]: the 4 nearest nodes, as centred as
     the walls allow (exact for cubics)."""
-    if n < 4:
-        raise ValueError(f"a cubic interpolant needs at least 4 nodes per side, got {n}")
-    xi = np.asarray(x, float) * n - 0.5  # in node units
-    start = np.clip(np.floor(xi).astype(int) - 1, 0, n - 4)
-    rows, cols, vals = [], [], []
-    for r, (s, p) in enumerate(zip(start, xi)):
-        nodes = np.arange(s, s + 4)
-        rows += [r] * 4
-        cols += list(nodes)
-        vals += list(fd_weights(float(p), nodes.astype(float), 0))
-    return sp.csr_matrix((vals, (rows, cols)), shape=(len(xi), n))
+    start, w = _cubic_stencils(n, x)
+    M = len(start)
+    cols = start[:, None] + np.arange(4)
+    return sp.csr_matrix((w.ravel(), cols.ravel(), np.arange(0, 4 * M + 1, 4)), shape=(M, n))
 
 
 def _interpolation(n: int, points: np.ndarray) -> sp.csr_matrix:
-    """The (len(points), n²) matrix of the tensor-product cubic interpolant at 2-D points."""
-    Rx, Rz = cubic_interpolation(n, points[:, 0]), cubic_interpolation(n, points[:, 1])
-    # row r: Σ_{i,j} Rx[r, i] Rz[r, j] φ[i n + j] (C order: x slowest)
-    Rx, Rz = Rx.tocoo(), Rz.tocsr()
-    rows, cols, vals = [], [], []
-    for r, i, w in zip(Rx.row, Rx.col, Rx.data):
-        a, b = Rz.indptr[r], Rz.indptr[r + 1]
-        rows.append(np.full(b - a, r))
-        cols.append(i * n + Rz.indices[a:b])
-        vals.append(w * Rz.data[a:b])
-    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                         shape=(len(points), n * n))
+    """The (len(points), n²) matrix of the tensor-product cubic interpolant at 2-D points:
+    row r is Σ_{i,j} wx[r, i] wz[r, j] φ[i n + j] (C order: x slowest), i then j."""
+    sx, wx = _cubic_stencils(n, points[:, 0])
+    sz, wz = _cubic_stencils(n, points[:, 1])
+    M, four = len(sx), np.arange(4)
+    cols = (sx[:, None, None] + four[None, :, None]) * n + (sz[:, None, None] + four[None, None, :])
+    vals = wx[:, :, None] * wz[:, None, :]
+    return sp.csr_matrix((vals.ravel(), cols.ravel(), np.arange(0, 16 * M + 1, 16)), shape=(M, n * n))
 
 
 class LevelCells:

@@ -27,6 +27,25 @@ def test_the_cubic_interpolant_is_exact_for_cubics_up_to_the_walls():
         cubic_interpolation(3, x)
 
 
+def test_the_interpolants_weights_are_fd_weights_bit_for_bit():
+    """The weights of many points at once are those of fd_weights point by point (the same
+    recurrence), and the 2-D interpolant's row is their tensor product, x slowest."""
+    from mmsph_core.convection.grid_level import _interpolation
+    from mmsph_core.grid.fd import fd_weights
+
+    n = 8
+    pts = np.vstack([np.random.default_rng(3).random((40, 2)), [[0.0, 0.0], [1.0, 1.0], [0.0, 1.0]]])
+    R = cubic_interpolation(n, pts[:, 0]).toarray()
+    R2 = _interpolation(n, pts).toarray()
+    for r, (x, z) in enumerate(pts):
+        wx, wz = np.zeros(n), np.zeros(n)
+        for w, p in ((wx, x), (wz, z)):
+            s = int(np.clip(np.floor(p * n - 0.5) - 1, 0, n - 4))
+            w[s:s + 4] = fd_weights(p * n - 0.5, np.arange(s, s + 4, dtype=float), 0)
+        np.testing.assert_array_equal(R[r], wx)
+        np.testing.assert_array_equal(R2[r], np.outer(wx, wz).ravel())
+
+
 def test_cells_are_harmonic_means_of_their_samples_and_the_disk_area_is_sampled():
     n, m, k = 32, 4, 10.0
     cells = _cells(n, Flow(10.0, 0.04), k, m)
