@@ -13,8 +13,9 @@ traces particles back (a :class:`~.cloud.Mover`) are given to it.
   values plus gradients for mado, with the mirror images: exact on polynomials of degree
   p, the boundary conditions kept). The material the cloud carries follows
   (:meth:`Regulariser.carry`): level values are interpolated like the moments (a value
-  fit of order min(p, 4) with even mirror images: repeated resets do not amplify it) and
-  the label is their sign; a label alone (the indicator route) is interpolated by a value fit
+  fit of order min(p, 4) with even mirror images), each limited to the range of the values
+  in its support (repeated resets neither create an extremum nor grow the largest value),
+  and the label is their sign; a label alone (the indicator route) is interpolated by a value fit
   of order 2 with even mirror images and rounded at ½. The cloud then repeats every cycle
   (steady flow), so its operators do too.
 * :class:`Shift` displaces each particle by a shifting law (:mod:`.shifting`: Fickian or
@@ -89,6 +90,18 @@ class MomentFit:
 _LEVEL_SUPPORT = 3.5
 
 
+def _within_support(op, values: np.ndarray) -> np.ndarray:
+    """The interpolant ``op`` of ``values`` at its targets, each limited to the range of the
+    values in its support (a target whose every neighbour is outside stays outside): no
+    repetition of the interpolation creates an extremum or grows the largest value."""
+    out = op.apply("f", values)
+    A = op.matrices["f"].tocsr()
+    near = values[A.indices]
+    lo = np.minimum.reduceat(near, A.indptr[:-1])
+    hi = np.maximum.reduceat(near, A.indptr[:-1])
+    return np.clip(out, lo, hi)
+
+
 @dataclass
 class Regulariser:
     """When to regularise; subclasses say how.
@@ -131,8 +144,8 @@ class Regulariser:
     def carry(self, cloud, targets: np.ndarray, label_moves: bool) -> dict:
         """What the particles at ``targets`` carry after the regularisation: the cloud's
         level values interpolated there (a value fit of order ``min(fit.order, 4)`` through
-        the particles, even mirror images, a support of at least 3.5 spacings) and their
-        sign as the label; without level values a
+        the particles, even mirror images, a support of at least 3.5 spacings, each value
+        limited to its support's range) and their sign as the label; without level values a
         label interpolated (order 2, even mirror images, rounded at ½), or with
         ``label_moves`` (the particles keep their identity) the label as it is."""
         carried = dict(cloud.carried)
@@ -143,11 +156,12 @@ class Regulariser:
             # radius of 1 (measured on the cloud a half strain time strains at U = 100, n = 32;
             # order 5 gave 1.23, mado's 2.1-spacing support grew the level values to 1e5 in
             # 40 resets, and without the mirror images corner targets found no fit below the
-            # condition limit)
+            # condition limit); still, on the lattice start at n = 32 the values grew (0.73 to
+            # 14 in 12 resets of a half strain time each) until limited to their support's range
             radius = max(self.support, _LEVEL_SUPPORT / np.sqrt(cloud.n))
             op = fit(cloud.x, ["f"], min(self.fit.order, 4), "value", boundary=MIRROR_EVEN,
                      neighbors=Radius(radius), **common)
-            carried["level"] = level = op.apply("f", np.asarray(carried["level"], float))
+            carried["level"] = level = _within_support(op, np.asarray(carried["level"], float))
             if "label" in carried:
                 carried["label"] = (level < 0).astype(float)
         elif "label" in carried and not label_moves:

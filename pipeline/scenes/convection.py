@@ -177,7 +177,7 @@ WARNINGS = (
 @register_scene
 class Convection(Scene):
     name = "convection"
-    version = "6"  # 2: rounded phase times, GMRES rtol 1e-9, estimated max_cond, n_searches and skin; 3: per-method h; 4: dt = 0 automatic, reversing flows, materials for every method, the sector test; 5: side steps to output times (dt = 0, operators that repeat); 6: the material as a level function, area_error for every material
+    version = "7"  # 2: rounded phase times, GMRES rtol 1e-9, estimated max_cond, n_searches and skin; 3: per-method h; 4: dt = 0 automatic, reversing flows, materials for every method, the sector test; 5: side steps to output times (dt = 0, operators that repeat); 6: the material as a level function, area_error for every material; 7: reset and shift limit each level value to its support's range
     params = PARAMS  # from the typed parts of pipeline.scenes.convection_options
     summary_dims = ("time", "particle")  # particle fields too: the profile figures need them
     share_keys = ("peclet", "period", "label", "conductivity")

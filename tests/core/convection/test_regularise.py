@@ -139,7 +139,7 @@ def test_reset_interpolation_is_exact_on_polynomials_of_its_order_at_any_support
 def test_carried_level_values_are_interpolated_and_the_label_is_their_sign(make):
     """A cloud that carries level values (the material's ``level`` field) gets them
     interpolated at its new positions, exactly for a quartic where the fits see no wall
-    image, and its label becomes their sign; without level values a shift leaves the label
+    image (and the value lies within its support's range), and its label becomes their sign; without level values a shift leaves the label
     with its particle."""
     n = 16
     r = 3.5 / n
@@ -147,8 +147,9 @@ def test_carried_level_values_are_interpolated_and_the_label_is_their_sign(make)
     reg.fit, reg.support, reg.mover = MomentFit(3, 4), r, Mover(Flow(100.0))
     p0 = initial_points(n, 0.1, 0)
 
-    def level(p):  # a quartic with the disk's circle-like zero set: exact for an order-4 fit
-        return (p[:, 0] - 0.5) ** 2 + (p[:, 1] - 0.6) ** 2 - 0.09 + 0.3 * (p[:, 0] - 0.5) ** 4
+    def level(p):  # a quartic with a curved zero set and no extremum (the values are limited to
+        # their support's range, which cuts an extremum off): exact for an order-4 fit
+        return (p[:, 1] - 0.6) + 2.0 * (p[:, 0] - 0.5) ** 2 + 0.3 * (p[:, 0] - 0.5) ** 4
 
     c1 = reg.mover.move(Cloud.initial(p0), 1e-3)  # strained, at t = 1e-3 after its start
     c1 = replace(c1, carried={"label": (level(c1.x) < 0).astype(float), "level": level(c1.x)})
@@ -183,3 +184,32 @@ def test_repeated_resets_do_not_grow_the_level_values():
         cloud = reg.mover.move(cloud, cloud.t + 0.5 / (np.pi * 100.0))
         cloud, y, _ = reg.apply(cloud, y)
     assert np.abs(cloud.carried["level"]).max() < 2 * np.abs(level).max()
+
+
+@pytest.mark.parametrize("limited", [True, False])
+def test_resets_keep_the_level_values_within_their_supports_range(limited, monkeypatch):
+    """Twelve resets of the lattice at n = 32, each after a half strain time (U = 100): each
+    interpolated level value is limited to the range of the values in its support, so the
+    largest never grows. Without the limit it grew to 20x its start (measured 14.4 against
+    0.73) and turned a sixth of the disk's neighbourhood over in a materials run."""
+    import mmsph_core.convection.regularise as regularise
+
+    if not limited:
+        monkeypatch.setattr(regularise, "_within_support", lambda op, v: op.apply("f", v))
+    n = 32
+    r = 2.1 / n
+    reg = Reset(every=1.0, radius=r)
+    reg.fit, reg.support, reg.mover = MomentFit(3, 5), r, Mover(Flow(100.0))
+    p0 = initial_points(n, 0.0, 0)
+    level = Material("disk").level(p0)["d"]
+    cloud = Cloud.initial(p0, {"label": (level < 0).astype(float), "level": level})
+    y = np.concatenate([1 - p0[:, 1], np.zeros(n * n), -np.ones(n * n)])
+    largest = []
+    for _ in range(12):
+        cloud = reg.mover.move(cloud, cloud.t + 0.5 / (np.pi * 100.0))
+        cloud, y, _ = reg.apply(cloud, y)
+        largest.append(np.abs(cloud.carried["level"]).max())
+    if limited:
+        assert max(largest) <= np.abs(level).max()
+    else:
+        assert largest[-1] > 5 * np.abs(level).max()
