@@ -189,19 +189,40 @@ class Recomputed:
     (:func:`pipeline.tables.flat_values`): a case that several tables hold (the stability
     tables share their baseline rows, fig1a and methods share fig1a's) is computed once
     for all of them. Results are deterministic, so a shared value is the value each table
-    would have recomputed. ``n_reused`` counts the cases taken from here."""
+    would have recomputed. ``n_reused`` counts the cases taken from here.
+
+    The cases run with one cache per scene, as a sweep's cases do (a reference solution, a
+    lattice of exact labels), and :meth:`prepare` runs a table's cases in the sweep's order
+    (:func:`pipeline.runner.order_cases`: those that can share are consecutive)."""
 
     def __init__(self):
         self._values: dict[tuple, dict] = {}
+        self._caches: dict[str, dict] = {}
+        self._fresh: set[tuple] = set()  # computed by prepare for the table being checked
         self.n_reused = 0
+
+    def prepare(self, spec, scene, cases) -> None:
+        """Compute ``cases`` of ``spec`` not computed yet, in the sweep's order."""
+        from pipeline.runner import order_cases
+
+        for case in order_cases(spec, list(cases)):
+            key = (spec.scene, scene.version, case.id)
+            if key not in self._values:
+                self._values[key] = self._run(spec.scene, case)
+                self._fresh.add(key)
 
     def values(self, scene_name: str, scene, case) -> dict:
         key = (scene_name, scene.version, case.id)
-        if key in self._values:
+        if key in self._fresh:
+            self._fresh.discard(key)
+        elif key in self._values:
             self.n_reused += 1
         else:
-            self._values[key] = flat_values(run_case(scene_name, case.params))
+            self._values[key] = self._run(scene_name, case)
         return self._values[key]
+
+    def _run(self, scene_name: str, case) -> dict:
+        return flat_values(run_case(scene_name, case.params, self._caches.setdefault(scene_name, {})))
 
 
 def check_table(path: str | Path, all_cases: bool = False, recomputed: Recomputed | None = None) -> TableCheck:
@@ -253,6 +274,8 @@ def _check_table(path: Path, all_cases: bool, res: TableCheck, recomputed: Recom
     seen = set()
     cases = spec.cases()
     chosen, res.subset = _selected(scene, cases, all_cases)
+    recomputed.prepare(spec, scene, [c for c in cases if c.id in chosen and tuple(
+        fmt_value(c.coords[k]) for k in keys) in rows])
     for case in cases:
         label = ", ".join(f"{k}={fmt_value(v)}" for k, v in case.coords.items()) or "(single case)"
         key = tuple(fmt_value(case.coords[k]) for k in keys)

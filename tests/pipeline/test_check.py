@@ -170,6 +170,32 @@ def test_a_case_two_tables_hold_is_recomputed_once(tmp_path, monkeypatch, toy_lo
     assert "OK: " in res.output and "toyrun.csv" in res.output.split("OK: ")[1].split("\n")[0], res.output
 
 
+def test_the_cases_of_a_check_share_the_scenes_cache_in_the_sweeps_order(tmp_path, monkeypatch):
+    """The recomputed cases run as a sweep runs them: one cache per scene, handed to every
+    case (a reference solution, a lattice of exact labels is computed once), and in the
+    sweep's order, which puts the cases of equal ``share_keys`` (the toy's: a) together."""
+    import pipeline.check as check
+    from pipeline.check import Recomputed
+
+    table = _table(tmp_path, monkeypatch)
+    seen = []
+    real = check.run_case
+
+    def spy(scene_name, params, cache=None):
+        seen.append((params["a"], params["method"], id(cache)))
+        return real(scene_name, params, cache)
+
+    monkeypatch.setattr(check, "run_case", spy)
+    recomputed = Recomputed()
+    res = check_table(table, all_cases=True, recomputed=recomputed)
+    assert res.status == "OK" and res.n_checked == 8
+    assert [a for a, _, _ in seen] == [1, 1, 2, 2, 4, 4, 8, 8]  # the table's order is method-major
+    assert len({c for _, _, c in seen}) == 1
+    assert recomputed.n_reused == 0  # computed for this table: nothing taken from another
+    check_table(table, all_cases=True, recomputed=recomputed)
+    assert recomputed.n_reused == 8 and len(seen) == 8
+
+
 def test_compare_special_values():
     assert _compare("nan", math.nan, 1e-6, 0.0) is None
     assert _compare("1.0", math.nan, 1e-6, 0.0) == "NaN against a number"
