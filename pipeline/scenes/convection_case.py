@@ -263,15 +263,22 @@ def _area_lattice(cc: ConvectionCase, cache):
     return cache[key]
 
 
+#: references a scene cache holds (then it starts afresh): a check of several tables may
+#: come back to the problem of the table before last
+_KEPT_REFERENCES = 2
+
+
 def _reference(cc: ConvectionCase, cache):
     """The reference of the case, shared through ``cache`` by the cases of one problem: the
-    spectral one, or with a conductivity jump the finite-element one."""
+    spectral one, or with a conductivity jump the finite-element one (at most
+    :data:`_KEPT_REFERENCES` problems kept)."""
     U, P, m = cc.flow.peclet, cc.flow.period, cc.material
     key = ("ref", U, P) if not m.jump else ("jump", U, P, m.label, m.conductivity, m.reference_h,
                                             m.reference_wall_h, m.reference_steps, tuple(cc.output_times()))
     ref = cache.get(key)
     if ref is None:
-        cache.clear()
+        if sum(k[0] in ("ref", "jump") for k in cache) >= _KEPT_REFERENCES:
+            cache.clear()
         ref = cache[key] = _JumpReference(cc) if m.jump else ConvectionReference(U, period=P)
     return ref
 

@@ -133,3 +133,18 @@ def test_the_material_field_is_a_level_function_or_an_indicator():
     assert float(level.area_error.values[0]) < float(indicator.area_error.values[0]), (
         level.area_error.values, indicator.area_error.values)
 
+
+
+def test_a_scene_cache_keeps_two_problems_references():
+    """The cache of consecutive cases keeps the references of two problems (a check of the
+    tables in turn comes back to the one before last), and starts afresh at a third."""
+    from pipeline.scenes.convection_case import _reference
+    from pipeline.scenes.convection_options import ConvectionCase
+
+    cache = {}
+    a = _reference(ConvectionCase.of(_case(peclet=10.0, period=0.04)), cache)
+    b = _reference(ConvectionCase.of(_case(peclet=100.0, period=0.04)), cache)
+    assert _reference(ConvectionCase.of(_case(peclet=10.0, period=0.04)), cache) is a
+    assert _reference(ConvectionCase.of(_case(peclet=100.0, period=0.04)), cache) is b
+    _reference(ConvectionCase.of(_case(peclet=100.0, period=0.08)), cache)
+    assert len(cache) == 1 and _reference(ConvectionCase.of(_case(peclet=10.0, period=0.04)), cache) is not a
