@@ -127,6 +127,7 @@ class FEReference:
         self._x = self._Xq.copy()
         self._F = np.tile(np.eye(2), (len(self._Xq), 1, 1))
         self._states: dict[float, np.ndarray] = {}
+        self._nusselt: dict[float, tuple[float, float]] = {}
         self._t, self._theta = 0.0, 1.0 - z
         self._k_last = None
         self.n_stages = 0
@@ -227,7 +228,14 @@ class FEReference:
 
     # ------------------------------------------------------------ measures
     def nusselt(self, t: float) -> tuple[float, float]:
-        """``(nu_top, nu_bot)`` at time t: the consistent wall fluxes (module docstring)."""
+        """``(nu_top, nu_bot)`` at time t: the consistent wall fluxes (module docstring),
+        kept (the flow map is marched to t anew for each: seconds on a fine mesh)."""
+        t = float(t)
+        if t not in self._nusselt:
+            self._nusselt[t] = self._wall_fluxes(t)
+        return self._nusselt[t]
+
+    def _wall_fluxes(self, t: float) -> tuple[float, float]:
         theta = self._state(t)
         A = self.stiffness(t)
         rate = np.zeros_like(theta)

@@ -82,3 +82,16 @@ def test_bad_conductivity(kappa):
 def test_cannot_march_back(unit_jump):
     with pytest.raises(ValueError, match="cannot go back"):
         unit_jump.solve([P / 4])
+
+
+def test_the_wall_fluxes_are_kept_and_do_not_depend_on_the_order_asked(unit_jump):
+    """The Nusselt numbers at a time are computed once (the flow map marched there from
+    wherever it last was) and kept: asked again after another time, the same numbers."""
+    first = unit_jump.nusselt(P / 2)
+    later = unit_jump.nusselt(P)
+    s = unit_jump._s
+    assert unit_jump.nusselt(P / 2) == first and unit_jump._s == s  # not marched again
+    fresh = FEReference(FLOW, Material("disk"), 1.0, h=0.04, steps=1000)
+    fresh.solve([P / 2, P])
+    np.testing.assert_allclose(fresh.nusselt(P), later, rtol=1e-12)
+    np.testing.assert_allclose(fresh.nusselt(P / 2), first, rtol=1e-12)
