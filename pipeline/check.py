@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.cases import run_case
+from pipeline.points import case_id
 from pipeline.registry import SCENES
 from pipeline.spec import SpecError, load_spec
 from pipeline.tables import TableError, checkout, default_tables, flat_values, fmt_value, read_table
@@ -188,8 +189,10 @@ class Recomputed:
     """The cases recomputed so far, by scene, scene version and case id, with their values
     (:func:`pipeline.tables.flat_values`): a case that several tables hold (the stability
     tables share their baseline rows, fig1a and methods share fig1a's) is computed once
-    for all of them. Results are deterministic, so a shared value is the value each table
-    would have recomputed. ``n_reused`` counts the cases taken from here.
+    for all of them, and so is one of cases whose equivalent parameters are equal (a grid
+    method's with another start noise). Results are deterministic, so a shared value is
+    the value each table would have recomputed. ``n_reused`` counts the cases taken from
+    here.
 
     The cases run with one cache per scene, as a sweep's cases do (a reference solution, a
     lattice of exact labels), and :meth:`prepare` runs a table's cases in the sweep's order
@@ -206,13 +209,18 @@ class Recomputed:
         from pipeline.runner import order_cases
 
         for case in order_cases(spec, list(cases)):
-            key = (spec.scene, scene.version, case.id)
+            key = self._key(spec.scene, scene, case)
             if key not in self._values:
                 self._values[key] = self._run(spec.scene, case)
                 self._fresh.add(key)
 
+    @staticmethod
+    def _key(scene_name: str, scene, case) -> tuple:
+        """Cases of equal equivalents (:meth:`pipeline.scene.Scene.equivalent`) share one."""
+        return scene_name, scene.version, case_id(scene_name, scene.equivalent(dict(case.params)))
+
     def values(self, scene_name: str, scene, case) -> dict:
-        key = (scene_name, scene.version, case.id)
+        key = self._key(scene_name, scene, case)
         if key in self._fresh:
             self._fresh.discard(key)
         elif key in self._values:

@@ -32,7 +32,9 @@ import xarray as xr
 from pipeline.cases import CaseFailure, run_case, summary_part
 from pipeline.executors import Abandoned, CtrlC, DaskExecutor, SerialExecutor
 from pipeline.folders import FolderInUse, RunFolder, check_out_dir, default_out
+from pipeline.points import case_id
 from pipeline.spec import Spec, SweepPoint, drop_unavailable
+from pipeline.store import case_attrs
 from pipeline.summary import assemble_summary
 
 # assemble_summary, run_case and the run folder's names are re-exported: callers import them here
@@ -214,6 +216,15 @@ def run_sweep(spec: Spec, folder: RunFolder | str | Path | None = None,
     return sweep.run()
 
 
+def _same_as(ds: xr.Dataset, first: SweepPoint, case: SweepPoint, scene) -> xr.Dataset:
+    """``first``'s result as ``case``'s (their equivalent parameters are equal): its own
+    case attributes, and ``mmx_same_as`` naming the case computed."""
+    out = ds.copy()
+    out.attrs.update(case_attrs(case.scene, dict(case.params), scene.version))
+    out.attrs["mmx_same_as"] = first.id
+    return out
+
+
 class _Sweep:
     """One call of :func:`run_sweep`: the cases, what became of each, the reports."""
 
@@ -233,6 +244,8 @@ class _Sweep:
         self.done = 0
         self.forced = False  # force overrode the folder's owner (a rerun needs it again)
         self.ctrl_c = CtrlC()  # a SIGINT is never lost, and never lands inside a file's I/O
+        self.first_of: dict[str, SweepPoint] = {}  # equivalent case id -> the case computed for it
+        self.twins: dict[str, list[SweepPoint]] = {}  # case id -> the cases that wait for its result
 
     def note(self, msg: str) -> None:
         self.messages.append(msg)
@@ -255,6 +268,11 @@ class _Sweep:
             with self.ctrl_c.deferred():
                 stored = self.folder.stored(case, self.scene, self.note)
             if stored is None:
+                key = case_id(case.scene, self.scene.equivalent(dict(case.params)))
+                first = self.first_of.setdefault(key, case)
+                if first is not case:  # the same result as a case computed in this sweep
+                    self.twin(first, case)
+                    continue
                 if self.executor.started == "running":
                     self.running = case
                 self.started[case.id] = time.perf_counter()
@@ -264,6 +282,22 @@ class _Sweep:
                 self.reused.append(case.id)
                 self.parts[case.index] = summary_part(stored, self.scene)
                 self.finished("reused", case)
+
+    def twin(self, first: SweepPoint, case: SweepPoint) -> None:
+        """``case`` has ``first``'s result: a copy of it once it is stored, its failure if it
+        failed; until then ``case`` waits (:attr:`twins`)."""
+        failed = next((f for f in self.failures if f.case.id == first.id), None)
+        if failed is not None:
+            self.failures.append(failure := CaseFailure(case, failed.error, failed.where))
+            self.note(f"case failed: {failure.describe()}")
+            self.finished("failed", case)
+        elif first.id in self.computed:
+            done = self.folder.stored(first, self.scene)
+            self.parts[case.index] = summary_part(self.store(_same_as(done, first, case, self.scene), case),
+                                                  self.scene)
+            self.finished("computed", case)
+        else:
+            self.twins.setdefault(first.id, []).append(case)
 
     def store(self, ds: xr.Dataset, case: SweepPoint) -> xr.Dataset:
         """Write a computed case; ``computed`` lists it once its file is in place."""
@@ -298,6 +332,8 @@ class _Sweep:
                     self.parts[case.index] = summary_part(self.store(result, case), self.scene)
                     del result
                     self.finished("computed", case)
+                for waiting in self.twins.pop(case.id, []):
+                    self.twin(case, waiting)
                 self.ctrl_c.check()
 
     def run(self) -> SweepResult:

@@ -381,6 +381,13 @@ class Scene:
         has no fast case, so that every table is guarded by at least one row."""
         return 1.0
 
+    def equivalent(self, case: dict[str, Any]) -> dict[str, Any]:
+        """The parameters that decide ``case``'s result: ``case`` with every parameter it
+        ignores set to one value (default: all of them decide). Cases with equal
+        equivalents have the same result, so a sweep computes one of them and stores a
+        copy for the others (``mmx_same_as`` names the one computed)."""
+        return dict(case)
+
     def tolerance(self, row: dict[str, str], column: str) -> tuple[float, float]:
         """``(rtol, atol)`` with which ``mmx check`` compares the stored value of ``column``
         in ``row`` (``{column: stored text}``). Default: the scene's :attr:`rtol` and

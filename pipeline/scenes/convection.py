@@ -121,13 +121,15 @@ Conventions (also written to every summary's ``conventions`` attribute):
 """
 from __future__ import annotations
 
+from dataclasses import MISSING, fields
+
 import numpy as np
 
 from mmsph_core.stabilise import applies as stabilise_applies
 from pipeline.progress import report
 from pipeline.scene import Scene, register_scene
 from pipeline.scenes.convection_case import run_convection
-from pipeline.scenes.convection_options import PARAMS, ConvectionCase
+from pipeline.scenes.convection_options import PARAMS, CloudOptions, ConvectionCase, RegulariseOptions
 from pipeline.variables import VarMeta
 
 
@@ -301,6 +303,17 @@ class Convection(Scene):
             if key in given and any(hit) and (key in spec.sweep or all(hit)):
                 out.append(text)
         return out + [text for rule, text in WARNINGS if any(rule(cc, given) for cc in cases)]
+
+    def equivalent(self, case):
+        """A grid method (fd, ido) runs on its lattice whatever the cloud's start (noise,
+        seed, motion) and regularisation say: those take their defaults."""
+        out = dict(case)
+        if ConvectionCase.of(self.case(case)).lattice:
+            for part in (CloudOptions, RegulariseOptions):
+                for f in fields(part):
+                    if f.name != "n" and f.name in out and f.default is not MISSING:
+                        out[f.name] = f.default
+        return out
 
     def is_fast(self, case):
         cc = ConvectionCase.of(self.case(case))

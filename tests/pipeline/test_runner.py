@@ -9,6 +9,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import xarray as xr
 from typer.testing import CliRunner
@@ -257,3 +258,47 @@ def test_killed_sweep_resumes_to_identical_summary(toy_spec, tmp_path, monkeypat
         a = xr.load_dataset(case_path(ref_dir, c))
         b = xr.load_dataset(case_path(run_dir, c))
         xr.testing.assert_identical(a, b)
+
+
+# ------------------------------------------------------------------ equivalent cases
+TWIN_SPEC = TOY_SPEC.replace("[params]\nb = 0.5\n", "b = [0.5, 1.0]\n")
+
+
+@pytest.mark.parametrize("workers", [0, 2])
+def test_cases_with_equal_equivalents_are_computed_once(tmp_path, monkeypatch, toy_log, workers):
+    """A scene that says a parameter does not decide a case (here: the toy's method
+    "times" ignores b) gets one computation per equivalent case, the serial way and on
+    workers; the others are stored as copies that carry their own parameters and name the
+    case computed (``mmx_same_as``), and the summary holds every case."""
+    def equivalent(self, case):
+        return dict(case, b=0.5) if case["method"] == "times" else dict(case)
+
+    monkeypatch.setattr(ToyScene, "equivalent", equivalent)
+    spec = parse_spec(TWIN_SPEC)
+    if workers:  # worker threads of this process, which knows the toy scene and its patch
+        from distributed import Client
+
+        from pipeline.executors import DaskExecutor
+        with Client(processes=False, n_workers=1, threads_per_worker=workers, set_as_default=False) as client:
+            res = run_sweep(spec, tmp_path / "run", DaskExecutor(client))
+    else:
+        res = run_sweep(spec, tmp_path / "run")
+    computed = logged_cases(toy_log)
+    assert len(computed) == 4 * 2 + 4  # plus: every (a, b); times: every a once
+    assert len(res.computed) == 16
+    times = [c for c in spec.cases() if c.params["method"] == "times"]
+    for c in times:
+        ds = xr.open_dataset(case_path(tmp_path / "run", c))
+        first = case_id("toy", dict(c.params, b=0.5))
+        if c.params["b"] == 1.0:
+            assert ds.attrs["mmx_same_as"] == first
+            assert '"b":1.0' in ds.attrs["mmx_case_params"]
+        else:
+            assert "mmx_same_as" not in ds.attrs
+        ds.close()
+    s = res.summary
+    def err(method, b):  # (sel's own keyword is called method)
+        return s["err_u"].sel({"method": method, "b": b}).values
+
+    np.testing.assert_array_equal(err("times", 1.0), err("times", 0.5))
+    assert not np.array_equal(err("plus", 1.0), err("plus", 0.5))

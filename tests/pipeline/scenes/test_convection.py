@@ -417,3 +417,18 @@ def test_side_step_outputs_keep_the_reset_cycle_and_the_error():
     np.testing.assert_allclose(side.nu_top.values, cut.nu_top.values, rtol=1e-4)
     given = run_case("convection", _case(**kw, dt=float(side.dt_used), integrator="esdirk4"))  # a given dt: cut
     np.testing.assert_allclose(given.nu_top.values, cut.nu_top.values, rtol=1e-7)  # GMRES to 1e-9
+
+
+def test_a_grid_case_is_the_same_whatever_its_start_and_regularisation_say():
+    """fd and ido run on their lattice: the cloud's start (noise, seed, motion) and the
+    regularisation do not decide their result, so their equivalents drop them; a particle
+    method's keep them all. The stored materials table bears it out: its fd and ido rows
+    agree in every value column across noise and regularise."""
+    scene = SCENES["convection"]
+    grid = scene.case(_case(method="ido", n=16, noise=0.2, seed=3, regularise="none"))
+    same = scene.case(_case(method="ido", n=16))
+    assert scene.equivalent(grid) == scene.equivalent(same)
+    assert scene.equivalent(grid)["n"] == 16
+    particles = scene.case(_case(method="mado", n=16, noise=0.2, seed=3, regularise="none"))
+    assert scene.equivalent(particles) == dict(particles)
+    assert scene.equivalent(scene.case(_case(method="ido", n=32))) != scene.equivalent(same)
