@@ -168,35 +168,10 @@ def test_carried_level_values_are_interpolated_and_the_label_is_their_sign(make)
     assert "level" not in c3.carried
 
 
-def test_repeated_resets_do_not_grow_the_level_values():
-    """Forty resets of a cloud strained for a half strain time each (U = 100), with IDO-SPH's
-    small support (2.1 spacings): the level values stay within their start's range (a
-    2.1-spacing level fit grew them to 1e5)."""
-    n = 16
-    r = 2.1 / n
-    reg = Reset(every=1.0, radius=r)
-    reg.fit, reg.support, reg.mover = MomentFit(3, 5), r, Mover(Flow(100.0))
-    p0 = initial_points(n, 0.0, 0)
-    level = Material("disk").level(p0)["d"]
-    cloud = Cloud.initial(p0, {"label": (level < 0).astype(float), "level": level})
-    y = np.concatenate([1 - p0[:, 1], np.zeros(n * n), -np.ones(n * n)])
-    for _ in range(40):
-        cloud = reg.mover.move(cloud, cloud.t + 0.5 / (np.pi * 100.0))
-        cloud, y, _ = reg.apply(cloud, y)
-    assert np.abs(cloud.carried["level"]).max() < 2 * np.abs(level).max()
-
-
-@pytest.mark.parametrize("limited", [True, False])
-def test_resets_keep_the_level_values_within_their_supports_range(limited, monkeypatch):
-    """Twelve resets of the lattice at n = 32, each after a half strain time (U = 100): each
-    interpolated level value is limited to the range of the values in its support, so the
-    largest never grows. Without the limit it grew to 20x its start (measured 14.4 against
-    0.73) and turned a sixth of the disk's neighbourhood over in a materials run."""
-    import mmsph_core.convection.regularise as regularise
-
-    if not limited:
-        monkeypatch.setattr(regularise, "_within_support", lambda op, v: op.apply("f", v))
-    n = 32
+def _repeated_resets(n: int, rounds: int) -> tuple[float, list[float]]:
+    """The largest start level value of the disk on the n² lattice, and the largest after
+    each of ``rounds`` resets of the cloud strained a half strain time each (U = 100),
+    with IDO-SPH's small support (2.1 spacings; the level fit takes at least 3.5)."""
     r = 2.1 / n
     reg = Reset(every=1.0, radius=r)
     reg.fit, reg.support, reg.mover = MomentFit(3, 5), r, Mover(Flow(100.0))
@@ -205,11 +180,32 @@ def test_resets_keep_the_level_values_within_their_supports_range(limited, monke
     cloud = Cloud.initial(p0, {"label": (level < 0).astype(float), "level": level})
     y = np.concatenate([1 - p0[:, 1], np.zeros(n * n), -np.ones(n * n)])
     largest = []
-    for _ in range(12):
+    for _ in range(rounds):
         cloud = reg.mover.move(cloud, cloud.t + 0.5 / (np.pi * 100.0))
         cloud, y, _ = reg.apply(cloud, y)
         largest.append(np.abs(cloud.carried["level"]).max())
+    return np.abs(level).max(), largest
+
+
+def test_repeated_resets_do_not_grow_the_level_values():
+    """Forty resets at n = 16: the level values stay within their start's range (a
+    2.1-spacing level fit grew them to 1e5)."""
+    start, largest = _repeated_resets(16, 40)
+    assert largest[-1] < 2 * start
+
+
+@pytest.mark.parametrize("limited", [True, False])
+def test_resets_keep_the_level_values_within_their_supports_range(limited, monkeypatch):
+    """Twelve resets of the lattice at n = 32: each interpolated level value is limited to
+    the range of the values in its support, so the largest never grows. Without the limit
+    it grew to 20x its start (measured 14.4 against 0.73) and turned a sixth of the disk's
+    neighbourhood over in a materials run."""
+    import mmsph_core.convection.regularise as regularise
+
+    if not limited:
+        monkeypatch.setattr(regularise, "_within_support", lambda op, v: op.apply("f", v))
+    start, largest = _repeated_resets(32, 12)
     if limited:
-        assert max(largest) <= np.abs(level).max()
+        assert max(largest) <= start
     else:
-        assert largest[-1] > 5 * np.abs(level).max()
+        assert largest[-1] > 5 * start
