@@ -46,7 +46,7 @@ def positive_finite(v):
     return None if (np.isfinite(v) and v > 0) else "must be a finite number > 0"
 
 
-positive_finite.allowed = "a finite number > 0"  # type: ignore[attr-defined]
+positive_finite.allowed = "> 0 and finite"  # type: ignore[attr-defined]
 
 
 @dataclass(frozen=True)
