@@ -186,7 +186,9 @@ def run_sweep(spec: Spec, folder: RunFolder | str | Path | None = None,
     where it stopped; stored cases are reused only if their recorded parameters and scene
     version match (else, or if unreadable, recomputed with a message). The summary is
     always assembled from the stored case files, so a resumed sweep gives the same summary
-    as an uninterrupted one.
+    as an uninterrupted one. Cases whose equivalent parameters are equal
+    (:meth:`pipeline.scene.Scene.equivalent`) are computed once; the others get a copy of
+    the result with their own case attributes and ``mmx_same_as`` naming the case computed.
 
     ``executor`` computes the cases (default: a :class:`~pipeline.executors.SerialExecutor`,
     every case in this process, in a worker thread, one at a time, the first exception
@@ -267,10 +269,10 @@ class _Sweep:
         for case in self.cases:
             with self.ctrl_c.deferred():
                 stored = self.folder.stored(case, self.scene, self.note)
+            key = case_id(case.scene, self.scene.equivalent(dict(case.params)))
             if stored is None:
-                key = case_id(case.scene, self.scene.equivalent(dict(case.params)))
                 first = self.first_of.setdefault(key, case)
-                if first is not case:  # the same result as a case computed in this sweep
+                if first is not case:  # the same result as a case computed or reused in this sweep
                     self.twin(first, case)
                     continue
                 if self.executor.started == "running":
@@ -279,6 +281,7 @@ class _Sweep:
                 self.report(self.executor.started, case)
                 yield case
             else:
+                self.first_of.setdefault(key, case)
                 self.reused.append(case.id)
                 self.parts[case.index] = summary_part(stored, self.scene)
                 self.finished("reused", case)
@@ -291,7 +294,7 @@ class _Sweep:
             self.failures.append(failure := CaseFailure(case, failed.error, failed.where))
             self.note(f"case failed: {failure.describe()}")
             self.finished("failed", case)
-        elif first.id in self.computed:
+        elif first.id in self.computed or first.id in self.reused:
             done = self.folder.stored(first, self.scene)
             self.parts[case.index] = summary_part(self.store(_same_as(done, first, case, self.scene), case),
                                                   self.scene)

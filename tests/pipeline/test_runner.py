@@ -302,3 +302,17 @@ def test_cases_with_equal_equivalents_are_computed_once(tmp_path, monkeypatch, t
 
     np.testing.assert_array_equal(err("times", 1.0), err("times", 0.5))
     assert not np.array_equal(err("plus", 1.0), err("plus", 0.5))
+
+
+def test_a_resumed_sweep_copies_a_stored_equivalent_case(tmp_path, monkeypatch, toy_log):
+    """A case whose equivalent is already stored (an earlier, smaller sweep) is a copy of
+    that file, not a new computation."""
+    def equivalent(self, case):
+        return dict(case, b=0.5) if case["method"] == "times" else dict(case)
+
+    monkeypatch.setattr(ToyScene, "equivalent", equivalent)
+    run_sweep(parse_spec(TOY_SPEC), tmp_path / "run")  # b = 0.5 only
+    toy_log.unlink()
+    res = run_sweep(parse_spec(TWIN_SPEC), tmp_path / "run")
+    assert sorted((c["method"], c["b"]) for c in logged_cases(toy_log)) == [("plus", 1.0)] * 4
+    assert len(res.reused) == 8 and len(res.computed) == 8
