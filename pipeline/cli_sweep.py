@@ -309,7 +309,8 @@ class SweepDisplay:
     def _line(self, ev, label: str) -> None:
         seconds = getattr(ev, "seconds", None)
         if ev.kind == "reused":
-            what = "reused (stored file)"
+            same = getattr(ev, "same_as", None)
+            what = "reused (stored file)" if same is None else f"reused (the result of {same.label()})"
         elif seconds is None:
             what = ev.kind
         else:

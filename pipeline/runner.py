@@ -56,7 +56,8 @@ class SweepResult:
     Attributes:
         summary: the assembled summary (as written to ``summary_path``).
         out_dir, summary_path: where it was written.
-        computed, reused: case ids computed in this call / taken from existing files.
+        computed, reused: case ids computed in this call / taken from existing files
+            (a stored case's, or the stored result of an equivalent case).
         messages: notes such as recomputed corrupted files.
     """
 
@@ -138,7 +139,8 @@ class SweepEvent:
               the case being computed;
             * ``"submitted"``: the distributed path hands ``case`` to the cluster (cases
               run there concurrently, in no guaranteed order);
-            * ``"reused"``: ``case`` was taken from its stored file, not computed;
+            * ``"reused"``: ``case`` was taken from its stored file, not computed, or
+              (``same_as``) its file is a copy of the result of that equivalent case;
             * ``"computed"``: ``case`` was computed and its file written;
             * ``"failed"``: distributed path only, ``case`` produced no result.
 
@@ -159,6 +161,7 @@ class SweepEvent:
     total: int
     case: SweepPoint | None = None
     seconds: float | None = None
+    same_as: SweepPoint | None = None
 
 
 ProgressFn = Callable[[SweepEvent], None]
@@ -254,14 +257,15 @@ class _Sweep:
         if self.log:
             self.log(msg)
 
-    def report(self, kind: str, case: SweepPoint | None = None, seconds: float | None = None) -> None:
+    def report(self, kind: str, case: SweepPoint | None = None, seconds: float | None = None,
+               same_as: SweepPoint | None = None) -> None:
         if self.progress:
-            self.progress(SweepEvent(kind, self.done, len(self.cases), case, seconds))
+            self.progress(SweepEvent(kind, self.done, len(self.cases), case, seconds, same_as))
 
-    def finished(self, kind: str, case: SweepPoint) -> None:
+    def finished(self, kind: str, case: SweepPoint, same_as: SweepPoint | None = None) -> None:
         self.done += 1
         t0 = self.started.pop(case.id, None)
-        self.report(kind, case, None if t0 is None else time.perf_counter() - t0)
+        self.report(kind, case, None if t0 is None else time.perf_counter() - t0, same_as)
 
     def to_compute(self) -> Iterator[SweepPoint]:
         """The cases without a reusable file, handed over as the executor asks for them
@@ -298,7 +302,9 @@ class _Sweep:
             done = self.folder.stored(first, self.scene)
             self.parts[case.index] = summary_part(self.store(_same_as(done, first, case, self.scene), case),
                                                   self.scene)
-            self.finished("computed", case)
+            self.computed.remove(case.id)  # a copy: taken from a file, not computed
+            self.reused.append(case.id)
+            self.finished("reused", case, same_as=first)
         else:
             self.twins.setdefault(first.id, []).append(case)
 

@@ -285,7 +285,7 @@ def test_cases_with_equal_equivalents_are_computed_once(tmp_path, monkeypatch, t
         res = run_sweep(spec, tmp_path / "run")
     computed = logged_cases(toy_log)
     assert len(computed) == 4 * 2 + 4  # plus: every (a, b); times: every a once
-    assert len(res.computed) == 16
+    assert len(res.computed) == 12 and len(res.reused) == 4  # the copies are taken from files
     times = [c for c in spec.cases() if c.params["method"] == "times"]
     for c in times:
         ds = xr.open_dataset(case_path(tmp_path / "run", c))
@@ -315,4 +315,4 @@ def test_a_resumed_sweep_copies_a_stored_equivalent_case(tmp_path, monkeypatch, 
     toy_log.unlink()
     res = run_sweep(parse_spec(TWIN_SPEC), tmp_path / "run")
     assert sorted((c["method"], c["b"]) for c in logged_cases(toy_log)) == [("plus", 1.0)] * 4
-    assert len(res.reused) == 8 and len(res.computed) == 8
+    assert len(res.reused) == 12 and len(res.computed) == 4
