@@ -329,16 +329,13 @@ class Scene:
         return None
 
     def unavailable_value(self, key: str, value: Any) -> str | None:
-        """Why the value ``value`` of parameter ``key`` cannot run on this machine (an
-        optional package missing, say), or None. Swept values with a reason are skipped
-        with a message (:func:`pipeline.spec.drop_unavailable`)."""
+        """Why ``key = value`` cannot run on this machine (an optional package missing), or
+        None; swept values with a reason are skipped (:func:`pipeline.spec.drop_unavailable`)."""
         return None
 
     def choice_hint(self, key: str, value: Any) -> str | None:
-        """What to tell a spec whose ``key`` has the value ``value``, which is not one of
-        the parameter's choices (another name for a choice, say), or None: the spec's error
-        then adds a general hint (a Table-1 name, a did-you-mean;
-        :func:`pipeline.spec.choice_hint`)."""
+        """What to tell a spec whose ``key = value`` is not a choice (another name for one), or
+        None: the error then adds a general hint (:func:`pipeline.spec.choice_hint`)."""
         return None
 
     def warnings(self, spec: SweepView) -> list[str]:
@@ -376,23 +373,19 @@ class Scene:
         return True
 
     def cost(self, case: dict[str, Any]) -> float:
-        """A rough estimate of the case's run time (any unit, only compared between the
-        cases of one table): ``mmx check`` recomputes the cheapest case of a table that
-        has no fast case, so that every table is guarded by at least one row."""
+        """A rough run time (any unit, compared within a table): ``mmx check`` recomputes
+        the cheapest case of a table without a fast one, so every table is guarded."""
         return 1.0
 
     def equivalent(self, case: dict[str, Any]) -> dict[str, Any]:
-        """The parameters that decide ``case``'s result: ``case`` with every parameter it
-        ignores set to one value (default: all of them decide). Cases with equal
-        equivalents have the same result, so a sweep computes one of them and stores a
-        copy for the others (``mmx_same_as`` names the one computed)."""
+        """``case`` with every parameter its result ignores set to one value (default: none
+        ignored). A sweep computes one of equal equivalents and copies it (``mmx_same_as``)."""
         return dict(case)
 
     def tolerance(self, row: dict[str, str], column: str) -> tuple[float, float]:
         """``(rtol, atol)`` with which ``mmx check`` compares the stored value of ``column``
-        in ``row`` (``{column: stored text}``). Default: the scene's :attr:`rtol` and
-        :attr:`atol`; a scene may widen it where the row's own recorded diagnostics (a
-        rounding floor, say) bound how far rounding alone can move the value."""
+        in ``row`` (``{column: stored text}``): :attr:`rtol` and :attr:`atol`, widened where the
+        row's own diagnostics (a rounding floor) bound how far rounding can move it."""
         return self.rtol, self.atol
 
     def expected_order(self, case: dict[str, Any], variable: str) -> float | None:
