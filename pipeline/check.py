@@ -195,39 +195,28 @@ class Recomputed:
     here.
 
     The cases run with one cache per scene, as a sweep's cases do (a reference solution, a
-    lattice of exact labels), and :meth:`prepare` runs a table's cases in the sweep's order
+    lattice of exact labels), and :meth:`table` runs a table's cases in the sweep's order
     (:func:`pipeline.runner.order_cases`: those that can share are consecutive)."""
 
     def __init__(self):
         self._values: dict[tuple, dict] = {}
         self._caches: dict[str, dict] = {}
-        self._fresh: set[tuple] = set()  # computed by prepare for the table being checked
         self.n_reused = 0
 
-    def prepare(self, spec, scene, cases) -> None:
-        """Compute ``cases`` of ``spec`` not computed yet, in the sweep's order."""
+    def table(self, spec, scene, cases) -> dict[str, dict]:
+        """``{case id: values}`` of ``cases`` of ``spec``, the missing ones computed in the
+        sweep's order."""
         from pipeline.runner import order_cases
 
+        out = {}
         for case in order_cases(spec, list(cases)):
-            key = self._key(spec.scene, scene, case)
-            if key not in self._values:
+            key = (spec.scene, scene.version, case_id(spec.scene, scene.equivalent(dict(case.params))))
+            if key in self._values:
+                self.n_reused += 1
+            else:
                 self._values[key] = self._run(spec.scene, case)
-                self._fresh.add(key)
-
-    @staticmethod
-    def _key(scene_name: str, scene, case) -> tuple:
-        """Cases of equal equivalents (:meth:`pipeline.scene.Scene.equivalent`) share one."""
-        return scene_name, scene.version, case_id(scene_name, scene.equivalent(dict(case.params)))
-
-    def values(self, scene_name: str, scene, case) -> dict:
-        key = self._key(scene_name, scene, case)
-        if key in self._fresh:
-            self._fresh.discard(key)
-        elif key in self._values:
-            self.n_reused += 1
-        else:
-            self._values[key] = self._run(scene_name, case)
-        return self._values[key]
+            out[case.id] = self._values[key]
+        return out
 
     def _run(self, scene_name: str, case) -> dict:
         return flat_values(run_case(scene_name, case.params, self._caches.setdefault(scene_name, {})))
@@ -282,7 +271,7 @@ def _check_table(path: Path, all_cases: bool, res: TableCheck, recomputed: Recom
     seen = set()
     cases = spec.cases()
     chosen, res.subset = _selected(scene, cases, all_cases)
-    recomputed.prepare(spec, scene, [c for c in cases if c.id in chosen and tuple(
+    recomputed_values = recomputed.table(spec, scene, [c for c in cases if c.id in chosen and tuple(
         fmt_value(c.coords[k]) for k in keys) in rows])
     for case in cases:
         label = ", ".join(f"{k}={fmt_value(v)}" for k, v in case.coords.items()) or "(single case)"
@@ -297,7 +286,7 @@ def _check_table(path: Path, all_cases: bool, res: TableCheck, recomputed: Recom
             if why:
                 res.skipped.append(f"{label}: {why}")
             continue
-        values = recomputed.values(spec.scene, scene, case)
+        values = recomputed_values[case.id]
         res.n_checked += 1
         scalars = set(values)
         stored_row = dict(zip(value_cols, row[len(keys):]))

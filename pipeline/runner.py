@@ -300,21 +300,19 @@ class _Sweep:
             self.finished("failed", case)
         elif first.id in self.computed or first.id in self.reused:
             done = self.folder.stored(first, self.scene)
-            self.parts[case.index] = summary_part(self.store(_same_as(done, first, case, self.scene), case),
-                                                  self.scene)
-            self.computed.remove(case.id)  # a copy: taken from a file, not computed
-            self.reused.append(case.id)
+            copy = self.store(_same_as(done, first, case, self.scene), case, self.reused)  # taken, not computed
+            self.parts[case.index] = summary_part(copy, self.scene)
             self.finished("reused", case, same_as=first)
         else:
             self.twins.setdefault(first.id, []).append(case)
 
-    def store(self, ds: xr.Dataset, case: SweepPoint) -> xr.Dataset:
-        """Write a computed case; ``computed`` lists it once its file is in place."""
+    def store(self, ds: xr.Dataset, case: SweepPoint, done: list[str] | None = None) -> xr.Dataset:
+        """Write a case; ``done`` (default ``computed``) lists it once its file is in place."""
         path = self.folder.case_path(case)
         self.storing[case.id] = (path, _inode(path))
         with self.ctrl_c.deferred():
             stored = self.folder.store(ds, case, self.scene, self.spec)
-            self.computed.append(case.id)
+            (self.computed if done is None else done).append(case.id)
             del self.storing[case.id]
         return stored
 
